@@ -1,0 +1,192 @@
+"""The ``drake-fdi`` command line.
+
+drake-fdi simulate --fault efficiency:joint=1:magnitude=0.05 --out out/
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+from drake_fdi.arm import PAPER_DURATION, PAPER_FAULT_START
+from drake_fdi.faults import FAULT_KINDS, make_fault
+
+# What ``magnitude=`` means for each kind.
+_MAGNITUDE_FIELD = {
+    "resistance": "magnitude",
+    "efficiency": "fraction",
+    "vibration": "amplitude",
+    "locked": "stiffness",
+}
+_INT_FIELDS = {"joint"}
+_STR_FIELDS = {"waveform"}
+
+FAULT_HELP = f"""\
+fault syntax:  KIND:joint=J:magnitude=K[:start=S][:end=E][:FIELD=VALUE ...]
+  KIND       one of {", ".join(sorted(FAULT_KINDS))}
+  joint=J    0-based actuator index (joint=0 is the paper's J1)
+  magnitude  resistance: torque K (N m) of f = -K sgn(qdot)          (eq. 11)
+             efficiency: lost fraction K in (0, 1] of f = -K tau       (eq. 12)
+             vibration:  amplitude K (N m) of f = K s(2 pi f t)        (eq. 14)
+             locked:     stiffness of the PD law holding the joint     (eq. 13)
+  start=S    onset (s), default {PAPER_FAULT_START:g};  end=E  end (s), default: permanent
+  extra fields: vibration frequency=HZ (required), waveform=sine|square;
+                locked position=RAD, damping=D; resistance velocity_tolerance=EPS
+examples:
+  drake-fdi simulate --fault resistance:joint=0:magnitude=10 --out out/
+  drake-fdi simulate --fault efficiency:joint=1:magnitude=0.05 \\
+                     --fault vibration:joint=0:magnitude=2:frequency=5:start=12 --out out/
+"""
+
+
+class CliError(Exception):
+    """A user error: printed as one line on stderr, exit status 2."""
+
+
+def parse_fault(text: str):
+    """A fault object from ``KIND:joint=J:magnitude=K[:start=S][:end=E]...``."""
+    parts = text.split(":")
+    kind = parts[0].strip()
+    if kind not in FAULT_KINDS:
+        raise CliError(
+            f"--fault {text!r}: unknown kind {kind!r}; expected one of "
+            f"{', '.join(sorted(FAULT_KINDS))}"
+        )
+    fields: dict = {"start": PAPER_FAULT_START}
+    for part in parts[1:]:
+        if "=" not in part:
+            raise CliError(f"--fault {text!r}: {part!r} is not FIELD=VALUE")
+        key, value = (s.strip() for s in part.split("=", 1))
+        if key == "magnitude":
+            key = _MAGNITUDE_FIELD[kind]
+        known = {f.name for f in dataclasses.fields(FAULT_KINDS[kind])}
+        if key not in known:
+            raise CliError(
+                f"--fault {text!r}: unknown field(s) [{key!r}] for kind {kind!r}; "
+                f"expected magnitude or one of {sorted(known)}"
+            )
+        try:
+            if key in _INT_FIELDS:
+                fields[key] = int(value)
+            elif key in _STR_FIELDS:
+                fields[key] = value
+            else:
+                fields[key] = float(value)
+        except ValueError:
+            expected = "an integer" if key in _INT_FIELDS else "a number"
+            raise CliError(f"--fault {text!r}: {key} must be {expected}, got {value!r}") from None
+    try:
+        return make_fault(kind, **fields)
+    except (ValueError, TypeError) as e:
+        raise CliError(f"--fault {text!r}: {e}") from None
+
+
+class _Progress:
+    """A one-line progress display on stderr (a bar on a terminal, steps otherwise)."""
+
+    def __init__(self, label: str, stream=None):
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty()
+        self.start = time.perf_counter()
+        self._last_decile = -1
+
+    def __call__(self, t: float, total: float):
+        frac = min(max(t / total, 0.0), 1.0)
+        elapsed = time.perf_counter() - self.start
+        if self.tty:
+            bar = "#" * int(30 * frac)
+            self.stream.write(
+                f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}%  t={t:6.2f} s  {elapsed:5.1f} s"
+            )
+            if frac >= 1.0:
+                self.stream.write("\n")
+        else:
+            decile = int(10 * frac)
+            if decile > self._last_decile:
+                self._last_decile = decile
+                self.stream.write(
+                    f"{self.label}: {100 * frac:3.0f}% (t={t:.2f} s, {elapsed:.1f} s)\n"
+                )
+        self.stream.flush()
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line on stderr, exit 2
+        raise CliError(message)
+
+
+def _make_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="drake-fdi",
+        description="Energy-based actuator fault detection and isolation in Drake.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sim = sub.add_parser(
+        "simulate",
+        help="simulate the paper's 2-link arm with injected faults",
+        description="Simulates the paper's 2-link arm tracking its 20 s trajectory under "
+        "PID control, with the given actuator faults, and writes DIR/log.npz (every "
+        "signal) and figures.",
+        epilog=FAULT_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sim.add_argument(
+        "--fault", action="append", default=[], metavar="SPEC", help="a fault (repeatable)"
+    )
+    sim.add_argument(
+        "--duration", type=float, default=PAPER_DURATION, help="simulated time (s), default 20"
+    )
+    sim.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    sim.add_argument(
+        "--no-monitor", action="store_true", help="simulate without the energy monitor"
+    )
+    sim.add_argument("--quiet", action="store_true", help="no progress display")
+    return parser
+
+
+def _cmd_simulate(args) -> None:
+    from drake_fdi.plotting import plot_joints
+    from drake_fdi.scenario import simulate_arm
+
+    faults = [parse_fault(s) for s in args.fault]
+    if not args.duration > 0 or args.duration != args.duration:
+        raise CliError(f"--duration must be > 0, got {args.duration}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    progress = None if args.quiet else _Progress("simulate")
+    result = simulate_arm(
+        faults, duration=args.duration, monitor=not args.no_monitor, progress=progress
+    )
+    result.save(args.out / "log.npz")
+    labels = ", ".join(f.label for f in faults) or "no fault"
+    plot_joints(result, args.out / "joints.png", title=f"Joint motion ({labels})")
+    written = ["log.npz", "joints.png"]
+    if "residual" in result:
+        from drake_fdi.plotting import plot_residual
+
+        plot_residual(result, args.out / "residual.png", title=f"Energy residual ({labels})")
+        written.append("residual.png")
+    print(
+        f"simulated {args.duration:g} s in {result.metadata['wall_time']:.2f} s; "
+        f"wrote {', '.join(str(args.out / w) for w in written)}"
+    )
+
+
+def main(argv=None) -> int:
+    """Entry point of ``drake-fdi``; returns the exit status."""
+    try:
+        args = _make_parser().parse_args(argv)
+        if args.command == "simulate":
+            _cmd_simulate(args)
+        return 0
+    except (CliError, ValueError) as e:
+        message = " ".join(str(e).split())  # one line
+        print(f"drake-fdi: error: {message}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

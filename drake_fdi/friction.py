@@ -1,0 +1,174 @@
+"""Coulomb + viscous joint friction, paper eq. (2).
+
+``CoulombViscousFriction`` is the one friction kernel of the package: the plant side
+(:class:`JointFriction`, which applies it to a MultibodyPlant), the energy monitor and
+offline analysis of logs all call :meth:`CoulombViscousFriction.torque`.
+
+Smoothing. Eq. (2) uses sgn(q̇), which is discontinuous at q̇ = 0. A raw sign makes
+Drake's error-controlled integrators crawl through every velocity reversal (a 20 s run
+of the paper's arm took minutes) and makes implicit integrators throw. We use
+
+    sgn_ε(q̇) = tanh(q̇ / ε),       ε = ``velocity_tolerance`` (rad/s or m/s),
+
+which equals sgn(q̇) to within 1e-3 once |q̇| > 3.8 ε. The same smoothing is used for the
+increased-resistance fault (eq. 11) and its isolation pattern, so the model that
+simulates and the model that monitors agree exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import Diagram, DiagramBuilder
+
+from drake_fdi._symbolic import add_symbolic_system, as_array, tracing, variables
+from drake_fdi._validation import check_finite_positive, check_plant
+
+#: Default ε of the smoothed sign tanh(q̇/ε), in rad/s (m/s for prismatic joints).
+DEFAULT_VELOCITY_TOLERANCE = 1e-2
+
+
+def smooth_sign(v, velocity_tolerance: float = DEFAULT_VELOCITY_TOLERANCE):
+    """Smoothed sgn(v) = tanh(v / velocity_tolerance); works on scalars and arrays."""
+    return np.tanh(as_array(v) / velocity_tolerance)
+
+
+@dataclass(frozen=True)
+class CoulombViscousFriction:
+    """Joint friction τ_F,i(q̇_i) = F_C,i sgn_ε(q̇_i) + F_V,i q̇_i (paper eq. 2).
+
+    Args:
+        coulomb: F_C per joint (N m or N), a scalar for all joints or one value per
+            velocity of the plant. Must be finite and ≥ 0.
+        viscous: F_V per joint (N m s/rad or N s/m), scalar or per joint, finite, ≥ 0.
+        velocity_tolerance: ε of the smoothed sign tanh(q̇/ε), > 0.
+
+    Scalars broadcast to any number of joints; arrays must match the plant's number of
+    velocities where the friction meets a plant (checked by :meth:`for_plant`).
+    """
+
+    coulomb: float | np.ndarray = 1.0
+    viscous: float | np.ndarray = 1.0
+    velocity_tolerance: float = DEFAULT_VELOCITY_TOLERANCE
+
+    def __post_init__(self):
+        for name in ("coulomb", "viscous"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.ndim > 1:
+                raise ValueError(
+                    f"{name} must be a scalar or a 1-D array of per-joint values, "
+                    f"got shape {value.shape}"
+                )
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"{name} must be finite, got {value}")
+            if np.any(value < 0):
+                raise ValueError(f"{name} must be >= 0 (friction dissipates), got {value}")
+            object.__setattr__(self, name, value.copy() if value.ndim else float(value))
+        check_finite_positive("velocity_tolerance", self.velocity_tolerance)
+
+    @property
+    def num_joints(self) -> int | None:
+        """The number of joints fixed by array parameters, or None if all are scalars."""
+        sizes = {np.size(p) for p in (self.coulomb, self.viscous) if np.ndim(p) == 1}
+        if len(sizes) > 1:
+            raise ValueError(
+                f"coulomb and viscous have different lengths {sorted(sizes)}; "
+                "expected one value per joint for both"
+            )
+        return sizes.pop() if sizes else None
+
+    def for_size(self, n: int) -> CoulombViscousFriction:
+        """This friction with per-joint arrays of length ``n`` (scalars broadcast).
+
+        Raises ValueError if an array parameter does not have length ``n``.
+        """
+        size = self.num_joints
+        if size is not None and size != n:
+            raise ValueError(
+                f"friction has {size} per-joint values but the plant has {n} "
+                f"velocities; expected coulomb and viscous of length {n} or scalars"
+            )
+        return CoulombViscousFriction(
+            coulomb=np.broadcast_to(self.coulomb, (n,)).copy(),
+            viscous=np.broadcast_to(self.viscous, (n,)).copy(),
+            velocity_tolerance=self.velocity_tolerance,
+        )
+
+    def for_plant(self, plant) -> CoulombViscousFriction:
+        """This friction sized to ``plant.num_velocities()``."""
+        return self.for_size(plant.num_velocities())
+
+    def scaled(self, factor: float) -> CoulombViscousFriction:
+        """A copy with both coefficients multiplied by ``factor`` (model-error studies)."""
+        check_finite_positive("factor", factor)
+        return CoulombViscousFriction(
+            coulomb=np.asarray(self.coulomb) * factor,
+            viscous=np.asarray(self.viscous) * factor,
+            velocity_tolerance=self.velocity_tolerance,
+        )
+
+    def torque(self, v):
+        """τ_F(q̇): friction torque for velocities ``v`` of shape (n,) or (N, n).
+
+        ``v`` may hold pydrake.symbolic variables (the blocks trace this kernel).
+        """
+        v = as_array(v)
+        return self.coulomb * smooth_sign(v, self.velocity_tolerance) + self.viscous * v
+
+    def power(self, v):
+        """q̇ᵀ τ_F(q̇) ≥ 0, the power dissipated by friction, for (n,) or (N, n) ``v``."""
+        v = as_array(v)
+        return np.sum(v * self.torque(v), axis=-1)
+
+
+class JointFriction(Diagram):
+    """Applies Coulomb + viscous joint friction (paper eq. 2) to a MultibodyPlant.
+
+    .. pydrake_system::
+
+        name: JointFriction
+        input_ports:
+        - state
+        output_ports:
+        - generalized_force
+
+    ``state`` is the plant's state [q; v] (size nq + nv); ``generalized_force`` is
+    −τ_F(v) (size nv), to be connected to the plant's
+    ``applied_generalized_force`` input port. (Drake's MultibodyPlant models no Coulomb
+    friction in joints, drake#18932, and ignores the URDF's ``<dynamics friction>``.)
+
+    The block is evaluated in every derivative call, so it runs in C++: a Diagram
+    around a ``SymbolicVectorSystem`` holding :meth:`CoulombViscousFriction.torque`
+    traced once symbolically (see :mod:`drake_fdi._symbolic`). Its output depends on
+    ``state`` only (direct feedthrough, no state of its own).
+
+    Args:
+        plant: a finalized MultibodyPlant (only its sizes are used).
+        friction: the :class:`CoulombViscousFriction` to apply; scalars broadcast,
+            arrays must have one entry per velocity.
+    """
+
+    def __init__(self, plant, friction: CoulombViscousFriction):
+        super().__init__()
+        check_plant(plant)
+        if not isinstance(friction, CoulombViscousFriction):
+            raise ValueError(
+                f"friction must be a CoulombViscousFriction, got {type(friction).__name__}"
+            )
+        self.friction = friction.for_plant(plant)
+        nq, nv = plant.num_positions(), plant.num_velocities()
+        x = variables("x", nq + nv)
+        with tracing():
+            force = -self.friction.torque(x[nq:])
+        builder = DiagramBuilder()
+        _, inputs, outputs = add_symbolic_system(
+            builder,
+            "coulomb_viscous",
+            inputs=[("state", x)],
+            outputs=[("generalized_force", force)],
+        )
+        builder.ExportInput(inputs["state"], "state")
+        builder.ExportOutput(outputs["generalized_force"], "generalized_force")
+        builder.BuildInto(self)
+        self.set_name("JointFriction")

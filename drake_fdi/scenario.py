@@ -1,0 +1,279 @@
+"""The paper's experiment as one Drake Diagram: arm, friction, PID, faults, monitor, logs.
+
+``build_arm_diagram`` wires the blocks and returns handles; ``simulate_arm`` runs it
+and returns a :class:`SimulationResult` of every logged signal.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+from pydrake.systems.controllers import PidController
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
+
+from drake_fdi._validation import as_finite_vector, check_finite_positive
+from drake_fdi.arm import (
+    PAPER_DURATION,
+    PAPER_FRICTION,
+    add_two_link_arm,
+    check_duration,
+    paper_trajectory,
+)
+from drake_fdi.faults import FaultInjector
+from drake_fdi.friction import CoulombViscousFriction, JointFriction
+
+#: Default log period: binary-exact (1/1024 s), so sample times are exact multiples.
+DEFAULT_LOG_PERIOD = 1.0 / 1024.0
+
+
+@dataclass
+class PidGains:
+    """Gains of Drake's PidController, per joint.
+
+    Args:
+        kp: proportional gains (N m/rad).
+        ki: integral gains (N m/(rad s)).
+        kd: derivative gains (N m s/rad).
+    """
+
+    kp: Sequence[float] = (1.0e4, 4.0e3)
+    ki: Sequence[float] = (1.0e4, 4.0e3)
+    kd: Sequence[float] = (600.0, 200.0)
+
+
+def default_simulator_config() -> SimulatorConfig:
+    """RK3 with error control at accuracy 1e-7: max |r_E| ≲ 1e-6 J on the paper's run."""
+    return SimulatorConfig(
+        integration_scheme="runge_kutta3",
+        accuracy=1e-7,
+        max_step_size=DEFAULT_LOG_PERIOD,
+        use_error_control=True,
+    )
+
+
+@dataclass
+class ArmDiagram:
+    """Handles of a diagram built by :func:`build_arm_diagram`.
+
+    Attributes:
+        diagram: the built Diagram.
+        plant: the arm's MultibodyPlant (owned by ``diagram``).
+        controller: the PidController (output ``control`` = commanded torque).
+        injector: the FaultInjector (outputs ``torque`` and ``fault_torque``).
+        friction: the JointFriction block applying eq. (2) to the plant.
+        trajectory: the reference q_d(t); the TrajectorySource outputs [q_d; q̇_d].
+        monitor: the monitor's blocks by name (empty when ``monitor=False``).
+        signals: logged signal name -> (VectorLogSink, slice of its vector).
+    """
+
+    diagram: object
+    plant: object
+    controller: object
+    injector: object
+    friction: object
+    trajectory: object
+    monitor: dict = field(default_factory=dict)
+    signals: dict = field(default_factory=dict)
+
+    def create_simulator(self, config: SimulatorConfig | None = None) -> Simulator:
+        """A Simulator for the diagram, configured with ``config`` (default RK3 1e-7)."""
+        simulator = Simulator(self.diagram)
+        ApplySimulatorConfig(config or default_simulator_config(), simulator)
+        return simulator
+
+    def collect(self, context, **metadata) -> SimulationResult:
+        """The logged signals of a finished simulation in ``context``."""
+        data, time = {}, None
+        for name, (logger, index) in self.signals.items():
+            log = logger.FindLog(context)
+            if time is None:
+                time = log.sample_times().copy()
+            data[name] = log.data()[index].T.copy()
+        return SimulationResult(time=time, data=data, metadata=metadata)
+
+
+@dataclass
+class SimulationResult:
+    """Logged signals of one run: ``result.time`` (N,), ``result[name]`` (N, k).
+
+    ``result.names`` lists the signals; ``metadata`` holds the run's parameters.
+    """
+
+    time: np.ndarray
+    data: dict
+    metadata: dict = field(default_factory=dict)
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.data)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.data[name]
+        except KeyError:
+            raise KeyError(f"no signal {name!r}; available: {self.names}") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.data
+
+    def save(self, path) -> None:
+        """Writes all signals (and ``time``) to an ``.npz`` file."""
+        np.savez_compressed(path, time=self.time, **self.data)
+
+    @classmethod
+    def load(cls, path) -> SimulationResult:
+        """Reads a file written by :meth:`save`."""
+        with np.load(path) as f:
+            data = {k: f[k] for k in f.files if k != "time"}
+            return cls(time=f["time"], data=data)
+
+
+def _log(builder, signals, port, period, names):
+    """Logs ``port`` and registers each (name, slice) of it in ``signals``."""
+    logger = LogVectorOutput(port, builder, publish_period=period)
+    for name, index in names:
+        signals[name] = (logger, index)
+    return logger
+
+
+def build_arm_diagram(
+    faults: Sequence = (),
+    *,
+    monitor: bool = True,
+    friction: CoulombViscousFriction = PAPER_FRICTION,
+    gains: PidGains | None = None,
+    trajectory=None,
+    log_period: float = DEFAULT_LOG_PERIOD,
+    builder: DiagramBuilder | None = None,
+) -> ArmDiagram:
+    """Builds the paper's experiment: arm + friction + PID tracking + fault injection.
+
+    Args:
+        faults: fault objects (see :mod:`drake_fdi.faults`) injected at the actuators.
+        monitor: add the energy monitor chain (no-op until the monitor blocks exist).
+        friction: the plant's true joint friction (eq. 2).
+        gains: PID gains (default :class:`PidGains`).
+        trajectory: reference q_d(t) as a PiecewisePolynomial (default: the paper's).
+        log_period: period of every VectorLogSink (s), > 0.
+        builder: an existing DiagramBuilder to add to (a new one by default).
+
+    Logged signals: ``q``, ``v``, ``q_desired``, ``v_desired``, ``torque_commanded``,
+    ``torque`` (delivered, τ + f) and ``fault_torque`` (f).
+    """
+    log_period = check_finite_positive("log_period", log_period)
+    gains = gains or PidGains()
+    builder = builder or DiagramBuilder()
+    plant = add_two_link_arm(builder)
+    n = plant.num_velocities()
+    trajectory = trajectory if trajectory is not None else paper_trajectory()
+    if trajectory.rows() != n or trajectory.cols() != 1:
+        raise ValueError(
+            f"trajectory must be a column vector of {n} joint positions, got "
+            f"{trajectory.rows()}x{trajectory.cols()}"
+        )
+
+    joint_friction = builder.AddNamedSystem("joint_friction", JointFriction(plant, friction))
+    source = builder.AddNamedSystem("reference", TrajectorySource(trajectory, 1))
+    controller = builder.AddNamedSystem(
+        "pid",
+        PidController(
+            kp=as_finite_vector("gains.kp", gains.kp, n),
+            ki=as_finite_vector("gains.ki", gains.ki, n),
+            kd=as_finite_vector("gains.kd", gains.kd, n),
+        ),
+    )
+    injector = builder.AddNamedSystem("fault_injector", FaultInjector(plant, faults))
+
+    state = plant.get_state_output_port()
+    builder.Connect(state, joint_friction.get_input_port())
+    builder.Connect(
+        joint_friction.get_output_port(), plant.get_applied_generalized_force_input_port()
+    )
+    builder.Connect(state, controller.get_input_port_estimated_state())
+    builder.Connect(source.get_output_port(), controller.get_input_port_desired_state())
+    builder.Connect(controller.get_output_port_control(), injector.GetInputPort("commanded_torque"))
+    builder.Connect(state, injector.GetInputPort("state"))
+    builder.Connect(injector.GetOutputPort("torque"), plant.get_actuation_input_port())
+
+    signals: dict = {}
+    nq = plant.num_positions()
+    _log(builder, signals, state, log_period, [("q", slice(0, nq)), ("v", slice(nq, None))])
+    _log(
+        builder,
+        signals,
+        source.get_output_port(),
+        log_period,
+        [("q_desired", slice(0, n)), ("v_desired", slice(n, None))],
+    )
+    _log(builder, signals, controller.get_output_port_control(), log_period,
+         [("torque_commanded", slice(None))])  # fmt: skip
+    _log(builder, signals, injector.GetOutputPort("torque"), log_period,
+         [("torque", slice(None))])  # fmt: skip
+    _log(builder, signals, injector.GetOutputPort("fault_torque"), log_period,
+         [("fault_torque", slice(None))])  # fmt: skip
+
+    diagram = builder.Build()
+    diagram.set_name("drake_fdi_arm")
+    return ArmDiagram(
+        diagram=diagram,
+        plant=plant,
+        controller=controller,
+        injector=injector,
+        friction=joint_friction,
+        trajectory=trajectory,
+        signals=signals,
+    )
+
+
+def simulate_arm(
+    faults: Sequence = (),
+    *,
+    duration: float = PAPER_DURATION,
+    monitor: bool = True,
+    simulator_config: SimulatorConfig | None = None,
+    progress: Callable[[float, float], None] | None = None,
+    **build_options,
+) -> SimulationResult:
+    """Simulates the paper's experiment and returns every logged signal.
+
+    Args:
+        faults: fault objects to inject.
+        duration: simulated time (s), > 0.
+        monitor: add the energy monitor (see :func:`build_arm_diagram`).
+        simulator_config: Drake SimulatorConfig (default RK3, accuracy 1e-7).
+        progress: called as ``progress(t, duration)`` as the simulation advances.
+        **build_options: passed to :func:`build_arm_diagram` (friction, gains, ...).
+
+    Returns:
+        A :class:`SimulationResult`; ``result.metadata["wall_time"]`` is the time spent
+        in the simulator (s).
+    """
+    duration = check_duration(duration)
+    handles = build_arm_diagram(faults, monitor=monitor, **build_options)
+    simulator = handles.create_simulator(simulator_config)
+    context = simulator.get_mutable_context()
+    plant_context = handles.plant.GetMyMutableContextFromRoot(context)
+    q0 = handles.trajectory.value(handles.trajectory.start_time()).ravel()
+    handles.plant.SetPositions(plant_context, q0)
+
+    start = _time.perf_counter()
+    simulator.Initialize()
+    chunk = max(duration / 100.0, 0.05) if progress else duration
+    t = 0.0
+    while t < duration:
+        t = min(t + chunk, duration)
+        simulator.AdvanceTo(t)
+        if progress:
+            progress(t, duration)
+    wall = _time.perf_counter() - start
+    return handles.collect(
+        context,
+        wall_time=wall,
+        duration=duration,
+        faults=[f.to_dict() for f in faults],
+    )

@@ -1,0 +1,1 @@
+"""Robot descriptions shipped with drake_fdi (installed as ``drake_fdi.models``)."""

@@ -1,0 +1,84 @@
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from drake_fdi import IncreasedResistance, LossOfEfficiency, Vibration
+from drake_fdi.cli import CliError, main, parse_fault
+
+
+def test_parse_fault_maps_magnitude_per_kind():
+    assert parse_fault("resistance:joint=0:magnitude=10") == IncreasedResistance(0, 10.0, 10.0)
+    assert parse_fault("efficiency:joint=1:magnitude=0.05:start=3:end=4") == LossOfEfficiency(
+        1, 0.05, 3.0, 4.0
+    )
+    assert parse_fault("vibration:joint=1:magnitude=2:frequency=5:waveform=square") == Vibration(
+        1, 2.0, 5.0, 10.0, waveform="square"
+    )
+
+
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        ("bogus:joint=0", "unknown kind 'bogus'"),
+        ("resistance:joint=x:magnitude=1", "joint must be an integer, got 'x'"),
+        ("resistance:joint=0:magnitude", "'magnitude' is not FIELD=VALUE"),
+        ("resistance:joint=0:magnitude=-3", "magnitude must be > 0"),
+        ("efficiency:joint=0:magnitude=1.5", r"fraction must be in \(0, 1\]"),
+        ("vibration:joint=0:magnitude=1", r"needs field\(s\) \['frequency'\]"),
+        ("locked:joint=0:colour=red", r"unknown field\(s\) \['colour'\]"),
+    ],
+)
+def test_parse_fault_errors_name_the_bad_part(spec, message):
+    with pytest.raises(CliError, match=message):
+        parse_fault(spec)
+
+
+def test_malformed_fault_exits_nonzero_with_one_line(capsys, tmp_path):
+    status = main(
+        ["simulate", "--fault", "resistance:joint=0:magnitude=abc", "--out", str(tmp_path)]
+    )
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err.count("\n") == 1
+    assert err.startswith("drake-fdi: error: --fault 'resistance:joint=0:magnitude=abc'")
+    assert "magnitude must be a number, got 'abc'" in err
+
+
+def test_out_of_range_joint_is_one_line_error(capsys, tmp_path):
+    status = main(
+        ["simulate", "--fault", "efficiency:joint=7:magnitude=0.5", "--out", str(tmp_path)]
+    )
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1
+    assert "joint must be an actuator index in [0, 1]" in err
+
+
+def test_simulate_happy_path_writes_log_and_figure(tmp_path, capsys):
+    status = main(
+        ["simulate", "--fault", "resistance:joint=0:magnitude=10:start=1",
+         "--duration", "2", "--out", str(tmp_path)]
+    )  # fmt: skip
+    captured = capsys.readouterr()
+    assert status == 0
+    assert "simulate: 100%" in captured.err  # progress display
+    log = np.load(tmp_path / "log.npz")
+    for name in ["time", "q", "v", "q_desired", "v_desired", "torque_commanded", "torque",
+                 "fault_torque"]:  # fmt: skip
+        assert name in log.files
+    assert log["time"][-1] == pytest.approx(2.0)
+    t, f = log["time"], log["fault_torque"]
+    assert np.all(f[t < 1.0, 0] == 0) and np.abs(f[t > 1.01, 0]).max() == pytest.approx(
+        10.0, rel=1e-3
+    )
+    png = (tmp_path / "joints.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_console_script_help_documents_fault_syntax():
+    out = subprocess.run(
+        [sys.executable, "-m", "drake_fdi.cli", "simulate", "--help"],
+        capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+    assert "KIND:joint=J:magnitude=K" in out and "examples:" in out
