@@ -19,6 +19,8 @@ from drake_fdi.arm import (
     two_link_arm_urdf,
     velocity_profile_trajectory,
 )
+from drake_fdi.detection import FaultDetector, crossing_time
+from drake_fdi.energy import EnergyBalance, EnergyResidual
 from drake_fdi.faults import (
     FAULT_KINDS,
     FaultInjector,
@@ -37,12 +39,16 @@ from drake_fdi.friction import (
 from drake_fdi.scenario import (
     DEFAULT_LOG_PERIOD,
     ArmDiagram,
+    MonitorConfig,
     PidGains,
     SimulationResult,
+    add_energy_monitor,
     build_arm_diagram,
     default_simulator_config,
+    scaled_inertia_context,
     simulate_arm,
 )
+from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds
 
 __version__ = "0.1.0"
 
@@ -56,6 +62,15 @@ __all__ = [
     "PAPER_FAULT_START",
     "PAPER_FRICTION",
     "ArmDiagram",
+    "EnergyBalance",
+    "EnergyResidual",
+    "EnergyThreshold",
+    "FaultDetector",
+    "MonitorConfig",
+    "add_energy_monitor",
+    "crossing_time",
+    "relative_uncertainty_bounds",
+    "scaled_inertia_context",
     "CoulombViscousFriction",
     "FaultInjector",
     "IncreasedResistance",

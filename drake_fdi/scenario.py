@@ -16,7 +16,8 @@ from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 
-from drake_fdi._validation import as_finite_vector, check_finite_positive
+from drake_fdi._validation import as_finite_vector, check_finite_nonnegative, check_finite_positive
+from drake_fdi._window import DEFAULT_SAMPLE_PERIOD, DEFAULT_WINDOW_SAMPLE_PERIOD
 from drake_fdi.arm import (
     PAPER_DURATION,
     PAPER_FRICTION,
@@ -24,8 +25,11 @@ from drake_fdi.arm import (
     check_duration,
     paper_trajectory,
 )
+from drake_fdi.detection import FaultDetector
+from drake_fdi.energy import EnergyResidual
 from drake_fdi.faults import FaultInjector
 from drake_fdi.friction import CoulombViscousFriction, JointFriction
+from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds
 
 #: Default log period: binary-exact (1/1024 s), so sample times are exact multiples.
 DEFAULT_LOG_PERIOD = 1.0 / 1024.0
@@ -44,6 +48,122 @@ class PidGains:
     kp: Sequence[float] = (1.0e4, 4.0e3)
     ki: Sequence[float] = (1.0e4, 4.0e3)
     kd: Sequence[float] = (600.0, 200.0)
+
+
+@dataclass
+class MonitorConfig:
+    """The energy monitor of :func:`build_arm_diagram`: its model and its threshold.
+
+    Args:
+        window: T (s) of the residual (16) and threshold, a multiple of
+            window_sample_period.
+        sample_period: period (s) of the detection decision (and later isolation).
+        window_sample_period: sampling period (s) of the window delay lines.
+        model_mass_error: the monitor's inertias (masses and rotational inertias) are
+            the simulated plant's times (1 + this); 0 = exact model.
+        model_friction_error: the monitor's friction coefficients are the simulated
+            plant's times (1 + this).
+        mass_error_bound: relative bound ε on inertia errors used by the threshold;
+            None: the smallest bound that covers ``model_mass_error``,
+            |e| / (1 − |e|).
+        friction_error_bound: the same for friction; None: from model_friction_error.
+        floor: th_0 (J) added to the threshold for integration and sensor error.
+    """
+
+    window: float = 1.0
+    sample_period: float = DEFAULT_SAMPLE_PERIOD
+    window_sample_period: float = DEFAULT_WINDOW_SAMPLE_PERIOD
+    model_mass_error: float = 0.0
+    model_friction_error: float = 0.0
+    mass_error_bound: float | None = None
+    friction_error_bound: float | None = None
+    floor: float = 0.02
+
+    def bounds(self) -> tuple[float, float]:
+        """(mass, friction) relative error bounds used by the threshold."""
+
+        def cover(e):
+            e = abs(e)
+            if e >= 1:
+                raise ValueError(f"model errors must be in (-1, 1), got {e}")
+            return e / (1 - e)
+
+        mass = (
+            cover(self.model_mass_error)
+            if self.mass_error_bound is None
+            else (check_finite_nonnegative("mass_error_bound", self.mass_error_bound))
+        )
+        fric = (
+            cover(self.model_friction_error)
+            if self.friction_error_bound is None
+            else (check_finite_nonnegative("friction_error_bound", self.friction_error_bound))
+        )
+        return mass, fric
+
+
+def scaled_inertia_context(plant, factor: float):
+    """A context of ``plant`` with every body's mass and rotational inertia × factor."""
+    from pydrake.multibody.tree import SpatialInertia
+
+    factor = check_finite_positive("factor", factor)
+    context = plant.CreateDefaultContext()
+    for index in range(1, plant.num_bodies()):
+        body = plant.get_body(type(plant.world_body().index())(index))
+        m = body.default_spatial_inertia()
+        body.SetSpatialInertiaInBodyFrame(
+            context,
+            SpatialInertia(m.get_mass() * factor, m.get_com(), m.get_unit_inertia()),
+        )
+    return context
+
+
+def add_energy_monitor(builder, plant, friction, state_port, torque_port,
+                       config: MonitorConfig | None = None) -> dict:  # fmt: skip
+    """Adds residual → threshold → detector for ``plant`` to ``builder``.
+
+    Args:
+        builder: the DiagramBuilder holding the plant.
+        plant: the simulated, finalized MultibodyPlant (the monitor models it with
+            ``config``'s errors applied to its own copy of the parameters).
+        friction: the simulated plant's true friction (the monitor's model is it times
+            1 + ``config.model_friction_error``).
+        state_port: the plant's state output port.
+        torque_port: the commanded actuation (the controller's output).
+        config: a :class:`MonitorConfig`.
+
+    Returns:
+        {"residual": EnergyResidual, "threshold": EnergyThreshold,
+        "detector": FaultDetector}.
+    """
+    config = config or MonitorConfig()
+    mass_bound, friction_bound = config.bounds()
+    model_context = scaled_inertia_context(plant, 1.0 + config.model_mass_error)
+    model_friction = friction.scaled(1.0 + config.model_friction_error)
+    residual = builder.AddNamedSystem(
+        "energy_residual",
+        EnergyResidual(plant, model_friction, window=config.window,
+                       sample_period=config.window_sample_period, plant_context=model_context),
+    )  # fmt: skip
+    bounds = {}
+    if mass_bound > 0 or friction_bound > 0:
+        bounds = relative_uncertainty_bounds(
+            plant, model_friction, mass_error=mass_bound, friction_error=friction_bound,
+            plant_context=model_context,
+        )  # fmt: skip
+    threshold = builder.AddNamedSystem(
+        "energy_threshold",
+        EnergyThreshold(plant, window=config.window, floor=config.floor,
+                        sample_period=config.window_sample_period, **bounds),
+    )  # fmt: skip
+    detector = builder.AddNamedSystem(
+        "fault_detector", FaultDetector(sample_period=config.sample_period)
+    )
+    builder.Connect(state_port, residual.GetInputPort("state"))
+    builder.Connect(torque_port, residual.GetInputPort("torque"))
+    builder.Connect(state_port, threshold.GetInputPort("state"))
+    builder.Connect(residual.GetOutputPort("residual"), detector.GetInputPort("residual"))
+    builder.Connect(threshold.GetOutputPort("threshold"), detector.GetInputPort("threshold"))
+    return {"residual": residual, "threshold": threshold, "detector": detector}
 
 
 def default_simulator_config() -> SimulatorConfig:
@@ -149,21 +269,25 @@ def build_arm_diagram(
     gains: PidGains | None = None,
     trajectory=None,
     log_period: float = DEFAULT_LOG_PERIOD,
+    monitor_config: MonitorConfig | None = None,
     builder: DiagramBuilder | None = None,
 ) -> ArmDiagram:
     """Builds the paper's experiment: arm + friction + PID tracking + fault injection.
 
     Args:
         faults: fault objects (see :mod:`drake_fdi.faults`) injected at the actuators.
-        monitor: add the energy monitor chain (no-op until the monitor blocks exist).
+        monitor: add the energy monitor chain (residual, threshold, detector).
         friction: the plant's true joint friction (eq. 2).
         gains: PID gains (default :class:`PidGains`).
         trajectory: reference q_d(t) as a PiecewisePolynomial (default: the paper's).
         log_period: period of every VectorLogSink (s), > 0.
+        monitor_config: the monitor's model errors, bounds and window
+            (:class:`MonitorConfig`).
         builder: an existing DiagramBuilder to add to (a new one by default).
 
     Logged signals: ``q``, ``v``, ``q_desired``, ``v_desired``, ``torque_commanded``,
-    ``torque`` (delivered, τ + f) and ``fault_torque`` (f).
+    ``torque`` (delivered, τ + f) and ``fault_torque`` (f); with the monitor also
+    ``fault_energy``, ``residual``, ``threshold``, ``detected`` and ``detection_time``.
     """
     log_period = check_finite_positive("log_period", log_period)
     gains = gains or PidGains()
@@ -217,6 +341,22 @@ def build_arm_diagram(
     _log(builder, signals, injector.GetOutputPort("fault_torque"), log_period,
          [("fault_torque", slice(None))])  # fmt: skip
 
+    blocks = {}
+    if monitor:
+        blocks = add_energy_monitor(
+            builder, plant, friction, state, controller.get_output_port_control(),
+            monitor_config,
+        )  # fmt: skip
+        for name, block, port in [
+            ("fault_energy", "residual", "fault_energy"),
+            ("residual", "residual", "residual"),
+            ("threshold", "threshold", "threshold"),
+            ("detected", "detector", "detected"),
+            ("detection_time", "detector", "detection_time"),
+        ]:
+            _log(builder, signals, blocks[block].GetOutputPort(port), log_period,
+                 [(name, slice(None))])  # fmt: skip
+
     diagram = builder.Build()
     diagram.set_name("drake_fdi_arm")
     return ArmDiagram(
@@ -226,6 +366,7 @@ def build_arm_diagram(
         injector=injector,
         friction=joint_friction,
         trajectory=trajectory,
+        monitor=blocks,
         signals=signals,
     )
 

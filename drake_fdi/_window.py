@@ -1,0 +1,137 @@
+"""Sliding windows x(t) − x(t − T) over continuous signals, for the monitor's blocks.
+
+A windowed block keeps a cumulative signal c(t) (an energy integral) and needs c(t − T).
+Its core LeafSystem outputs one vector ``[public outputs..., cumulative..., t]``; two
+Drake ``DiscreteTimeDelay`` primitives (C++) sample that vector every ``sample_period``
+h and return the samples taken at t_{k−m} and t_{k−m+1}, m = T/h, where t_k is the last
+sampling instant. Between the two, c(t − T) is interpolated linearly, so windowed
+outputs are continuous in time and exact at the sampling instants (which the default
+log period shares). Before the window has filled (t − T < t0), c(t − T) := c(t0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.primitives import Demultiplexer, DiscreteTimeDelay
+
+from drake_fdi._validation import check_finite_positive, check_window
+
+#: Default sampling period of the monitor's decisions (s): binary-exact, equal to the
+#: default log period.
+DEFAULT_SAMPLE_PERIOD = 1.0 / 1024.0
+
+#: Default sampling period of the window delay lines (s). The simulator copies the
+#: whole discrete state at every update, so a 1 s window sampled at 1 kHz (2 × 1024
+#: samples a block) made the monitored run 3× slower; at 1/64 s the lines hold 64
+#: samples. W is smooth, so the linear interpolation between samples errs by at most
+#: h²/8 · max|dP_f/dt| (≈ 3e-5 J per W/s of fault-power rate), and nothing without a
+#: fault (W ≡ 0).
+DEFAULT_WINDOW_SAMPLE_PERIOD = 1.0 / 64.0
+
+
+def check_window_samples(window, sample_period) -> int:
+    """T/h, validated: ``window`` a multiple of ``sample_period`` and ≥ 2 samples."""
+    check_finite_positive("window", window)
+    m = check_window("window", window, sample_period)
+    if m < 2:
+        raise ValueError(
+            f"window must span at least 2 sample periods ({2 * sample_period!r} s), "
+            f"got {window!r} s"
+        )
+    return m
+
+
+class WindowedCore(LeafSystem):
+    """Base of a core LeafSystem whose outputs need its cumulative signals at t − T.
+
+    Subclasses declare their own inputs, call :meth:`_declare_window` and implement
+    ``_cumulative(context) -> ndarray`` (k values) and
+    ``_outputs(context, now, then) -> ndarray`` (p values) from the cumulative values
+    now and at t − T.
+    """
+
+    def _declare_window(self, *, window, sample_period, num_outputs, num_cumulative,
+                        prerequisites):  # fmt: skip
+        self.window = float(window)
+        self.sample_period = float(sample_period)
+        self.num_window_samples = check_window_samples(window, sample_period)
+        self._p, self._k = num_outputs, num_cumulative
+        size = num_outputs + num_cumulative + 1
+        self._lag = self.DeclareVectorInputPort("lagged_sample", size)
+        self._lead = self.DeclareVectorInputPort("leading_sample", size)
+        # The sample at the initial time: [cumulative..., t0].
+        self._initial = self.DeclareDiscreteState(num_cumulative + 1)
+        self.DeclareInitializationDiscreteUpdateEvent(self._capture_initial)
+        tickets = set(prerequisites) | {
+            self._lag.ticket(),
+            self._lead.ticket(),
+            self.discrete_state_ticket(self._initial),
+            self.time_ticket(),
+        }
+        self.DeclareVectorOutputPort(
+            "sample", size, self._calc_sample, prerequisites_of_calc=tickets
+        )
+
+    def _capture_initial(self, context, discrete_state):
+        initial = np.append(self._cumulative(context), context.get_time())
+        discrete_state.get_mutable_vector(self._initial).SetFromVector(initial)
+
+    def _then(self, context, t):
+        """The cumulative values at t − T (interpolated between the delayed samples)."""
+        s = t - self.window
+        if s <= 0.0 or s <= self._t0(context):
+            return context.get_discrete_state(self._initial).value()[:-1]
+        lo = self._p
+        hi = lo + self._k
+        a = self._lag.Eval(context)
+        b = self._lead.Eval(context)
+        ta, tb = a[-1], b[-1]
+        if tb <= ta:  # the delays still hold their zero initial buffers
+            return b[lo:hi]
+        w = min(max((s - ta) / (tb - ta), 0.0), 1.0)
+        return a[lo:hi] + w * (b[lo:hi] - a[lo:hi])
+
+    def _t0(self, context) -> float:
+        return context.get_discrete_state(self._initial).GetAtIndex(self._k)
+
+    def _calc_sample(self, context, output):
+        t = context.get_time()
+        now = self._cumulative(context)
+        out = self._outputs(context, now, self._then(context, t))
+        output.SetFromVector(np.concatenate([out, now, [t]]))
+
+
+def add_window(builder, core: WindowedCore, output_names):
+    """Adds the two delays of ``core`` and a demux; returns {name: OutputPort}."""
+    m = core.num_window_samples
+    size = core._p + core._k + 1
+    h = core.sample_period
+    lag = builder.AddNamedSystem("lagged_sample", DiscreteTimeDelay(h, m, size))
+    lead = builder.AddNamedSystem("leading_sample", DiscreteTimeDelay(h, m - 1, size))
+    sample = core.GetOutputPort("sample")
+    for delay, port in ((lag, "lagged_sample"), (lead, "leading_sample")):
+        builder.Connect(sample, delay.get_input_port())
+        builder.Connect(delay.get_output_port(), core.GetInputPort(port))
+    demux = builder.AddNamedSystem("outputs", Demultiplexer([1] * size))
+    builder.Connect(sample, demux.get_input_port())
+    return {name: demux.get_output_port(i) for i, name in enumerate(output_names)}
+
+
+def windowed_difference(t, c, window):
+    """Offline c(t) − c(t − T) on a log (c(t − T) := c(t0) before the window fills).
+
+    ``t`` (N,) increasing sample times; ``c`` (N,) or (N, k); linear interpolation.
+    """
+    t = np.asarray(t, dtype=float)
+    c = np.asarray(c, dtype=float)
+    then_t = np.maximum(t - window, t[0])
+    if c.ndim == 1:
+        return c - np.interp(then_t, t, c)
+    return c - np.stack([np.interp(then_t, t, c[:, i]) for i in range(c.shape[1])], axis=1)
+
+
+def delayed(t, c, window):
+    """Offline c(t − T) on a log, with c(t − T) := c(t0) before the window fills."""
+    t = np.asarray(t, dtype=float)
+    return np.interp(np.maximum(t - window, t[0]), t, np.asarray(c, dtype=float))

@@ -1,0 +1,219 @@
+"""The energy residual, paper eqs. (6), (15) and (16).
+
+With the faulty model (10), the fault power is q̇ᵀf = dE/dt − q̇ᵀ(Bu − τ_F(q̇)) (from the
+total-energy balance (6); B is the actuation matrix, u the commanded actuation). The
+running fault energy and the windowed residual are
+
+    W(t)   = E(t) − E(0) − ∫₀ᵗ q̇ᵀ(Bu − τ_F(q̇) − D q̇) dξ  = ∫₀ᵗ q̇ᵀ f dξ        (15)
+    r_E(t) = W(t) − W(t − T)                                                    (16)
+
+with E = K + P the plant's kinetic plus potential energy and D the plant's own joint
+damping (zero for the paper's arm). This is the paper's (16) rewritten with (6): the
+kinetic form (8) integrates q̇ᵀG(q), which needs a plant call in every derivative
+evaluation; the total-energy form integrates q̇ᵀ(Bu − τ_F − Dq̇), which needs only q̇ and
+u, so the integrator runs in C++ and the plant is called only where the output is
+evaluated (at the sampling instants).
+
+:class:`EnergyBalance` is the kernel shared by the block and offline analysis of logs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import Diagram, DiagramBuilder
+
+from drake_fdi._symbolic import add_symbolic_system, as_array, tracing, variables
+from drake_fdi._validation import check_plant_nq_equals_nv
+from drake_fdi._window import DEFAULT_WINDOW_SAMPLE_PERIOD, WindowedCore, add_window
+from drake_fdi.friction import CoulombViscousFriction
+
+
+def joint_damping(plant) -> np.ndarray:
+    """The plant's own joint damping per velocity (URDF ``<dynamics damping>``)."""
+    d = np.zeros(plant.num_velocities())
+    for index in plant.GetJointIndices():
+        joint = plant.get_joint(index)
+        if joint.num_velocities():
+            start = joint.velocity_start()
+            d[start : start + joint.num_velocities()] = joint.default_damping_vector()
+    return d
+
+
+class EnergyBalance:
+    """The monitor's model of a plant's energy balance (the shared math kernel).
+
+    Args:
+        plant: a finalized MultibodyPlant with nq = nv (revolute/prismatic joints).
+        friction: the monitor's model of joint friction τ_F (eq. 2).
+        plant_context: a context of ``plant`` holding the model's parameters (e.g.
+            masses changed with ``SetSpatialInertiaInBodyFrame`` to model errors);
+            default ``plant.CreateDefaultContext()``. It is copied.
+    """
+
+    def __init__(self, plant, friction: CoulombViscousFriction, *, plant_context=None):
+        check_plant_nq_equals_nv(plant)
+        if not isinstance(friction, CoulombViscousFriction):
+            raise ValueError(
+                f"friction must be a CoulombViscousFriction, got {type(friction).__name__}"
+            )
+        self.plant = plant
+        self.friction = friction.for_plant(plant)
+        self.nq, self.nv, self.nu = (
+            plant.num_positions(),
+            plant.num_velocities(),
+            plant.num_actuators(),
+        )
+        self.actuation_matrix = np.asarray(plant.MakeActuationMatrix(), dtype=float)
+        self.damping = joint_damping(plant)
+        if plant_context is None:
+            self.context = plant.CreateDefaultContext()
+        else:
+            plant.ValidateContext(plant_context)
+            self.context = plant_context.Clone()
+
+    def supplied_power(self, x, u):
+        """q̇ᵀ(Bu − τ_F(q̇) − Dq̇): power in from the actuators less friction losses.
+
+        ``x`` (..., nq + nv) and ``u`` (..., nu); numeric or pydrake.symbolic.
+        """
+        x, u = as_array(x), as_array(u)
+        v = x[..., self.nq :]
+        generalized = u @ self.actuation_matrix.T - self.friction.torque(v) - self.damping * v
+        return np.sum(v * generalized, axis=-1)
+
+    def total_energy(self, x):
+        """E = K + P for one state (nx,) or a log (N, nx)."""
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 1:
+            self.plant.SetPositionsAndVelocities(self.context, x)
+            return self.plant.CalcKineticEnergy(self.context) + self.plant.CalcPotentialEnergy(
+                self.context
+            )
+        return np.array([self.total_energy(row) for row in x])
+
+    def fault_energy(self, t, x, u):
+        """Offline W(t) (eq. 15) on a log: ``t`` (N,), ``x`` (N, nx), ``u`` (N, nu).
+
+        The supplied power is integrated with the trapezoidal rule (error O(h²)).
+        """
+        t = np.asarray(t, dtype=float)
+        p = self.supplied_power(x, u)
+        supplied = np.concatenate([[0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(t))])
+        e = self.total_energy(x)
+        return e - e[0] - supplied
+
+
+class _EnergyResidualCore(WindowedCore):
+    """Python half of EnergyResidual: W = E(x) − E(0) − ∫p, r = W(t) − W(t − T)."""
+
+    def __init__(self, balance: EnergyBalance, *, window, sample_period):
+        super().__init__()
+        self._balance = balance
+        self._state = self.DeclareVectorInputPort("state", balance.nq + balance.nv)
+        self._supplied = self.DeclareVectorInputPort("supplied_energy", 1)
+        self._e0 = self.DeclareDiscreteState(1)
+        self.DeclareInitializationDiscreteUpdateEvent(self._capture_e0)
+        self._declare_window(
+            window=window,
+            sample_period=sample_period,
+            num_outputs=2,
+            num_cumulative=1,
+            prerequisites={
+                self._state.ticket(),
+                self._supplied.ticket(),
+                self.discrete_state_ticket(self._e0),
+            },
+        )
+
+    def _capture_e0(self, context, discrete_state):
+        e0 = self._balance.total_energy(self._state.Eval(context))
+        discrete_state.get_mutable_vector(self._e0).SetAtIndex(0, e0)
+
+    def _cumulative(self, context):
+        e = self._balance.total_energy(self._state.Eval(context))
+        e0 = context.get_discrete_state(self._e0).GetAtIndex(0)
+        return np.array([e - e0 - self._supplied.Eval(context)[0]])
+
+    def _capture_initial(self, context, discrete_state):
+        # W(t0) = 0 by definition (E0 may not be captured yet in this event pass).
+        discrete_state.get_mutable_vector(self._initial).SetFromVector([0.0, context.get_time()])
+
+    def _outputs(self, context, now, then):
+        return np.array([now[0], now[0] - then[0]])
+
+
+class EnergyResidual(Diagram):
+    """Energy residual of a MultibodyPlant (paper eqs. 15–16, total-energy form 6).
+
+    .. pydrake_system::
+
+        name: EnergyResidual
+        input_ports:
+        - state
+        - torque
+        output_ports:
+        - fault_energy
+        - residual
+
+    ``state`` is the plant's state [q; v]; ``torque`` is the commanded actuation u
+    (size nu, what the controller knows, not what a faulty actuator delivers).
+    ``fault_energy`` is W(t) = E(t) − E(0) − ∫₀ᵗ q̇ᵀ(Bu − τ_F − Dq̇) dξ, the energy injected
+    by faults since the initial time (15); ``residual`` is r_E(t) = W(t) − W(t − T) (16),
+    and W(t) − W(0) while t < T.
+
+    Internals: ∫ q̇ᵀ(Bu − τ_F − Dq̇) is one continuous state of a C++
+    SymbolicVectorSystem (the power kernel :meth:`EnergyBalance.supplied_power` traced
+    once), so no plant call and no Python runs in derivative evaluations. A Python core
+    computes E(q, v) with the plant where the outputs are evaluated; W(t − T) comes from
+    two DiscreteTimeDelays sampling every ``sample_period``, interpolated in between
+    (exact at the sampling instants). Both outputs are direct feedthrough of ``state``.
+
+    Args:
+        plant: a finalized MultibodyPlant with nq = nv (any number of revolute and
+            prismatic joints, any actuation matrix B).
+        friction: the monitor's model of joint friction (eq. 2); the plant's own joint
+            damping is added to it.
+        window: T (s), > 0, a multiple of ``sample_period`` spanning ≥ 2 samples.
+        sample_period: h (s) of the window's delay line.
+        plant_context: a context of ``plant`` with the monitor's model parameters.
+    """
+
+    def __init__(
+        self,
+        plant,
+        friction: CoulombViscousFriction,
+        *,
+        window: float,
+        sample_period: float = DEFAULT_WINDOW_SAMPLE_PERIOD,
+        plant_context=None,
+    ):
+        super().__init__()
+        self.balance = EnergyBalance(plant, friction, plant_context=plant_context)
+        b = self.balance
+        x, u, z = variables("x", b.nq + b.nv), variables("u", b.nu), variables("supplied", 1)
+        with tracing():
+            power = b.supplied_power(x, u)
+        builder = DiagramBuilder()
+        _, power_in, power_out = add_symbolic_system(
+            builder,
+            "supplied_power",
+            inputs=[("state", x), ("torque", u)],
+            outputs=[("supplied_energy", z)],
+            state=z,
+            dynamics=np.array([power]),
+        )
+        core = builder.AddNamedSystem(
+            "energy_balance",
+            _EnergyResidualCore(b, window=window, sample_period=sample_period),
+        )
+        self.window = core.window
+        self.sample_period = core.sample_period
+        builder.Connect(power_out["supplied_energy"], core.GetInputPort("supplied_energy"))
+        outputs = add_window(builder, core, ["fault_energy", "residual"])
+        state = builder.ExportInput(power_in["state"], "state")
+        builder.ConnectInput(state, core.GetInputPort("state"))
+        builder.ExportInput(power_in["torque"], "torque")
+        builder.ExportOutput(outputs["fault_energy"], "fault_energy")
+        builder.ExportOutput(outputs["residual"], "residual")
+        builder.BuildInto(self)
+        self.set_name("EnergyResidual")

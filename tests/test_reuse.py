@@ -1,0 +1,78 @@
+"""The monitor blocks on other MultibodyPlants: Drake's Acrobot (one actuator on two
+joints, B = [0; 1]) and cart-pole (a prismatic and a revolute joint)."""
+
+import numpy as np
+import pytest
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, Sine
+
+import drake_fdi
+from drake_fdi.scenario import MonitorConfig, add_energy_monitor, default_simulator_config
+
+MODELS = {
+    "acrobot": "package://drake/examples/acrobot/Acrobot.urdf",
+    "cart_pole": "package://drake/examples/multibody/cart_pole/cart_pole.sdf",
+}
+
+
+def simulate_other_plant(name, faults, duration=6.0):
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(MultibodyPlant(0.0))
+    Parser(plant).AddModels(url=MODELS[name])
+    plant.Finalize()
+    friction = drake_fdi.CoulombViscousFriction(coulomb=0.2, viscous=0.05)
+    joint_friction = builder.AddSystem(drake_fdi.JointFriction(plant, friction))
+    drive = builder.AddSystem(Sine(amplitude=2.0, frequency=2.5, phase=0.0, size=1))
+    injector = builder.AddSystem(drake_fdi.FaultInjector(plant, faults))
+    state = plant.get_state_output_port()
+    builder.Connect(state, joint_friction.get_input_port())
+    builder.Connect(
+        joint_friction.get_output_port(), plant.get_applied_generalized_force_input_port()
+    )
+    builder.Connect(drive.get_output_port(0), injector.GetInputPort("commanded_torque"))
+    builder.Connect(state, injector.GetInputPort("state"))
+    builder.Connect(injector.GetOutputPort("torque"), plant.get_actuation_input_port())
+    monitor = add_energy_monitor(
+        builder, plant, friction, state, drive.get_output_port(0),
+        MonitorConfig(window=0.5, floor=0.01),
+    )  # fmt: skip
+    logs = {
+        "residual": LogVectorOutput(
+            monitor["residual"].GetOutputPort("residual"), builder, 1 / 256
+        ),
+        "detection_time": LogVectorOutput(
+            monitor["detector"].GetOutputPort("detection_time"), builder, 1 / 256
+        ),
+        "state": LogVectorOutput(state, builder, 1 / 256),
+    }
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    from pydrake.systems.analysis import ApplySimulatorConfig
+
+    ApplySimulatorConfig(default_simulator_config(), simulator)
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()),
+                       [0.3, 0.2])  # fmt: skip
+    simulator.AdvanceTo(duration)
+    ctx = simulator.get_context()
+    return plant, {k: log.FindLog(ctx).data().T for k, log in logs.items()}
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_nominal_residual_is_zero_on_other_plants(name):
+    plant, logs = simulate_other_plant(name, [])
+    assert plant.num_actuators() == 1 and plant.num_velocities() == 2
+    assert np.abs(logs["state"][:, 2:]).max() > 0.5  # it really moves
+    assert np.abs(logs["residual"]).max() < 1e-5
+    assert np.isnan(logs["detection_time"][-1, 0])
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_injected_fault_detected_on_other_plants(name):
+    fault = drake_fdi.IncreasedResistance(0, 0.5, start=3.0)  # actuator 0
+    plant, logs = simulate_other_plant(name, [fault])
+    t_d = logs["detection_time"][-1, 0]
+    assert 3.0 <= t_d < 3.5
+    assert np.abs(logs["residual"]).max() > 0.01  # above the floor: a real detection
