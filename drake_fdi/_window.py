@@ -17,9 +17,13 @@ from pydrake.systems.primitives import Demultiplexer, DiscreteTimeDelay
 
 from drake_fdi._validation import check_finite_positive, check_window
 
-#: Default sampling period of the monitor's decisions (s): binary-exact, equal to the
-#: default log period.
-DEFAULT_SAMPLE_PERIOD = 1.0 / 1024.0
+#: Default sampling period of the monitor's decisions and isolation (s), binary-exact.
+#: Every decision is a Drake discrete update (event handling plus the Python that
+#: evaluates the residual, ~70-150 µs on this machine), so deciding at 1 kHz added
+#: ~1.3 s to the paper's 20 s run; at 1/128 s it costs ~0.2 s, the decision lags the
+#: crossing by at most 7.8 ms and the detection instant is still located to ~1e-5 s by
+#: interpolation between the decisions (see FaultDetector).
+DEFAULT_SAMPLE_PERIOD = 1.0 / 128.0
 
 #: Default sampling period of the window delay lines (s). The simulator copies the
 #: whole discrete state at every update, so a 1 s window sampled at 1 kHz (2 × 1024
@@ -80,26 +84,26 @@ class WindowedCore(LeafSystem):
     def _then(self, context, t):
         """The cumulative values at t − T (interpolated between the delayed samples)."""
         s = t - self.window
-        if s <= 0.0 or s <= self._t0(context):
-            return context.get_discrete_state(self._initial).value()[:-1]
-        lo = self._p
-        hi = lo + self._k
+        initial = context.get_discrete_state(self._initial).value()
+        if s <= initial[-1]:
+            return initial[:-1]
         a = self._lag.Eval(context)
         b = self._lead.Eval(context)
+        lo, hi = self._p, self._p + self._k
         ta, tb = a[-1], b[-1]
         if tb <= ta:  # the delays still hold their zero initial buffers
             return b[lo:hi]
-        w = min(max((s - ta) / (tb - ta), 0.0), 1.0)
+        w = (s - ta) / (tb - ta)
+        w = 0.0 if w < 0.0 else (1.0 if w > 1.0 else w)
         return a[lo:hi] + w * (b[lo:hi] - a[lo:hi])
-
-    def _t0(self, context) -> float:
-        return context.get_discrete_state(self._initial).GetAtIndex(self._k)
 
     def _calc_sample(self, context, output):
         t = context.get_time()
         now = self._cumulative(context)
-        out = self._outputs(context, now, self._then(context, t))
-        output.SetFromVector(np.concatenate([out, now, [t]]))
+        value = output.get_mutable_value()
+        value[: self._p] = self._outputs(context, now, self._then(context, t))
+        value[self._p : self._p + self._k] = now
+        value[-1] = t
 
 
 def add_window(builder, core: WindowedCore, output_names):

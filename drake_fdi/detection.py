@@ -5,10 +5,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import (
+    LeafSystem,
+    UnrestrictedUpdateEvent,
+    WitnessFunctionDirection,
+)
 
 from drake_fdi._validation import check_finite_positive
 from drake_fdi._window import DEFAULT_SAMPLE_PERIOD
+
+_LOCALIZATIONS = ("witness", "sampled")
 
 
 def crossing_time(times, margins) -> float:
@@ -35,7 +41,7 @@ def crossing_time(times, margins) -> float:
 
 
 class FaultDetector(LeafSystem):
-    """Latched decision |r_E| > th (paper eq. 17) with a precisely located instant.
+    """Latched decision |r_E| > th (paper eq. 17), located to the integrator's accuracy.
 
     .. pydrake_system::
 
@@ -51,41 +57,82 @@ class FaultDetector(LeafSystem):
     (latched); ``detection_time`` is NaN until then and the detection instant t_F after.
     Both are state output ports (no Python runs to evaluate them).
 
-    The decision is taken every ``sample_period`` by a Drake periodic event (the
-    residual's own sampling instants by default). The instant of the crossing is then
-    located between the samples on the quadratic through the last three margins
-    g = |r_E| − th (:func:`crossing_time`): its error is O(h³ g'''/g'), far below the
-    period (~1e-9 s on the paper's runs), without a witness function whose evaluation
-    at every integrator step would double the cost of the simulation.
+    Localization (``localization=``):
+
+    - ``"witness"`` (default): a Drake witness function th − |r_E| makes the simulator
+      isolate the crossing to its witness tolerance (set by the integrator's accuracy;
+      ~1e-9 s here), and an unrestricted update latches the decision there. With an
+      error-controlled integrator Drake requires the accuracy in the context too:
+      ``simulator.get_mutable_context().SetAccuracy(accuracy)``. The guard is
+      evaluated at the end of every integrator step: cheap when the residual is logged at
+      the same instants (its value is cached), ~35 µs a step otherwise. After the
+      detection the witness is withdrawn.
+    - ``"sampled"``: the decision is taken every ``sample_period`` by a periodic event
+      and the instant is interpolated between the last samples (:func:`crossing_time`).
+      Cheaper when nothing else evaluates the residual, but off by up to a fraction of
+      the period where the residual has a kink between two decisions (a fault onset).
 
     Args:
         threshold: a constant th > 0, or None to read it from the ``threshold`` port.
-        sample_period: period (s) of the decision.
+        localization: ``"witness"`` or ``"sampled"``.
+        sample_period: period (s) of the decisions with ``"sampled"``.
     """
 
-    def __init__(self, *, threshold: float | None = None,
+    def __init__(self, *, threshold: float | None = None, localization: str = "witness",
                  sample_period: float = DEFAULT_SAMPLE_PERIOD):  # fmt: skip
         super().__init__()
         if threshold is not None:
             threshold = check_finite_positive("threshold", threshold)
+        if localization not in _LOCALIZATIONS:
+            raise ValueError(f"localization must be one of {_LOCALIZATIONS}, got {localization!r}")
         self.threshold = threshold
+        self.localization = localization
         self.sample_period = check_finite_positive("sample_period", sample_period)
         self._residual = self.DeclareVectorInputPort("residual", 1)
         self._threshold = self.DeclareVectorInputPort("threshold", 1) if threshold is None else None
         self._detected = self.DeclareDiscreteState(1)
         self._time = self.DeclareDiscreteState(np.array([math.nan]))
-        # The last two (time, margin) samples, oldest first.
-        self._history = self.DeclareDiscreteState(np.array([math.nan] * 4))
         self.DeclareStateOutputPort("detected", self._detected)
         self.DeclareStateOutputPort("detection_time", self._time)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.sample_period, 0.0, self._update)
+        if localization == "witness":
+            self._witness = self.MakeWitnessFunction(
+                "|r_E| reaches th",
+                WitnessFunctionDirection.kPositiveThenNonPositive,
+                self._guard,
+                UnrestrictedUpdateEvent(self._on_crossing),
+            )
+            # No initial check: W(t0) = 0 by definition, so |r_E(t0)| = 0 < th.
+        else:
+            self._witness = None
+            # The last two (time, margin) samples, oldest first.
+            self._history = self.DeclareDiscreteState(np.array([math.nan] * 4))
+            self.DeclarePeriodicDiscreteUpdateEvent(self.sample_period, 0.0, self._update)
 
     def _margin(self, context) -> float:
         th = self.threshold if self._threshold is None else self._threshold.Eval(context)[0]
         return abs(self._residual.Eval(context)[0]) - th
 
+    def _is_latched(self, context) -> bool:
+        return context.get_discrete_state(self._detected).GetAtIndex(0) > 0.5
+
+    # -- witness localization ---------------------------------------------------------
+    def DoGetWitnessFunctions(self, context):
+        if self._witness is None or self._is_latched(context):
+            return []
+        return [self._witness]
+
+    def _guard(self, context):
+        return -self._margin(context)
+
+    def _on_crossing(self, context, event, state):
+        if not self._is_latched(context):
+            discrete = state.get_mutable_discrete_state()
+            discrete.get_mutable_vector(self._detected).SetAtIndex(0, 1.0)
+            discrete.get_mutable_vector(self._time).SetAtIndex(0, context.get_time())
+
+    # -- sampled localization ---------------------------------------------------------
     def _update(self, context, discrete_state):
-        if context.get_discrete_state(self._detected).GetAtIndex(0) > 0.5:
+        if self._is_latched(context):
             return
         t = context.get_time()
         g = self._margin(context)

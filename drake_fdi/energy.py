@@ -103,6 +103,12 @@ class EnergyBalance:
         return e - e[0] - supplied
 
 
+# The supplied energy is integrated in kJ: the integrator's error control then does not
+# tighten the steps that the plant's own accuracy sets (+7% steps in J), while the
+# integral keeps the accuracy of those steps (max |r_E| ~ 1e-7 J on the paper's run).
+_STATE_SCALE = 1e-3
+
+
 class _EnergyResidualCore(WindowedCore):
     """Python half of EnergyResidual: W = E(x) − E(0) − ∫p, r = W(t) − W(t − T)."""
 
@@ -130,16 +136,18 @@ class _EnergyResidualCore(WindowedCore):
         discrete_state.get_mutable_vector(self._e0).SetAtIndex(0, e0)
 
     def _cumulative(self, context):
-        e = self._balance.total_energy(self._state.Eval(context))
+        b = self._balance
+        b.plant.SetPositionsAndVelocities(b.context, self._state.Eval(context))
+        e = b.plant.CalcKineticEnergy(b.context) + b.plant.CalcPotentialEnergy(b.context)
         e0 = context.get_discrete_state(self._e0).GetAtIndex(0)
-        return np.array([e - e0 - self._supplied.Eval(context)[0]])
+        return (e - e0 - self._supplied.Eval(context)[0] / _STATE_SCALE,)
 
     def _capture_initial(self, context, discrete_state):
         # W(t0) = 0 by definition (E0 may not be captured yet in this event pass).
         discrete_state.get_mutable_vector(self._initial).SetFromVector([0.0, context.get_time()])
 
     def _outputs(self, context, now, then):
-        return np.array([now[0], now[0] - then[0]])
+        return now[0], now[0] - then[0]
 
 
 class EnergyResidual(Diagram):
@@ -200,7 +208,7 @@ class EnergyResidual(Diagram):
             inputs=[("state", x), ("torque", u)],
             outputs=[("supplied_energy", z)],
             state=z,
-            dynamics=np.array([power]),
+            dynamics=np.array([_STATE_SCALE * power]),
         )
         core = builder.AddNamedSystem(
             "energy_balance",

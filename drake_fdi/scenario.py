@@ -29,7 +29,10 @@ from drake_fdi.detection import FaultDetector
 from drake_fdi.energy import EnergyResidual
 from drake_fdi.faults import FaultInjector
 from drake_fdi.friction import CoulombViscousFriction, JointFriction
+from drake_fdi.isolation import FaultIsolator, FaultPatterns
 from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds
+
+_ISOLATION_SIGNALS = ("correlation", "isolated", "magnitude", "status")
 
 #: Default log period: binary-exact (1/1024 s), so sample times are exact multiples.
 DEFAULT_LOG_PERIOD = 1.0 / 1024.0
@@ -68,6 +71,14 @@ class MonitorConfig:
             |e| / (1 − |e|).
         friction_error_bound: the same for friction; None: from model_friction_error.
         floor: th_0 (J) added to the threshold for integration and sensor error.
+        isolate: add the FaultIsolator with the default patterns (f1, f2 per joint).
+        horizon: T_F (s), the isolation period after the detection (9.5 s: the paper's
+            faults start at 10 s and its runs end at 20 s).
+        correlation_threshold: th1 of the paper's rule σ > th1.
+        significance: share of the residual a pattern must explain in the final fit.
+        fit_threshold: R² the final fit must reach, else the fault is unknown.
+        comparison: how residual and patterns are compared ("increments" or
+            "cumulative", see :mod:`drake_fdi.isolation`).
     """
 
     window: float = 1.0
@@ -78,6 +89,12 @@ class MonitorConfig:
     mass_error_bound: float | None = None
     friction_error_bound: float | None = None
     floor: float = 0.02
+    isolate: bool = True
+    horizon: float = 9.5
+    correlation_threshold: float = 0.5
+    significance: float = 0.02
+    fit_threshold: float = 0.9
+    comparison: str = "increments"
 
     def bounds(self) -> tuple[float, float]:
         """(mass, friction) relative error bounds used by the threshold."""
@@ -133,7 +150,8 @@ def add_energy_monitor(builder, plant, friction, state_port, torque_port,
 
     Returns:
         {"residual": EnergyResidual, "threshold": EnergyThreshold,
-        "detector": FaultDetector}.
+        "detector": FaultDetector} and, with ``config.isolate``, "isolator":
+        FaultIsolator.
     """
     config = config or MonitorConfig()
     mass_bound, friction_bound = config.bounds()
@@ -163,14 +181,32 @@ def add_energy_monitor(builder, plant, friction, state_port, torque_port,
     builder.Connect(state_port, threshold.GetInputPort("state"))
     builder.Connect(residual.GetOutputPort("residual"), detector.GetInputPort("residual"))
     builder.Connect(threshold.GetOutputPort("threshold"), detector.GetInputPort("threshold"))
-    return {"residual": residual, "threshold": threshold, "detector": detector}
+    blocks = {"residual": residual, "threshold": threshold, "detector": detector}
+    if config.isolate:
+        isolator = builder.AddNamedSystem(
+            "fault_isolator",
+            FaultIsolator(
+                plant, FaultPatterns(plant, velocity_tolerance=friction.velocity_tolerance),
+                horizon=config.horizon, correlation_threshold=config.correlation_threshold,
+                significance=config.significance, fit_threshold=config.fit_threshold,
+                sample_period=config.sample_period, comparison=config.comparison,
+            ),
+        )  # fmt: skip
+        builder.Connect(state_port, isolator.GetInputPort("state"))
+        builder.Connect(torque_port, isolator.GetInputPort("torque"))
+        builder.Connect(residual.GetOutputPort("fault_energy"),
+                        isolator.GetInputPort("fault_energy"))  # fmt: skip
+        builder.Connect(detector.GetOutputPort("detection_time"),
+                        isolator.GetInputPort("detection_time"))  # fmt: skip
+        blocks["isolator"] = isolator
+    return blocks
 
 
 def default_simulator_config() -> SimulatorConfig:
-    """RK3 with error control at accuracy 1e-7: max |r_E| ≲ 1e-6 J on the paper's run."""
+    """RK3 with error control at accuracy 1e-6: max |r_E| ≈ 3e-8 J on the paper's run."""
     return SimulatorConfig(
         integration_scheme="runge_kutta3",
-        accuracy=1e-7,
+        accuracy=1e-6,
         max_step_size=DEFAULT_LOG_PERIOD,
         use_error_control=True,
     )
@@ -202,8 +238,11 @@ class ArmDiagram:
 
     def create_simulator(self, config: SimulatorConfig | None = None) -> Simulator:
         """A Simulator for the diagram, configured with ``config`` (default RK3 1e-7)."""
+        config = config or default_simulator_config()
         simulator = Simulator(self.diagram)
-        ApplySimulatorConfig(config or default_simulator_config(), simulator)
+        ApplySimulatorConfig(config, simulator)
+        # Witness functions (FaultDetector) need the accuracy in the context too.
+        simulator.get_mutable_context().SetAccuracy(config.accuracy)
         return simulator
 
     def collect(self, context, **metadata) -> SimulationResult:
@@ -270,6 +309,7 @@ def build_arm_diagram(
     trajectory=None,
     log_period: float = DEFAULT_LOG_PERIOD,
     monitor_config: MonitorConfig | None = None,
+    log_monitor: bool = True,
     builder: DiagramBuilder | None = None,
 ) -> ArmDiagram:
     """Builds the paper's experiment: arm + friction + PID tracking + fault injection.
@@ -283,6 +323,8 @@ def build_arm_diagram(
         log_period: period of every VectorLogSink (s), > 0.
         monitor_config: the monitor's model errors, bounds and window
             (:class:`MonitorConfig`).
+        log_monitor: log the monitor's signals too (False: only the plant's and the
+            injector's, e.g. to time the monitor with identical logging).
         builder: an existing DiagramBuilder to add to (a new one by default).
 
     Logged signals: ``q``, ``v``, ``q_desired``, ``v_desired``, ``torque_commanded``,
@@ -347,13 +389,18 @@ def build_arm_diagram(
             builder, plant, friction, state, controller.get_output_port_control(),
             monitor_config,
         )  # fmt: skip
-        for name, block, port in [
-            ("fault_energy", "residual", "fault_energy"),
-            ("residual", "residual", "residual"),
-            ("threshold", "threshold", "threshold"),
-            ("detected", "detector", "detected"),
-            ("detection_time", "detector", "detection_time"),
-        ]:
+        for name, block, port in (
+            []
+            if not log_monitor
+            else [
+                ("fault_energy", "residual", "fault_energy"),
+                ("residual", "residual", "residual"),
+                ("threshold", "threshold", "threshold"),
+                ("detected", "detector", "detected"),
+                ("detection_time", "detector", "detection_time"),
+            ]
+            + [(name, "isolator", name) for name in _ISOLATION_SIGNALS if "isolator" in blocks]
+        ):
             _log(builder, signals, blocks[block].GetOutputPort(port), log_period,
                  [(name, slice(None))])  # fmt: skip
 

@@ -20,28 +20,32 @@ def test_crossing_time_is_exact_for_quadratic_margins():
     assert crossing_time(t[1:], t[1:] - root) == pytest.approx(root, abs=1e-12)  # linear
 
 
-def run_detector(residual_traj, threshold, duration=2.0, period=1 / 1024):
+def run_detector(residual_traj, threshold, duration=2.0, period=1 / 1024, localization="witness"):
     builder = DiagramBuilder()
     source = builder.AddSystem(TrajectorySource(residual_traj))
-    detector = builder.AddSystem(FaultDetector(threshold=threshold, sample_period=period))
+    detector = builder.AddSystem(
+        FaultDetector(threshold=threshold, sample_period=period, localization=localization)
+    )
     builder.Connect(source.get_output_port(), detector.GetInputPort("residual"))
     log_d = LogVectorOutput(detector.GetOutputPort("detected"), builder, period)
     log_t = LogVectorOutput(detector.GetOutputPort("detection_time"), builder, period)
     diagram = builder.Build()
     simulator = Simulator(diagram)
+    simulator.get_mutable_context().SetAccuracy(1e-8)  # witness functions need it
     simulator.AdvanceTo(duration)
     ctx = simulator.get_context()
     return log_d.FindLog(ctx), log_t.FindLog(ctx)
 
 
-def test_detection_time_is_located_between_samples_and_latched():
+@pytest.mark.parametrize("localization, tolerance", [("witness", 1e-8), ("sampled", 1e-6)])
+def test_detection_time_is_located_between_samples_and_latched(localization, tolerance):
     # r(t) = 5 sin(2 t) - 1: crosses th = 2 at t* = asin(0.6) / 2, then falls back below.
     t = np.linspace(0, 3, 3001)
     traj = PiecewisePolynomial.CubicShapePreserving(t, (5 * np.sin(2 * t) - 1)[None, :])
-    detected, when = run_detector(traj, threshold=2.0, duration=3.0)
+    detected, when = run_detector(traj, threshold=2.0, duration=3.0, localization=localization)
     t_star = np.arcsin(0.6) / 2
     t_d = when.data()[0, -1]
-    assert abs(t_d - t_star) < 1e-6  # far below the 1/1024 s decision period
+    assert abs(t_d - t_star) < tolerance  # far below the 1/1024 s log/decision period
     d = detected.data()[0]
     ts = detected.sample_times()
     assert np.all(d[ts < t_star] == 0) and np.all(d[ts > t_star + 2 / 1024] == 1)
@@ -50,11 +54,24 @@ def test_detection_time_is_located_between_samples_and_latched():
     assert 5 * np.sin(2 * 2.5) - 1 < 2 and d[-1] == 1
 
 
-def test_negative_residual_detected_by_magnitude():
+@pytest.mark.parametrize("localization", ["witness", "sampled"])
+def test_negative_residual_detected_by_magnitude(localization):
     t = np.linspace(0, 2, 201)
     traj = PiecewisePolynomial.FirstOrderHold(t, (-t)[None, :])
-    _, when = run_detector(traj, threshold=0.5)
-    assert when.data()[0, -1] == pytest.approx(0.5, abs=1e-9)
+    _, when = run_detector(traj, threshold=0.5, localization=localization)
+    assert when.data()[0, -1] == pytest.approx(0.5, abs=1e-8)
+
+
+def test_witness_locates_a_kink_that_sampling_misses():
+    """A residual that starts rising between two decisions (a fault onset): the
+    witness finds the crossing exactly, sampled decisions err by a fraction of h."""
+    t = np.array([0.0, 1.003, 2.0])
+    traj = PiecewisePolynomial.FirstOrderHold(t, np.array([[0.0, 0.0, 10.0]]))
+    th, t_star = 0.05, 1.003 + 0.05 / (10.0 / 0.997)
+    _, exact = run_detector(traj, threshold=th, localization="witness")
+    _, sampled = run_detector(traj, threshold=th, period=1 / 128, localization="sampled")
+    assert exact.data()[0, -1] == pytest.approx(t_star, abs=1e-8)
+    assert abs(sampled.data()[0, -1] - t_star) > 1e-5
 
 
 @pytest.mark.parametrize(
@@ -63,6 +80,7 @@ def test_negative_residual_detected_by_magnitude():
         (dict(threshold=0.0), "threshold must be > 0"),
         (dict(threshold=float("nan")), "threshold must be a finite number"),
         (dict(sample_period=-1.0), "sample_period must be > 0"),
+        (dict(localization="psychic"), "localization must be one of"),
     ],
 )
 def test_detector_bad_input(kwargs, message):
@@ -95,8 +113,12 @@ def test_paper_faults_detected_within_one_second(kind, joint, max_torque):
     r = drake_fdi.simulate_arm([fault], duration=12.0)
     t_d = r["detection_time"][-1, 0]
     assert 10.0 <= t_d < 11.0, t_d
-    k = np.searchsorted(r.time, t_d)
-    assert np.all(r["detected"][: k - 1, 0] == 0) and np.all(r["detected"][k + 1 :, 0] == 1)
+    # The witness latches the decision at the crossing itself, between log samples.
+    assert np.all(r["detected"][r.time < t_d, 0] == 0)
+    assert np.all(r["detected"][r.time > t_d, 0] == 1)
+    # |r_E| = th there (to the log's linear interpolation).
+    r_at, th = np.interp(t_d, r.time, np.abs(r["residual"][:, 0])), r["threshold"][0, 0]
+    assert r_at == pytest.approx(th, rel=2e-3)
 
 
 @pytest.mark.parametrize(

@@ -52,7 +52,9 @@ def simulate_other_plant(name, faults, duration=6.0):
     simulator = Simulator(diagram)
     from pydrake.systems.analysis import ApplySimulatorConfig
 
-    ApplySimulatorConfig(default_simulator_config(), simulator)
+    config = default_simulator_config()
+    ApplySimulatorConfig(config, simulator)
+    simulator.get_mutable_context().SetAccuracy(config.accuracy)  # for the witness
     plant.SetPositions(plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()),
                        [0.3, 0.2])  # fmt: skip
     simulator.AdvanceTo(duration)
