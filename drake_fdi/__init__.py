@@ -36,6 +36,7 @@ from drake_fdi.friction import (
     JointFriction,
     smooth_sign,
 )
+from drake_fdi.isolation import STATUS_NAMES, FaultIsolator, FaultPatterns, isolability
 from drake_fdi.scenario import (
     DEFAULT_LOG_PERIOD,
     ArmDiagram,
@@ -66,6 +67,10 @@ __all__ = [
     "EnergyResidual",
     "EnergyThreshold",
     "FaultDetector",
+    "FaultIsolator",
+    "FaultPatterns",
+    "STATUS_NAMES",
+    "isolability",
     "MonitorConfig",
     "add_energy_monitor",
     "crossing_time",

@@ -103,10 +103,11 @@ class EnergyBalance:
         return e - e[0] - supplied
 
 
-# The supplied energy is integrated in kJ: the integrator's error control then does not
-# tighten the steps that the plant's own accuracy sets (+7% steps in J), while the
-# integral keeps the accuracy of those steps (max |r_E| ~ 1e-7 J on the paper's run).
-_STATE_SCALE = 1e-3
+# Unit of the integrator state (1: joules). Integrating in kJ keeps the integral out of
+# the step-size control (-7% steps on the paper's run), but then nothing controls its
+# accuracy where no continuous plant sets the steps (a discrete plant, synthetic
+# inputs): measured, the pattern energies went wrong. Accuracy first.
+_STATE_SCALE = 1.0
 
 
 class _EnergyResidualCore(WindowedCore):

@@ -277,7 +277,7 @@ def sums_of(r, e):
 
 # --- the block -------------------------------------------------------------------------
 
-_STATE_SCALE = 1e-3  # pattern energies integrated in kJ (see energy._STATE_SCALE)
+_STATE_SCALE = 1.0  # unit of the pattern energy states (see energy._STATE_SCALE)
 
 
 class _IsolatorCore(LeafSystem):
@@ -319,7 +319,7 @@ class _IsolatorCore(LeafSystem):
                               self._patterns.Eval(context) / _STATE_SCALE])  # fmt: skip
         prev = context.get_discrete_state(self._prev).value()
         discrete_state.get_mutable_vector(self._prev).SetFromVector(now)
-        if not math.isfinite(t_f):
+        if not math.isfinite(t_f) or t < t_f:
             return
         m = self._m
         if base[0] < -0.5:  # first sample after the detection: the values at t_F
