@@ -145,7 +145,43 @@ def _make_parser() -> argparse.ArgumentParser:
         "--no-monitor", action="store_true", help="simulate without the energy monitor"
     )
     sim.add_argument("--quiet", action="store_true", help="no progress display")
+    paper = sub.add_parser(
+        "paper",
+        help="reproduce the paper's Figs. 1-3 and Table I",
+        description="Runs the paper's experiments on the 2-link arm (four single faults and "
+        "the four cross-joint pairs of Table I, faults at 10 s, 20 s runs) and writes "
+        "DIR/fig1_joints.png, DIR/fig2_resistance_j1.png, DIR/fig3_efficiency_j2.png, "
+        "DIR/table1.md and DIR/results.json.",
+    )
+    paper.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    paper.add_argument(
+        "--processes", type=int, default=2, help="worker processes (default 2, one per core)"
+    )
+    paper.add_argument("--quiet", action="store_true", help="no progress display")
     return parser
+
+
+def _cmd_paper(args) -> None:
+    from drake_fdi.paper import reproduce
+
+    if args.processes < 1:
+        raise CliError(f"--processes must be >= 1, got {args.processes}")
+
+    def say(message):
+        print(f"paper: {message}", file=sys.stderr, flush=True)
+
+    summary = reproduce(args.out, processes=args.processes, progress=None if args.quiet else say)
+    worst = max(
+        err for entry in summary["single"] + summary["pairs"]
+        for err in entry["identification_error"].values()
+    )  # fmt: skip
+    ok = all(e["status"] == "isolated" and sorted(e["isolated"]) == sorted(
+        f["label"] for f in e["faults"]) for e in summary["single"] + summary["pairs"])  # fmt: skip
+    print(
+        f"paper: {'all 8 experiments isolated correctly' if ok else 'SOME ISOLATIONS WRONG'}, "
+        f"worst identification error {100 * worst:.2f} %, {summary['run_time_s']:.0f} s; "
+        f"see {args.out / 'table1.md'}"
+    )
 
 
 def _cmd_simulate(args) -> None:
@@ -169,6 +205,15 @@ def _cmd_simulate(args) -> None:
 
         plot_residual(result, args.out / "residual.png", title=f"Energy residual ({labels})")
         written.append("residual.png")
+    if "correlation" in result:
+        from drake_fdi.isolation import FaultPatterns
+        from drake_fdi.plotting import plot_isolation
+        from drake_fdi.scenario import build_arm_diagram
+
+        patterns = FaultPatterns(build_arm_diagram(monitor=False).plant)
+        plot_isolation(result, patterns, args.out / "isolation.png",
+                       title=f"Fault isolation ({labels})")  # fmt: skip
+        written.append("isolation.png")
     print(
         f"simulated {args.duration:g} s in {result.metadata['wall_time']:.2f} s; "
         f"wrote {', '.join(str(args.out / w) for w in written)}"
@@ -181,6 +226,8 @@ def main(argv=None) -> int:
         args = _make_parser().parse_args(argv)
         if args.command == "simulate":
             _cmd_simulate(args)
+        elif args.command == "paper":
+            _cmd_paper(args)
         return 0
     except (CliError, ValueError) as e:
         message = " ".join(str(e).split())  # one line

@@ -96,3 +96,58 @@ def plot_residual(result, path=None, *, title: str | None = None):
         fig.savefig(Path(path), dpi=110)
         plt.close(fig)
     return fig
+
+
+def plot_isolation(result, patterns, path=None, *, title: str | None = None):
+    """Residual evolution vs identified pattern energies, and final σ as bars.
+
+    ``patterns`` is the :class:`~drake_fdi.isolation.FaultPatterns` the isolator used.
+    The pattern energies are recomputed from the logs with the same kernel
+    (:meth:`FaultPatterns.energies`). Returns the Figure; saves a PNG if ``path``.
+    """
+    t = result.time
+    t_f = result["detection_time"][-1, 0]
+    fig, (ax, bars) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [2, 1]})
+    labels = patterns.labels
+    sigma = result["correlation"][-1]
+    isolated = result["isolated"][-1] > 0.5
+    magnitude = result["magnitude"][-1]
+    if np.isfinite(t_f):
+        after = t >= t_f
+        w = result["fault_energy"][:, 0]
+        w_f = np.interp(t_f, t, w)
+        ax.plot(t[after], w[after] - w_f, color="k", lw=2, label="$W(t) - W(t_F)$")
+        x = np.hstack([result["q"], result["v"]])
+        e = patterns.energies(t, x, result["torque_commanded"], t_start=t_f)
+        total = np.zeros(after.sum())
+        for j, label in enumerate(labels):
+            if isolated[j]:
+                part = magnitude[j] * e[after, j]
+                total += part
+                ax.plot(
+                    t[after],
+                    part,
+                    lw=1.2,
+                    ls="--",
+                    label=f"$K$ e [{label}], K = {magnitude[j]:.4g}",
+                )
+        if isolated.sum() > 1:
+            ax.plot(t[after], total, color="tab:red", lw=1, ls=":", label="sum of patterns")
+        ax.axvline(t_f, color="tab:red", lw=1)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("energy since detection (J)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    colors = ["tab:red" if i else "0.6" for i in isolated]
+    bars.bar(labels, sigma, color=colors)
+    bars.axhline(0, color="k", lw=0.8)
+    bars.set_ylim(-1, 1.05)
+    bars.set_ylabel("correlation σ (eq. 23)")
+    bars.set_title("red: isolated", fontsize=9)
+    bars.grid(alpha=0.3, axis="y")
+    fig.suptitle(title or "Fault isolation")
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(Path(path), dpi=110)
+        plt.close(fig)
+    return fig

@@ -1,0 +1,170 @@
+"""Reproduction of the paper's Section IV: Figs. 1–3 and Table I (``drake-fdi paper``).
+
+The experiments: the 2-link arm tracks its 20 s trajectory; faults start at 10 s. Four
+single faults (increased resistance of 10 % of the run's maximal control torque of that
+joint, loss of efficiency of 5 %) on each joint, and the four cross-joint pairs of the
+paper's Table I. Each run is an independent simulation, sent as plain data to a pool
+of worker processes (Drake objects do not pickle).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from drake_fdi.arm import PAPER_FAULT_START
+from drake_fdi.faults import make_fault
+from drake_fdi.isolation import STATUS_NAMES
+
+LABELS = ("J1-f1", "J1-f2", "J2-f1", "J2-f2")
+SINGLE = (("J1-f1",), ("J1-f2",), ("J2-f1",), ("J2-f2",))
+PAIRS = (("J1-f1", "J2-f1"), ("J1-f2", "J2-f2"), ("J1-f1", "J2-f2"), ("J1-f2", "J2-f1"))
+
+#: The paper's Table I: correlations for the pairs above, in LABELS order.
+PAPER_TABLE_I = (
+    (0.5630, 0.0208, 0.9421, 0.0694),
+    (0.1117, 0.9847, 0.0382, 0.5299),
+    (0.9310, 0.0681, 0.1119, 0.3607),
+    (0.1205, 0.6070, 0.7976, 0.2253),
+)
+
+#: Paper magnitudes: resistance = this share of the run's max control torque, and the
+#: lost fraction of a loss of efficiency.
+RESISTANCE_SHARE = 0.10
+EFFICIENCY_LOSS = 0.05
+
+
+def fault_spec(label: str, max_torque) -> dict:
+    """Plain data of the paper's fault ``label`` (e.g. "J2-f1") starting at 10 s."""
+    joint = int(label[1]) - 1
+    if label.endswith("f1"):
+        return dict(kind="resistance", joint=joint, start=PAPER_FAULT_START,
+                    magnitude=float(RESISTANCE_SHARE * max_torque[joint]))  # fmt: skip
+    if label.endswith("f2"):
+        return dict(kind="efficiency", joint=joint, start=PAPER_FAULT_START,
+                    fraction=EFFICIENCY_LOSS)  # fmt: skip
+    raise ValueError(f"label must be one of {LABELS}, got {label!r}")
+
+
+def _simulate(specs: list[dict]):
+    """Worker: one monitored 20 s run of plain fault specs (import here: spawn-safe)."""
+    from drake_fdi.scenario import simulate_arm
+
+    faults = [make_fault(**{k: v for k, v in s.items()}) for s in specs]
+    return simulate_arm(faults)
+
+
+def summarize(result, labels_true, magnitudes_true) -> dict:
+    """The results.json entry of one run."""
+    corr = result["correlation"][-1]
+    isolated = result["isolated"][-1] > 0.5
+    magnitude = result["magnitude"][-1]
+    t_d = float(result["detection_time"][-1, 0])
+    status = STATUS_NAMES[int(result["status"][-1, 0])]
+    out = {
+        "faults": [
+            {"label": lab, "magnitude": float(k)}
+            for lab, k in zip(labels_true, magnitudes_true, strict=True)
+        ],  # fmt: skip
+        "detection_time": t_d if np.isfinite(t_d) else None,
+        "correlation": {lab: float(c) for lab, c in zip(LABELS, corr, strict=True)},
+        "isolated": [lab for lab, i in zip(LABELS, isolated, strict=True) if i],
+        "magnitude": {
+            lab: float(k) for lab, k, i in zip(LABELS, magnitude, isolated, strict=True) if i
+        },  # fmt: skip
+        "status": status,
+    }
+    out["identification_error"] = {
+        lab: abs(out["magnitude"].get(lab, 0.0) - k) / k
+        for lab, k in zip(labels_true, magnitudes_true, strict=True)
+    }
+    return out
+
+
+def table_markdown(pairs: list[dict]) -> str:
+    """Our Table I beside the paper's (active patterns in bold)."""
+    head = "| faults | " + " | ".join(LABELS) + " |\n|---|" + "---|" * len(LABELS) + "\n"
+
+    def row(name, values, active):
+        cells = [f"**{v:.4f}**" if lab in active else f"{v:.4f}"
+                 for lab, v in zip(LABELS, values, strict=True)]  # fmt: skip
+        return f"| {name} | " + " | ".join(cells) + " |\n"
+
+    ours = paper = ""
+    for entry, reference in zip(pairs, PAPER_TABLE_I, strict=True):
+        active = [f["label"] for f in entry["faults"]]
+        name = " + ".join(active)
+        ours += row(name, [entry["correlation"][lab] for lab in LABELS], active)
+        paper += row(name, reference, active)
+    text = "# Table I — correlation coefficients σ (eq. 23) for two simultaneous faults\n\n"
+    text += "f1: increased resistance, f2: loss of efficiency; active faults in bold.\n\n"
+    text += "## drake_fdi (residual and pattern increments over the isolation horizon)\n\n"
+    text += head + ours
+    text += "\n## The paper (Table I)\n\n" + head + paper
+    text += "\n## drake_fdi isolation and identification\n\n"
+    text += "| faults | isolated | identified magnitudes (true) | status |\n|---|---|---|---|\n"
+    for entry in pairs:
+        truth = {f["label"]: f["magnitude"] for f in entry["faults"]}
+        ks = ", ".join(f"{lab} {k:.4g} ({truth.get(lab, 0):.4g})"
+                       for lab, k in entry["magnitude"].items())  # fmt: skip
+        text += (f"| {' + '.join(truth)} | {', '.join(entry['isolated']) or '—'} | {ks} | "
+                 f"{entry['status']} |\n")  # fmt: skip
+    return text
+
+
+def reproduce(out: Path, *, processes: int = 2,
+              progress: Callable[[str], None] | None = None) -> dict:  # fmt: skip
+    """Runs the paper's experiments and writes figures, table1.md and results.json.
+
+    Returns the results dict (as written to ``out/results.json``).
+    """
+    from drake_fdi.plotting import plot_joints, plot_residual
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    say = progress or (lambda message: None)
+
+    def elapsed():
+        return time.perf_counter() - start
+
+    say("nominal run (max control torque)")
+    nominal = _simulate([])
+    max_torque = np.abs(nominal["torque_commanded"]).max(axis=0)
+    plot_joints(nominal, out / "fig1_joints.png", title="Fig. 1 — joint motion (no fault)")
+    say(f"nominal done ({elapsed():.1f} s); max |tau| = {np.round(max_torque, 2).tolist()} N m")
+
+    cases = [*SINGLE, *PAIRS]
+    specs = {case: [fault_spec(lab, max_torque) for lab in case] for case in cases}
+    results = {}
+    context = get_context("spawn")
+    with ProcessPoolExecutor(max_workers=max(1, processes), mp_context=context) as pool:
+        futures = {pool.submit(_simulate, specs[case]): case for case in cases}
+        for done, future in enumerate(as_completed(futures), 1):
+            case = futures[future]
+            results[case] = future.result()
+            say(f"{done}/{len(cases)} runs done ({' + '.join(case)}, {elapsed():.1f} s)")
+
+    def magnitudes(case):
+        return [s.get("magnitude", s.get("fraction")) for s in specs[case]]
+
+    summary = {
+        "single": [summarize(results[c], c, magnitudes(c)) for c in SINGLE],
+        "pairs": [summarize(results[c], c, magnitudes(c)) for c in PAIRS],
+        "max_control_torque": max_torque.tolist(),
+    }
+    plot_residual(results[("J1-f1",)], out / "fig2_resistance_j1.png",
+                  title="Fig. 2 — increased motion resistance in joint 1")  # fmt: skip
+    plot_residual(results[("J2-f2",)], out / "fig3_efficiency_j2.png",
+                  title="Fig. 3 — loss of efficiency in joint 2")  # fmt: skip
+    (out / "table1.md").write_text(table_markdown(summary["pairs"]))
+    summary["run_time_s"] = elapsed()
+    (out / "results.json").write_text(json.dumps(summary, indent=2) + "\n")
+    say(f"done in {summary['run_time_s']:.1f} s; wrote {out}")
+    return summary
