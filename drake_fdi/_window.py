@@ -12,6 +12,9 @@ log period shares). Before the window has filled (t − T < t0), c(t − T) := c
 from __future__ import annotations
 
 import numpy as np
+from pydrake.symbolic import Expression, Formula, Variable, if_then_else
+from pydrake.symbolic import max as symbolic_max
+from pydrake.symbolic import min as symbolic_min
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import Demultiplexer, DiscreteTimeDelay
 
@@ -44,6 +47,30 @@ def check_window_samples(window, sample_period) -> int:
             f"got {window!r} s"
         )
     return m
+
+
+def _is_symbolic(*values) -> bool:
+    return any(isinstance(v, Expression | Variable | Formula) for v in values)
+
+
+def window_start_value(s, t0, initial, a_value, a_time, b_value, b_time):
+    """c(s) for s = t − T from the two delayed samples (a at a_time ≤ s ≤ b_time, b).
+
+    c(s) := ``initial`` for s ≤ t0; b's value while the delays hold their initial zero
+    buffers (b_time ≤ a_time); otherwise the linear interpolation between a and b,
+    clamped to [a, b]. Floats or pydrake.symbolic (the C++ residual traces it), one kernel.
+    """
+    if _is_symbolic(s, t0, initial, a_value, a_time, b_value, b_time):
+        w = (s - a_time) / symbolic_max(b_time - a_time, 1e-12)
+        w = symbolic_min(symbolic_max(w, 0.0), 1.0)
+        inner = if_then_else(b_time <= a_time, b_value, a_value + w * (b_value - a_value))
+        return if_then_else(s <= t0, initial, inner)
+    if s <= t0:
+        return initial
+    if b_time <= a_time:
+        return b_value
+    w = min(max((s - a_time) / (b_time - a_time), 0.0), 1.0)
+    return a_value + w * (b_value - a_value)
 
 
 class WindowedCore(LeafSystem):
@@ -90,12 +117,7 @@ class WindowedCore(LeafSystem):
         a = self._lag.Eval(context)
         b = self._lead.Eval(context)
         lo, hi = self._p, self._p + self._k
-        ta, tb = a[-1], b[-1]
-        if tb <= ta:  # the delays still hold their zero initial buffers
-            return b[lo:hi]
-        w = (s - ta) / (tb - ta)
-        w = 0.0 if w < 0.0 else (1.0 if w > 1.0 else w)
-        return a[lo:hi] + w * (b[lo:hi] - a[lo:hi])
+        return window_start_value(s, initial[-1], initial[:-1], a[lo:hi], a[-1], b[lo:hi], b[-1])
 
     def _calc_sample(self, context, output):
         t = context.get_time()
@@ -106,17 +128,26 @@ class WindowedCore(LeafSystem):
         value[-1] = t
 
 
+def add_delay_line(builder, sample_port, *, window, sample_period, size):
+    """The two DiscreteTimeDelays of a window: returns their (lagged, leading) outputs,
+    the samples taken at t_{k−m} and t_{k−m+1} (t_k the last sampling instant)."""
+    m = check_window_samples(window, sample_period)
+    lag = builder.AddNamedSystem("lagged_sample", DiscreteTimeDelay(sample_period, m, size))
+    lead = builder.AddNamedSystem("leading_sample", DiscreteTimeDelay(sample_period, m - 1, size))
+    builder.Connect(sample_port, lag.get_input_port())
+    builder.Connect(sample_port, lead.get_input_port())
+    return lag.get_output_port(), lead.get_output_port()
+
+
 def add_window(builder, core: WindowedCore, output_names):
     """Adds the two delays of ``core`` and a demux; returns {name: OutputPort}."""
-    m = core.num_window_samples
     size = core._p + core._k + 1
-    h = core.sample_period
-    lag = builder.AddNamedSystem("lagged_sample", DiscreteTimeDelay(h, m, size))
-    lead = builder.AddNamedSystem("leading_sample", DiscreteTimeDelay(h, m - 1, size))
     sample = core.GetOutputPort("sample")
-    for delay, port in ((lag, "lagged_sample"), (lead, "leading_sample")):
-        builder.Connect(sample, delay.get_input_port())
-        builder.Connect(delay.get_output_port(), core.GetInputPort(port))
+    lagged, leading = add_delay_line(
+        builder, sample, window=core.window, sample_period=core.sample_period, size=size
+    )
+    builder.Connect(lagged, core.GetInputPort("lagged_sample"))
+    builder.Connect(leading, core.GetInputPort("leading_sample"))
     demux = builder.AddNamedSystem("outputs", Demultiplexer([1] * size))
     builder.Connect(sample, demux.get_input_port())
     return {name: demux.get_output_port(i) for i, name in enumerate(output_names)}

@@ -102,6 +102,8 @@ class FaultDetector(LeafSystem):
                 UnrestrictedUpdateEvent(self._on_crossing),
             )
             # No initial check: W(t0) = 0 by definition, so |r_E(t0)| = 0 < th.
+            self._memo_key, self._memo_value = None, 0.0
+            self.DeclareInitializationPublishEvent(self._reset_memo)
         else:
             self._witness = None
             # The last two (time, margin) samples, oldest first.
@@ -122,7 +124,18 @@ class FaultDetector(LeafSystem):
         return [self._witness]
 
     def _guard(self, context):
-        return -self._margin(context)
+        # The simulator evaluates every witness at the end of a step and again at the
+        # start of the next, at the same time on the same continuous state; the margin is
+        # a function of those, so it is computed once per (context, time). The memo is
+        # reset by the initialization event (a new simulation may revisit a time).
+        key = (id(context), context.get_time())
+        if key != self._memo_key:
+            self._memo_key = key
+            self._memo_value = -self._margin(context)
+        return self._memo_value
+
+    def _reset_memo(self, context):
+        self._memo_key = None
 
     def _on_crossing(self, context, event, state):
         if not self._is_latched(context):

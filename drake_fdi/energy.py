@@ -24,7 +24,12 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from drake_fdi._symbolic import add_symbolic_system, as_array, tracing, variables
 from drake_fdi._validation import check_plant_nq_equals_nv
-from drake_fdi._window import DEFAULT_WINDOW_SAMPLE_PERIOD, WindowedCore, add_window
+from drake_fdi._window import (
+    DEFAULT_WINDOW_SAMPLE_PERIOD,
+    WindowedCore,
+    add_window,
+    check_window_samples,
+)
 from drake_fdi.friction import CoulombViscousFriction
 
 
@@ -103,13 +108,6 @@ class EnergyBalance:
         return e - e[0] - supplied
 
 
-# Unit of the integrator state (1: joules). Integrating in kJ keeps the integral out of
-# the step-size control (-7% steps on the paper's run), but then nothing controls its
-# accuracy where no continuous plant sets the steps (a discrete plant, synthetic
-# inputs): measured, the pattern energies went wrong. Accuracy first.
-_STATE_SCALE = 1.0
-
-
 class _EnergyResidualCore(WindowedCore):
     """Python half of EnergyResidual: W = E(x) − E(0) − ∫p, r = W(t) − W(t − T)."""
 
@@ -141,7 +139,7 @@ class _EnergyResidualCore(WindowedCore):
         b.plant.SetPositionsAndVelocities(b.context, self._state.Eval(context))
         e = b.plant.CalcKineticEnergy(b.context) + b.plant.CalcPotentialEnergy(b.context)
         e0 = context.get_discrete_state(self._e0).GetAtIndex(0)
-        return (e - e0 - self._supplied.Eval(context)[0] / _STATE_SCALE,)
+        return (e - e0 - self._supplied.Eval(context)[0],)
 
     def _capture_initial(self, context, discrete_state):
         # W(t0) = 0 by definition (E0 may not be captured yet in this event pass).
@@ -172,10 +170,12 @@ class EnergyResidual(Diagram):
 
     Internals: ∫ q̇ᵀ(Bu − τ_F − Dq̇) is one continuous state of a C++
     SymbolicVectorSystem (the power kernel :meth:`EnergyBalance.supplied_power` traced
-    once), so no plant call and no Python runs in derivative evaluations. A Python core
-    computes E(q, v) with the plant where the outputs are evaluated; W(t − T) comes from
-    two DiscreteTimeDelays sampling every ``sample_period``, interpolated in between
-    (exact at the sampling instants). Both outputs are direct feedthrough of ``state``.
+    once), so no plant call and no Python runs in derivative evaluations. W(t − T) comes
+    from two DiscreteTimeDelays sampling [W, t] every ``sample_period``, interpolated in
+    between (:func:`~drake_fdi._window.window_start_value`; exact at the sampling
+    instants). A Python core calls the plant for E(q, v) where the outputs are evaluated
+    (measured: as fast as E traced into a C++ SymbolicVectorSystem, ~25 µs either way).
+    Both outputs are direct feedthrough of ``state``.
 
     Args:
         plant: a finalized MultibodyPlant with nq = nv (any number of revolute and
@@ -199,6 +199,9 @@ class EnergyResidual(Diagram):
         super().__init__()
         self.balance = EnergyBalance(plant, friction, plant_context=plant_context)
         b = self.balance
+        check_window_samples(window, sample_period)
+        self.window = float(window)
+        self.sample_period = float(sample_period)
         x, u, z = variables("x", b.nq + b.nv), variables("u", b.nu), variables("supplied", 1)
         with tracing():
             power = b.supplied_power(x, u)
@@ -209,14 +212,12 @@ class EnergyResidual(Diagram):
             inputs=[("state", x), ("torque", u)],
             outputs=[("supplied_energy", z)],
             state=z,
-            dynamics=np.array([_STATE_SCALE * power]),
+            dynamics=np.array([power]),
         )
         core = builder.AddNamedSystem(
             "energy_balance",
             _EnergyResidualCore(b, window=window, sample_period=sample_period),
         )
-        self.window = core.window
-        self.sample_period = core.sample_period
         builder.Connect(power_out["supplied_energy"], core.GetInputPort("supplied_energy"))
         outputs = add_window(builder, core, ["fault_energy", "residual"])
         state = builder.ExportInput(power_in["state"], "state")

@@ -277,8 +277,6 @@ def sums_of(r, e):
 
 # --- the block -------------------------------------------------------------------------
 
-_STATE_SCALE = 1.0  # unit of the pattern energy states (see energy._STATE_SCALE)
-
 
 class _IsolatorCore(LeafSystem):
     """Samples W and the pattern energies after t_F and keeps the streaming sums."""
@@ -316,7 +314,7 @@ class _IsolatorCore(LeafSystem):
         t = context.get_time()
         t_f = self._t_f.Eval(context)[0]
         now = np.concatenate([[t, self._energy.Eval(context)[0]],
-                              self._patterns.Eval(context) / _STATE_SCALE])  # fmt: skip
+                              self._patterns.Eval(context)])  # fmt: skip
         prev = context.get_discrete_state(self._prev).value()
         discrete_state.get_mutable_vector(self._prev).SetFromVector(now)
         if not math.isfinite(t_f) or t < t_f:
@@ -437,7 +435,7 @@ class FaultIsolator(Diagram):
         nx = plant.num_positions() + plant.num_velocities()
         x, u, p = variables("x", nx), variables("u", plant.num_actuators()), variables("e", m)
         with tracing():
-            powers = _STATE_SCALE * patterns.powers(x, u)
+            powers = patterns.powers(x, u)
         builder = DiagramBuilder()
         _, ins, outs = add_symbolic_system(
             builder, "pattern_powers", inputs=[("state", x), ("torque", u)],
