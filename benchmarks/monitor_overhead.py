@@ -3,12 +3,14 @@
     python benchmarks/monitor_overhead.py [--repeats 7] [--out benchmarks/results/...json]
 
 Runs, interleaved so that drift of the shared machine hits all variants alike:
-  baseline   arm + friction + PID + fault injector, plant/injector signals logged
-  monitored  the same plus the monitor chain, identical logging (its outputs are
-             evaluated by the detector only)
-  monitored_logged  the same with every monitor signal logged too (simulate_arm's default)
-Each at 1/1024 s logging, RK3 accuracy 1e-6, no faults. Reports the median of each and
-the ratio monitored / baseline, and writes them to JSON.
+  baseline           arm + friction + PID + fault injector, plant/injector signals logged
+  monitored          the same plus the whole monitor chain (residual, threshold,
+                     detector with witness localization, isolator), identical logging
+  monitored_sampled  the same with the detector's sampled localization (1/128 s)
+  monitored_logged   monitored, with every monitor signal logged too (simulate_arm's
+                     default)
+Each at 1/1024 s logging, the default simulator (RK3, accuracy 1e-5, steps <= 1/1024 s),
+no faults. Reports the median of each and the ratios to the baseline, writes JSON.
 """
 
 from __future__ import annotations
@@ -22,10 +24,14 @@ import time
 from pathlib import Path
 
 import drake_fdi
+from drake_fdi.scenario import MonitorConfig
 
 VARIANTS = {
     "baseline": dict(monitor=False),
     "monitored": dict(monitor=True, log_monitor=False),
+    "monitored_sampled": dict(
+        monitor=True, log_monitor=False, monitor_config=MonitorConfig(localization="sampled")
+    ),
     "monitored_logged": dict(monitor=True, log_monitor=True),
 }
 
@@ -58,7 +64,7 @@ def run(*, repeats: int = 7, duration: float = 20.0) -> dict:
     import pydrake
 
     return {
-        "scenario": f"paper arm, {duration:g} s, no fault, log period 1/1024 s, RK3 accuracy 1e-6",
+        "scenario": f"paper arm, {duration:g} s, no fault, log period 1/1024 s, RK3 accuracy 1e-5",
         "machine": f"{platform.machine()}, {os.cpu_count()} cores (shared), "
         f"Python {platform.python_version()}",
         "drake": getattr(pydrake, "__version__", "unknown"),
@@ -67,8 +73,7 @@ def run(*, repeats: int = 7, duration: float = 20.0) -> dict:
         "times_s": times,
         "median_s": median,
         "realtime_factor_monitored": duration / median["monitored"],
-        "ratio_monitored": median["monitored"] / median["baseline"],
-        "ratio_monitored_logged": median["monitored_logged"] / median["baseline"],
+        "ratio": {name: median[name] / median["baseline"] for name in VARIANTS},
     }
 
 
@@ -83,13 +88,9 @@ def main():
     summary = run(repeats=args.repeats, duration=args.duration)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(summary, indent=2) + "\n")
-    m = summary["median_s"]
-    print(
-        f"median: baseline {m['baseline']:.3f} s, monitored {m['monitored']:.3f} s "
-        f"(ratio {summary['ratio_monitored']:.2f}), monitored+logged "
-        f"{m['monitored_logged']:.3f} s (ratio {summary['ratio_monitored_logged']:.2f}); "
-        f"wrote {args.out}"
-    )
+    m, ratio = summary["median_s"], summary["ratio"]
+    print("median: " + ", ".join(f"{k} {m[k]:.3f} s (x{ratio[k]:.2f})" for k in m))
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

@@ -12,9 +12,6 @@ log period shares). Before the window has filled (t − T < t0), c(t − T) := c
 from __future__ import annotations
 
 import numpy as np
-from pydrake.symbolic import Expression, Formula, Variable, if_then_else
-from pydrake.symbolic import max as symbolic_max
-from pydrake.symbolic import min as symbolic_min
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import Demultiplexer, DiscreteTimeDelay
 
@@ -49,27 +46,19 @@ def check_window_samples(window, sample_period) -> int:
     return m
 
 
-def _is_symbolic(*values) -> bool:
-    return any(isinstance(v, Expression | Variable | Formula) for v in values)
-
-
 def window_start_value(s, t0, initial, a_value, a_time, b_value, b_time):
     """c(s) for s = t − T from the two delayed samples (a at a_time ≤ s ≤ b_time, b).
 
     c(s) := ``initial`` for s ≤ t0; b's value while the delays hold their initial zero
     buffers (b_time ≤ a_time); otherwise the linear interpolation between a and b,
-    clamped to [a, b]. Floats or pydrake.symbolic (the C++ residual traces it), one kernel.
+    clamped to [a, b]. Values may be floats or arrays.
     """
-    if _is_symbolic(s, t0, initial, a_value, a_time, b_value, b_time):
-        w = (s - a_time) / symbolic_max(b_time - a_time, 1e-12)
-        w = symbolic_min(symbolic_max(w, 0.0), 1.0)
-        inner = if_then_else(b_time <= a_time, b_value, a_value + w * (b_value - a_value))
-        return if_then_else(s <= t0, initial, inner)
     if s <= t0:
         return initial
     if b_time <= a_time:
         return b_value
-    w = min(max((s - a_time) / (b_time - a_time), 0.0), 1.0)
+    w = (s - a_time) / (b_time - a_time)
+    w = 0.0 if w < 0.0 else (1.0 if w > 1.0 else w)
     return a_value + w * (b_value - a_value)
 
 

@@ -114,6 +114,12 @@ class _EnergyResidualCore(WindowedCore):
     def __init__(self, balance: EnergyBalance, *, window, sample_period):
         super().__init__()
         self._balance = balance
+        # Bound methods: this core runs at every integrator step when a witness watches
+        # the residual, so attribute lookups are hoisted out of the calc.
+        plant, self._plant_context = balance.plant, balance.context
+        self._set_state = plant.SetPositionsAndVelocities
+        self._kinetic = plant.CalcKineticEnergy
+        self._potential = plant.CalcPotentialEnergy
         self._state = self.DeclareVectorInputPort("state", balance.nq + balance.nv)
         self._supplied = self.DeclareVectorInputPort("supplied_energy", 1)
         self._e0 = self.DeclareDiscreteState(1)
@@ -135,9 +141,9 @@ class _EnergyResidualCore(WindowedCore):
         discrete_state.get_mutable_vector(self._e0).SetAtIndex(0, e0)
 
     def _cumulative(self, context):
-        b = self._balance
-        b.plant.SetPositionsAndVelocities(b.context, self._state.Eval(context))
-        e = b.plant.CalcKineticEnergy(b.context) + b.plant.CalcPotentialEnergy(b.context)
+        pc = self._plant_context
+        self._set_state(pc, self._state.Eval(context))
+        e = self._kinetic(pc) + self._potential(pc)
         e0 = context.get_discrete_state(self._e0).GetAtIndex(0)
         return (e - e0 - self._supplied.Eval(context)[0],)
 

@@ -71,6 +71,8 @@ class MonitorConfig:
             |e| / (1 − |e|).
         friction_error_bound: the same for friction; None: from model_friction_error.
         floor: th_0 (J) added to the threshold for integration and sensor error.
+        localization: how the detector locates the crossing: "witness" (exact, a
+            witness function) or "sampled" (decisions every sample_period, cheaper).
         isolate: add the FaultIsolator with the default patterns (f1, f2 per joint).
         horizon: T_F (s), the isolation period after the detection (9.5 s: the paper's
             faults start at 10 s and its runs end at 20 s).
@@ -89,6 +91,7 @@ class MonitorConfig:
     mass_error_bound: float | None = None
     friction_error_bound: float | None = None
     floor: float = 0.02
+    localization: str = "witness"
     isolate: bool = True
     horizon: float = 9.5
     correlation_threshold: float = 0.5
@@ -174,7 +177,8 @@ def add_energy_monitor(builder, plant, friction, state_port, torque_port,
                         sample_period=config.window_sample_period, **bounds),
     )  # fmt: skip
     detector = builder.AddNamedSystem(
-        "fault_detector", FaultDetector(sample_period=config.sample_period)
+        "fault_detector",
+        FaultDetector(sample_period=config.sample_period, localization=config.localization),
     )
     builder.Connect(state_port, residual.GetInputPort("state"))
     builder.Connect(torque_port, residual.GetInputPort("torque"))
@@ -203,10 +207,10 @@ def add_energy_monitor(builder, plant, friction, state_port, torque_port,
 
 
 def default_simulator_config() -> SimulatorConfig:
-    """RK3 with error control at accuracy 1e-6: max |r_E| ≈ 3e-8 J on the paper's run."""
+    """RK3, error control at accuracy 1e-5, steps ≤ 1/1024 s: max |r_E| ≈ 7e-8 J (paper run)."""
     return SimulatorConfig(
         integration_scheme="runge_kutta3",
-        accuracy=1e-6,
+        accuracy=1e-5,
         max_step_size=DEFAULT_LOG_PERIOD,
         use_error_control=True,
     )
@@ -433,7 +437,7 @@ def simulate_arm(
         faults: fault objects to inject.
         duration: simulated time (s), > 0.
         monitor: add the energy monitor (see :func:`build_arm_diagram`).
-        simulator_config: Drake SimulatorConfig (default RK3, accuracy 1e-7).
+        simulator_config: Drake SimulatorConfig (default: :func:`default_simulator_config`).
         progress: called as ``progress(t, duration)`` as the simulation advances.
         **build_options: passed to :func:`build_arm_diagram` (friction, gains, ...).
 
