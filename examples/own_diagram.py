@@ -1,6 +1,8 @@
-"""drake_fdi blocks in your own DiagramBuilder: friction, PID and fault injection.
+"""drake_fdi blocks in your own DiagramBuilder: friction, PID, faults and the monitor.
 
-python examples/own_diagram.py --out out/own_diagram
+    python examples/own_diagram.py --out out/own_diagram
+
+The same wiring as the README's snippet, as a reusable function plus a thin main().
 """
 
 from __future__ import annotations
@@ -9,67 +11,111 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 
 import drake_fdi
 
 
-def simulate(*, duration: float = 5.0, faults=None):
-    """Holds the arm at q = (0, 0.5) under PID while faults act; returns (t, f, q)."""
+def simulate(*, faults=None, duration: float = 6.0, window: float = 1.0, horizon: float = 2.0):
+    """Runs the arm with its own diagram; returns a dict of logged arrays.
+
+    Keys: ``time``, ``residual``, ``threshold``, ``detection_time``, ``correlation``,
+    ``magnitude``, ``status`` (one row per 1/1024 s sample).
+    """
     if faults is None:
-        faults = [
-            drake_fdi.LossOfEfficiency(joint=1, fraction=0.05, start=2.0),
-            drake_fdi.Vibration(joint=0, amplitude=2.0, frequency=5.0, start=3.0, end=4.0),
-        ]
+        faults = [drake_fdi.LossOfEfficiency(joint=1, fraction=0.05, start=3.0)]
     builder = DiagramBuilder()
     plant = drake_fdi.add_two_link_arm(builder)
-    friction = builder.AddSystem(drake_fdi.JointFriction(plant, drake_fdi.PAPER_FRICTION))
+    friction = drake_fdi.PAPER_FRICTION
+    joint_friction = builder.AddSystem(drake_fdi.JointFriction(plant, friction))
     pid = builder.AddSystem(PidController(kp=[1e4, 4e3], ki=[1e4, 4e3], kd=[600, 200]))
-    target = builder.AddSystem(ConstantVectorSource([0.0, 0.5, 0.0, 0.0]))
+    target = builder.AddSystem(TrajectorySource(drake_fdi.paper_trajectory(), 1))
     injector = builder.AddSystem(drake_fdi.FaultInjector(plant, faults))
     state = plant.get_state_output_port()
-    builder.Connect(state, friction.get_input_port())
-    builder.Connect(friction.get_output_port(), plant.get_applied_generalized_force_input_port())
+    command = pid.get_output_port_control()
+    builder.Connect(state, joint_friction.get_input_port())
+    builder.Connect(
+        joint_friction.get_output_port(), plant.get_applied_generalized_force_input_port()
+    )
     builder.Connect(state, pid.get_input_port_estimated_state())
     builder.Connect(target.get_output_port(), pid.get_input_port_desired_state())
-    builder.Connect(pid.get_output_port_control(), injector.GetInputPort("commanded_torque"))
+    builder.Connect(command, injector.GetInputPort("commanded_torque"))
     builder.Connect(state, injector.GetInputPort("state"))
     builder.Connect(injector.GetOutputPort("torque"), plant.get_actuation_input_port())
-    f_log = LogVectorOutput(injector.GetOutputPort("fault_torque"), builder, 1 / 1024)
-    x_log = LogVectorOutput(state, builder, 1 / 1024)
+
+    residual = builder.AddSystem(drake_fdi.EnergyResidual(plant, friction, window=window))
+    threshold = builder.AddSystem(drake_fdi.EnergyThreshold(plant, window=window, floor=0.02))
+    detector = builder.AddSystem(drake_fdi.FaultDetector())
+    isolator = builder.AddSystem(
+        drake_fdi.FaultIsolator(plant, drake_fdi.FaultPatterns(plant), horizon=horizon)
+    )
+    builder.Connect(state, residual.GetInputPort("state"))
+    builder.Connect(command, residual.GetInputPort("torque"))
+    builder.Connect(state, threshold.GetInputPort("state"))
+    builder.Connect(residual.GetOutputPort("residual"), detector.GetInputPort("residual"))
+    builder.Connect(threshold.GetOutputPort("threshold"), detector.GetInputPort("threshold"))
+    builder.Connect(state, isolator.GetInputPort("state"))
+    builder.Connect(command, isolator.GetInputPort("torque"))
+    builder.Connect(residual.GetOutputPort("fault_energy"), isolator.GetInputPort("fault_energy"))
+    builder.Connect(
+        detector.GetOutputPort("detection_time"), isolator.GetInputPort("detection_time")
+    )
+    ports = {
+        "residual": residual.GetOutputPort("residual"),
+        "threshold": threshold.GetOutputPort("threshold"),
+        "detection_time": detector.GetOutputPort("detection_time"),
+        "correlation": isolator.GetOutputPort("correlation"),
+        "magnitude": isolator.GetOutputPort("magnitude"),
+        "status": isolator.GetOutputPort("status"),
+    }
+    logs = {name: LogVectorOutput(port, builder, 1 / 1024) for name, port in ports.items()}
     diagram = builder.Build()
 
     simulator = Simulator(diagram)
+    config = drake_fdi.default_simulator_config()
+    ApplySimulatorConfig(config, simulator)
+    simulator.get_mutable_context().SetAccuracy(config.accuracy)  # for the witness
     context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-    plant.SetPositions(context, [-np.pi / 2, 0.0])
+    plant.SetPositions(context, drake_fdi.ARM_INITIAL_POSITION)
     simulator.AdvanceTo(duration)
-    f = f_log.FindLog(simulator.get_context())
-    x = x_log.FindLog(simulator.get_context())
-    return f.sample_times(), f.data().T, x.data().T[:, :2]
+    out = {}
+    for name, log in logs.items():
+        found = log.FindLog(simulator.get_context())
+        out["time"] = found.sample_times()
+        out[name] = found.data().T
+    return out
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("out/own_diagram"))
     args = parser.parse_args()
-    t, f, q = simulate()
+    out = simulate()
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     args.out.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 5))
-    axes[0].plot(t, q)
-    axes[0].set_ylabel("q (rad)")
-    axes[1].plot(t, f)
-    axes[1].set_ylabel("fault torque (N m)")
-    axes[1].set_xlabel("time (s)")
-    fig.savefig(args.out / "fault_torque.png", dpi=100)
-    print(f"max |f| = {np.abs(f).max(axis=0)}; wrote {args.out / 'fault_torque.png'}")
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(out["time"], out["residual"][:, 0], label="residual r_E")
+    ax.fill_between(out["time"], -out["threshold"][:, 0], out["threshold"][:, 0], alpha=0.3)
+    ax.axvline(out["detection_time"][-1, 0], color="tab:red", label="detection")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("energy (J)")
+    ax.legend()
+    fig.savefig(args.out / "residual.png", dpi=100)
+    labels = drake_fdi.FaultPatterns(drake_fdi.build_arm_diagram(monitor=False).plant).labels
+    found = {lab: float(k) for lab, k in zip(labels, out["magnitude"][-1], strict=True) if k}
+    print(
+        f"detected at {out['detection_time'][-1, 0]:.4f} s; identified {found}; "
+        f"status {drake_fdi.STATUS_NAMES[int(out['status'][-1, 0])]}; "
+        f"wrote {args.out / 'residual.png'}"
+    )
+    return np.asarray(out["magnitude"][-1])
 
 
 if __name__ == "__main__":

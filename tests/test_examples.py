@@ -1,0 +1,34 @@
+"""The README's snippet and the examples run and say what they claim."""
+
+import contextlib
+import io
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_readme_diagram_snippet_runs_and_identifies_the_fault():
+    readme = (ROOT / "README.md").read_text()
+    code = re.findall(r"```python\n(.*?)```", readme, flags=re.S)[0]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(code, "README.md", "exec"), {"__name__": "readme"})
+    magnitudes = np.array(out.getvalue().strip().strip("[]").split(), dtype=float)
+    np.testing.assert_allclose(magnitudes, [0, 0, 0, 0.05], atol=1e-4)
+
+
+def test_own_diagram_example(tmp_path):
+    sys.path.insert(0, str(ROOT / "examples"))
+    try:
+        import own_diagram
+    finally:
+        sys.path.pop(0)
+    out = own_diagram.simulate()
+    assert 3.0 <= out["detection_time"][-1, 0] < 4.0  # joint 2 rests on 3.0-3.25 s
+    assert out["status"][-1, 0] == 2
+    assert out["magnitude"][-1, 3] == pytest.approx(0.05, rel=1e-3)
