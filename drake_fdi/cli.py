@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 import time
 from pathlib import Path
@@ -218,6 +219,26 @@ def _cmd_simulate(args) -> None:
         f"simulated {args.duration:g} s in {result.metadata['wall_time']:.2f} s; "
         f"wrote {', '.join(str(args.out / w) for w in written)}"
     )
+    if "detection_time" in result:
+        print(_diagnosis(result))
+
+
+def _diagnosis(result) -> str:
+    """One line: when the fault was detected and what the isolator concluded."""
+    from drake_fdi.isolation import STATUS_NAMES, FaultPatterns
+    from drake_fdi.scenario import build_arm_diagram
+
+    t_d = result["detection_time"][-1, 0]
+    if math.isnan(t_d):
+        return "no fault detected"
+    text = f"fault detected at {t_d:.4f} s"
+    if "status" in result:
+        labels = FaultPatterns(build_arm_diagram(monitor=False).plant).labels
+        found = [f"{lab} (K = {k:.4g})" for lab, k, i in zip(
+            labels, result["magnitude"][-1], result["isolated"][-1], strict=True) if i]  # fmt: skip
+        status = STATUS_NAMES[int(result["status"][-1, 0])]
+        text += f"; isolation: {status}" + (f", {', '.join(found)}" if found else "")
+    return text
 
 
 def main(argv=None) -> int:

@@ -6,6 +6,7 @@ and returns a :class:`SimulationResult` of every logged signal.
 
 from __future__ import annotations
 
+import json
 import time as _time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -285,15 +286,17 @@ class SimulationResult:
         return name in self.data
 
     def save(self, path) -> None:
-        """Writes all signals (and ``time``) to an ``.npz`` file."""
-        np.savez_compressed(path, time=self.time, **self.data)
+        """Writes all signals, ``time`` and the metadata (as JSON) to an ``.npz`` file."""
+        meta = np.array(json.dumps(self.metadata, default=float))
+        np.savez_compressed(path, time=self.time, metadata=meta, **self.data)
 
     @classmethod
     def load(cls, path) -> SimulationResult:
         """Reads a file written by :meth:`save`."""
         with np.load(path) as f:
-            data = {k: f[k] for k in f.files if k != "time"}
-            return cls(time=f["time"], data=data)
+            data = {k: f[k] for k in f.files if k not in ("time", "metadata")}
+            meta = json.loads(str(f["metadata"])) if "metadata" in f.files else {}
+            return cls(time=f["time"], data=data, metadata=meta)
 
 
 def _log(builder, signals, port, period, names):

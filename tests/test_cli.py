@@ -72,6 +72,14 @@ def test_simulate_happy_path_writes_log_and_figure(tmp_path, capsys):
     assert np.all(f[t < 1.0, 0] == 0) and np.abs(f[t > 1.01, 0]).max() == pytest.approx(
         10.0, rel=1e-3
     )
+    assert "fault detected at 1.00" in captured.out and "isolation: isolating" in captured.out
+    from drake_fdi import SimulationResult
+
+    loaded = SimulationResult.load(tmp_path / "log.npz")
+    assert loaded.metadata["faults"][0]["kind"] == "resistance"
+    np.testing.assert_array_equal(loaded["residual"], log["residual"])
+    for name in ["residual.png", "isolation.png"]:
+        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
     png = (tmp_path / "joints.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
 
