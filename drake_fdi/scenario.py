@@ -242,7 +242,8 @@ class ArmDiagram:
     signals: dict = field(default_factory=dict)
 
     def create_simulator(self, config: SimulatorConfig | None = None) -> Simulator:
-        """A Simulator for the diagram, configured with ``config`` (default RK3 1e-7)."""
+        """A Simulator for the diagram, configured with ``config`` (default:
+        :func:`default_simulator_config`), with the accuracy set in its context."""
         config = config or default_simulator_config()
         simulator = Simulator(self.diagram)
         ApplySimulatorConfig(config, simulator)

@@ -38,7 +38,8 @@ def injected_energy(result, fault):
 
 
 def test_exact_model_residual_is_zero_without_faults(nominal_run):
-    """max |r_E| ≤ 1e-5 J with RK3 at accuracy 1e-6 (measured ~3e-8 J)."""
+    """max |r_E| ≤ 1e-5 J with the default RK3 (accuracy 1e-5, steps ≤ 1/1024 s;
+    measured 6.6e-8 J)."""
     r = nominal_run
     assert np.abs(r["residual"]).max() < 1e-5
     assert np.abs(r["fault_energy"]).max() < 1e-5
