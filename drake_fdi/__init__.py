@@ -34,6 +34,7 @@ from drake_fdi.friction import (
     DEFAULT_VELOCITY_TOLERANCE,
     CoulombViscousFriction,
     JointFriction,
+    SigmoidFriction,
     smooth_sign,
 )
 from drake_fdi.isolation import STATUS_NAMES, FaultIsolator, FaultPatterns, isolability
@@ -70,6 +71,7 @@ __all__ = [
     "FaultIsolator",
     "FaultPatterns",
     "STATUS_NAMES",
+    "SigmoidFriction",
     "isolability",
     "MonitorConfig",
     "add_energy_monitor",

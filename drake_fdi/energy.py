@@ -30,7 +30,7 @@ from drake_fdi._window import (
     add_window,
     check_window_samples,
 )
-from drake_fdi.friction import CoulombViscousFriction
+from drake_fdi.friction import CoulombViscousFriction, check_friction
 
 
 def joint_damping(plant) -> np.ndarray:
@@ -49,7 +49,8 @@ class EnergyBalance:
 
     Args:
         plant: a finalized MultibodyPlant with nq = nv (revolute/prismatic joints).
-        friction: the monitor's model of joint friction τ_F (eq. 2).
+        friction: the monitor's model of joint friction τ_F (eq. 2, or any friction model
+            such as :class:`~drake_fdi.friction.SigmoidFriction`).
         plant_context: a context of ``plant`` holding the model's parameters (e.g.
             masses changed with ``SetSpatialInertiaInBodyFrame`` to model errors);
             default ``plant.CreateDefaultContext()``. It is copied.
@@ -57,10 +58,7 @@ class EnergyBalance:
 
     def __init__(self, plant, friction: CoulombViscousFriction, *, plant_context=None):
         check_plant_nq_equals_nv(plant)
-        if not isinstance(friction, CoulombViscousFriction):
-            raise ValueError(
-                f"friction must be a CoulombViscousFriction, got {type(friction).__name__}"
-            )
+        check_friction(friction)
         self.plant = plant
         self.friction = friction.for_plant(plant)
         self.nq, self.nv, self.nu = (

@@ -122,6 +122,76 @@ class CoulombViscousFriction:
         return np.sum(v * self.torque(v), axis=-1)
 
 
+@dataclass(frozen=True)
+class SigmoidFriction:
+    """Joint friction τ_F,i = A_i σ(α_i (q̇_i + s_i)) − A_i σ(α_i s_i), σ the logistic function.
+
+    The model identified for the Franka Emika Panda by Gaz et al. (RA-L 2019); zero at
+    q̇ = 0 and smooth, so it needs no smoothing. Same interface as
+    :class:`CoulombViscousFriction` (``torque``, ``power``, ``for_plant``, ``scaled``), so
+    every block that takes a friction model takes this one.
+
+    Args:
+        amplitude: A per joint (N m), ≥ 0, scalar or array.
+        offset: s per joint (rad/s), scalar or array.
+        steepness: α per joint (s/rad), > 0, scalar or array.
+    """
+
+    amplitude: float | np.ndarray
+    offset: float | np.ndarray
+    steepness: float | np.ndarray
+
+    def __post_init__(self):
+        for name, low in (("amplitude", 0.0), ("offset", None), ("steepness", 0.0)):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.ndim > 1 or not np.all(np.isfinite(value)):
+                raise ValueError(f"{name} must be a finite scalar or 1-D array, got {value}")
+            if low is not None and np.any(value < low if name == "amplitude" else value <= low):
+                raise ValueError(f"{name} must be {'>=' if name == 'amplitude' else '>'} 0")
+            object.__setattr__(self, name, value.copy() if value.ndim else float(value))
+
+    def for_size(self, n: int) -> SigmoidFriction:
+        """This friction with per-joint arrays of length ``n`` (scalars broadcast)."""
+        sizes = {np.size(p) for p in (self.amplitude, self.offset, self.steepness) if np.ndim(p)}
+        if sizes and sizes != {n}:
+            raise ValueError(
+                f"friction has {sorted(sizes)} per-joint values but the plant has {n} "
+                f"velocities; expected arrays of length {n} or scalars"
+            )
+        params = (self.amplitude, self.offset, self.steepness)
+        return SigmoidFriction(*(np.broadcast_to(p, (n,)).copy() for p in params))
+
+    def for_plant(self, plant) -> SigmoidFriction:
+        """This friction sized to ``plant.num_velocities()``."""
+        return self.for_size(plant.num_velocities())
+
+    def scaled(self, factor: float) -> SigmoidFriction:
+        """A copy with the amplitudes multiplied by ``factor``."""
+        check_finite_positive("factor", factor)
+        return SigmoidFriction(np.asarray(self.amplitude) * factor, self.offset, self.steepness)
+
+    def torque(self, v):
+        """τ_F(q̇) for (n,) or (N, n) velocities (numeric or pydrake.symbolic)."""
+        v = as_array(v)
+        a, s, k = self.amplitude, self.offset, self.steepness
+        return a / (1.0 + np.exp(-k * (v + s))) - a / (1.0 + np.exp(-k * np.asarray(s)))
+
+    def power(self, v):
+        """q̇ᵀ τ_F(q̇) for (n,) or (N, n) ``v``."""
+        v = as_array(v)
+        return np.sum(v * self.torque(v), axis=-1)
+
+
+def check_friction(friction):
+    """ValueError unless ``friction`` is a friction model (torque, for_plant)."""
+    if not (callable(getattr(friction, "torque", None))
+            and callable(getattr(friction, "for_plant", None))):  # fmt: skip
+        raise ValueError(
+            "friction must be a friction model such as CoulombViscousFriction or "
+            f"SigmoidFriction, got {type(friction).__name__}"
+        )
+
+
 class JointFriction(Diagram):
     """Applies Coulomb + viscous joint friction (paper eq. 2) to a MultibodyPlant.
 
@@ -145,17 +215,15 @@ class JointFriction(Diagram):
 
     Args:
         plant: a finalized MultibodyPlant (only its sizes are used).
-        friction: the :class:`CoulombViscousFriction` to apply; scalars broadcast,
-            arrays must have one entry per velocity.
+        friction: the friction model to apply (:class:`CoulombViscousFriction` or
+            :class:`SigmoidFriction`); scalars broadcast, arrays must have one entry per
+            velocity.
     """
 
     def __init__(self, plant, friction: CoulombViscousFriction):
         super().__init__()
         check_plant(plant)
-        if not isinstance(friction, CoulombViscousFriction):
-            raise ValueError(
-                f"friction must be a CoulombViscousFriction, got {type(friction).__name__}"
-            )
+        check_friction(friction)
         self.friction = friction.for_plant(plant)
         nq, nv = plant.num_positions(), plant.num_velocities()
         x = variables("x", nq + nv)

@@ -29,7 +29,11 @@ from drake_fdi.arm import (
 from drake_fdi.detection import FaultDetector
 from drake_fdi.energy import EnergyResidual
 from drake_fdi.faults import FaultInjector
-from drake_fdi.friction import CoulombViscousFriction, JointFriction
+from drake_fdi.friction import (
+    DEFAULT_VELOCITY_TOLERANCE,
+    CoulombViscousFriction,
+    JointFriction,
+)
 from drake_fdi.isolation import FaultIsolator, FaultPatterns
 from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds
 
@@ -191,7 +195,8 @@ def add_energy_monitor(builder, plant, friction, state_port, torque_port,
         isolator = builder.AddNamedSystem(
             "fault_isolator",
             FaultIsolator(
-                plant, FaultPatterns(plant, velocity_tolerance=friction.velocity_tolerance),
+                plant, FaultPatterns(plant, velocity_tolerance=getattr(
+                    friction, "velocity_tolerance", DEFAULT_VELOCITY_TOLERANCE)),
                 horizon=config.horizon, correlation_threshold=config.correlation_threshold,
                 significance=config.significance, fit_threshold=config.fit_threshold,
                 sample_period=config.sample_period, comparison=config.comparison,

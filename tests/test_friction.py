@@ -58,7 +58,7 @@ def test_joint_friction_rejects_bad_plants(arm_plant):
         JointFriction(MultibodyPlant(0.0), drake_fdi.PAPER_FRICTION)
     with pytest.raises(ValueError, match="but the plant has 2 velocities"):
         JointFriction(arm_plant, CoulombViscousFriction([1.0, 1.0, 1.0], 1.0))
-    with pytest.raises(ValueError, match="friction must be a CoulombViscousFriction"):
+    with pytest.raises(ValueError, match="friction must be a friction model"):
         JointFriction(arm_plant, 1.0)
 
 
@@ -81,3 +81,28 @@ def test_joint_friction_in_a_diagram_dissipates_energy():
         simulator.AdvanceTo(t)
         energies.append(plant.CalcKineticEnergy(context) + plant.CalcPotentialEnergy(context))
     assert np.all(np.diff(energies) < 0)
+
+
+def test_sigmoid_friction_matches_gaz_model():
+    """Gaz et al. 2019: tau_F = A / (1 + exp(-a (v + s))) - A / (1 + exp(-a s))."""
+    fr = drake_fdi.SigmoidFriction(amplitude=[0.5, 1.2], offset=[0.04, -0.02], steepness=[5, 9])
+    v = np.array([0.3, -0.7])
+    a, s, k = np.array([0.5, 1.2]), np.array([0.04, -0.02]), np.array([5.0, 9.0])
+    expected = a / (1 + np.exp(-k * (v + s))) - a / (1 + np.exp(-k * s))
+    np.testing.assert_allclose(fr.torque(v), expected, rtol=1e-14)
+    np.testing.assert_allclose(fr.torque([0.0, 0.0]), [0.0, 0.0], atol=1e-15)
+    assert fr.for_size(2).amplitude.shape == (2,)
+    with pytest.raises(ValueError, match="steepness must be > 0"):
+        drake_fdi.SigmoidFriction(1.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="friction has \\[2\\] per-joint values"):
+        fr.for_size(3)
+
+
+def test_joint_friction_accepts_sigmoid_model(arm_plant):
+    fr = drake_fdi.SigmoidFriction(amplitude=0.8, offset=0.03, steepness=7.0)
+    block = JointFriction(arm_plant, fr)
+    context = block.CreateDefaultContext()
+    x = np.array([0.0, 0.0, 0.4, -1.1])
+    block.get_input_port().FixValue(context, x)
+    np.testing.assert_allclose(block.get_output_port().Eval(context), -fr.for_size(2).torque(x[2:]),
+                               rtol=1e-12)  # fmt: skip
