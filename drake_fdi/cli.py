@@ -145,6 +145,15 @@ def _make_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--no-monitor", action="store_true", help="simulate without the energy monitor"
     )
+    sim.add_argument("--window", type=float, default=1.0, help="residual window T (s), default 1")
+    sim.add_argument(
+        "--model-mass-error", type=float, default=0.0, metavar="E",
+        help="the monitor's inertias are the plant's x (1 + E); the threshold covers it",
+    )  # fmt: skip
+    sim.add_argument(
+        "--model-friction-error", type=float, default=0.0, metavar="E",
+        help="the monitor's friction is the plant's x (1 + E); the threshold covers it",
+    )  # fmt: skip
     sim.add_argument("--quiet", action="store_true", help="no progress display")
     paper = sub.add_parser(
         "paper",
@@ -187,16 +196,28 @@ def _cmd_paper(args) -> None:
 
 def _cmd_simulate(args) -> None:
     from drake_fdi.plotting import plot_joints
-    from drake_fdi.scenario import simulate_arm
+    from drake_fdi.scenario import MonitorConfig, simulate_arm
 
     faults = [parse_fault(s) for s in args.fault]
     if not args.duration > 0 or args.duration != args.duration:
         raise CliError(f"--duration must be > 0, got {args.duration}")
+    for name in ("window", "model_mass_error", "model_friction_error"):
+        if not math.isfinite(getattr(args, name)):
+            raise CliError(f"--{name.replace('_', '-')} must be finite")
+    if args.window <= 0:
+        raise CliError(f"--window must be > 0, got {args.window}")
+    config = MonitorConfig(
+        window=args.window,
+        model_mass_error=args.model_mass_error,
+        model_friction_error=args.model_friction_error,
+    )
+    config.bounds()  # validates the model errors (ValueError naming them)
     args.out.mkdir(parents=True, exist_ok=True)
     progress = None if args.quiet else _Progress("simulate")
     result = simulate_arm(
-        faults, duration=args.duration, monitor=not args.no_monitor, progress=progress
-    )
+        faults, duration=args.duration, monitor=not args.no_monitor, progress=progress,
+        monitor_config=config,
+    )  # fmt: skip
     result.save(args.out / "log.npz")
     labels = ", ".join(f.label for f in faults) or "no fault"
     plot_joints(result, args.out / "joints.png", title=f"Joint motion ({labels})")

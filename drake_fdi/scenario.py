@@ -17,7 +17,12 @@ from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 
-from drake_fdi._validation import as_finite_vector, check_finite_nonnegative, check_finite_positive
+from drake_fdi._validation import (
+    as_finite_vector,
+    check_finite,
+    check_finite_nonnegative,
+    check_finite_positive,
+)
 from drake_fdi._window import DEFAULT_SAMPLE_PERIOD, DEFAULT_WINDOW_SAMPLE_PERIOD
 from drake_fdi.arm import (
     PAPER_DURATION,
@@ -107,22 +112,18 @@ class MonitorConfig:
     def bounds(self) -> tuple[float, float]:
         """(mass, friction) relative error bounds used by the threshold."""
 
-        def cover(e):
-            e = abs(e)
+        def cover(name, e):
+            e = abs(check_finite(name, e))
             if e >= 1:
-                raise ValueError(f"model errors must be in (-1, 1), got {e}")
+                raise ValueError(f"{name} must be in (-1, 1), got {e}")
             return e / (1 - e)
 
-        mass = (
-            cover(self.model_mass_error)
-            if self.mass_error_bound is None
-            else (check_finite_nonnegative("mass_error_bound", self.mass_error_bound))
-        )
-        fric = (
-            cover(self.model_friction_error)
-            if self.friction_error_bound is None
-            else (check_finite_nonnegative("friction_error_bound", self.friction_error_bound))
-        )
+        mass = cover("model_mass_error", self.model_mass_error)
+        fric = cover("model_friction_error", self.model_friction_error)
+        if self.mass_error_bound is not None:
+            mass = check_finite_nonnegative("mass_error_bound", self.mass_error_bound)
+        if self.friction_error_bound is not None:
+            fric = check_finite_nonnegative("friction_error_bound", self.friction_error_bound)
         return mass, fric
 
 

@@ -1,3 +1,4 @@
+import re
 import subprocess
 import sys
 
@@ -44,6 +45,22 @@ def test_malformed_fault_exits_nonzero_with_one_line(capsys, tmp_path):
     assert err.count("\n") == 1
     assert err.startswith("drake-fdi: error: --fault 'resistance:joint=0:magnitude=abc'")
     assert "magnitude must be a number, got 'abc'" in err
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--model-mass-error", "1.5"], r"model_mass_error must be in \(-1, 1\)"),
+        (["--window", "-1"], "--window must be > 0"),
+        (["--window", "0.01"], "window must be a positive integer multiple"),
+        (["--model-friction-error", "nan"], "--model-friction-error must be finite"),
+    ],
+)
+def test_monitor_options_are_validated(capsys, tmp_path, extra, message):
+    status = main(["simulate", "--duration", "1", "--out", str(tmp_path), *extra])
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1
+    assert re.search(message, err), err
 
 
 def test_out_of_range_joint_is_one_line_error(capsys, tmp_path):
