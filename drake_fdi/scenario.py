@@ -12,6 +12,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from pydrake.multibody.tree import BodyIndex, SpatialInertia
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import DiagramBuilder
@@ -129,12 +130,10 @@ class MonitorConfig:
 
 def scaled_inertia_context(plant, factor: float):
     """A context of ``plant`` with every body's mass and rotational inertia × factor."""
-    from pydrake.multibody.tree import SpatialInertia
-
     factor = check_finite_positive("factor", factor)
     context = plant.CreateDefaultContext()
-    for index in range(1, plant.num_bodies()):
-        body = plant.get_body(type(plant.world_body().index())(index))
+    for index in range(1, plant.num_bodies()):  # body 0 is the world
+        body = plant.get_body(BodyIndex(index))
         m = body.default_spatial_inertia()
         body.SetSpatialInertiaInBodyFrame(
             context,
