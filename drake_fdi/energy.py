@@ -181,6 +181,12 @@ class EnergyResidual(Diagram):
     (measured: as fast as E traced into a C++ SymbolicVectorSystem, ~25 µs either way).
     Both outputs are direct feedthrough of ``state``.
 
+    The energy balance holds for the continuous dynamics: with a *discrete*
+    MultibodyPlant (time_step > 0) the time-stepping scheme's own energy error shows in
+    the residual (measured: max |r_E| = 6.9 J on the paper's fault-free run at 1 ms,
+    against 7e-8 J with the continuous plant). Use a continuous plant, or a threshold
+    floor that covers that error.
+
     Args:
         plant: a finalized MultibodyPlant with nq = nv (any number of revolute and
             prismatic joints, any actuation matrix B).
