@@ -106,15 +106,14 @@ class WindowedCore(LeafSystem):
         a = self._lag.Eval(context)
         b = self._lead.Eval(context)
         lo, hi = self._p, self._p + self._k
+        if self._k == 1:  # scalars: this runs once per integrator step under a witness
+            return (window_start_value(s, initial[1], initial[0], a[lo], a[-1], b[lo], b[-1]),)
         return window_start_value(s, initial[-1], initial[:-1], a[lo:hi], a[-1], b[lo:hi], b[-1])
 
     def _calc_sample(self, context, output):
         t = context.get_time()
         now = self._cumulative(context)
-        value = output.get_mutable_value()
-        value[: self._p] = self._outputs(context, now, self._then(context, t))
-        value[self._p : self._p + self._k] = now
-        value[-1] = t
+        output.SetFromVector((*self._outputs(context, now, self._then(context, t)), *now, t))
 
 
 def add_delay_line(builder, sample_port, *, window, sample_period, size):
