@@ -26,6 +26,20 @@ def _color(j):
     return _JOINT_COLORS[j % len(_JOINT_COLORS)]
 
 
+def _finish(fig, axes, result, path, title, *, legend_loc, ncol=1):
+    """Onset marks, grids, legends and title; saves (and closes) the figure if ``path``."""
+    for ax in axes:
+        _mark_onsets(ax, result)
+        ax.grid(alpha=0.3)
+        ax.legend(loc=legend_loc, fontsize=8, ncol=ncol)
+    axes[0].set_title(title)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(Path(path), dpi=110)
+        plt.close(fig)
+    return fig
+
+
 def plot_joints(result, path=None, *, title: str | None = None):
     """Joint positions, velocities and tracking error (the paper's Fig. 1).
 
@@ -46,16 +60,8 @@ def plot_joints(result, path=None, *, title: str | None = None):
     axes[1].set_ylabel("velocity (rad/s)")
     axes[2].set_ylabel("tracking error (mrad)")
     axes[2].set_xlabel("time (s)")
-    for ax in axes:
-        _mark_onsets(ax, result)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8, ncol=4)
-    axes[0].set_title(title or "Joint motion (dotted: fault onset)")
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(Path(path), dpi=110)
-        plt.close(fig)
-    return fig
+    title = title or "Joint motion (dotted: fault onset)"
+    return _finish(fig, axes, result, path, title, legend_loc="upper right", ncol=4)
 
 
 def plot_residual(result, path=None, *, title: str | None = None):
@@ -86,16 +92,8 @@ def plot_residual(result, path=None, *, title: str | None = None):
             )
     axes[1].set_ylabel("energy (J)")
     axes[1].set_xlabel("time (s)")
-    for ax in axes:
-        _mark_onsets(ax, result)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="upper left", fontsize=8)
-    axes[0].set_title(title or "Energy residual and threshold (dotted: fault onset)")
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(Path(path), dpi=110)
-        plt.close(fig)
-    return fig
+    title = title or "Energy residual and threshold (dotted: fault onset)"
+    return _finish(fig, axes, result, path, title, legend_loc="upper left")
 
 
 def plot_isolation(result, patterns, path=None, *, title: str | None = None):
