@@ -12,14 +12,12 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
 from drake_fdi.arm import PAPER_FAULT_START
-from drake_fdi.faults import make_fault
+from drake_fdi.campaign import run_case, simulate_many
 from drake_fdi.isolation import STATUS_NAMES
 
 LABELS = ("J1-f1", "J1-f2", "J2-f1", "J2-f2")
@@ -50,14 +48,6 @@ def fault_spec(label: str, max_torque) -> dict:
         return dict(kind="efficiency", joint=joint, start=PAPER_FAULT_START,
                     fraction=EFFICIENCY_LOSS)  # fmt: skip
     raise ValueError(f"label must be one of {LABELS}, got {label!r}")
-
-
-def _simulate(specs: list[dict]):
-    """Worker: one monitored 20 s run of plain fault specs (import here: spawn-safe)."""
-    from drake_fdi.scenario import simulate_arm
-
-    faults = [make_fault(**{k: v for k, v in s.items()}) for s in specs]
-    return simulate_arm(faults)
 
 
 def summarize(result, labels_true, magnitudes_true) -> dict:
@@ -135,21 +125,23 @@ def reproduce(out: Path, *, processes: int = 2,
         return time.perf_counter() - start
 
     say("nominal run (max control torque)")
-    nominal = _simulate([])
+    nominal = run_case({"faults": []})
     max_torque = np.abs(nominal["torque_commanded"]).max(axis=0)
     plot_joints(nominal, out / "fig1_joints.png", title="Fig. 1 — joint motion (no fault)")
     say(f"nominal done ({elapsed():.1f} s); max |tau| = {np.round(max_torque, 2).tolist()} N m")
 
     cases = [*SINGLE, *PAIRS]
     specs = {case: [fault_spec(lab, max_torque) for lab in case] for case in cases}
-    results = {}
-    context = get_context("spawn")
-    with ProcessPoolExecutor(max_workers=max(1, processes), mp_context=context) as pool:
-        futures = {pool.submit(_simulate, specs[case]): case for case in cases}
-        for done, future in enumerate(as_completed(futures), 1):
-            case = futures[future]
-            results[case] = future.result()
-            say(f"{done}/{len(cases)} runs done ({' + '.join(case)}, {elapsed():.1f} s)")
+
+    def report(done, total, case):
+        say(f"{done}/{total} runs done ({' + '.join(case['labels'])}, {elapsed():.1f} s)")
+
+    runs = simulate_many(
+        [{"faults": specs[case], "labels": case} for case in cases],
+        processes=max(1, processes),
+        progress=report,
+    )
+    results = dict(zip(cases, runs, strict=True))
 
     def magnitudes(case):
         return [s.get("magnitude", s.get("fraction")) for s in specs[case]]
