@@ -64,9 +64,9 @@ class FaultDetector(LeafSystem):
       ~1e-9 s here), and an unrestricted update latches the decision there. With an
       error-controlled integrator Drake requires the accuracy in the context too:
       ``simulator.get_mutable_context().SetAccuracy(accuracy)``. The guard is
-      evaluated at the end of every integrator step: cheap when the residual is logged at
-      the same instants (its value is cached), ~35 µs a step otherwise. After the
-      detection the witness is withdrawn.
+      evaluated at the end of every integrator step (and memoized for the start of the
+      next): one residual evaluation per step, ~20 µs on the paper's arm (+0.46 s on its
+      20 s run, 20 480 steps). After the detection the witness is withdrawn.
     - ``"sampled"``: the decision is taken every ``sample_period`` by a periodic event
       and the instant is interpolated between the last samples (:func:`crossing_time`).
       Cheaper when nothing else evaluates the residual, but off by up to a fraction of

@@ -178,7 +178,8 @@ class EnergyResidual(Diagram):
     from two DiscreteTimeDelays sampling [W, t] every ``sample_period``, interpolated in
     between (:func:`~drake_fdi._window.window_start_value`; exact at the sampling
     instants). A Python core calls the plant for E(q, v) where the outputs are evaluated
-    (measured: as fast as E traced into a C++ SymbolicVectorSystem, ~25 µs either way).
+    (measured: no slower than E traced into a C++ SymbolicVectorSystem, whose Expression
+    evaluation costs as much).
     Both outputs are direct feedthrough of ``state``.
 
     The energy balance holds for the continuous dynamics: with a *discrete*
