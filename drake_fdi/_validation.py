@@ -82,3 +82,17 @@ def check_window(name: str, window, sample_period) -> int:
             f"({sample_period!r} s), got {window!r} s"
         )
     return int(k)
+
+
+def as_log(t, x, u, *, nx: int, nu: int):
+    """(t, x, u) of a log as float arrays (N,), (N, nx), (N, nu); ValueError otherwise."""
+    t, x, u = (np.asarray(a, dtype=float) for a in (t, x, u))
+    if t.ndim != 1 or len(t) < 2 or np.any(np.diff(t) <= 0):
+        raise ValueError(f"t must be an increasing 1-D array of >= 2 times, got shape {t.shape}")
+    for name, a, k in (("x", x, nx), ("u", u, nu)):
+        if a.shape != (len(t), k):
+            raise ValueError(f"{name} must have shape ({len(t)}, {k}), got {a.shape}")
+    for name, a in (("t", t), ("x", x), ("u", u)):
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name} must be finite")
+    return t, x, u

@@ -227,12 +227,14 @@ def _cmd_simulate(args) -> None:
 
         plot_residual(result, args.out / "residual.png", title=f"Energy residual ({labels})")
         written.append("residual.png")
+    patterns = None
     if "correlation" in result:
         from drake_fdi.isolation import FaultPatterns
         from drake_fdi.plotting import plot_isolation
         from drake_fdi.scenario import build_arm_diagram
 
-        patterns = FaultPatterns(build_arm_diagram(monitor=False).plant)
+        arm = build_arm_diagram(monitor=False)  # the isolator's pattern set, for the logs
+        patterns = FaultPatterns(arm.plant)
         plot_isolation(result, patterns, args.out / "isolation.png",
                        title=f"Fault isolation ({labels})")  # fmt: skip
         written.append("isolation.png")
@@ -241,20 +243,18 @@ def _cmd_simulate(args) -> None:
         f"wrote {', '.join(str(args.out / w) for w in written)}"
     )
     if "detection_time" in result:
-        print(_diagnosis(result))
+        print(_diagnosis(result, patterns.labels if patterns else None))
 
 
-def _diagnosis(result) -> str:
-    """One line: when the fault was detected and what the isolator concluded."""
-    from drake_fdi.isolation import STATUS_NAMES, FaultPatterns
-    from drake_fdi.scenario import build_arm_diagram
+def _diagnosis(result, labels) -> str:
+    """One line: when the fault was detected and what the isolator (``labels``) concluded."""
+    from drake_fdi.isolation import STATUS_NAMES
 
     t_d = result["detection_time"][-1, 0]
     if math.isnan(t_d):
         return "no fault detected"
     text = f"fault detected at {t_d:.4f} s"
-    if "status" in result:
-        labels = FaultPatterns(build_arm_diagram(monitor=False).plant).labels
+    if labels is not None and "status" in result:
         found = [f"{lab} (K = {k:.4g})" for lab, k, i in zip(
             labels, result["magnitude"][-1], result["isolated"][-1], strict=True) if i]  # fmt: skip
         status = STATUS_NAMES[int(result["status"][-1, 0])]

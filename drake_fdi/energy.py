@@ -23,7 +23,7 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from drake_fdi._symbolic import add_symbolic_system, as_array, tracing, variables
-from drake_fdi._validation import check_plant_nq_equals_nv
+from drake_fdi._validation import as_log, check_plant_nq_equals_nv
 from drake_fdi._window import (
     DEFAULT_WINDOW_SAMPLE_PERIOD,
     WindowedCore,
@@ -99,7 +99,7 @@ class EnergyBalance:
 
         The supplied power is integrated with the trapezoidal rule (error O(h²)).
         """
-        t = np.asarray(t, dtype=float)
+        t, x, u = as_log(t, x, u, nx=self.nq + self.nv, nu=self.nu)
         p = self.supplied_power(x, u)
         supplied = np.concatenate([[0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(t))])
         e = self.total_energy(x)

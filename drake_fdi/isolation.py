@@ -44,7 +44,12 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from scipy.optimize import nnls
 
 from drake_fdi._symbolic import add_symbolic_system, as_array, tracing, variables
-from drake_fdi._validation import check_finite, check_finite_positive, check_plant_nq_equals_nv
+from drake_fdi._validation import (
+    as_log,
+    check_finite,
+    check_finite_positive,
+    check_plant_nq_equals_nv,
+)
 from drake_fdi._window import DEFAULT_SAMPLE_PERIOD
 from drake_fdi.faults import actuated_joint_indices
 from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE, smooth_sign
@@ -487,7 +492,8 @@ def isolability(result_or_logs, patterns: FaultPatterns, *, t_start: float, t_en
         r = result_or_logs
         t, x, u = r.time, np.hstack([r["q"], r["v"]]), r["torque_commanded"]
     else:
-        t, x, u = (np.asarray(a, dtype=float) for a in result_or_logs)
+        t, x, u = result_or_logs
+    t, x, u = as_log(t, x, u, nx=patterns.nq + patterns.nv, nu=patterns.nu)
     e = patterns.energies(t, x, u)
     _, samples = sample_signals(t, np.zeros(len(t)), e, t_f=t_start, horizon=t_end - t_start,
                                 sample_period=sample_period, comparison=comparison)  # fmt: skip

@@ -91,6 +91,13 @@ def test_offline_kernel_matches_block(nominal_run):
     assert np.abs(offline - r["fault_energy"][:, 0]).max() < 2e-3
 
 
+def test_offline_kernel_rejects_malformed_logs(arm_plant):
+    balance = EnergyBalance(arm_plant, drake_fdi.PAPER_FRICTION)
+    t = np.linspace(0, 1, 5)
+    with pytest.raises(ValueError, match=r"u must have shape \(5, 2\), got \(5, 1\)"):
+        balance.fault_energy(t, np.zeros((5, 4)), np.zeros((5, 1)))
+
+
 def test_ports_and_bad_input(arm_plant):
     block = EnergyResidual(arm_plant, drake_fdi.PAPER_FRICTION, window=1.0)
     assert [block.get_input_port(i).get_name() for i in range(2)] == ["state", "torque"]
