@@ -24,13 +24,15 @@ import time
 from pathlib import Path
 
 import drake_fdi
-from drake_fdi.scenario import MonitorConfig
+from drake_fdi import DetectorConfig, MonitorConfig
 
 VARIANTS = {
     "baseline": dict(monitor=False),
     "monitored": dict(monitor=True, log_monitor=False),
     "monitored_sampled": dict(
-        monitor=True, log_monitor=False, monitor_config=MonitorConfig(localization="sampled")
+        monitor=True,
+        log_monitor=False,
+        monitor_config=MonitorConfig(detector=DetectorConfig(localization="sampled")),
     ),
     "monitored_logged": dict(monitor=True, log_monitor=True),
 }
@@ -39,11 +41,7 @@ VARIANTS = {
 def time_variant(options: dict, duration: float) -> float:
     """Seconds spent in the simulator for one run (building excluded)."""
     handles = drake_fdi.build_arm_diagram(**options)
-    simulator = handles.create_simulator()
-    context = simulator.get_mutable_context()
-    handles.plant.SetPositions(
-        handles.plant.GetMyMutableContextFromRoot(context), drake_fdi.ARM_INITIAL_POSITION
-    )
+    simulator = handles.create_simulator()  # the arm at its initial position, at rest
     simulator.Initialize()
     start = time.perf_counter()
     simulator.AdvanceTo(duration)

@@ -1,102 +1,121 @@
 """drake_fdi: energy-based actuator fault detection, isolation and identification.
 
-Drake blocks implementing the energetic FDI method for robot manipulators: the energy
-residual (eqs. 15–16), an adaptive threshold (18)–(19), the decision (17), and the
-correlation-based isolation and identification (20)–(25). See README.md.
+Drake blocks implementing the energetic FDI method for robot manipulators, one stage a
+module, in the order of the pipeline:
+
+==================  =============================================================
+module              stage
+==================  =============================================================
+``arm``             the paper's 2-link arm: model, closed-form dynamics, trajectory
+``friction``        joint friction models, eq. (2) (pure)
+``joint_friction``  JointFriction: a friction model applied to a MultibodyPlant
+``faults``          the faults, eqs. (11)–(14), as value objects (pure)
+``injector``        FaultInjector: faults added to the plant's actuation, eq. (10)
+``energy``          EnergyBalance (the kernel) and EnergyResidual, eqs. (6), (15)–(16)
+``threshold``       EnergyThreshold, eqs. (18)–(19) corrected
+``detection``       FaultDetector, eq. (17)
+``patterns``        FaultPatterns, eqs. (20)–(22)
+``isolation``       FaultIsolator and isolability, eqs. (23)–(25), Remark 2
+``diagnosis``       Status and Diagnosis: what the monitor concludes (pure)
+``model``           the monitor's model of a plant (inertias, friction)
+``monitor``         MonitorConfig and add_energy_monitor: the chain on any plant
+``experiment``      build_tracking_diagram, build_arm_diagram, simulate_arm
+``results``         SimulationResult (pure)
+``campaign``        many runs in worker processes
+``paper``           the paper's constants and the reproduction of Section IV
+``plotting``        figures; ``cli`` the ``drake-fdi`` command
+==================  =============================================================
+
+This package re-exports the blocks, their configs and the entry points below; constants
+(e.g. ``drake_fdi.arm.PAPER_FRICTION``) and helpers stay in their modules. Attributes
+are imported on first use, so ``import drake_fdi`` does not load Drake until a block is
+needed.
 """
 
-from drake_fdi.arm import (
-    ARM_INITIAL_POSITION,
-    ARM_PARAMETERS,
-    PAPER_DURATION,
-    PAPER_FAULT_START,
-    PAPER_FRICTION,
-    add_two_link_arm,
-    arm_gravity,
-    arm_mass_matrix,
-    models_dir,
-    paper_trajectory,
-    two_link_arm_urdf,
-    velocity_profile_trajectory,
-)
-from drake_fdi.detection import FaultDetector, crossing_time
-from drake_fdi.energy import EnergyBalance, EnergyResidual
-from drake_fdi.faults import (
-    FAULT_KINDS,
-    FaultInjector,
-    IncreasedResistance,
-    LockedJoint,
-    LossOfEfficiency,
-    Vibration,
-    make_fault,
-)
-from drake_fdi.friction import (
-    DEFAULT_VELOCITY_TOLERANCE,
-    CoulombViscousFriction,
-    JointFriction,
-    SigmoidFriction,
-    smooth_sign,
-)
-from drake_fdi.isolation import STATUS_NAMES, FaultIsolator, FaultPatterns, isolability
-from drake_fdi.scenario import (
-    DEFAULT_LOG_PERIOD,
-    ArmDiagram,
-    MonitorConfig,
-    PidGains,
-    SimulationResult,
-    add_energy_monitor,
-    build_arm_diagram,
-    default_simulator_config,
-    scaled_inertia_context,
-    simulate_arm,
-)
-from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds
+from __future__ import annotations
 
-__version__ = "0.1.0"
+import importlib
+from typing import TYPE_CHECKING
 
-__all__ = [
-    "ARM_INITIAL_POSITION",
-    "ARM_PARAMETERS",
-    "DEFAULT_LOG_PERIOD",
-    "DEFAULT_VELOCITY_TOLERANCE",
-    "FAULT_KINDS",
-    "PAPER_DURATION",
-    "PAPER_FAULT_START",
-    "PAPER_FRICTION",
-    "ArmDiagram",
-    "EnergyBalance",
-    "EnergyResidual",
-    "EnergyThreshold",
-    "FaultDetector",
-    "FaultIsolator",
-    "FaultPatterns",
-    "STATUS_NAMES",
-    "SigmoidFriction",
-    "isolability",
-    "MonitorConfig",
-    "add_energy_monitor",
-    "crossing_time",
-    "relative_uncertainty_bounds",
-    "scaled_inertia_context",
-    "CoulombViscousFriction",
-    "FaultInjector",
-    "IncreasedResistance",
-    "JointFriction",
-    "LockedJoint",
-    "LossOfEfficiency",
-    "PidGains",
-    "SimulationResult",
-    "Vibration",
-    "add_two_link_arm",
-    "arm_gravity",
-    "arm_mass_matrix",
-    "build_arm_diagram",
-    "default_simulator_config",
-    "make_fault",
-    "models_dir",
-    "paper_trajectory",
-    "simulate_arm",
-    "smooth_sign",
-    "two_link_arm_urdf",
-    "velocity_profile_trajectory",
-]
+__version__ = "0.2.0"
+
+_EXPORTS = {
+    "CoulombViscousFriction": "friction",
+    "SigmoidFriction": "friction",
+    "JointFriction": "joint_friction",
+    "IncreasedResistance": "faults",
+    "LossOfEfficiency": "faults",
+    "LockedJoint": "faults",
+    "Vibration": "faults",
+    "make_fault": "faults",
+    "FaultInjector": "injector",
+    "EnergyBalance": "energy",
+    "EnergyResidual": "energy",
+    "EnergyThreshold": "threshold",
+    "relative_uncertainty_bounds": "threshold",
+    "DetectorConfig": "detection",
+    "FaultDetector": "detection",
+    "FaultPatterns": "patterns",
+    "FaultIsolator": "isolation",
+    "IsolatorConfig": "isolation",
+    "isolability": "isolation",
+    "Diagnosis": "diagnosis",
+    "Status": "diagnosis",
+    "EnergyMonitor": "monitor",
+    "MonitorConfig": "monitor",
+    "add_energy_monitor": "monitor",
+    "add_two_link_arm": "arm",
+    "ExperimentDiagram": "experiment",
+    "PidGains": "experiment",
+    "build_arm_diagram": "experiment",
+    "build_tracking_diagram": "experiment",
+    "default_simulator_config": "experiment",
+    "simulate_arm": "experiment",
+    "SimulationResult": "results",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    try:
+        module = _EXPORTS[name]
+    except KeyError:
+        raise AttributeError(f"module 'drake_fdi' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(f"drake_fdi.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+
+
+if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are lazy
+    from drake_fdi.arm import add_two_link_arm
+    from drake_fdi.detection import DetectorConfig, FaultDetector
+    from drake_fdi.diagnosis import Diagnosis, Status
+    from drake_fdi.energy import EnergyBalance, EnergyResidual
+    from drake_fdi.experiment import (
+        ExperimentDiagram,
+        PidGains,
+        build_arm_diagram,
+        build_tracking_diagram,
+        default_simulator_config,
+        simulate_arm,
+    )
+    from drake_fdi.faults import (
+        IncreasedResistance,
+        LockedJoint,
+        LossOfEfficiency,
+        Vibration,
+        make_fault,
+    )
+    from drake_fdi.friction import CoulombViscousFriction, SigmoidFriction
+    from drake_fdi.injector import FaultInjector
+    from drake_fdi.isolation import FaultIsolator, IsolatorConfig, isolability
+    from drake_fdi.joint_friction import JointFriction
+    from drake_fdi.monitor import EnergyMonitor, MonitorConfig, add_energy_monitor
+    from drake_fdi.patterns import FaultPatterns
+    from drake_fdi.results import SimulationResult
+    from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds

@@ -7,7 +7,7 @@ monitor's power integrands) in every derivative call. A Python LeafSystem costs
 cores). The formulas stay in one place: the numpy kernels of the package are written
 with ufuncs (``np.tanh``, ``np.abs``, ``np.sin``) that accept pydrake.symbolic arrays,
 so each kernel is traced once into an Expression here and evaluated numerically
-offline.
+offline (helpers in :mod:`drake_fdi._numeric`).
 """
 
 from __future__ import annotations
@@ -18,20 +18,7 @@ import numpy as np
 from pydrake.symbolic import Expression, MakeVectorVariable, Variable
 from pydrake.systems.primitives import Demultiplexer, Multiplexer, SymbolicVectorSystem
 
-
-def tracing():
-    """Context for calling a numpy kernel on symbolic arrays.
-
-    numpy's object-dtype loops report spurious floating-point flags for Expression
-    arithmetic; they mean nothing here.
-    """
-    return np.errstate(all="ignore")
-
-
-def as_array(x) -> np.ndarray:
-    """``x`` as an ndarray: float, unless it holds pydrake.symbolic objects."""
-    a = np.asarray(x)
-    return a if a.dtype == object else a.astype(float, copy=False)
+__all__ = ["add_symbolic_system", "variables"]
 
 
 def variables(name: str, size: int) -> np.ndarray:

@@ -1,14 +1,25 @@
-"""Argument checks shared by every block: each raises ValueError naming the parameter."""
+"""Argument checks shared by every block: each raises ValueError naming the parameter.
+
+Pure numpy (no Drake): the command line validates its arguments with these before it
+imports pydrake.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 
 def check_finite(name: str, value) -> float:
-    """``value`` as a float; ValueError unless it is a finite real number."""
+    """``value`` as a float; ValueError unless it is a finite real number.
+
+    Booleans and strings are not numbers here (``True`` is not a magnitude, ``"0.01"``
+    is text); numpy scalars are converted to Python floats.
+    """
+    if isinstance(value, bool | np.bool_ | str | bytes):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
     try:
         x = float(value)
     except (TypeError, ValueError):
@@ -34,6 +45,21 @@ def check_finite_nonnegative(name: str, value) -> float:
     return x
 
 
+def check_open_fraction(name: str, value) -> float:
+    """``value`` as a float; ValueError unless it lies in the open interval (0, 1)."""
+    x = check_finite(name, value)
+    if not 0.0 < x < 1.0:
+        raise ValueError(f"{name} must be in (0, 1), got {value!r}")
+    return x
+
+
+def check_choice(name: str, value, choices) -> str:
+    """``value`` unchanged; ValueError unless it is one of ``choices``."""
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name} must be one of {tuple(choices)}, got {value!r}")
+    return value
+
+
 def as_finite_vector(name: str, value, size: int | None = None) -> np.ndarray:
     """``value`` as a 1-D float array (a scalar broadcasts when ``size`` is given)."""
     try:
@@ -49,25 +75,6 @@ def as_finite_vector(name: str, value, size: int | None = None) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr}")
     return arr
-
-
-def check_plant(plant, *, name: str = "plant") -> None:
-    """ValueError unless ``plant`` is a finalized MultibodyPlant."""
-    if not hasattr(plant, "is_finalized") or not hasattr(plant, "num_velocities"):
-        raise ValueError(f"{name} must be a MultibodyPlant, got {type(plant).__name__}")
-    if not plant.is_finalized():
-        raise ValueError(f"{name} must be finalized (call {name}.Finalize() first)")
-
-
-def check_plant_nq_equals_nv(plant, *, name: str = "plant") -> None:
-    """ValueError unless q̇ = v for ``plant`` (revolute and prismatic joints only)."""
-    check_plant(plant, name=name)
-    if plant.num_positions() != plant.num_velocities():
-        raise ValueError(
-            f"{name} must have num_positions() == num_velocities() (revolute and "
-            f"prismatic joints, so that q̇ = v); got nq = {plant.num_positions()}, "
-            f"nv = {plant.num_velocities()}"
-        )
 
 
 def check_window(name: str, window, sample_period) -> int:
@@ -96,3 +103,52 @@ def as_log(t, x, u, *, nx: int, nu: int):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"{name} must be finite")
     return t, x, u
+
+
+def configured(config_type, config, options: dict, *, who: str):
+    """``config`` (default ``config_type()``) with ``options`` replacing its fields, validated.
+
+    The one path by which a block reads its options: its config dataclass holds every
+    default and its ``validate()`` every check. ValueError names an unknown option.
+    """
+    if config is None:
+        config = config_type()
+    elif not isinstance(config, config_type):
+        raise ValueError(
+            f"{who}: config must be a {config_type.__name__}, got {type(config).__name__}"
+        )
+    if options:
+        known = {f.name for f in dataclasses.fields(config_type)}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise ValueError(
+                f"{who}: unknown option(s) {unknown}; expected fields of "
+                f"{config_type.__name__}: {sorted(known)}"
+            )
+        config = dataclasses.replace(config, **options)
+    config.validate()
+    return config
+
+
+def from_plain(config_type, data, *, who: str):
+    """A ``config_type`` dataclass from plain data (a dict, nested dicts for nested
+    configs), or ``data`` itself if it already is one. ValueError names unknown keys."""
+    if isinstance(data, config_type):
+        return data
+    if not isinstance(data, dict):
+        raise ValueError(
+            f"{who} must be a {config_type.__name__} or a dict of its fields, "
+            f"got {type(data).__name__}"
+        )
+    fields = {f.name: f for f in dataclasses.fields(config_type)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ValueError(f"{who}: unknown key(s) {unknown}; expected some of {sorted(fields)}")
+    kwargs = {}
+    for key, value in data.items():
+        factory = fields[key].default_factory
+        nested = factory() if factory is not dataclasses.MISSING else None
+        if dataclasses.is_dataclass(nested) and isinstance(value, dict):
+            value = from_plain(type(nested), value, who=f"{who}.{key}")
+        kwargs[key] = value
+    return config_type(**kwargs)

@@ -7,6 +7,8 @@ h and return the samples taken at t_{k−m} and t_{k−m+1}, m = T/h, where t_k 
 sampling instant. Between the two, c(t − T) is interpolated linearly, so windowed
 outputs are continuous in time and exact at the sampling instants (which the default
 log period shares). Before the window has filled (t − T < t0), c(t − T) := c(t0).
+The interpolation is :func:`drake_fdi._signals.window_start_value`; the same window
+on a whole log is :func:`drake_fdi._signals.windowed_difference`.
 """
 
 from __future__ import annotations
@@ -15,7 +17,17 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import Demultiplexer, DiscreteTimeDelay
 
+from drake_fdi._signals import window_start_value
 from drake_fdi._validation import check_finite_positive, check_window
+
+__all__ = [
+    "DEFAULT_SAMPLE_PERIOD",
+    "DEFAULT_WINDOW_SAMPLE_PERIOD",
+    "WindowedCore",
+    "add_delay_line",
+    "add_window",
+    "check_window_samples",
+]
 
 #: Default sampling period of the monitor's decisions and isolation (s), binary-exact.
 #: Every decision is a Drake discrete update (event handling plus the Python that
@@ -44,22 +56,6 @@ def check_window_samples(window, sample_period) -> int:
             f"got {window!r} s"
         )
     return m
-
-
-def window_start_value(s, t0, initial, a_value, a_time, b_value, b_time):
-    """c(s) for s = t − T from the two delayed samples (a at a_time ≤ s ≤ b_time, b).
-
-    c(s) := ``initial`` for s ≤ t0; b's value while the delays hold their initial zero
-    buffers (b_time ≤ a_time); otherwise the linear interpolation between a and b,
-    clamped to [a, b]. Values may be floats or arrays.
-    """
-    if s <= t0:
-        return initial
-    if b_time <= a_time:
-        return b_value
-    w = (s - a_time) / (b_time - a_time)
-    w = 0.0 if w < 0.0 else (1.0 if w > 1.0 else w)
-    return a_value + w * (b_value - a_value)
 
 
 class WindowedCore(LeafSystem):
@@ -139,22 +135,3 @@ def add_window(builder, core: WindowedCore, output_names):
     demux = builder.AddNamedSystem("outputs", Demultiplexer([1] * size))
     builder.Connect(sample, demux.get_input_port())
     return {name: demux.get_output_port(i) for i, name in enumerate(output_names)}
-
-
-def windowed_difference(t, c, window):
-    """Offline c(t) − c(t − T) on a log (c(t − T) := c(t0) before the window fills).
-
-    ``t`` (N,) increasing sample times; ``c`` (N,) or (N, k); linear interpolation.
-    """
-    t = np.asarray(t, dtype=float)
-    c = np.asarray(c, dtype=float)
-    then_t = np.maximum(t - window, t[0])
-    if c.ndim == 1:
-        return c - np.interp(then_t, t, c)
-    return c - np.stack([np.interp(then_t, t, c[:, i]) for i in range(c.shape[1])], axis=1)
-
-
-def delayed(t, c, window):
-    """Offline c(t − T) on a log, with c(t − T) := c(t0) before the window fills."""
-    t = np.asarray(t, dtype=float)
-    return np.interp(np.maximum(t - window, t[0]), t, np.asarray(c, dtype=float))

@@ -1,31 +1,49 @@
-"""The paper's 2-link arm (Section IV) and its reference trajectory."""
+"""The paper's 2-link arm (Section IV): its model, closed-form dynamics and trajectory.
+
+pydrake is imported inside the functions that build Drake objects, so that the command
+line reads the arm's constants without loading Drake.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
-from pydrake.trajectories import PiecewisePolynomial
 
-from drake_fdi._validation import check_finite, check_finite_nonnegative
+from drake_fdi._validation import as_finite_vector, check_finite_nonnegative
 from drake_fdi.friction import CoulombViscousFriction
+
+if TYPE_CHECKING:
+    from pydrake.trajectories import PiecewisePolynomial
+
+__all__ = [
+    "ARM_INITIAL_POSITION",
+    "ARM_JOINT_NAMES",
+    "ARM_PARAMETERS",
+    "PAPER_FRICTION",
+    "add_two_link_arm",
+    "arm_gravity",
+    "arm_mass_matrix",
+    "models_dir",
+    "paper_trajectory",
+    "two_link_arm_urdf",
+    "velocity_profile_trajectory",
+]
 
 #: Parameters of the paper's arm (SI units), as in models/two_link_arm.urdf.
 ARM_PARAMETERS = dict(l1=1.0, l2=1.0, lc1=0.5, lc2=0.5, m1=5.0, m2=5.0, I1=1.0, I2=1.0, g=9.81)
+
+#: The arm's joints as the paper names them (and as its URDF does); actuator i drives Ji+1.
+ARM_JOINT_NAMES = ("J1", "J2")
 
 #: The paper's joint friction: F_C = F_V = 1 on both joints (eq. 2).
 PAPER_FRICTION = CoulombViscousFriction(coulomb=1.0, viscous=1.0)
 
 #: Initial configuration: hanging straight down, at rest (G(q0) = 0).
 ARM_INITIAL_POSITION = np.array([-np.pi / 2, 0.0])
-
-#: Duration of the paper's experiment (s) and onset of its faults (s).
-PAPER_DURATION = 20.0
-PAPER_FAULT_START = 10.0
 
 
 def models_dir() -> Path:
@@ -47,9 +65,9 @@ def two_link_arm_urdf() -> Path:
 def add_two_link_arm(builder, *, time_step: float = 0.0, scene_graph: bool = True):
     """Adds the paper's 2-link arm to ``builder`` and returns the finalized plant.
 
-    The plant is a MultibodyPlant with two revolute joints (``joint1``, ``joint2``) and
-    one actuator each (B = I), moving in the vertical plane under g = 9.81 m/s². The
-    model package is registered as ``package://drake_fdi/``.
+    The plant is a MultibodyPlant with two revolute joints (``J1``, ``J2``) and one
+    actuator each (B = I), moving in the vertical plane under g = 9.81 m/s². The model
+    package is registered as ``package://drake_fdi/``.
 
     Args:
         builder: a DiagramBuilder.
@@ -57,12 +75,13 @@ def add_two_link_arm(builder, *, time_step: float = 0.0, scene_graph: bool = Tru
         scene_graph: also add a SceneGraph (for visualization); when False the plant
             is added alone.
     """
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+
     time_step = check_finite_nonnegative("time_step", time_step)
     if scene_graph:
         plant, _ = AddMultibodyPlantSceneGraph(builder, time_step)
     else:
-        from pydrake.multibody.plant import MultibodyPlant
-
         plant = builder.AddSystem(MultibodyPlant(time_step))
     parser = Parser(plant)
     parser.package_map().Add("drake_fdi", str(models_dir()))
@@ -113,9 +132,12 @@ def velocity_profile_trajectory(
         q̇(t) through the knots; feed it to ``TrajectorySource(traj, 1)`` to get the
         desired state [q; q̇].
     """
+    from pydrake.trajectories import PiecewisePolynomial
+
     q0 = np.asarray(q0, dtype=float)
     if q0.shape != (len(profiles),):
         raise ValueError(f"q0 must have one entry per profile ({len(profiles)}), got {q0.shape}")
+    q0 = as_finite_vector("q0", q0, len(profiles))
     knots = [np.asarray(p, dtype=float) for p in profiles]
     for j, k in enumerate(knots):
         if k.ndim != 2 or k.shape[1] != 2 or len(k) < 2:
@@ -168,11 +190,3 @@ def paper_trajectory(q0=ARM_INITIAL_POSITION) -> PiecewisePolynomial:
     Starts and ends at rest at ``q0``'s neighbourhood.
     """
     return velocity_profile_trajectory([_ramps(_JOINT1_SEGMENTS), _ramps(_JOINT2_SEGMENTS)], q0)
-
-
-def check_duration(duration) -> float:
-    """``duration`` as a float; ValueError unless finite and > 0."""
-    d = check_finite("duration", duration)
-    if d <= 0:
-        raise ValueError(f"duration must be > 0, got {duration!r}")
-    return d

@@ -1,8 +1,7 @@
 """Many independent runs of the paper's experiment, in parallel worker processes.
 
-Drake systems, contexts and plants do not pickle, so a case is plain data — fault specs
-as for :func:`~drake_fdi.faults.make_fault` and MonitorConfig fields — and each worker
-builds its own diagram. Results (numpy arrays) come back as SimulationResults.
+Drake systems, contexts and plants do not pickle, so a case is plain data and each
+worker builds its own diagram. Results (numpy arrays) come back as SimulationResults.
 """
 
 from __future__ import annotations
@@ -13,37 +12,63 @@ from multiprocessing import get_context
 
 from drake_fdi.faults import make_fault
 
+__all__ = ["CASE_KEYS", "run_case", "simulate_many"]
 
-def run_case(case: dict):
-    """One run: ``case = {"faults": [spec, ...], "monitor": {...}, "duration": s}``."""
-    from drake_fdi.scenario import MonitorConfig, simulate_arm
+#: The keys a case may have (other keys, e.g. labels for the caller, are rejected
+#: unless listed in ``extra``).
+CASE_KEYS = ("faults", "monitor", "duration", "model_mass_error", "model_friction_error")
 
+
+def run_case(case: dict, *, extra: Sequence[str] = ("labels",)):
+    """One run of the arm from plain data.
+
+    ``case = {"faults": [{"kind": ..., "actuator": ..., ...}, ...], "monitor": {fields of
+    MonitorConfig, nested dicts for "detector" and "isolator"}, "duration": s,
+    "model_mass_error": e, "model_friction_error": e}``; every key is optional; keys in
+    ``extra`` are carried but not used.
+    """
+    from drake_fdi._validation import from_plain
+    from drake_fdi.experiment import simulate_arm
+    from drake_fdi.monitor import MonitorConfig
+    from drake_fdi.paper import PAPER_DURATION
+
+    unknown = sorted(set(case) - set(CASE_KEYS) - set(extra))
+    if unknown:
+        raise ValueError(f"case: unknown key(s) {unknown}; expected some of {list(CASE_KEYS)}")
     faults = [make_fault(**spec) for spec in case.get("faults", ())]
-    config = MonitorConfig(**case.get("monitor", {}))
-    return simulate_arm(faults, duration=case.get("duration", 20.0), monitor_config=config)
+    config = from_plain(MonitorConfig, case.get("monitor", {}), who="case['monitor']")
+    return simulate_arm(
+        faults,
+        duration=case.get("duration", PAPER_DURATION),
+        monitor_config=config,
+        model_mass_error=case.get("model_mass_error", 0.0),
+        model_friction_error=case.get("model_friction_error", 0.0),
+    )
 
 
 def simulate_many(cases: Sequence[dict], *, processes: int = 2,
-                  progress: Callable[[int, int, dict], None] | None = None) -> list:  # fmt: skip
+                  progress: Callable[[int, int, dict], None] | None = None,
+                  extra: Sequence[str] = ("labels",)) -> list:  # fmt: skip
     """Runs every case (see :func:`run_case`); returns the results in the cases' order.
 
     Args:
         cases: plain-data cases.
         processes: worker processes (spawned); 1 runs them in this process.
         progress: called as ``progress(done, total, case)`` after each run.
+        extra: keys the cases carry for the caller (not run options).
     """
-    if processes < 1:
-        raise ValueError(f"processes must be >= 1, got {processes}")
+    if isinstance(processes, bool) or not isinstance(processes, int) or processes < 1:
+        raise ValueError(f"processes must be an integer >= 1, got {processes!r}")
     cases = list(cases)
     results: list = [None] * len(cases)
     if processes == 1:
         for i, case in enumerate(cases):
-            results[i] = run_case(case)
+            results[i] = run_case(case, extra=extra)
             if progress:
                 progress(i + 1, len(cases), case)
         return results
     with ProcessPoolExecutor(max_workers=processes, mp_context=get_context("spawn")) as pool:
-        futures = {pool.submit(run_case, case): i for i, case in enumerate(cases)}
+        futures = {pool.submit(run_case, case, extra=extra): i for i, case in enumerate(cases)}
         for done, future in enumerate(as_completed(futures), 1):
             i = futures[future]
             results[i] = future.result()

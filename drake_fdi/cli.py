@@ -1,6 +1,10 @@
 """The ``drake-fdi`` command line.
 
-drake-fdi simulate --fault efficiency:joint=1:magnitude=0.05 --out out/
+    drake-fdi simulate --fault efficiency:joint=1:magnitude=0.05 --out out/
+    drake-fdi paper --out paper/
+
+Arguments are parsed and checked before Drake is imported (~1–2 s), so a typo is
+reported at once: one line on stderr, exit status 2.
 """
 
 from __future__ import annotations
@@ -12,8 +16,11 @@ import sys
 import time
 from pathlib import Path
 
-from drake_fdi.arm import PAPER_DURATION, PAPER_FAULT_START
-from drake_fdi.faults import FAULT_KINDS, make_fault
+from drake_fdi.arm import ARM_JOINT_NAMES
+from drake_fdi.faults import FAULT_KINDS, FAULT_TYPES, make_fault
+from drake_fdi.paper import PAPER_DURATION, PAPER_FAULT_START
+
+__all__ = ["main", "parse_fault"]
 
 # What ``magnitude=`` means for each kind.
 _MAGNITUDE_FIELD = {
@@ -22,20 +29,23 @@ _MAGNITUDE_FIELD = {
     "vibration": "amplitude",
     "locked": "stiffness",
 }
-_INT_FIELDS = {"joint"}
+_INT_FIELDS = {"actuator"}
 _STR_FIELDS = {"waveform"}
 
 FAULT_HELP = f"""\
 fault syntax:  KIND:joint=J:magnitude=K[:start=S][:end=E][:FIELD=VALUE ...]
   KIND       one of {", ".join(sorted(FAULT_KINDS))}
-  joint=J    0-based actuator index (joint=0 is the paper's J1)
-  magnitude  resistance: torque K (N m) of f = -K sgn(qdot)          (eq. 11)
-             efficiency: lost fraction K in (0, 1] of f = -K tau       (eq. 12)
-             vibration:  amplitude K (N m) of f = K s(2 pi f t)        (eq. 14)
-             locked:     stiffness of the PD law holding the joint     (eq. 13)
-  start=S    onset (s), default {PAPER_FAULT_START:g};  end=E  end (s), default: permanent
+  joint=J    the arm's joint, 0-based: 0 is the paper's J1, 1 is J2 (each joint has its
+             own actuator, so actuator=J means the same; give one of them)
+  magnitude  resistance: torque K (N m) of f = -K sgn(qdot)          (eq. 11, f1)
+             efficiency: lost fraction K in (0, 1] of f = -K u         (eq. 12, f2)
+             locked:     stiffness of the PD law holding the joint     (eq. 13, f3)
+             vibration:  amplitude K (N m) of f = K s(2 pi f t)        (eq. 14, f4)
+  start=S    onset (s), default {PAPER_FAULT_START:g}, before the run's end;  end=E  end (s),
+             default: permanent
   extra fields: vibration frequency=HZ (required), waveform=sine|square;
                 locked position=RAD, damping=D; resistance velocity_tolerance=EPS
+  Each field at most once.
 examples:
   drake-fdi simulate --fault resistance:joint=0:magnitude=10 --out out/
   drake-fdi simulate --fault efficiency:joint=1:magnitude=0.05 \\
@@ -47,28 +57,37 @@ class CliError(Exception):
     """A user error: printed as one line on stderr, exit status 2."""
 
 
-def parse_fault(text: str):
-    """A fault object from ``KIND:joint=J:magnitude=K[:start=S][:end=E]...``."""
+def parse_fault(text: str, *, duration: float | None = None):
+    """A fault object from ``KIND:joint=J:magnitude=K[:start=S][:end=E]...``.
+
+    ``duration``: the run's length; the onset must come before it.
+    """
+    prefix = f"--fault {text!r}"
     parts = text.split(":")
     kind = parts[0].strip()
     if kind not in FAULT_KINDS:
-        raise CliError(
-            f"--fault {text!r}: unknown kind {kind!r}; expected one of "
-            f"{', '.join(sorted(FAULT_KINDS))}"
-        )
-    fields: dict = {"start": PAPER_FAULT_START}
+        raise CliError(f"{prefix}: unknown kind {kind!r}; expected one of "
+                       f"{', '.join(sorted(FAULT_KINDS))}")  # fmt: skip
+    known = {f.name for f in dataclasses.fields(FAULT_KINDS[kind])}
+    fields: dict = {}
+    given: dict = {}
     for part in parts[1:]:
         if "=" not in part:
-            raise CliError(f"--fault {text!r}: {part!r} is not FIELD=VALUE")
+            raise CliError(f"{prefix}: {part!r} is not FIELD=VALUE")
         key, value = (s.strip() for s in part.split("=", 1))
+        typed = key
         if key == "magnitude":
             key = _MAGNITUDE_FIELD[kind]
-        known = {f.name for f in dataclasses.fields(FAULT_KINDS[kind])}
+        elif key == "joint":
+            key = "actuator"
         if key not in known:
-            raise CliError(
-                f"--fault {text!r}: unknown field(s) [{key!r}] for kind {kind!r}; "
-                f"expected magnitude or one of {sorted(known)}"
-            )
+            others = sorted(known - {"actuator"})
+            raise CliError(f"{prefix}: unknown field {typed!r} for kind {kind!r}; expected "
+                           f"joint, magnitude or one of {others}")  # fmt: skip
+        if key in given:
+            raise CliError(f"{prefix}: {typed}= given twice ({given[key]}= and {typed}=); "
+                           "give each field once")  # fmt: skip
+        given[key] = typed
         try:
             if key in _INT_FIELDS:
                 fields[key] = int(value)
@@ -78,11 +97,45 @@ def parse_fault(text: str):
                 fields[key] = float(value)
         except ValueError:
             expected = "an integer" if key in _INT_FIELDS else "a number"
-            raise CliError(f"--fault {text!r}: {key} must be {expected}, got {value!r}") from None
+            raise CliError(f"{prefix}: {typed} must be {expected}, got {value!r}") from None
+    fields.setdefault("start", PAPER_FAULT_START)
+    actuator = fields.get("actuator")
+    if actuator is not None and not 0 <= actuator < len(ARM_JOINT_NAMES):
+        joints = ", ".join(f"{i} ({n})" for i, n in enumerate(ARM_JOINT_NAMES))
+        raise CliError(f"{prefix}: joint must be one of the arm's joints {joints}, "
+                       f"got {actuator}")  # fmt: skip
     try:
-        return make_fault(kind, **fields)
+        fault = make_fault(kind, **fields)
     except (ValueError, TypeError) as e:
-        raise CliError(f"--fault {text!r}: {e}") from None
+        raise CliError(f"{prefix}: {e}") from None
+    if duration is not None and fault.start >= duration:
+        raise CliError(f"{prefix}: start={fault.start:g} s is not before the end of the run "
+                       f"(--duration {duration:g} s)")  # fmt: skip
+    return fault
+
+
+def _number(flag: str, text: str, *, low=None, high=None, low_open=True, high_open=True,
+            integer=False):  # fmt: skip
+    """The value of ``flag`` (as the user typed it: ``text``), range-checked."""
+    try:
+        value = int(text) if integer else float(text)
+    except ValueError:
+        kind = "an integer" if integer else "a number"
+        raise CliError(f"{flag} must be {kind}, got {text!r}") from None
+    if not math.isfinite(value):
+        raise CliError(f"{flag} must be finite, got {text!r}")
+    too_low = low is not None and (value <= low if low_open else value < low)
+    too_high = high is not None and (value >= high if high_open else value > high)
+    if too_low or too_high:
+        lo = "-inf" if low is None else f"{low:g}"
+        hi = "inf" if high is None else f"{high:g}"
+        interval = (
+            ("(" if low_open or low is None else "[")
+            + f"{lo}, {hi}"
+            + (")" if high_open or high is None else "]")
+        )
+        raise CliError(f"{flag} must be in {interval}, got {text!r}")
+    return value
 
 
 class _Progress:
@@ -126,33 +179,38 @@ def _make_parser() -> argparse.ArgumentParser:
         description="Energy-based actuator fault detection and isolation in Drake.",
     )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    types = ", ".join(f"f{j} {name}" for j, name in FAULT_TYPES.items())
     sim = sub.add_parser(
         "simulate",
         help="simulate the paper's 2-link arm with injected faults",
         description="Simulates the paper's 2-link arm tracking its 20 s trajectory under "
         "PID control, with the given actuator faults, and writes DIR/log.npz (every "
-        "signal) and figures.",
+        "signal) and figures. Fault types in labels such as J1-f2: " + types + ".",
         epilog=FAULT_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     sim.add_argument(
         "--fault", action="append", default=[], metavar="SPEC", help="a fault (repeatable)"
     )
-    sim.add_argument(
-        "--duration", type=float, default=PAPER_DURATION, help="simulated time (s), default 20"
-    )
+    sim.add_argument("--duration", default=str(PAPER_DURATION), metavar="D",
+                     help=f"simulated time (s), default {PAPER_DURATION:g}")  # fmt: skip
     sim.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
     sim.add_argument(
         "--no-monitor", action="store_true", help="simulate without the energy monitor"
     )
-    sim.add_argument("--window", type=float, default=1.0, help="residual window T (s), default 1")
+    sim.add_argument("--window", default="1", metavar="T",
+                     help="residual window T (s), default 1")  # fmt: skip
+    sim.add_argument("--horizon", default=None, metavar="T_F",
+                     help="isolation horizon after the detection (s), default 2")  # fmt: skip
     sim.add_argument(
-        "--model-mass-error", type=float, default=0.0, metavar="E",
-        help="the monitor's inertias are the plant's x (1 + E); the threshold covers it",
+        "--model-mass-error", default="0", metavar="E",
+        help="the monitor's inertias are the plant's x (1 + E), -1 < E < 1; the threshold "
+        "covers it",
     )  # fmt: skip
     sim.add_argument(
-        "--model-friction-error", type=float, default=0.0, metavar="E",
-        help="the monitor's friction is the plant's x (1 + E); the threshold covers it",
+        "--model-friction-error", default="0", metavar="E",
+        help="the monitor's friction is the plant's x (1 + E), -1 < E < 1; the threshold "
+        "covers it",
     )  # fmt: skip
     sim.add_argument("--quiet", action="store_true", help="no progress display")
     paper = sub.add_parser(
@@ -164,23 +222,28 @@ def _make_parser() -> argparse.ArgumentParser:
         "DIR/table1.md and DIR/results.json.",
     )
     paper.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
-    paper.add_argument(
-        "--processes", type=int, default=2, help="worker processes (default 2, one per core)"
-    )
+    paper.add_argument("--processes", default="2", metavar="N",
+                       help="worker processes (default 2, one per core)")  # fmt: skip
     paper.add_argument("--quiet", action="store_true", help="no progress display")
     return parser
 
 
-def _cmd_paper(args) -> None:
-    from drake_fdi.paper import reproduce
+def _use_file_backend():
+    """Only the command line chooses matplotlib's backend (files, no screen)."""
+    import matplotlib
 
-    if args.processes < 1:
-        raise CliError(f"--processes must be >= 1, got {args.processes}")
+    matplotlib.use("Agg")
+
+
+def _cmd_paper(args) -> None:
+    processes = _number("--processes", args.processes, low=1, low_open=False, integer=True)
+    _use_file_backend()
+    from drake_fdi.paper import reproduce
 
     def say(message):
         print(f"paper: {message}", file=sys.stderr, flush=True)
 
-    summary = reproduce(args.out, processes=args.processes, progress=None if args.quiet else say)
+    summary = reproduce(args.out, processes=processes, progress=None if args.quiet else say)
     worst = max(
         err for entry in summary["single"] + summary["pairs"]
         for err in entry["identification_error"].values()
@@ -194,72 +257,69 @@ def _cmd_paper(args) -> None:
     )
 
 
-def _cmd_simulate(args) -> None:
-    from drake_fdi.plotting import plot_joints
-    from drake_fdi.scenario import MonitorConfig, simulate_arm
-
-    faults = [parse_fault(s) for s in args.fault]
-    if not args.duration > 0 or args.duration != args.duration:
-        raise CliError(f"--duration must be > 0, got {args.duration}")
-    for name in ("window", "model_mass_error", "model_friction_error"):
-        if not math.isfinite(getattr(args, name)):
-            raise CliError(f"--{name.replace('_', '-')} must be finite")
-    if args.window <= 0:
-        raise CliError(f"--window must be > 0, got {args.window}")
-    config = MonitorConfig(
-        window=args.window,
-        model_mass_error=args.model_mass_error,
-        model_friction_error=args.model_friction_error,
+def _simulate_options(args) -> dict:
+    """The simulate command's options, checked (before Drake is imported)."""
+    duration = _number("--duration", args.duration, low=0)
+    faults = [parse_fault(s, duration=duration) for s in args.fault]
+    window = _number("--window", args.window, low=0)
+    isolator = {}
+    if args.horizon is not None:
+        isolator["horizon"] = _number("--horizon", args.horizon, low=0)
+    return dict(
+        faults=faults,
+        duration=duration,
+        window=window,
+        isolator=isolator,
+        model_mass_error=_number("--model-mass-error", args.model_mass_error, low=-1, high=1),
+        model_friction_error=_number(
+            "--model-friction-error", args.model_friction_error, low=-1, high=1
+        ),  # fmt: skip
     )
-    config.bounds()  # validates the model errors (ValueError naming them)
+
+
+def _cmd_simulate(args) -> None:
+    options = _simulate_options(args)
+    _use_file_backend()
+    from drake_fdi.experiment import simulate_arm
+    from drake_fdi.isolation import IsolatorConfig
+    from drake_fdi.monitor import MonitorConfig
+    from drake_fdi.plotting import plot_isolation, plot_joints, plot_residual
+
+    try:
+        config = MonitorConfig(window=options["window"],
+                               isolator=IsolatorConfig(**options["isolator"]))  # fmt: skip
+        config.validate()
+    except ValueError as e:  # name the flag, not the field
+        field, _, rest = str(e).partition(" ")
+        raise CliError(f"--{field.replace('_', '-')} {rest}") from None
+    faults = options["faults"]
     args.out.mkdir(parents=True, exist_ok=True)
     progress = None if args.quiet else _Progress("simulate")
     result = simulate_arm(
-        faults, duration=args.duration, monitor=not args.no_monitor, progress=progress,
-        monitor_config=config,
+        faults, duration=options["duration"], monitor=not args.no_monitor, progress=progress,
+        monitor_config=config, model_mass_error=options["model_mass_error"],
+        model_friction_error=options["model_friction_error"],
     )  # fmt: skip
     result.save(args.out / "log.npz")
-    labels = ", ".join(f.label for f in faults) or "no fault"
+    labels = ", ".join(f["label"] for f in result.metadata["faults"]) or "no fault"
     plot_joints(result, args.out / "joints.png", title=f"Joint motion ({labels})")
-    written = ["log.npz", "joints.png"]
+    written, skipped = ["log.npz", "joints.png"], []
     if "residual" in result:
-        from drake_fdi.plotting import plot_residual
-
         plot_residual(result, args.out / "residual.png", title=f"Energy residual ({labels})")
         written.append("residual.png")
-    patterns = None
     if "correlation" in result:
-        from drake_fdi.isolation import FaultPatterns
-        from drake_fdi.plotting import plot_isolation
-        from drake_fdi.scenario import build_arm_diagram
-
-        arm = build_arm_diagram(monitor=False)  # the isolator's pattern set, for the logs
-        patterns = FaultPatterns(arm.plant)
-        plot_isolation(result, patterns, args.out / "isolation.png",
-                       title=f"Fault isolation ({labels})")  # fmt: skip
-        written.append("isolation.png")
+        if plot_isolation(result, args.out / "isolation.png",
+                          title=f"Fault isolation ({labels})") is None:  # fmt: skip
+            skipped.append("isolation.png (no fault detected)")
+        else:
+            written.append("isolation.png")
     print(
-        f"simulated {args.duration:g} s in {result.metadata['wall_time']:.2f} s; "
+        f"simulated {options['duration']:g} s in {result.metadata['wall_time']:.2f} s; "
         f"wrote {', '.join(str(args.out / w) for w in written)}"
+        + (f"; not written: {', '.join(skipped)}" if skipped else "")
     )
-    if "detection_time" in result:
-        print(_diagnosis(result, patterns.labels if patterns else None))
-
-
-def _diagnosis(result, labels) -> str:
-    """One line: when the fault was detected and what the isolator (``labels``) concluded."""
-    from drake_fdi.isolation import STATUS_NAMES
-
-    t_d = result["detection_time"][-1, 0]
-    if math.isnan(t_d):
-        return "no fault detected"
-    text = f"fault detected at {t_d:.4f} s"
-    if labels is not None and "status" in result:
-        found = [f"{lab} (K = {k:.4g})" for lab, k, i in zip(
-            labels, result["magnitude"][-1], result["isolated"][-1], strict=True) if i]  # fmt: skip
-        status = STATUS_NAMES[int(result["status"][-1, 0])]
-        text += f"; isolation: {status}" + (f", {', '.join(found)}" if found else "")
-    return text
+    if result.diagnosis is not None:
+        print(result.diagnosis.summary())
 
 
 def main(argv=None) -> int:

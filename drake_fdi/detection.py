@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import (
@@ -11,10 +12,32 @@ from pydrake.systems.framework import (
     WitnessFunctionDirection,
 )
 
-from drake_fdi._validation import check_finite_positive
+from drake_fdi._validation import check_choice, check_finite_positive, configured
 from drake_fdi._window import DEFAULT_SAMPLE_PERIOD
 
+__all__ = ["DetectorConfig", "FaultDetector", "crossing_time"]
+
 _LOCALIZATIONS = ("witness", "sampled")
+
+
+@dataclass
+class DetectorConfig:
+    """Options of :class:`FaultDetector` (the one place their defaults live).
+
+    Args:
+        localization: how the crossing |r_E| = th is located: ``"witness"`` (a Drake
+            witness function, exact to the integrator's accuracy) or ``"sampled"``
+            (decisions every ``sample_period``, interpolated; cheaper).
+        sample_period: period (s) of the decisions with ``"sampled"``.
+    """
+
+    localization: str = "witness"
+    sample_period: float = DEFAULT_SAMPLE_PERIOD
+
+    def validate(self) -> None:
+        """ValueError naming the first bad field."""
+        check_choice("localization", self.localization, _LOCALIZATIONS)
+        self.sample_period = check_finite_positive("sample_period", self.sample_period)
 
 
 def crossing_time(times, margins) -> float:
@@ -61,9 +84,13 @@ class FaultDetector(LeafSystem):
 
     - ``"witness"`` (default): a Drake witness function th − |r_E| makes the simulator
       isolate the crossing to its witness tolerance (set by the integrator's accuracy;
-      ~1e-9 s here), and an unrestricted update latches the decision there. With an
-      error-controlled integrator Drake requires the accuracy in the context too:
-      ``simulator.get_mutable_context().SetAccuracy(accuracy)``. The guard is
+      ~1e-9 s here), and an unrestricted update latches the decision there. Drake sizes
+      that isolation from the accuracy in the context, and with an error-controlled
+      integrator (its default Simulator's) it cannot run without one, so the detector
+      checks at initialization that the accuracy is set and otherwise raises a
+      RuntimeError saying what to call:
+      ``simulator.get_mutable_context().SetAccuracy(accuracy)`` (or use
+      :meth:`~drake_fdi.experiment.ExperimentDiagram.create_simulator`). The guard is
       evaluated at the end of every integrator step (and memoized for the start of the
       next): one residual evaluation per step, ~20 µs on the paper's arm (+0.46 s on its
       20 s run, 20 480 steps). After the detection the witness is withdrawn.
@@ -73,21 +100,22 @@ class FaultDetector(LeafSystem):
       the period where the residual has a kink between two decisions (a fault onset).
 
     Args:
+        config: a :class:`DetectorConfig` (default: its defaults).
         threshold: a constant th > 0, or None to read it from the ``threshold`` port.
-        localization: ``"witness"`` or ``"sampled"``.
-        sample_period: period (s) of the decisions with ``"sampled"``.
+        **options: fields of :class:`DetectorConfig` (``localization``,
+            ``sample_period``) overriding ``config``'s.
     """
 
-    def __init__(self, *, threshold: float | None = None, localization: str = "witness",
-                 sample_period: float = DEFAULT_SAMPLE_PERIOD):  # fmt: skip
+    def __init__(self, config: DetectorConfig | None = None, *,
+                 threshold: float | None = None, **options):  # fmt: skip
         super().__init__()
+        config = configured(DetectorConfig, config, options, who="FaultDetector")
         if threshold is not None:
             threshold = check_finite_positive("threshold", threshold)
-        if localization not in _LOCALIZATIONS:
-            raise ValueError(f"localization must be one of {_LOCALIZATIONS}, got {localization!r}")
+        self.config = config
         self.threshold = threshold
-        self.localization = localization
-        self.sample_period = check_finite_positive("sample_period", sample_period)
+        self.localization = localization = config.localization
+        self.sample_period = config.sample_period
         self._residual = self.DeclareVectorInputPort("residual", 1)
         self._threshold = self.DeclareVectorInputPort("threshold", 1) if threshold is None else None
         self._detected = self.DeclareDiscreteState(1)
@@ -103,7 +131,7 @@ class FaultDetector(LeafSystem):
             )
             # No initial check: W(t0) = 0 by definition, so |r_E(t0)| = 0 < th.
             self._memo_key, self._memo_value = None, 0.0
-            self.DeclareInitializationPublishEvent(self._reset_memo)
+            self.DeclareInitializationPublishEvent(self._initialize_witness)
         else:
             self._witness = None
             # The last two (time, margin) samples, oldest first.
@@ -127,15 +155,23 @@ class FaultDetector(LeafSystem):
         # The simulator evaluates every witness at the end of a step and again at the
         # start of the next, at the same time on the same continuous state; the margin is
         # a function of those, so it is computed once per (context, time). The memo is
-        # reset by the initialization event (a new simulation may revisit a time).
+        # reset by the initialization event.
         key = (id(context), context.get_time())
         if key != self._memo_key:
             self._memo_key = key
             self._memo_value = -self._margin(context)
         return self._memo_value
 
-    def _reset_memo(self, context):
-        self._memo_key = None
+    def _initialize_witness(self, context):
+        if context.get_accuracy() is None:
+            raise RuntimeError(
+                "FaultDetector (localization='witness') locates |r_E| = th with a Drake "
+                "witness function, and Drake's simulator needs the context's accuracy to "
+                "isolate it: call simulator.get_mutable_context().SetAccuracy(1e-5) (the "
+                "SimulatorConfig's accuracy) before Initialize()/AdvanceTo(), or build the "
+                "detector with localization='sampled'"
+            )
+        self._memo_key = None  # a new simulation may revisit a time
 
     def _on_crossing(self, context, event, state):
         if not self._is_latched(context):

@@ -22,8 +22,11 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
-from drake_fdi._symbolic import add_symbolic_system, as_array, tracing, variables
-from drake_fdi._validation import as_log, check_plant_nq_equals_nv
+from drake_fdi._numeric import as_array, tracing
+from drake_fdi._plant import check_continuous_plant, check_plant_nq_equals_nv, joint_damping
+from drake_fdi._signals import windowed_difference
+from drake_fdi._symbolic import add_symbolic_system, variables
+from drake_fdi._validation import as_log, check_finite_positive
 from drake_fdi._window import (
     DEFAULT_WINDOW_SAMPLE_PERIOD,
     WindowedCore,
@@ -32,16 +35,15 @@ from drake_fdi._window import (
 )
 from drake_fdi.friction import CoulombViscousFriction, check_friction
 
+__all__ = ["EnergyBalance", "EnergyResidual", "windowed_residual"]
 
-def joint_damping(plant) -> np.ndarray:
-    """The plant's own joint damping per velocity (URDF ``<dynamics damping>``)."""
-    d = np.zeros(plant.num_velocities())
-    for index in plant.GetJointIndices():
-        joint = plant.get_joint(index)
-        if joint.num_velocities():
-            start = joint.velocity_start()
-            d[start : start + joint.num_velocities()] = joint.default_damping_vector()
-    return d
+
+def windowed_residual(t, fault_energy, *, window: float):
+    """Offline r_E(t) = W(t) − W(t − T) (eq. 16) from W on a log, with W(t − T) := W(t0)
+    before the window fills (as the block does); linear interpolation between samples,
+    so irregular sample times are fine."""
+    window = check_finite_positive("window", window)
+    return windowed_difference(t, fault_energy, window)
 
 
 class EnergyBalance:
@@ -105,6 +107,11 @@ class EnergyBalance:
         e = self.total_energy(x)
         return e - e[0] - supplied
 
+    def residual(self, t, x, u, *, window: float):
+        """Offline r_E(t) (eq. 16) on a log: :func:`windowed_residual` of
+        :meth:`fault_energy`."""
+        return windowed_residual(t, self.fault_energy(t, x, u), window=window)
+
 
 class _EnergyResidualCore(WindowedCore):
     """Python half of EnergyResidual: W = E(x) − E(0) − ∫p, r = W(t) − W(t − T)."""
@@ -161,13 +168,14 @@ class EnergyResidual(Diagram):
         name: EnergyResidual
         input_ports:
         - state
-        - torque
+        - commanded_actuation
         output_ports:
         - fault_energy
         - residual
 
-    ``state`` is the plant's state [q; v]; ``torque`` is the commanded actuation u
-    (size nu, what the controller knows, not what a faulty actuator delivers).
+    ``state`` is the plant's state [q; v]; ``commanded_actuation`` is the actuation u the
+    controller commands (size nu: what the monitor knows, not what a faulty actuator
+    delivers).
     ``fault_energy`` is W(t) = E(t) − E(0) − ∫₀ᵗ q̇ᵀ(Bu − τ_F − Dq̇) dξ, the energy injected
     by faults since the initial time (15); ``residual`` is r_E(t) = W(t) − W(t − T) (16),
     and W(t) − W(0) while t < T.
@@ -184,9 +192,10 @@ class EnergyResidual(Diagram):
 
     The energy balance holds for the continuous dynamics: with a *discrete*
     MultibodyPlant (time_step > 0) the time-stepping scheme's own energy error shows in
-    the residual (measured: max |r_E| = 6.9 J on the paper's fault-free run at 1 ms,
-    against 7e-8 J with the continuous plant). Use a continuous plant, or a threshold
-    floor that covers that error.
+    the residual as if it were a fault (measured: max |r_E| = 6.9 J on the paper's
+    fault-free run at 1 ms, against 7e-8 J with the continuous plant). So a discrete
+    ``plant`` is refused unless ``allow_discrete_plant=True`` (for states that do not
+    come from simulating it, or a threshold floor that covers the error).
 
     Args:
         plant: a finalized MultibodyPlant with nq = nv (any number of revolute and
@@ -196,6 +205,7 @@ class EnergyResidual(Diagram):
         window: T (s), > 0, a multiple of ``sample_period`` spanning ≥ 2 samples.
         sample_period: h (s) of the window's delay line.
         plant_context: a context of ``plant`` with the monitor's model parameters.
+        allow_discrete_plant: accept a plant with time_step > 0 (see above).
     """
 
     def __init__(
@@ -206,9 +216,11 @@ class EnergyResidual(Diagram):
         window: float,
         sample_period: float = DEFAULT_WINDOW_SAMPLE_PERIOD,
         plant_context=None,
+        allow_discrete_plant: bool = False,
     ):
         super().__init__()
         self.balance = EnergyBalance(plant, friction, plant_context=plant_context)
+        check_continuous_plant(plant, allow_discrete=allow_discrete_plant, who="EnergyResidual")
         b = self.balance
         check_window_samples(window, sample_period)
         self.window = float(window)
@@ -220,7 +232,7 @@ class EnergyResidual(Diagram):
         _, power_in, power_out = add_symbolic_system(
             builder,
             "supplied_power",
-            inputs=[("state", x), ("torque", u)],
+            inputs=[("state", x), ("commanded_actuation", u)],
             outputs=[("supplied_energy", z)],
             state=z,
             dynamics=np.array([power]),
@@ -233,7 +245,7 @@ class EnergyResidual(Diagram):
         outputs = add_window(builder, core, ["fault_energy", "residual"])
         state = builder.ExportInput(power_in["state"], "state")
         builder.ConnectInput(state, core.GetInputPort("state"))
-        builder.ExportInput(power_in["torque"], "torque")
+        builder.ExportInput(power_in["commanded_actuation"], "commanded_actuation")
         builder.ExportOutput(outputs["fault_energy"], "fault_energy")
         builder.ExportOutput(outputs["residual"], "residual")
         builder.BuildInto(self)

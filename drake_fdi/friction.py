@@ -1,8 +1,10 @@
-"""Coulomb + viscous joint friction, paper eq. (2).
+"""Joint friction models, paper eq. (2) (pure numpy).
 
 ``CoulombViscousFriction`` is the one friction kernel of the package: the plant side
-(:class:`JointFriction`, which applies it to a MultibodyPlant), the energy monitor and
-offline analysis of logs all call :meth:`CoulombViscousFriction.torque`.
+(:class:`~drake_fdi.joint_friction.JointFriction`, which applies it to a
+MultibodyPlant), the energy monitor and offline analysis of logs all call
+:meth:`CoulombViscousFriction.torque`. :class:`SigmoidFriction` is the model Gaz et al.
+identified for the Franka Emika Panda; it has the same interface.
 
 Smoothing. Eq. (2) uses sgn(q̇), which is discontinuous at q̇ = 0. A raw sign makes
 Drake's error-controlled integrators crawl through every velocity reversal (a 20 s run
@@ -20,10 +22,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.systems.framework import Diagram, DiagramBuilder
 
-from drake_fdi._symbolic import add_symbolic_system, as_array, tracing, variables
-from drake_fdi._validation import check_finite_positive, check_plant
+from drake_fdi._numeric import as_array
+from drake_fdi._validation import check_finite_positive
+
+__all__ = [
+    "DEFAULT_VELOCITY_TOLERANCE",
+    "CoulombViscousFriction",
+    "SigmoidFriction",
+    "check_friction",
+    "smooth_sign",
+]
 
 #: Default ε of the smoothed sign tanh(q̇/ε), in rad/s (m/s for prismatic joints).
 DEFAULT_VELOCITY_TOLERANCE = 1e-2
@@ -190,53 +199,3 @@ def check_friction(friction):
             "friction must be a friction model such as CoulombViscousFriction or "
             f"SigmoidFriction, got {type(friction).__name__}"
         )
-
-
-class JointFriction(Diagram):
-    """Applies Coulomb + viscous joint friction (paper eq. 2) to a MultibodyPlant.
-
-    .. pydrake_system::
-
-        name: JointFriction
-        input_ports:
-        - state
-        output_ports:
-        - generalized_force
-
-    ``state`` is the plant's state [q; v] (size nq + nv); ``generalized_force`` is
-    −τ_F(v) (size nv), to be connected to the plant's
-    ``applied_generalized_force`` input port. (Drake's MultibodyPlant models no Coulomb
-    friction in joints, drake#18932, and ignores the URDF's ``<dynamics friction>``.)
-
-    The block is evaluated in every derivative call, so it runs in C++: a Diagram
-    around a ``SymbolicVectorSystem`` holding :meth:`CoulombViscousFriction.torque`
-    traced once symbolically (see :mod:`drake_fdi._symbolic`). Its output depends on
-    ``state`` only (direct feedthrough, no state of its own).
-
-    Args:
-        plant: a finalized MultibodyPlant (only its sizes are used).
-        friction: the friction model to apply (:class:`CoulombViscousFriction` or
-            :class:`SigmoidFriction`); scalars broadcast, arrays must have one entry per
-            velocity.
-    """
-
-    def __init__(self, plant, friction: CoulombViscousFriction):
-        super().__init__()
-        check_plant(plant)
-        check_friction(friction)
-        self.friction = friction.for_plant(plant)
-        nq, nv = plant.num_positions(), plant.num_velocities()
-        x = variables("x", nq + nv)
-        with tracing():
-            force = -self.friction.torque(x[nq:])
-        builder = DiagramBuilder()
-        _, inputs, outputs = add_symbolic_system(
-            builder,
-            "coulomb_viscous",
-            inputs=[("state", x)],
-            outputs=[("generalized_force", force)],
-        )
-        builder.ExportInput(inputs["state"], "state")
-        builder.ExportOutput(outputs["generalized_force"], "generalized_force")
-        builder.BuildInto(self)
-        self.set_name("JointFriction")

@@ -1,10 +1,12 @@
-"""Reproduction of the paper's Section IV: Figs. 1–3 and Table I (``drake-fdi paper``).
+"""The paper's Section IV: its constants, and the reproduction of Figs. 1–3 and Table I
+(``drake-fdi paper``).
 
 The experiments: the 2-link arm tracks its 20 s trajectory; faults start at 10 s. Four
 single faults (increased resistance of 10 % of the run's maximal control torque of that
 joint, loss of efficiency of 5 %) on each joint, and the four cross-joint pairs of the
 paper's Table I. Each run is an independent simulation, sent as plain data to a pool
-of worker processes (Drake objects do not pickle).
+of worker processes (Drake objects do not pickle). This module imports Drake only when
+it runs something, so that the command line reads its constants quickly.
 """
 
 from __future__ import annotations
@@ -16,15 +18,33 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_fdi.arm import PAPER_FAULT_START
-from drake_fdi.campaign import run_case, simulate_many
-from drake_fdi.isolation import STATUS_NAMES
+__all__ = [
+    "EFFICIENCY_LOSS",
+    "PAIRS",
+    "PAPER_DURATION",
+    "PAPER_FAULT_START",
+    "PAPER_HORIZON",
+    "PAPER_LABELS",
+    "PAPER_TABLE_I",
+    "RESISTANCE_SHARE",
+    "SINGLE",
+    "fault_spec",
+    "reproduce",
+]
 
-LABELS = ("J1-f1", "J1-f2", "J2-f1", "J2-f2")
+#: Duration of the paper's experiment (s), onset of its faults (s), and the isolation
+#: horizon T_F (s) that fits between them.
+PAPER_DURATION = 20.0
+PAPER_FAULT_START = 10.0
+PAPER_HORIZON = 9.5
+
+#: The arm's patterns in the paper's Table I order (f1: increased resistance, eq. 11;
+#: f2: loss of efficiency, eq. 12).
+PAPER_LABELS = ("J1-f1", "J1-f2", "J2-f1", "J2-f2")
 SINGLE = (("J1-f1",), ("J1-f2",), ("J2-f1",), ("J2-f2",))
 PAIRS = (("J1-f1", "J2-f1"), ("J1-f2", "J2-f2"), ("J1-f1", "J2-f2"), ("J1-f2", "J2-f1"))
 
-#: The paper's Table I: correlations for the pairs above, in LABELS order.
+#: The paper's Table I: correlations for the pairs above, in PAPER_LABELS order.
 PAPER_TABLE_I = (
     (0.5630, 0.0208, 0.9421, 0.0694),
     (0.1117, 0.9847, 0.0382, 0.5299),
@@ -40,35 +60,29 @@ EFFICIENCY_LOSS = 0.05
 
 def fault_spec(label: str, max_torque) -> dict:
     """Plain data of the paper's fault ``label`` (e.g. "J2-f1") starting at 10 s."""
-    joint = int(label[1]) - 1
+    if label not in PAPER_LABELS:
+        raise ValueError(f"label must be one of {PAPER_LABELS}, got {label!r}")
+    actuator = int(label[1]) - 1
     if label.endswith("f1"):
-        return dict(kind="resistance", joint=joint, start=PAPER_FAULT_START,
-                    magnitude=float(RESISTANCE_SHARE * max_torque[joint]))  # fmt: skip
-    if label.endswith("f2"):
-        return dict(kind="efficiency", joint=joint, start=PAPER_FAULT_START,
-                    fraction=EFFICIENCY_LOSS)  # fmt: skip
-    raise ValueError(f"label must be one of {LABELS}, got {label!r}")
+        return dict(kind="resistance", actuator=actuator, start=PAPER_FAULT_START,
+                    magnitude=float(RESISTANCE_SHARE * max_torque[actuator]))  # fmt: skip
+    return dict(kind="efficiency", actuator=actuator, start=PAPER_FAULT_START,
+                fraction=EFFICIENCY_LOSS)  # fmt: skip
 
 
 def summarize(result, labels_true, magnitudes_true) -> dict:
-    """The results.json entry of one run."""
-    corr = result["correlation"][-1]
-    isolated = result["isolated"][-1] > 0.5
-    magnitude = result["magnitude"][-1]
-    t_d = float(result["detection_time"][-1, 0])
-    status = STATUS_NAMES[int(result["status"][-1, 0])]
+    """The results.json entry of one run, from its diagnosis."""
+    d = result.diagnosis
     out = {
         "faults": [
             {"label": lab, "magnitude": float(k)}
             for lab, k in zip(labels_true, magnitudes_true, strict=True)
         ],  # fmt: skip
-        "detection_time": t_d if np.isfinite(t_d) else None,
-        "correlation": {lab: float(c) for lab, c in zip(LABELS, corr, strict=True)},
-        "isolated": [lab for lab, i in zip(LABELS, isolated, strict=True) if i],
-        "magnitude": {
-            lab: float(k) for lab, k, i in zip(LABELS, magnitude, isolated, strict=True) if i
-        },  # fmt: skip
-        "status": status,
+        "detection_time": d.detection_time,
+        "correlation": dict(zip(d.labels, d.correlation, strict=True)),
+        "isolated": list(d.isolated_faults),
+        "magnitude": d.isolated_faults,
+        "status": d.status.label,
     }
     out["identification_error"] = {
         lab: abs(out["magnitude"].get(lab, 0.0) - k) / k
@@ -79,21 +93,23 @@ def summarize(result, labels_true, magnitudes_true) -> dict:
 
 def table_markdown(pairs: list[dict]) -> str:
     """Our Table I beside the paper's (active patterns in bold)."""
-    head = "| faults | " + " | ".join(LABELS) + " |\n|---|" + "---|" * len(LABELS) + "\n"
+    head = "| faults | " + " | ".join(PAPER_LABELS) + " |\n|---|" + "---|" * len(PAPER_LABELS)
+    head += "\n"
 
     def row(name, values, active):
         cells = [f"**{v:.4f}**" if lab in active else f"{v:.4f}"
-                 for lab, v in zip(LABELS, values, strict=True)]  # fmt: skip
+                 for lab, v in zip(PAPER_LABELS, values, strict=True)]  # fmt: skip
         return f"| {name} | " + " | ".join(cells) + " |\n"
 
     ours = paper = ""
     for entry, reference in zip(pairs, PAPER_TABLE_I, strict=True):
         active = [f["label"] for f in entry["faults"]]
         name = " + ".join(active)
-        ours += row(name, [entry["correlation"][lab] for lab in LABELS], active)
+        ours += row(name, [entry["correlation"][lab] for lab in PAPER_LABELS], active)
         paper += row(name, reference, active)
     text = "# Table I — correlation coefficients σ (eq. 23) for two simultaneous faults\n\n"
-    text += "f1: increased resistance, f2: loss of efficiency; active faults in bold.\n\n"
+    text += "f1: increased resistance (eq. 11), f2: loss of efficiency (eq. 12); "
+    text += "active faults in bold.\n\n"
     text += "## drake_fdi (residual and pattern increments over the isolation horizon)\n\n"
     text += head + ours
     text += "\n## The paper (Table I)\n\n" + head + paper
@@ -114,21 +130,23 @@ def reproduce(out: Path, *, processes: int = 2,
 
     Returns the results dict (as written to ``out/results.json``).
     """
+    from drake_fdi.campaign import run_case, simulate_many
     from drake_fdi.plotting import plot_joints, plot_residual
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     say = progress or (lambda message: None)
+    monitor = {"isolator": {"horizon": PAPER_HORIZON}}
 
     def elapsed():
         return time.perf_counter() - start
 
     say("nominal run (max control torque)")
-    nominal = run_case({"faults": []})
-    max_torque = np.abs(nominal["torque_commanded"]).max(axis=0)
+    nominal = run_case({"faults": [], "monitor": monitor})
+    max_torque = np.abs(nominal["commanded_actuation"]).max(axis=0)
     plot_joints(nominal, out / "fig1_joints.png", title="Fig. 1 — joint motion (no fault)")
-    say(f"nominal done ({elapsed():.1f} s); max |tau| = {np.round(max_torque, 2).tolist()} N m")
+    say(f"nominal done ({elapsed():.1f} s); max |u| = {np.round(max_torque, 2).tolist()} N m")
 
     cases = [*SINGLE, *PAIRS]
     specs = {case: [fault_spec(lab, max_torque) for lab in case] for case in cases}
@@ -137,7 +155,7 @@ def reproduce(out: Path, *, processes: int = 2,
         say(f"{done}/{total} runs done ({' + '.join(case['labels'])}, {elapsed():.1f} s)")
 
     runs = simulate_many(
-        [{"faults": specs[case], "labels": case} for case in cases],
+        [{"faults": specs[case], "labels": case, "monitor": monitor} for case in cases],
         processes=max(1, processes),
         progress=report,
     )
@@ -152,9 +170,9 @@ def reproduce(out: Path, *, processes: int = 2,
         "max_control_torque": max_torque.tolist(),
     }
     plot_residual(results[("J1-f1",)], out / "fig2_resistance_j1.png",
-                  title="Fig. 2 — increased motion resistance in joint 1")  # fmt: skip
+                  title="Fig. 2 — increased motion resistance (f1) in joint 1")  # fmt: skip
     plot_residual(results[("J2-f2",)], out / "fig3_efficiency_j2.png",
-                  title="Fig. 3 — loss of efficiency in joint 2")  # fmt: skip
+                  title="Fig. 3 — loss of efficiency (f2) in joint 2")  # fmt: skip
     (out / "table1.md").write_text(table_markdown(summary["pairs"]))
     summary["run_time_s"] = elapsed()
     (out / "results.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -1,151 +1,194 @@
-"""Figures of a :class:`~drake_fdi.scenario.SimulationResult` (the paper's Figs. 1–3)."""
+"""Figures of a :class:`~drake_fdi.results.SimulationResult` (the paper's Figs. 1–3).
+
+Figures are ``matplotlib.figure.Figure`` objects made without pyplot: this module never
+selects a matplotlib backend or touches pyplot's global state (the command line writes
+PNG files; in a notebook the returned Figure displays itself). Labels use the names the
+plant gives its joints (stored in the result's metadata).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from drake_fdi.faults import describe_pattern
 
-_JOINT_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
+__all__ = ["plot_isolation", "plot_joints", "plot_residual"]
+
+_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
+           "tab:pink", "tab:gray", "tab:olive", "tab:cyan")  # fmt: skip
+
+
+def _color(j):
+    return _COLORS[j % len(_COLORS)]
+
+
+def _names(result, key, n, fallback):
+    names = list(result.metadata.get(key, []))
+    return names if len(names) == n else [f"{fallback}{j + 1}" for j in range(n)]
 
 
 def _onsets(result) -> list[float]:
     return sorted({f["start"] for f in result.metadata.get("faults", [])})
 
 
-def _mark_onsets(ax, result):
-    for t in _onsets(result):
-        ax.axvline(t, color="0.4", ls=":", lw=1)
+def _detection_time(result):
+    if "detection_time" not in result:
+        return None
+    t = float(result["detection_time"][-1, 0])
+    return t if np.isfinite(t) else None
 
 
-def _color(j):
-    return _JOINT_COLORS[j % len(_JOINT_COLORS)]
+def _mark_events(ax, result, *, label: bool):
+    """Fault onsets (ground truth, dotted grey) and the detection instant (red)."""
+    for k, t in enumerate(_onsets(result)):
+        ax.axvline(t, color="0.35", ls=":", lw=1.2, label="fault onset" if label and k == 0
+                   else None)  # fmt: skip
+    t_d = _detection_time(result)
+    if t_d is not None:
+        ax.axvline(t_d, color="tab:red", lw=1.2, label=f"detected at {t_d:.3f} s" if label
+                   else None)  # fmt: skip
 
 
-def _finish(fig, axes, result, path, title, *, legend_loc, ncol=1):
-    """Onset marks, grids, legends and title; saves (and closes) the figure if ``path``."""
-    for ax in axes:
-        _mark_onsets(ax, result)
-        ax.grid(alpha=0.3)
-        ax.legend(loc=legend_loc, fontsize=8, ncol=ncol)
-    axes[0].set_title(title)
+def _save(fig, path):
     fig.tight_layout()
     if path is not None:
         fig.savefig(Path(path), dpi=110)
-        plt.close(fig)
     return fig
 
 
-def plot_joints(result, path=None, *, title: str | None = None):
+def plot_joints(result, path=None, *, title: str | None = None) -> Figure:
     """Joint positions, velocities and tracking error (the paper's Fig. 1).
 
-    Returns the Figure; also saves it as PNG when ``path`` is given.
+    The reference q_d is drawn as a wide pale band under the measured q (they differ by
+    milliradians). Returns the Figure; also saves it as PNG when ``path`` is given.
     """
     t = result.time
     q, v = result["q"], result["v"]
     qd, vd = result["q_desired"], result["v_desired"]
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
-    for j in range(q.shape[1]):
+    names = _names(result, "position_names", q.shape[1], "q")
+    fig = Figure(figsize=(8, 7.5))
+    axes = fig.subplots(3, 1, sharex=True)
+    for j, name in enumerate(names):
         c = _color(j)
-        axes[0].plot(t, q[:, j], color=c, label=f"$q_{j + 1}$")
-        axes[0].plot(t, qd[:, j], color=c, ls="--", lw=1, label=f"$q_{{d,{j + 1}}}$")
-        axes[1].plot(t, v[:, j], color=c, label=f"$\\dot q_{j + 1}$")
-        axes[1].plot(t, vd[:, j], color=c, ls="--", lw=1)
-        axes[2].plot(t, 1e3 * (qd[:, j] - q[:, j]), color=c, label=f"$e_{j + 1}$")
+        axes[0].plot(t, qd[:, j], color=c, lw=5, alpha=0.25, label=f"{name} reference")
+        axes[0].plot(t, q[:, j], color=c, lw=1.2, label=name)
+        axes[1].plot(t, vd[:, j], color=c, lw=5, alpha=0.25)
+        axes[1].plot(t, v[:, j], color=c, lw=1.2, label=name)
+        axes[2].plot(t, 1e3 * (qd[:, j] - q[:, j]), color=c, lw=1, label=name)
     axes[0].set_ylabel("position (rad)")
     axes[1].set_ylabel("velocity (rad/s)")
-    axes[2].set_ylabel("tracking error (mrad)")
+    axes[2].set_ylabel("tracking error q_d − q (mrad)")
     axes[2].set_xlabel("time (s)")
-    title = title or "Joint motion (dotted: fault onset)"
-    return _finish(fig, axes, result, path, title, legend_loc="upper right", ncol=4)
+    for k, ax in enumerate(axes):
+        _mark_events(ax, result, label=k == 0)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper left", fontsize=7, ncol=3, bbox_to_anchor=(0, 1.0))
+    axes[0].set_title(title or "Joint motion")
+    return _save(fig, path)
 
 
-def plot_residual(result, path=None, *, title: str | None = None):
-    """Tracking error, energy residual r_E with threshold ±th, and the detection
-    instant (the paper's Figs. 2–3). Returns the Figure; saves a PNG if ``path``."""
+def _zoom_window(result, t_d):
+    """The time span where the band matters: around the detection (or the whole run)."""
     t = result.time
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    e = result["q_desired"] - result["q"]
-    for j in range(e.shape[1]):
-        axes[0].plot(t, 1e3 * e[:, j], color=_color(j), label=f"$e_{j + 1}$")
-    axes[0].set_ylabel("tracking error (mrad)")
-    r = result["residual"][:, 0]
-    axes[1].plot(t, r, color="k", lw=1.2, label="$r_E$ (16)")
-    if "threshold" in result:
-        th = result["threshold"][:, 0]
-        axes[1].fill_between(t, -th, th, color="tab:green", alpha=0.2, label="$\\pm th$")
-    if "detection_time" in result:
-        td = result["detection_time"][-1, 0]
-        if np.isfinite(td):
-            for ax in axes:
-                ax.axvline(td, color="tab:red", lw=1.2)
-            axes[1].annotate(
-                f"detected {td:.3f} s",
-                (td, 0),
-                xytext=(5, 20),
-                textcoords="offset points",
-                color="tab:red",
-            )
-    axes[1].set_ylabel("energy (J)")
-    axes[1].set_xlabel("time (s)")
-    title = title or "Energy residual and threshold (dotted: fault onset)"
-    return _finish(fig, axes, result, path, title, legend_loc="upper left")
+    if t_d is None:
+        return t[0], t[-1]
+    onsets = [s for s in _onsets(result) if s <= t_d]
+    first = onsets[-1] if onsets else t_d
+    delay = max(t_d - first, 0.0)
+    return max(t[0], first - max(0.1, delay)), min(t[-1], t_d + max(0.2, 2 * delay))
 
 
-def plot_isolation(result, patterns, path=None, *, title: str | None = None):
-    """Residual evolution vs identified pattern energies, and final σ as bars.
+def plot_residual(result, path=None, *, title: str | None = None) -> Figure:
+    """Tracking error, energy residual r_E with its band ±th, and a zoom where the band
+    matters (the paper's Figs. 2–3).
 
-    ``patterns`` is the :class:`~drake_fdi.isolation.FaultPatterns` the isolator used.
-    The pattern energies are recomputed from the logs with the same kernel
-    (:meth:`FaultPatterns.energies`). Returns the Figure; saves a PNG if ``path``.
+    The residual of a clear fault is hundreds of times the band, so the bottom panel
+    zooms on the detection: the last stretch before it, with the band at full height.
+    Returns the Figure; also saves a PNG if ``path`` is given.
     """
     t = result.time
-    t_f = result["detection_time"][-1, 0]
-    fig, (ax, bars) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [2, 1]})
-    labels = patterns.labels
+    fig = Figure(figsize=(8, 8))
+    axes = fig.subplots(3, 1)
+    e = result["q_desired"] - result["q"]
+    for j, name in enumerate(_names(result, "position_names", e.shape[1], "q")):
+        axes[0].plot(t, 1e3 * e[:, j], color=_color(j), lw=1, label=name)
+    axes[0].set_ylabel("tracking error (mrad)")
+    r = result["residual"][:, 0]
+    th = result["threshold"][:, 0] if "threshold" in result else None
+    t_d = _detection_time(result)
+    lo, hi = _zoom_window(result, t_d)
+    inside = (t >= lo) & (t <= hi)
+    for ax, span in ((axes[1], slice(None)), (axes[2], inside)):
+        if th is not None:
+            ax.fill_between(t[span], -th[span], th[span], color="tab:green", alpha=0.25,
+                            label="band ±th (no alarm inside)")  # fmt: skip
+        ax.plot(t[span], r[span], color="k", lw=1.2, label="residual $r_E$ (16)")
+        ax.set_ylabel("energy (J)")
+        ax.grid(alpha=0.3)
+    if th is not None:
+        height = 4.0 * float(np.max(th[inside])) if inside.any() else 1.0
+        axes[2].set_ylim(-height, height)
+    axes[2].set_xlim(lo, hi)
+    axes[2].set_xlabel("time (s)")
+    axes[1].sharex(axes[0])
+    axes[2].set_title("zoom: where the residual leaves the band", fontsize=9)
+    for k, ax in enumerate(axes):
+        _mark_events(ax, result, label=k != 0)
+    axes[0].legend(loc="upper left", fontsize=8, ncol=4)
+    axes[1].legend(loc="upper left", fontsize=8, ncol=2)
+    axes[2].legend(loc="upper left", fontsize=8, ncol=2)
+    axes[0].set_title(title or "Energy residual and threshold")
+    return _save(fig, path)
+
+
+def plot_isolation(result, path=None, *, title: str | None = None) -> Figure | None:
+    """Residual evolution since t_F against the isolated patterns, and σ per pattern.
+
+    Uses the logged ``fault_energy``, ``pattern_energy`` (the isolator's) and its final
+    outputs; pattern labels come from ``result.pattern_labels``. Returns None (and
+    writes nothing) when no fault was detected.
+    """
+    t_f = _detection_time(result)
+    if t_f is None:
+        return None
+    t = result.time
+    labels = result.pattern_labels
     sigma = result["correlation"][-1]
     isolated = result["isolated"][-1] > 0.5
     magnitude = result["magnitude"][-1]
-    if np.isfinite(t_f):
-        after = t >= t_f
-        w = result["fault_energy"][:, 0]
-        w_f = np.interp(t_f, t, w)
-        ax.plot(t[after], w[after] - w_f, color="k", lw=2, label="$W(t) - W(t_F)$")
-        x = np.hstack([result["q"], result["v"]])
-        e = patterns.energies(t, x, result["torque_commanded"], t_start=t_f)
-        total = np.zeros(after.sum())
-        for j, label in enumerate(labels):
-            if isolated[j]:
-                part = magnitude[j] * e[after, j]
-                total += part
-                ax.plot(
-                    t[after],
-                    part,
-                    lw=1.2,
-                    ls="--",
-                    label=f"$K$ e [{label}], K = {magnitude[j]:.4g}",
-                )
-        if isolated.sum() > 1:
-            ax.plot(t[after], total, color="tab:red", lw=1, ls=":", label="sum of patterns")
-        ax.axvline(t_f, color="tab:red", lw=1)
+    fig = Figure(figsize=(11, 4.4))
+    ax, bars = fig.subplots(1, 2, gridspec_kw={"width_ratios": [2, 1]})
+    after = t >= t_f
+    w = result["fault_energy"][:, 0]
+    ax.plot(t[after], w[after] - np.interp(t_f, t, w), color="k", lw=2,
+            label="residual since detection $W(t) - W(t_F)$")  # fmt: skip
+    e = result["pattern_energy"]
+    total = np.zeros(after.sum())
+    for j, label in enumerate(labels):
+        if isolated[j]:
+            part = magnitude[j] * (e[after, j] - np.interp(t_f, t, e[:, j]))
+            total += part
+            name = f"{label} ({describe_pattern(label)}), K = {magnitude[j]:.4g}"
+            ax.plot(t[after], part, lw=1.2, ls="--", label=name)
+    if isolated.sum() > 1:
+        ax.plot(t[after], total, color="tab:red", lw=1, ls=":", label="sum of the patterns")
+    ax.axvline(t_f, color="tab:red", lw=1, label=f"detected at {t_f:.3f} s")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("energy since detection (J)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     colors = ["tab:red" if i else "0.6" for i in isolated]
-    bars.bar(labels, sigma, color=colors)
+    bars.bar(range(len(labels)), sigma, color=colors)
+    bars.set_xticks(range(len(labels)), labels, rotation=30 if len(labels) > 4 else 0,
+                    fontsize=8)  # fmt: skip
     bars.axhline(0, color="k", lw=0.8)
     bars.set_ylim(-1, 1.05)
     bars.set_ylabel("correlation σ (eq. 23)")
-    bars.set_title("red: isolated", fontsize=9)
+    bars.set_title("red: isolated; f1 resistance, f2 efficiency", fontsize=9)
     bars.grid(alpha=0.3, axis="y")
-    fig.suptitle(title or "Fault isolation")
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(Path(path), dpi=110)
-        plt.close(fig)
-    return fig
+    status = result.diagnosis.status.label if result.diagnosis else ""
+    fig.suptitle(title or f"Fault isolation ({status})")
+    return _save(fig, path)

@@ -26,17 +26,18 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, PassThrough
 
-from drake_fdi._symbolic import add_symbolic_system, tracing, variables
-from drake_fdi._validation import (
-    check_finite_nonnegative,
-    check_plant_nq_equals_nv,
-)
+from drake_fdi._numeric import tracing
+from drake_fdi._plant import check_plant_nq_equals_nv
+from drake_fdi._symbolic import add_symbolic_system, variables
+from drake_fdi._validation import check_finite_nonnegative
 from drake_fdi._window import (
     DEFAULT_WINDOW_SAMPLE_PERIOD,
     WindowedCore,
     add_window,
     check_window_samples,
 )
+
+__all__ = ["EnergyThreshold", "relative_uncertainty_bounds"]
 
 
 def _check_bound_vector(name, value, n, arg):

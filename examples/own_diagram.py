@@ -17,22 +17,24 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 
 import drake_fdi
+from drake_fdi.arm import ARM_INITIAL_POSITION, PAPER_FRICTION, paper_trajectory
 
 
 def simulate(*, faults=None, duration: float = 6.0, window: float = 1.0, horizon: float = 2.0):
     """Runs the arm with its own diagram; returns a dict of logged arrays.
 
     Keys: ``time``, ``residual``, ``threshold``, ``detection_time``, ``correlation``,
-    ``magnitude``, ``status`` (one row per 1/1024 s sample).
+    ``magnitude``, ``status`` (one row per 1/1024 s sample), ``labels`` (the patterns)
+    and ``diagnosis`` (the monitor's verdict, a drake_fdi.Diagnosis).
     """
     if faults is None:
-        faults = [drake_fdi.LossOfEfficiency(joint=1, fraction=0.05, start=3.0)]
+        faults = [drake_fdi.LossOfEfficiency(actuator=1, fraction=0.05, start=3.0)]
     builder = DiagramBuilder()
     plant = drake_fdi.add_two_link_arm(builder)
-    friction = drake_fdi.PAPER_FRICTION
+    friction = PAPER_FRICTION
     joint_friction = builder.AddSystem(drake_fdi.JointFriction(plant, friction))
     pid = builder.AddSystem(PidController(kp=[1e4, 4e3], ki=[1e4, 4e3], kd=[600, 200]))
-    target = builder.AddSystem(TrajectorySource(drake_fdi.paper_trajectory(), 1))
+    target = builder.AddSystem(TrajectorySource(paper_trajectory(), 1))
     injector = builder.AddSystem(drake_fdi.FaultInjector(plant, faults))
     state = plant.get_state_output_port()
     command = pid.get_output_port_control()
@@ -42,23 +44,22 @@ def simulate(*, faults=None, duration: float = 6.0, window: float = 1.0, horizon
     )
     builder.Connect(state, pid.get_input_port_estimated_state())
     builder.Connect(target.get_output_port(), pid.get_input_port_desired_state())
-    builder.Connect(command, injector.GetInputPort("commanded_torque"))
+    builder.Connect(command, injector.GetInputPort("commanded_actuation"))
     builder.Connect(state, injector.GetInputPort("state"))
-    builder.Connect(injector.GetOutputPort("torque"), plant.get_actuation_input_port())
+    builder.Connect(injector.GetOutputPort("actuation"), plant.get_actuation_input_port())
 
     residual = builder.AddSystem(drake_fdi.EnergyResidual(plant, friction, window=window))
     threshold = builder.AddSystem(drake_fdi.EnergyThreshold(plant, window=window, floor=0.02))
     detector = builder.AddSystem(drake_fdi.FaultDetector())
-    isolator = builder.AddSystem(
-        drake_fdi.FaultIsolator(plant, drake_fdi.FaultPatterns(plant), horizon=horizon)
-    )
+    patterns = drake_fdi.FaultPatterns(plant)  # labels from the plant's joints: J1-f1, ...
+    isolator = builder.AddSystem(drake_fdi.FaultIsolator(plant, patterns, horizon=horizon))
     builder.Connect(state, residual.GetInputPort("state"))
-    builder.Connect(command, residual.GetInputPort("torque"))
+    builder.Connect(command, residual.GetInputPort("commanded_actuation"))
     builder.Connect(state, threshold.GetInputPort("state"))
     builder.Connect(residual.GetOutputPort("residual"), detector.GetInputPort("residual"))
     builder.Connect(threshold.GetOutputPort("threshold"), detector.GetInputPort("threshold"))
     builder.Connect(state, isolator.GetInputPort("state"))
-    builder.Connect(command, isolator.GetInputPort("torque"))
+    builder.Connect(command, isolator.GetInputPort("commanded_actuation"))
     builder.Connect(residual.GetOutputPort("fault_energy"), isolator.GetInputPort("fault_energy"))
     builder.Connect(
         detector.GetOutputPort("detection_time"), isolator.GetInputPort("detection_time")
@@ -79,9 +80,9 @@ def simulate(*, faults=None, duration: float = 6.0, window: float = 1.0, horizon
     ApplySimulatorConfig(config, simulator)
     simulator.get_mutable_context().SetAccuracy(config.accuracy)  # for the witness
     context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-    plant.SetPositions(context, drake_fdi.ARM_INITIAL_POSITION)
+    plant.SetPositions(context, ARM_INITIAL_POSITION)
     simulator.AdvanceTo(duration)
-    out = {}
+    out = {"labels": patterns.labels, "diagnosis": isolator.diagnose(simulator.get_context())}
     for name, log in logs.items():
         found = log.FindLog(simulator.get_context())
         out["time"] = found.sample_times()
@@ -108,13 +109,7 @@ def main():
     ax.set_ylabel("energy (J)")
     ax.legend()
     fig.savefig(args.out / "residual.png", dpi=100)
-    labels = drake_fdi.FaultPatterns(drake_fdi.build_arm_diagram(monitor=False).plant).labels
-    found = {lab: float(k) for lab, k in zip(labels, out["magnitude"][-1], strict=True) if k}
-    print(
-        f"detected at {out['detection_time'][-1, 0]:.4f} s; identified {found}; "
-        f"status {drake_fdi.STATUS_NAMES[int(out['status'][-1, 0])]}; "
-        f"wrote {args.out / 'residual.png'}"
-    )
+    print(f"{out['diagnosis'].summary()}; wrote {args.out / 'residual.png'}")
     return np.asarray(out["magnitude"][-1])
 
 

@@ -22,7 +22,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
 import drake_fdi
-from drake_fdi._window import windowed_difference
+from drake_fdi.energy import windowed_residual
 
 #: Friction identified by Gaz et al. 2019 for joints 1..7 (N m, rad/s).
 GAZ_FRICTION = dict(
@@ -85,9 +85,10 @@ def energy_balance(data: Path, *, urdf: Path | None = None, window: float = 1.0,
     )
     balance = drake_fdi.EnergyBalance(plant, model)
     w = balance.fault_energy(t, x, tau)
+    residual = windowed_residual(t, w, window=window)
     power = np.sum(v * tau, axis=1)
     work = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(t))])
-    return dict(t=t, fault_energy=w, residual=windowed_difference(t, w, window),
+    return dict(t=t, fault_energy=w, residual=residual,
                 absolute_work=float(np.sum(np.abs(0.5 * (power[1:] + power[:-1])) * np.diff(t))),
                 work=work)  # fmt: skip
 

@@ -14,34 +14,36 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-
 from drake_fdi.campaign import simulate_many
+from drake_fdi.paper import PAPER_HORIZON
 
 FRACTIONS = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)
 MODELS = {
     "exact model": {},
     "masses 5 %, friction 20 % off": {"model_mass_error": 0.05, "model_friction_error": 0.2},
 }
+#: The paper's timeline: faults at 10 s in 20 s runs, so the isolation horizon is 9.5 s.
+MONITOR = {"isolator": {"horizon": PAPER_HORIZON}}
 
 
 def study(*, fractions=FRACTIONS, joints=(0, 1), processes: int = 2, progress=None) -> list:
     """One row per (model, joint, fraction): detection delay, status, identified K."""
     cases = [
-        {"faults": [dict(kind="efficiency", joint=j, fraction=k, start=10.0)], "monitor": cfg,
-         "model": name, "joint": j, "fraction": k}
-        for name, cfg in MODELS.items() for j in joints for k in fractions
+        {"faults": [dict(kind="efficiency", actuator=j, fraction=k, start=10.0)],
+         "monitor": MONITOR, **errors, "model": name, "joint": j, "fraction": k}
+        for name, errors in MODELS.items() for j in joints for k in fractions
     ]  # fmt: skip
-    results = simulate_many(cases, processes=processes, progress=progress)
+    extra = ("model", "joint", "fraction")
+    results = simulate_many(cases, processes=processes, progress=progress, extra=extra)
     rows = []
     for case, r in zip(cases, results, strict=True):
-        t_d = float(r["detection_time"][-1, 0])
-        label = 1 + 2 * case["joint"]  # J{j+1}-f2 is pattern index 2j + 1
+        d = r.diagnosis
+        label = r.metadata["faults"][0]["label"]  # e.g. "J2-f2"
         rows.append(dict(
             model=case["model"], joint=case["joint"] + 1, fraction=case["fraction"],
-            detection_delay=t_d - 10.0 if np.isfinite(t_d) else None,
-            status=int(r["status"][-1, 0]),
-            identified=float(r["magnitude"][-1, label]),
+            detection_delay=d.detection_time - 10.0 if d.detected else None,
+            status=d.status.label,
+            identified=d.isolated_faults.get(label, 0.0),
         ))  # fmt: skip
     return rows
 

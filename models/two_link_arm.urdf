@@ -40,28 +40,28 @@
   </link>
 
   <!-- rpy = (pi/2, 0, 0): child z = world -y (joint axis), child y = world +z (up). -->
-  <joint name="joint1" type="continuous">
+  <joint name="J1" type="continuous">
     <parent link="world"/>
     <child link="link1"/>
     <origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/>
     <axis xyz="0 0 1"/>
   </joint>
 
-  <joint name="joint2" type="continuous">
+  <joint name="J2" type="continuous">
     <parent link="link1"/>
     <child link="link2"/>
     <origin xyz="1.0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
   </joint>
 
-  <transmission type="SimpleTransmission" name="joint1_transmission">
-    <actuator name="joint1_motor"/>
-    <joint name="joint1"/>
+  <transmission type="SimpleTransmission" name="J1_transmission">
+    <actuator name="J1_motor"/>
+    <joint name="J1"/>
     <mechanicalReduction>1</mechanicalReduction>
   </transmission>
-  <transmission type="SimpleTransmission" name="joint2_transmission">
-    <actuator name="joint2_motor"/>
-    <joint name="joint2"/>
+  <transmission type="SimpleTransmission" name="J2_transmission">
+    <actuator name="J2_motor"/>
+    <joint name="J2"/>
     <mechanicalReduction>1</mechanicalReduction>
   </transmission>
 </robot>

@@ -5,12 +5,13 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
 import drake_fdi
+from drake_fdi.arm import two_link_arm_urdf
 
 
 def make_arm_plant():
     """A standalone, finalized MultibodyPlant of the paper's arm (not in a diagram)."""
     plant = MultibodyPlant(0.0)
-    Parser(plant).AddModels(str(drake_fdi.two_link_arm_urdf()))
+    Parser(plant).AddModels(str(two_link_arm_urdf()))
     plant.Finalize()
     return plant
 

@@ -3,13 +3,21 @@ import pytest
 from pydrake.systems.framework import DiagramBuilder
 
 import drake_fdi
-from drake_fdi.arm import arm_gravity, arm_mass_matrix
+from drake_fdi.arm import (
+    ARM_INITIAL_POSITION,
+    arm_gravity,
+    arm_mass_matrix,
+    models_dir,
+    paper_trajectory,
+    two_link_arm_urdf,
+    velocity_profile_trajectory,
+)
 
 
 def test_model_is_shipped_with_the_package():
-    path = drake_fdi.two_link_arm_urdf()
+    path = two_link_arm_urdf()
     assert path.is_file() and path.name == "two_link_arm.urdf"
-    assert (drake_fdi.models_dir() / "package.xml").is_file()
+    assert (models_dir() / "package.xml").is_file()
 
 
 def test_add_two_link_arm_returns_finalized_continuous_plant():
@@ -58,7 +66,7 @@ def test_potential_energy_gradient_is_gravity(arm_plant):
 
 
 def test_paper_trajectory_phases_and_isolability():
-    traj = drake_fdi.paper_trajectory()
+    traj = paper_trajectory()
     assert traj.start_time() == 0.0 and traj.end_time() == 20.0
     t = np.linspace(0, 20, 4001)
     v = np.array([traj.EvalDerivative(ti, 1).ravel() for ti in t])
@@ -70,11 +78,11 @@ def test_paper_trajectory_phases_and_isolability():
     # Not proportional (Remark 2): |v1| and |v2| are far from collinear on 10..20 s.
     late = t >= 10
     assert abs(np.corrcoef(np.abs(v[late, 0]), np.abs(v[late, 1]))[0, 1]) < 0.6
-    np.testing.assert_allclose(traj.value(0.0).ravel(), drake_fdi.ARM_INITIAL_POSITION)
+    np.testing.assert_allclose(traj.value(0.0).ravel(), ARM_INITIAL_POSITION)
 
 
 def test_velocity_profile_trajectory_integrates_exactly():
-    traj = drake_fdi.velocity_profile_trajectory([[(0, 0), (1, 2), (3, 2)]], [0.5])
+    traj = velocity_profile_trajectory([[(0, 0), (1, 2), (3, 2)]], [0.5])
     # q(3) = 0.5 + area under the velocity = 0.5 + 1 + 4.
     assert traj.value(3.0)[0, 0] == pytest.approx(5.5, abs=1e-12)
     assert traj.EvalDerivative(0.5, 1)[0, 0] == pytest.approx(1.0, abs=1e-12)
@@ -82,6 +90,6 @@ def test_velocity_profile_trajectory_integrates_exactly():
 
 def test_velocity_profile_trajectory_rejects_bad_knots():
     with pytest.raises(ValueError, match="strictly increasing"):
-        drake_fdi.velocity_profile_trajectory([[(0, 0), (0, 1)]], [0.0])
+        velocity_profile_trajectory([[(0, 0), (0, 1)]], [0.0])
     with pytest.raises(ValueError, match="q0 must have one entry per profile"):
-        drake_fdi.velocity_profile_trajectory([[(0, 0), (1, 1)]], [0.0, 1.0])
+        velocity_profile_trajectory([[(0, 0), (1, 1)]], [0.0, 1.0])

@@ -28,7 +28,11 @@ def test_parse_fault_maps_magnitude_per_kind():
         ("resistance:joint=0:magnitude=-3", "magnitude must be > 0"),
         ("efficiency:joint=0:magnitude=1.5", r"fraction must be in \(0, 1\]"),
         ("vibration:joint=0:magnitude=1", r"needs field\(s\) \['frequency'\]"),
-        ("locked:joint=0:colour=red", r"unknown field\(s\) \['colour'\]"),
+        ("locked:joint=0:colour=red", r"unknown field 'colour' for kind 'locked'"),
+        ("resistance:joint=0:magnitude=3:magnitude=4", "magnitude= given twice"),
+        ("resistance:joint=0:actuator=1:magnitude=3", r"actuator= given twice \(joint= and"),
+        ("resistance:joint=5:magnitude=3",
+         r"joint must be one of the arm's joints 0 \(J1\), 1 \(J2\), got 5"),
     ],
 )
 def test_parse_fault_errors_name_the_bad_part(spec, message):
@@ -50,8 +54,11 @@ def test_malformed_fault_exits_nonzero_with_one_line(capsys, tmp_path):
 @pytest.mark.parametrize(
     "extra, message",
     [
-        (["--model-mass-error", "1.5"], r"model_mass_error must be in \(-1, 1\)"),
-        (["--window", "-1"], "--window must be > 0"),
+        (["--model-mass-error", "1.5"], r"--model-mass-error must be in \(-1, 1\), got '1.5'"),
+        (["--model-mass-error", "-2"], r"--model-mass-error must be in \(-1, 1\), got '-2'"),
+        (["--window", "-1"], r"--window must be in \(0, inf\), got '-1'"),
+        (["--horizon", "0"], r"--horizon must be in \(0, inf\), got '0'"),
+        (["--duration", "abc"], "--duration must be a number, got 'abc'"),
         (["--window", "0.01"], "window must be a positive integer multiple"),
         (["--model-friction-error", "nan"], "--model-friction-error must be finite"),
     ],
@@ -69,7 +76,37 @@ def test_out_of_range_joint_is_one_line_error(capsys, tmp_path):
     )
     err = capsys.readouterr().err
     assert status == 2 and err.count("\n") == 1
-    assert "joint must be an actuator index in [0, 1]" in err
+    assert err.startswith("drake-fdi: error: --fault 'efficiency:joint=7:magnitude=0.5': ")
+    assert "joint must be one of the arm's joints 0 (J1), 1 (J2), got 7" in err
+
+
+def test_fault_onset_after_the_run_is_rejected_naming_both(capsys, tmp_path):
+    status = main(["simulate", "--fault", "resistance:joint=0:magnitude=3:start=30",
+                   "--duration", "20", "--out", str(tmp_path / "out")])  # fmt: skip
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1
+    assert "start=30 s is not before the end of the run (--duration 20 s)" in err
+    assert not (tmp_path / "out").exists()  # checked before anything was written
+
+
+def test_parse_errors_do_not_import_drake():
+    """A typo is reported before pydrake is imported (~1-2 s saved)."""
+    code = ("import sys\nfrom drake_fdi.cli import main\n"
+            "assert main(['simulate', '--fault', 'bogus', '--out', 'x']) == 2\n"
+            "assert main(['simulate', '--window', '-1', '--out', 'x']) == 2\n"
+            "print(sorted(m for m in sys.modules if m.startswith('pydrake')))")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout  # fmt: skip
+    assert out.strip() == "[]"
+
+
+def test_fault_free_run_says_isolation_figure_is_not_written(tmp_path, capsys):
+    status = main(["simulate", "--duration", "1", "--out", str(tmp_path), "--quiet"])
+    captured = capsys.readouterr()
+    assert status == 0
+    assert "not written: isolation.png (no fault detected)" in captured.out
+    assert "no fault detected" in captured.out.splitlines()[-1]
+    assert "No artists" not in captured.err and not (tmp_path / "isolation.png").exists()
 
 
 def test_simulate_happy_path_writes_log_and_figure(tmp_path, capsys):
@@ -81,19 +118,25 @@ def test_simulate_happy_path_writes_log_and_figure(tmp_path, capsys):
     assert status == 0
     assert "simulate: 100%" in captured.err  # progress display
     log = np.load(tmp_path / "log.npz")
-    for name in ["time", "q", "v", "q_desired", "v_desired", "torque_commanded", "torque",
-                 "fault_torque"]:  # fmt: skip
+    for name in ["time", "q", "v", "q_desired", "v_desired", "commanded_actuation", "actuation",
+                 "fault_actuation"]:  # fmt: skip
         assert name in log.files
     assert log["time"][-1] == pytest.approx(2.0)
-    t, f = log["time"], log["fault_torque"]
+    t, f = log["time"], log["fault_actuation"]
     assert np.all(f[t < 1.0, 0] == 0) and np.abs(f[t > 1.01, 0]).max() == pytest.approx(
         10.0, rel=1e-3
     )
-    assert "fault detected at 1.00" in captured.out and "isolation: isolating" in captured.out
+    last = captured.out.splitlines()[-1]
+    assert last.startswith("fault detected at 1.00") and "isolated: J1-f1" in last
+    assert "[partial: the run ended 0.98" in last and "2 s isolation horizon]" in last
     from drake_fdi import SimulationResult
 
     loaded = SimulationResult.load(tmp_path / "log.npz")
     assert loaded.metadata["faults"][0]["kind"] == "resistance"
+    assert loaded.metadata["faults"][0]["label"] == "J1-f1"
+    assert loaded.pattern_labels == ["J1-f1", "J1-f2", "J2-f1", "J2-f2"]
+    assert loaded.diagnosis.partial and loaded.diagnosis.isolated_faults == pytest.approx(
+        {"J1-f1": 10.0}, rel=1e-3)  # fmt: skip
     np.testing.assert_array_equal(loaded["residual"], log["residual"])
     for name in ["residual.png", "isolation.png"]:
         assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
@@ -107,3 +150,4 @@ def test_console_script_help_documents_fault_syntax():
         capture_output=True, text=True, check=True,
     ).stdout  # fmt: skip
     assert "KIND:joint=J:magnitude=K" in out and "examples:" in out
+    assert "f1 increased resistance, f2 loss of efficiency" in out

@@ -8,8 +8,9 @@ from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 import drake_fdi
-from drake_fdi import FaultDetector, crossing_time
-from drake_fdi.scenario import MonitorConfig
+from drake_fdi import FaultDetector
+from drake_fdi.detection import crossing_time
+from drake_fdi.monitor import MonitorConfig
 
 
 def test_crossing_time_is_exact_for_quadratic_margins():
@@ -100,7 +101,7 @@ def test_detector_ports():
 
 @pytest.fixture(scope="module")
 def max_torque(nominal_run):
-    return np.abs(nominal_run["torque_commanded"]).max(axis=0)
+    return np.abs(nominal_run["commanded_actuation"]).max(axis=0)
 
 
 @pytest.mark.parametrize("joint", [0, 1])
@@ -139,8 +140,7 @@ def test_nothing_detected_without_faults(nominal_run):
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_no_false_alarm_with_model_errors_and_matching_bounds(sign):
     """The monitor's masses off by 5% and friction by 20%: the residual stays below th."""
-    config = MonitorConfig(model_mass_error=0.05 * sign, model_friction_error=0.2 * sign)
-    r = drake_fdi.simulate_arm(monitor_config=config)
+    r = drake_fdi.simulate_arm(model_mass_error=0.05 * sign, model_friction_error=0.2 * sign)
     assert np.all(r["detected"] == 0)
     ratio = np.abs(r["residual"][:, 0]) / r["threshold"][:, 0]
     assert ratio.max() < 1.0

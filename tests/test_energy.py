@@ -15,7 +15,8 @@ from drake_fdi import (
     LossOfEfficiency,
     Vibration,
 )
-from drake_fdi._window import windowed_difference
+from drake_fdi._signals import windowed_difference
+from drake_fdi.arm import PAPER_FRICTION
 
 
 def injected_energy(result, fault):
@@ -27,10 +28,10 @@ def injected_energy(result, fault):
     B = I: actuator j drives joint j.
     """
     t, q, v = result.time, result["q"], result["v"]
-    f, tau = result["fault_torque"], result["torque_commanded"]
+    f, tau = result["fault_actuation"], result["commanded_actuation"]
     p = np.sum(v * f, axis=1)
     k = np.flatnonzero(np.abs(t - fault.start) < 1e-12)[0]
-    j = fault.joint
+    j = fault.actuator
     p[k] = v[k, j] * fault.torque(t[k], q[k, j], v[k, j], tau[k, j], q[k, j])
     truth = np.zeros_like(t)
     truth[k:] = cumulative_simpson(p[k:], x=t[k:], initial=0.0)
@@ -85,22 +86,23 @@ def test_residual_is_the_windowed_fault_energy():
 def test_offline_kernel_matches_block(nominal_run):
     """EnergyBalance.fault_energy on the logs equals the block's W to the log's O(h²)."""
     handles = drake_fdi.build_arm_diagram(monitor=False)
-    balance = EnergyBalance(handles.plant, drake_fdi.PAPER_FRICTION)
+    balance = EnergyBalance(handles.plant, PAPER_FRICTION)
     r = drake_fdi.simulate_arm([LossOfEfficiency(1, 0.05, 10.0)], duration=14.0)
-    offline = balance.fault_energy(r.time, np.hstack([r["q"], r["v"]]), r["torque_commanded"])
+    offline = balance.fault_energy(r.time, np.hstack([r["q"], r["v"]]), r["commanded_actuation"])
     assert np.abs(offline - r["fault_energy"][:, 0]).max() < 2e-3
 
 
 def test_offline_kernel_rejects_malformed_logs(arm_plant):
-    balance = EnergyBalance(arm_plant, drake_fdi.PAPER_FRICTION)
+    balance = EnergyBalance(arm_plant, PAPER_FRICTION)
     t = np.linspace(0, 1, 5)
     with pytest.raises(ValueError, match=r"u must have shape \(5, 2\), got \(5, 1\)"):
         balance.fault_energy(t, np.zeros((5, 4)), np.zeros((5, 1)))
 
 
 def test_ports_and_bad_input(arm_plant):
-    block = EnergyResidual(arm_plant, drake_fdi.PAPER_FRICTION, window=1.0)
-    assert [block.get_input_port(i).get_name() for i in range(2)] == ["state", "torque"]
+    block = EnergyResidual(arm_plant, PAPER_FRICTION, window=1.0)
+    assert [block.get_input_port(i).get_name() for i in range(2)] == [
+        "state", "commanded_actuation"]  # fmt: skip
     assert [block.get_output_port(i).get_name() for i in range(2)] == ["fault_energy", "residual"]
     assert block.get_input_port(0).size() == 4 and block.get_input_port(1).size() == 2
     for window, message in [(0.0, "window must be > 0"), (-1.0, "window must be > 0"),
@@ -108,18 +110,18 @@ def test_ports_and_bad_input(arm_plant):
                             (0.01, "window must be a positive integer multiple"),
                             (1 / 64, "window must span at least 2 sample periods")]:  # fmt: skip
         with pytest.raises(ValueError, match=message):
-            EnergyResidual(arm_plant, drake_fdi.PAPER_FRICTION, window=window)
+            EnergyResidual(arm_plant, PAPER_FRICTION, window=window)
     with pytest.raises(ValueError, match="friction has 3 per-joint values but the plant has 2"):
         EnergyResidual(arm_plant, drake_fdi.CoulombViscousFriction([1, 1, 1], 1), window=1.0)
     with pytest.raises(ValueError, match="plant must be finalized"):
-        EnergyResidual(MultibodyPlant(0.0), drake_fdi.PAPER_FRICTION, window=1.0)
+        EnergyResidual(MultibodyPlant(0.0), PAPER_FRICTION, window=1.0)
 
 
 def test_wrong_port_sizes_are_rejected_by_drake(arm_plant):
     builder = DiagramBuilder()
-    block = builder.AddSystem(EnergyResidual(arm_plant, drake_fdi.PAPER_FRICTION, window=1.0))
+    block = builder.AddSystem(EnergyResidual(arm_plant, PAPER_FRICTION, window=1.0))
     from pydrake.systems.primitives import ConstantVectorSource
 
     source = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
     with pytest.raises(RuntimeError, match="size"):
-        builder.Connect(source.get_output_port(), block.GetInputPort("torque"))
+        builder.Connect(source.get_output_port(), block.GetInputPort("commanded_actuation"))

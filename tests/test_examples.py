@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import drake_fdi
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -18,8 +20,10 @@ def test_readme_diagram_snippet_runs_and_identifies_the_fault():
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
         exec(compile(code, "README.md", "exec"), {"__name__": "readme"})
-    magnitudes = np.array(out.getvalue().strip().strip("[]").split(), dtype=float)
+    first, second = out.getvalue().strip().splitlines()
+    magnitudes = np.array(first.strip("[]").split(), dtype=float)
     np.testing.assert_allclose(magnitudes, [0, 0, 0, 0.05], atol=1e-4)
+    assert second.startswith("fault detected at 3.5") and "isolated: J2-f2" in second
 
 
 def test_own_diagram_example(tmp_path):
@@ -30,5 +34,7 @@ def test_own_diagram_example(tmp_path):
         sys.path.pop(0)
     out = own_diagram.simulate()
     assert 3.0 <= out["detection_time"][-1, 0] < 4.0  # joint 2 rests on 3.0-3.25 s
-    assert out["status"][-1, 0] == 2
-    assert out["magnitude"][-1, 3] == pytest.approx(0.05, rel=1e-3)
+    assert out["status"][-1, 0] == drake_fdi.Status.ISOLATED
+    j = out["labels"].index("J2-f2")
+    assert out["magnitude"][-1, j] == pytest.approx(0.05, rel=1e-3)
+    assert out["diagnosis"].isolated_faults == pytest.approx({"J2-f2": 0.05}, rel=1e-3)

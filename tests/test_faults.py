@@ -13,7 +13,7 @@ from drake_fdi import (
     Vibration,
     make_fault,
 )
-from drake_fdi.faults import fault_torque_expression
+from drake_fdi.injector import fault_actuation_expression
 
 TAU = np.array([20.0, -8.0])
 X = np.array([0.3, -0.4, 0.8, -1.5])  # q, v of the arm
@@ -25,10 +25,10 @@ def run_injector(plant, faults, duration=3.0, period=1 / 64):
     injector = builder.AddSystem(FaultInjector(plant, faults))
     cmd = builder.AddSystem(ConstantVectorSource(TAU))
     state = builder.AddSystem(ConstantVectorSource(X))
-    builder.Connect(cmd.get_output_port(), injector.GetInputPort("commanded_torque"))
+    builder.Connect(cmd.get_output_port(), injector.GetInputPort("commanded_actuation"))
     builder.Connect(state.get_output_port(), injector.GetInputPort("state"))
-    f_log = LogVectorOutput(injector.GetOutputPort("fault_torque"), builder, period)
-    u_log = LogVectorOutput(injector.GetOutputPort("torque"), builder, period)
+    f_log = LogVectorOutput(injector.GetOutputPort("fault_actuation"), builder, period)
+    u_log = LogVectorOutput(injector.GetOutputPort("actuation"), builder, period)
     diagram = builder.Build()
     simulator = Simulator(diagram)
     times = []
@@ -49,8 +49,10 @@ def window_values(t, f, start, end):
 
 def test_ports_are_named(arm_plant):
     inj = FaultInjector(arm_plant, [])
-    assert [inj.get_input_port(i).get_name() for i in range(2)] == ["commanded_torque", "state"]
-    assert [inj.get_output_port(i).get_name() for i in range(2)] == ["torque", "fault_torque"]
+    assert [inj.get_input_port(i).get_name() for i in range(2)] == [
+        "commanded_actuation", "state"]  # fmt: skip
+    assert [inj.get_output_port(i).get_name() for i in range(2)] == [
+        "actuation", "fault_actuation"]  # fmt: skip
 
 
 @pytest.mark.parametrize(
@@ -69,7 +71,7 @@ def test_fault_torque_before_during_after(arm_plant, fault, expected):
     before, during, after = window_values(t, f, 1.0, 2.0)
     assert np.all(before == 0) and np.all(after == 0)
     np.testing.assert_allclose(during, np.tile(expected, (len(during), 1)), atol=1e-12)
-    np.testing.assert_allclose(u, TAU + f, atol=1e-12)  # torque = tau + f
+    np.testing.assert_allclose(u, TAU + f, atol=1e-12)  # actuation = u + f
 
 
 def test_sine_vibration_follows_its_phase_from_onset(arm_plant):
@@ -115,18 +117,18 @@ def test_faults_superpose(arm_plant):
 def test_kernel_agrees_with_block_numerically():
     faults = [IncreasedResistance(1, 2.0, start=0.0), LossOfEfficiency(0, 0.5, start=0.0)]
     modes = np.array([1.0, 1.0, 0.0, 0.0])
-    f = fault_torque_expression(faults, [0, 1], [2, 3], 0.0, X, TAU, modes)
+    f = fault_actuation_expression(faults, [0, 1], [2, 3], 0.0, X, TAU, modes)
     np.testing.assert_allclose(f, [-10.0, -2.0 * np.tanh(-150.0)])
 
 
 def test_labels_and_plain_data():
-    assert IncreasedResistance(0, 1.0, start=10).label == "J1-f1"
-    assert LossOfEfficiency(1, 0.05, start=10).label == "J2-f2"
-    assert make_fault("efficiency", joint=1, fraction=0.05, start=10.0) == LossOfEfficiency(
+    assert IncreasedResistance(0, 1.0, start=10).label() == "J1-f1"
+    assert LossOfEfficiency(1, 0.05, start=10).label(["base", "elbow"]) == "elbow-f2"
+    assert make_fault("efficiency", actuator=1, fraction=0.05, start=10.0) == LossOfEfficiency(
         1, 0.05, 10.0
     )
     assert LossOfEfficiency(1, 0.05, 10.0).to_dict() == {
-        "kind": "efficiency", "joint": 1, "fraction": 0.05, "start": 10.0, "end": None,
+        "kind": "efficiency", "actuator": 1, "fraction": 0.05, "start": 10.0, "end": None,
     }  # fmt: skip
 
 
@@ -138,8 +140,8 @@ def test_labels_and_plain_data():
         (lambda: IncreasedResistance(0, float("nan"), 1.0), "magnitude must be a finite number"),
         (lambda: LossOfEfficiency(0, 0.0, 1.0), r"fraction must be in \(0, 1\]"),
         (lambda: LossOfEfficiency(0, 1.5, 1.0), r"fraction must be in \(0, 1\]"),
-        (lambda: LossOfEfficiency(-1, 0.5, 1.0), "joint must be a non-negative integer"),
-        (lambda: LossOfEfficiency(0.5, 0.5, 1.0), "joint must be a non-negative integer"),
+        (lambda: LossOfEfficiency(-1, 0.5, 1.0), "actuator must be a non-negative integer"),
+        (lambda: LossOfEfficiency(0.5, 0.5, 1.0), "actuator must be a non-negative integer"),
         (lambda: LossOfEfficiency(0, 0.5, 2.0, end=1.0), r"end must be > start \(2.0 s\)"),
         (lambda: LossOfEfficiency(0, 0.5, 2.0, end=2.0), "end must be > start"),
         (lambda: LossOfEfficiency(0, 0.5, float("inf")), "start must be a finite number"),
@@ -150,9 +152,10 @@ def test_labels_and_plain_data():
         (lambda: Vibration(0, 1.0, 0.0, 1.0), "frequency must be > 0"),
         (lambda: Vibration(0, -1.0, 1.0, 1.0), "amplitude must be > 0"),
         (lambda: Vibration(0, 1.0, 1.0, 1.0, waveform="saw"), "waveform must be one of"),
-        (lambda: make_fault("jam", joint=0, start=1.0), "kind must be one of"),
-        (lambda: make_fault("locked", joint=0, start=1, size=2), r"unknown field\(s\) \['size'\]"),
-        (lambda: make_fault("vibration", joint=0, amplitude=1, start=1), r"needs field\(s\)"),
+        (lambda: make_fault("jam", actuator=0, start=1.0), "kind must be one of"),
+        (lambda: make_fault("locked", actuator=0, start=1, size=2),
+         r"unknown field\(s\) \['size'\]"),
+        (lambda: make_fault("vibration", actuator=0, amplitude=1, start=1), r"needs field\(s\)"),
     ],
 )  # fmt: skip
 def test_invalid_specs_raise_value_error_naming_the_field(make, message):
@@ -162,7 +165,7 @@ def test_invalid_specs_raise_value_error_naming_the_field(make, message):
 
 def test_injector_rejects_out_of_range_joint_and_non_faults(arm_plant):
     with pytest.raises(
-        ValueError, match=r"faults\[0\]\.joint must be an actuator index in \[0, 1\]"
+        ValueError, match=r"faults\[0\]\.actuator must be an actuator index in \[0, 1\]"
     ):
         FaultInjector(arm_plant, [LossOfEfficiency(2, 0.5, 1.0)])
     with pytest.raises(ValueError, match=r"faults\[1\] must be a fault object"):
@@ -184,14 +187,14 @@ def test_locked_joint_holds_its_onset_position(locked_run):
     assert np.abs(held - r["q"][k, 1]).max() < 1e-3
     assert abs(r["v"][k, 1]) > 0.9  # it was moving at 1 rad/s when it locked
     # ... while the PID pushes ever harder against the lock (integral wind-up).
-    assert np.abs(r["torque_commanded"][-1, 1]) > 10 * np.abs(r["torque_commanded"][k, 1])
+    assert np.abs(r["commanded_actuation"][-1, 1]) > 10 * np.abs(r["commanded_actuation"][k, 1])
 
 
 def test_complete_power_loss_swings_freely():
     r = drake_fdi.simulate_arm([LossOfEfficiency(1, 1.0, start=10.0)], duration=12.0, monitor=False)
     after = r.time > 10.0 + 1e-9
-    assert np.all(r["torque"][after, 1] == 0.0)  # nothing reaches the joint
-    assert np.abs(r["torque_commanded"][after, 1]).max() > 50.0  # although the PID pushes
+    assert np.all(r["actuation"][after, 1] == 0.0)  # nothing reaches the joint
+    assert np.abs(r["commanded_actuation"][after, 1]).max() > 50.0  # although the PID pushes
     error = np.abs(r["q_desired"][after, 1] - r["q"][after, 1])
     assert error.max() > 0.3  # the joint no longer follows the reference
 
@@ -200,5 +203,5 @@ def test_unfaulted_run_tracks_the_trajectory(nominal_run):
     r = nominal_run
     error = np.abs(r["q_desired"] - r["q"]).max(axis=0)
     assert np.all(error < 1e-2), error
-    assert np.all(r["fault_torque"] == 0)
-    np.testing.assert_array_equal(r["torque"], r["torque_commanded"])
+    assert np.all(r["fault_actuation"] == 0)
+    np.testing.assert_array_equal(r["actuation"], r["commanded_actuation"])

@@ -5,6 +5,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 import drake_fdi
 from drake_fdi import CoulombViscousFriction, JointFriction
+from drake_fdi.arm import PAPER_FRICTION
 
 
 def test_torque_values_match_eq_2():
@@ -55,7 +56,7 @@ def test_joint_friction_block_outputs_minus_tau_f(arm_plant):
 
 def test_joint_friction_rejects_bad_plants(arm_plant):
     with pytest.raises(ValueError, match="plant must be finalized"):
-        JointFriction(MultibodyPlant(0.0), drake_fdi.PAPER_FRICTION)
+        JointFriction(MultibodyPlant(0.0), PAPER_FRICTION)
     with pytest.raises(ValueError, match="but the plant has 2 velocities"):
         JointFriction(arm_plant, CoulombViscousFriction([1.0, 1.0, 1.0], 1.0))
     with pytest.raises(ValueError, match="friction must be a friction model"):
@@ -68,7 +69,7 @@ def test_joint_friction_in_a_diagram_dissipates_energy():
 
     builder = DiagramBuilder()
     plant = drake_fdi.add_two_link_arm(builder)
-    friction = builder.AddSystem(JointFriction(plant, drake_fdi.PAPER_FRICTION))
+    friction = builder.AddSystem(JointFriction(plant, PAPER_FRICTION))
     builder.Connect(plant.get_state_output_port(), friction.get_input_port())
     builder.Connect(friction.get_output_port(), plant.get_applied_generalized_force_input_port())
     diagram = builder.Build()

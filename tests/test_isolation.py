@@ -10,10 +10,8 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Tr
 from pydrake.trajectories import PiecewisePolynomial
 
 import drake_fdi
-from drake_fdi import FaultIsolator, FaultPatterns, isolability
-from drake_fdi.isolation import (
-    ISOLATED,
-    UNKNOWN,
+from drake_fdi import FaultIsolator, FaultPatterns, IsolatorConfig, Status, isolability
+from drake_fdi._statistics import (
     correlations_from_sums,
     isolate_from_sums,
     least_squares_from_sums,
@@ -21,6 +19,7 @@ from drake_fdi.isolation import (
     sample_signals,
     sums_of,
 )
+from drake_fdi.paper import PAPER_HORIZON
 
 LABELS = ["J1-f1", "J1-f2", "J2-f1", "J2-f2"]
 
@@ -46,8 +45,10 @@ def test_user_pattern_and_bad_labels(arm_plant):
         patterns.add("bad", lambda x, u: x)
     with pytest.raises(ValueError, match="unknown pattern label 'J3-f1'"):
         patterns.subset(["J3-f1"])
-    with pytest.raises(ValueError, match="kinds must be 'resistance' and/or 'efficiency'"):
+    with pytest.raises(ValueError, match=r"kinds must be a sequence of \['efficiency', "
+                       r"'resistance'\], got unknown \['jam'\]"):  # fmt: skip
         FaultPatterns(arm_plant, kinds=["jam"])
+    assert FaultPatterns(arm_plant, kinds="efficiency").labels == ["J1-f2", "J2-f2"]
 
 
 def test_streaming_sums_match_numpy():
@@ -73,19 +74,20 @@ def test_decision_rule_on_synthetic_sums():
     e = rng.normal(size=(400, 4))
     options = dict(correlation_threshold=0.5, significance=0.02, fit_threshold=0.9)
     # One pattern: isolated alone, magnitude by (24).
-    sigma, iso, k, status = isolate_from_sums(*sums_of(3.0 * e[:, 1], e), final=True, **options)
-    assert status == ISOLATED and list(iso) == [False, True, False, False]
+    sigma, iso, k, status, _, _ = isolate_from_sums(*sums_of(3.0 * e[:, 1], e), final=True,
+                                                    **options)  # fmt: skip
+    assert status == Status.ISOLATED and list(iso) == [False, True, False, False]
     assert k[1] == pytest.approx(3.0) and sigma[1] == pytest.approx(1.0)
     # Two patterns of very different size: the small one's σ is below th1, the fit
     # still isolates both; magnitudes by (25).
     r = 10.0 * e[:, 0] + 1.0 * e[:, 3]
-    sigma, iso, k, status = isolate_from_sums(*sums_of(r, e), final=True, **options)
+    sigma, iso, k, status, _, _ = isolate_from_sums(*sums_of(r, e), final=True, **options)
     assert sigma[3] < 0.5 and list(iso) == [True, False, False, True]
     np.testing.assert_allclose(k, [10.0, 0.0, 0.0, 1.0], atol=1e-9)
     # Nothing like the patterns: unknown.
-    _, iso, _, status = isolate_from_sums(*sums_of(rng.normal(size=400), e), final=True,
-                                          **options)  # fmt: skip
-    assert status == UNKNOWN and not iso.any()
+    _, iso, _, status, _, _ = isolate_from_sums(*sums_of(rng.normal(size=400), e), final=True,
+                                                **options)  # fmt: skip
+    assert status == Status.UNKNOWN and not iso.any()
 
 
 def run_synthetic_isolator(arm_plant, label, magnitude, t_f=1.0, horizon=2.0):
@@ -101,7 +103,7 @@ def run_synthetic_isolator(arm_plant, label, magnitude, t_f=1.0, horizon=2.0):
     w = np.where(t >= t_f, w, 0.0)
     builder = DiagramBuilder()
     iso = builder.AddSystem(FaultIsolator(arm_plant, patterns, horizon=horizon))
-    for port, data in [("state", x), ("torque", u), ("fault_energy", w[None, :])]:
+    for port, data in [("state", x), ("commanded_actuation", u), ("fault_energy", w[None, :])]:
         src = builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold(t, data)))
         builder.Connect(src.get_output_port(), iso.GetInputPort(port))
     tf_src = builder.AddSystem(ConstantVectorSource([t_f]))
@@ -119,7 +121,7 @@ def run_synthetic_isolator(arm_plant, label, magnitude, t_f=1.0, horizon=2.0):
 def test_isolator_on_synthetic_signals(arm_plant, label, magnitude):
     out = run_synthetic_isolator(arm_plant, label, magnitude)
     j = LABELS.index(label)
-    assert out["status"][-1, 0] == ISOLATED
+    assert out["status"][-1, 0] == Status.ISOLATED
     assert out["correlation"][-1, j] == pytest.approx(1.0, abs=1e-3)
     assert list(np.flatnonzero(out["isolated"][-1])) == [j]
     assert out["magnitude"][-1, j] == pytest.approx(magnitude, rel=2e-3)
@@ -127,15 +129,15 @@ def test_isolator_on_synthetic_signals(arm_plant, label, magnitude):
     assert 1 in out["status"][:, 0]  # isolating during the horizon
 
 
-def test_isolator_matches_offline_statistics_on_a_run():
+def test_isolator_matches_offline_statistics_on_a_run(arm_plant):
     """The block's σ equals np.corrcoef of the same samples computed from the logs."""
     fault = drake_fdi.LossOfEfficiency(1, 0.05, 10.0)
-    r = drake_fdi.simulate_arm([fault])
-    handles = drake_fdi.build_arm_diagram(monitor=False)
-    patterns = FaultPatterns(handles.plant)
+    config = drake_fdi.MonitorConfig(isolator=IsolatorConfig(horizon=PAPER_HORIZON))
+    r = drake_fdi.simulate_arm([fault], monitor_config=config)
+    patterns = FaultPatterns(arm_plant)
     t_f = r["detection_time"][-1, 0]
-    e = patterns.energies(r.time, np.hstack([r["q"], r["v"]]), r["torque_commanded"])
-    rs, es = sample_signals(r.time, r["fault_energy"][:, 0], e, t_f=t_f, horizon=9.5,
+    e = patterns.energies(r.time, np.hstack([r["q"], r["v"]]), r["commanded_actuation"])
+    rs, es = sample_signals(r.time, r["fault_energy"][:, 0], e, t_f=t_f, horizon=PAPER_HORIZON,
                             sample_period=1 / 128)  # fmt: skip
     offline = [np.corrcoef(rs, es[:, j])[0, 1] for j in range(4)]
     np.testing.assert_allclose(r["correlation"][-1], offline, atol=2e-3)
@@ -146,7 +148,7 @@ def test_isolator_matches_offline_statistics_on_a_run():
 def test_unmodelled_fault_is_unknown():
     r = drake_fdi.simulate_arm([drake_fdi.Vibration(0, 3.0, 2.0, 10.0)])
     assert r["detected"][-1, 0] == 1
-    assert r["status"][-1, 0] == UNKNOWN
+    assert r["status"][-1, 0] == Status.UNKNOWN
     assert not r["isolated"][-1].any()
 
 
@@ -183,6 +185,7 @@ def test_paper_trajectory_is_isolable(nominal_run, arm_plant):
         (dict(significance=1.5), r"significance must be in \(0, 1\)"),
         (dict(sample_period=0.0), "sample_period must be > 0"),
         (dict(comparison="windowed"), "comparison must be one of"),
+        (dict(horizon_s=2.0), r"FaultIsolator: unknown option\(s\) \['horizon_s'\]"),
     ],
 )
 def test_isolator_bad_input(arm_plant, kwargs, message):
@@ -193,9 +196,10 @@ def test_isolator_bad_input(arm_plant, kwargs, message):
 def test_isolator_ports(arm_plant):
     iso = FaultIsolator(arm_plant, FaultPatterns(arm_plant))
     assert [iso.get_input_port(i).get_name() for i in range(4)] == [
-        "state", "torque", "fault_energy", "detection_time"]  # fmt: skip
-    assert [iso.get_output_port(i).get_name() for i in range(4)] == [
-        "correlation", "isolated", "magnitude", "status"]  # fmt: skip
+        "state", "commanded_actuation", "fault_energy", "detection_time"]  # fmt: skip
+    assert [iso.get_output_port(i).get_name() for i in range(iso.num_output_ports())] == [
+        "correlation", "isolated", "magnitude", "status", "best_fit", "fit_quality",
+        "pattern_energy"]  # fmt: skip
     with pytest.raises(ValueError, match="patterns must be a FaultPatterns"):
         FaultIsolator(arm_plant, ["J1-f1"])
 

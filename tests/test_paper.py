@@ -5,7 +5,8 @@ import json
 import pytest
 
 from drake_fdi.cli import main
-from drake_fdi.paper import LABELS, fault_spec
+from drake_fdi.paper import PAPER_LABELS as LABELS
+from drake_fdi.paper import fault_spec
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, Sine
 
 import drake_fdi
-from drake_fdi.scenario import MonitorConfig, add_energy_monitor, default_simulator_config
+from drake_fdi import MonitorConfig, add_energy_monitor, default_simulator_config
 
 MODELS = {
     "acrobot": "package://drake/examples/acrobot/Acrobot.urdf",
@@ -32,19 +32,17 @@ def simulate_other_plant(name, faults, duration=6.0):
     builder.Connect(
         joint_friction.get_output_port(), plant.get_applied_generalized_force_input_port()
     )
-    builder.Connect(drive.get_output_port(0), injector.GetInputPort("commanded_torque"))
+    builder.Connect(drive.get_output_port(0), injector.GetInputPort("commanded_actuation"))
     builder.Connect(state, injector.GetInputPort("state"))
-    builder.Connect(injector.GetOutputPort("torque"), plant.get_actuation_input_port())
+    builder.Connect(injector.GetOutputPort("actuation"), plant.get_actuation_input_port())
     monitor = add_energy_monitor(
-        builder, plant, friction, state, drive.get_output_port(0),
-        MonitorConfig(window=0.5, floor=0.01),
+        builder, plant, friction, state=state, commanded_actuation=drive.get_output_port(0),
+        config=MonitorConfig(window=0.5, floor=0.01),
     )  # fmt: skip
     logs = {
-        "residual": LogVectorOutput(
-            monitor["residual"].GetOutputPort("residual"), builder, 1 / 256
-        ),
+        "residual": LogVectorOutput(monitor.residual.GetOutputPort("residual"), builder, 1 / 256),
         "detection_time": LogVectorOutput(
-            monitor["detector"].GetOutputPort("detection_time"), builder, 1 / 256
+            monitor.detector.GetOutputPort("detection_time"), builder, 1 / 256
         ),
         "state": LogVectorOutput(state, builder, 1 / 256),
     }

@@ -1,0 +1,25 @@
+"""Array helpers for kernels written once for numbers and for pydrake.symbolic (pure numpy).
+
+The package's formulas (friction, fault torques, powers, bounds) are written with numpy
+ufuncs so that the same function evaluates numbers offline and is traced once into a
+Drake ``SymbolicVectorSystem`` for the blocks (see :mod:`drake_fdi._symbolic`).
+"""
+
+import numpy as np
+
+__all__ = ["as_array", "tracing"]
+
+
+def tracing():
+    """Context for calling a numpy kernel on symbolic arrays.
+
+    numpy's object-dtype loops report spurious floating-point flags for Expression
+    arithmetic; they mean nothing here.
+    """
+    return np.errstate(all="ignore")
+
+
+def as_array(x) -> np.ndarray:
+    """``x`` as an ndarray: float, unless it holds pydrake.symbolic objects."""
+    a = np.asarray(x)
+    return a if a.dtype == object else a.astype(float, copy=False)

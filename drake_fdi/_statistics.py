@@ -1,0 +1,163 @@
+"""Streaming statistics and fits of the isolation stage, eqs. (23)–(25) (pure numpy).
+
+Written once for the FaultIsolator block (which keeps the sums n, Σr, Σr², Σe, Σre,
+Σeeᵀ in its discrete state and never buffers samples) and for offline analysis of logs
+(which computes the same sums from whole arrays with :func:`sums_of`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from scipy.optimize import nnls
+
+from drake_fdi.diagnosis import Status
+
+__all__ = [
+    "Decision",
+    "accumulate",
+    "correlations_from_sums",
+    "isolate_from_sums",
+    "least_squares_from_sums",
+    "nonnegative_fit_from_sums",
+    "num_sums",
+    "sample_signals",
+    "sums_of",
+    "unpack",
+]
+
+
+def correlations_from_sums(n, s_r, s_rr, s_e, s_ee_diag, s_re) -> np.ndarray:
+    """σ of eq. (23) for every pattern from the streaming sums; 0 where undefined."""
+    num = n * s_re - s_r * s_e
+    den_r = n * s_rr - s_r * s_r
+    den_e = n * s_ee_diag - s_e * s_e
+    den = np.sqrt(np.maximum(den_r, 0.0) * np.maximum(den_e, 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sigma = np.where(den > 1e-300, num / np.where(den > 0, den, 1.0), 0.0)
+    return np.clip(sigma, -1.0, 1.0)
+
+
+def least_squares_from_sums(gram, s_re, subset) -> np.ndarray:
+    """Magnitudes K minimizing Σ(r − Σ K_l e_l)² over ``subset`` (eq. 25), 0 elsewhere."""
+    k = np.zeros(len(s_re))
+    idx = np.flatnonzero(subset)
+    if len(idx):
+        g = gram[np.ix_(idx, idx)]
+        k[idx] = np.linalg.lstsq(g, s_re[idx], rcond=None)[0]
+    return k
+
+
+def nonnegative_fit_from_sums(gram, s_re, s_rr):
+    """NNLS of r on all patterns from sums: (K ≥ 0, uncentred R²)."""
+    m = len(s_re)
+    # ‖r − EK‖² = s_rr − 2 s_reᵀK + KᵀGK = ‖LᵀK − L⁻¹s_re‖² + s_rr − ‖L⁻¹s_re‖².
+    scale = np.sqrt(np.maximum(np.diag(gram), 1e-300))
+    g = gram / np.outer(scale, scale) + 1e-12 * np.eye(m)
+    lower = np.linalg.cholesky(g)
+    rhs = np.linalg.solve(lower, s_re / scale)
+    k_scaled, _ = nnls(lower.T, rhs)
+    k = k_scaled / scale
+    ssr = s_rr - 2.0 * s_re @ k + k @ gram @ k
+    r2 = 1.0 - ssr / s_rr if s_rr > 0 else 0.0
+    return k, float(r2)
+
+
+class Decision(NamedTuple):
+    """What the isolation rule concludes from the sums (one entry per pattern).
+
+    ``sigma`` σ (23); ``isolated`` bool; ``magnitude`` K of the isolated patterns by
+    (24)/(25), 0 elsewhere; ``status`` a :class:`~drake_fdi.diagnosis.Status`;
+    ``best_fit`` the non-negative least-squares magnitudes over all patterns and
+    ``fit_quality`` its uncentred R² (what the monitor thinks, also when it says
+    *unknown*).
+    """
+
+    sigma: np.ndarray
+    isolated: np.ndarray
+    magnitude: np.ndarray
+    status: Status
+    best_fit: np.ndarray
+    fit_quality: float
+
+
+def isolate_from_sums(n, s_r, s_rr, s_e, s_re, gram, *, correlation_threshold, significance,
+                      fit_threshold, final: bool) -> Decision:  # fmt: skip
+    """The isolation decision from streaming sums (see :mod:`drake_fdi.isolation`).
+
+    While isolating (``final`` False) the paper's rule σ > th1 (eq. 23); at the end of
+    the horizon (``final``) the non-negative fit: the patterns explaining at least
+    ``significance`` of ‖Δr‖ if the fit reaches R² ≥ ``fit_threshold``, else *unknown*.
+    """
+    m = len(s_e)
+    sigma = correlations_from_sums(n, s_r, s_rr, s_e, np.diag(gram), s_re)
+    none = np.zeros(m, bool)
+    if n < 2 or s_rr <= 0:
+        status = Status.UNKNOWN if final else Status.ISOLATING
+        return Decision(sigma, none, np.zeros(m), status, np.zeros(m), 0.0)
+    best_fit, r2 = nonnegative_fit_from_sums(gram, s_re, s_rr)
+    if not final:
+        isolated = sigma > correlation_threshold
+        status = Status.ISOLATING
+    else:
+        share = best_fit * np.sqrt(np.maximum(np.diag(gram), 0.0)) / math.sqrt(s_rr)
+        isolated = (share >= significance) if r2 >= fit_threshold else none
+        status = Status.ISOLATED if isolated.any() else Status.UNKNOWN
+    if isolated.sum() == 1:
+        j = int(np.flatnonzero(isolated)[0])
+        magnitude = np.zeros(m)
+        magnitude[j] = s_r / s_e[j] if s_e[j] != 0 else 0.0  # eq. (24)
+    else:
+        magnitude = least_squares_from_sums(gram, s_re, isolated)  # eq. (25)
+    return Decision(sigma, isolated, magnitude, status, best_fit, r2)
+
+
+def num_sums(m: int) -> int:
+    """Length of the flat vector [n, Σr, Σr², Σe (m), Σre (m), Σeeᵀ (m²)]."""
+    return 3 + 2 * m + m * m
+
+
+def accumulate(sums: np.ndarray, r: float, e: np.ndarray) -> None:
+    """Adds one sample (r, e) to the flat sums vector, in place."""
+    m = len(e)
+    sums[0] += 1.0
+    sums[1] += r
+    sums[2] += r * r
+    sums[3 : 3 + m] += e
+    sums[3 + m : 3 + 2 * m] += r * e
+    sums[3 + 2 * m :] += np.outer(e, e).ravel()
+
+
+def unpack(sums: np.ndarray, m: int):
+    """(n, Σr, Σr², Σe, Σre, Σeeᵀ) from the flat sums vector."""
+    return (sums[0], sums[1], sums[2], sums[3 : 3 + m], sums[3 + m : 3 + 2 * m],
+            sums[3 + 2 * m :].reshape(m, m))  # fmt: skip
+
+
+def sample_signals(t, fault_energy, pattern_energies, *, t_f, horizon, sample_period,
+                   comparison="increments"):  # fmt: skip
+    """Offline: the samples the isolator compares, from logs (linear interpolation).
+
+    Returns (r (N,), e (N, m)) over the sampling instants in (t_F, t_F + horizon] —
+    the same samples the block takes.
+    """
+    t = np.asarray(t, dtype=float)
+    first = math.floor(t_f / sample_period) + 1
+    last = math.floor((t_f + horizon) / sample_period + 1e-9)
+    ts = sample_period * np.arange(first, last + 1)
+    ts = ts[ts <= t[-1] + 1e-12]
+    w = np.interp(np.concatenate([[t_f], ts]), t, fault_energy)
+    e = np.stack(
+        [np.interp(np.concatenate([[t_f], ts]), t, pattern_energies[:, j])
+         for j in range(pattern_energies.shape[1])], axis=1,
+    )  # fmt: skip
+    if comparison == "increments":
+        return np.diff(w), np.diff(e, axis=0)
+    return w[1:] - w[0], e[1:] - e[0]
+
+
+def sums_of(r, e):
+    """The streaming sums of samples r (N,), e (N, m): (n, Σr, Σr², Σe, Σre, Σeeᵀ)."""
+    return len(r), r.sum(), r @ r, e.sum(axis=0), e.T @ r, e.T @ e

@@ -1,0 +1,132 @@
+"""What the monitor concludes: the isolator's status codes and a run's diagnosis.
+
+Pure Python (no Drake), so that logs, results files and the command line can read a
+diagnosis without building a diagram.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from enum import IntEnum
+
+from drake_fdi.faults import describe_pattern
+
+__all__ = ["Diagnosis", "Status"]
+
+
+class Status(IntEnum):
+    """The values of :class:`~drake_fdi.isolation.FaultIsolator`'s ``status`` output."""
+
+    #: No detection yet.
+    NO_FAULT = 0
+    #: Detected; the isolation horizon has not ended (outputs follow σ > th1 live).
+    ISOLATING = 1
+    #: The final fit explains the residual with the isolated patterns.
+    ISOLATED = 2
+    #: The final fit does not explain the residual: a fault outside the pattern set.
+    UNKNOWN = 3
+
+    @property
+    def label(self) -> str:
+        """``"no fault"``, ``"isolating"``, ``"isolated"`` or ``"unknown"``."""
+        return self.name.lower().replace("_", " ")
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """The monitor's verdict on one run (or on the run so far).
+
+    Attributes:
+        detection_time: t_F (s), or None when nothing was detected.
+        status: the isolation outcome, or None when the monitor has no isolator. For a
+            ``partial`` diagnosis, the outcome the final rule gives on the data seen.
+        partial: the run ended before the isolation horizon: the decision uses
+            ``seen`` s of data after t_F instead of ``horizon`` s.
+        seen: seconds of data after t_F that the isolation used.
+        horizon: the isolator's T_F (s), or None without an isolator.
+        labels: the pattern labels, e.g. ``("J1-f1", "J1-f2", ...)``.
+        correlation: σ (eq. 23) per pattern.
+        isolated: per pattern, whether it is isolated.
+        magnitude: K per pattern, (24)/(25) over the isolated set, 0 elsewhere.
+        best_fit: the non-negative least-squares magnitudes over all patterns — what
+            the monitor thinks, also when it reports ``unknown``.
+        fit_quality: uncentred R² of ``best_fit`` (1 = the patterns explain the
+            residual exactly).
+    """
+
+    detection_time: float | None = None
+    status: Status | None = None
+    partial: bool = False
+    seen: float = 0.0
+    horizon: float | None = None
+    labels: tuple[str, ...] = ()
+    correlation: tuple[float, ...] = ()
+    isolated: tuple[bool, ...] = ()
+    magnitude: tuple[float, ...] = ()
+    best_fit: tuple[float, ...] = ()
+    fit_quality: float = 0.0
+
+    @property
+    def detected(self) -> bool:
+        """True when the residual left its band."""
+        return self.detection_time is not None
+
+    @property
+    def isolated_faults(self) -> dict[str, float]:
+        """{label: magnitude} of the isolated patterns."""
+        return {
+            lab: k
+            for lab, k, i in zip(self.labels, self.magnitude, self.isolated, strict=True)
+            if i
+        }
+
+    @property
+    def best_fit_faults(self) -> dict[str, float]:
+        """{label: magnitude} of the patterns with a non-zero best-fit magnitude."""
+        return {lab: k for lab, k in zip(self.labels, self.best_fit, strict=True) if k > 0}
+
+    def summary(self) -> str:
+        """One line for people, e.g. ``fault detected at 10.0020 s; isolated: J1-f1
+        (J1: increased resistance, K = 10.14)``."""
+        if not self.detected:
+            return "no fault detected"
+        text = f"fault detected at {self.detection_time:.4f} s"
+        if self.status is None:
+            return text
+
+        def listing(faults):
+            return ", ".join(f"{lab} ({describe_pattern(lab)}, K = {k:.4g})"
+                             for lab, k in faults.items())  # fmt: skip
+
+        if self.status == Status.ISOLATED:
+            text += f"; isolated: {listing(self.isolated_faults)}"
+        elif self.status == Status.UNKNOWN:
+            best = listing(self.best_fit_faults) or "none"
+            text += (f"; unknown fault: the patterns explain R² = {self.fit_quality:.3f} of "
+                     f"the residual (best fit: {best})")  # fmt: skip
+        else:
+            text += f"; {self.status.label}"
+        if self.partial:
+            text += (f" [partial: the run ended {self.seen:.3g} s into the "
+                     f"{self.horizon:g} s isolation horizon]")  # fmt: skip
+        return text
+
+    def to_dict(self) -> dict:
+        """Plain data (JSON-ready; status as its label)."""
+        out = asdict(self)
+        out["status"] = None if self.status is None else self.status.label
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Diagnosis:
+        """The inverse of :meth:`to_dict`."""
+        data = dict(data)
+        status = data.get("status")
+        if status is not None:
+            data["status"] = Status[status.upper().replace(" ", "_")]
+        for key in ("labels", "correlation", "isolated", "magnitude", "best_fit"):
+            data[key] = tuple(data.get(key, ()))
+        t = data.get("detection_time")
+        data["detection_time"] = None if t is None or not math.isfinite(t) else float(t)
+        return cls(**data)

@@ -1,0 +1,334 @@
+"""A tracking experiment as one Drake Diagram: plant, friction, PID, faults, monitor, logs.
+
+:func:`build_tracking_diagram` wires the blocks around any fully actuated, continuous
+MultibodyPlant already in a builder; :func:`build_arm_diagram` does it for the paper's
+2-link arm; :meth:`ExperimentDiagram.simulate` runs either and returns a
+:class:`~drake_fdi.results.SimulationResult` of every logged signal and the monitor's
+diagnosis. :func:`simulate_arm` is both in one call.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+from pydrake.systems.controllers import PidController
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, MatrixGain, TrajectorySource
+
+from drake_fdi._plant import actuator_joint_names, position_names
+from drake_fdi._validation import as_finite_vector, check_finite, check_finite_positive
+from drake_fdi.arm import PAPER_FRICTION, add_two_link_arm, paper_trajectory
+from drake_fdi.friction import check_friction
+from drake_fdi.injector import FaultInjector
+from drake_fdi.joint_friction import JointFriction
+from drake_fdi.model import scaled_inertia_context
+from drake_fdi.monitor import EnergyMonitor, MonitorConfig, add_energy_monitor
+from drake_fdi.paper import PAPER_DURATION
+from drake_fdi.results import SimulationResult
+
+__all__ = [
+    "DEFAULT_LOG_PERIOD",
+    "ExperimentDiagram",
+    "PidGains",
+    "build_arm_diagram",
+    "build_tracking_diagram",
+    "default_simulator_config",
+    "simulate_arm",
+]
+
+#: Default log period: binary-exact (1/1024 s), so sample times are exact multiples.
+DEFAULT_LOG_PERIOD = 1.0 / 1024.0
+
+
+@dataclass
+class PidGains:
+    """Gains of Drake's PidController, per joint (defaults: the paper's arm).
+
+    Args:
+        kp: proportional gains (N m/rad).
+        ki: integral gains (N m/(rad s)).
+        kd: derivative gains (N m s/rad).
+    """
+
+    kp: Sequence[float] = (1.0e4, 4.0e3)
+    ki: Sequence[float] = (1.0e4, 4.0e3)
+    kd: Sequence[float] = (600.0, 200.0)
+
+
+def default_simulator_config() -> SimulatorConfig:
+    """RK3, error control at accuracy 1e-5, steps ≤ 1/1024 s: max |r_E| ≈ 7e-8 J (paper run)."""
+    return SimulatorConfig(
+        integration_scheme="runge_kutta3",
+        accuracy=1e-5,
+        max_step_size=DEFAULT_LOG_PERIOD,
+        use_error_control=True,
+    )
+
+
+def _cover(name: str, error) -> float:
+    """The smallest relative bound ε with |model/true − 1| ≤ ε for model = true (1 + e)."""
+    e = check_finite(name, error)
+    if not -1.0 < e < 1.0:
+        raise ValueError(f"{name} must be in (-1, 1), got {error!r}")
+    return abs(e) / (1.0 - abs(e))
+
+
+@dataclass
+class ExperimentDiagram:
+    """Handles of a diagram built by :func:`build_tracking_diagram`.
+
+    Attributes:
+        diagram: the built Diagram.
+        plant: the MultibodyPlant (owned by ``diagram``).
+        controller: the PidController (output ``control``).
+        injector: the FaultInjector (outputs ``actuation`` and ``fault_actuation``).
+        friction: the JointFriction block applying eq. (2) to the plant.
+        trajectory: the reference q_d(t); the TrajectorySource outputs [q_d; q̇_d].
+        monitor: the :class:`~drake_fdi.monitor.EnergyMonitor`, or None.
+        signals: logged signal name -> (VectorLogSink, slice of its vector).
+        metadata: plain data describing the run (names, faults), copied into results.
+    """
+
+    diagram: object
+    plant: object
+    controller: object
+    injector: object
+    friction: object
+    trajectory: object
+    monitor: EnergyMonitor | None = None
+    signals: dict = field(default_factory=dict)
+    metadata: dict = field(default_factory=dict)
+
+    def create_simulator(self, config: SimulatorConfig | None = None) -> Simulator:
+        """A Simulator for the diagram, configured with ``config`` (default:
+        :func:`default_simulator_config`), with the accuracy set in its context (the
+        detector's witness function needs it) and the plant at q_d(t0), at rest."""
+        config = config or default_simulator_config()
+        simulator = Simulator(self.diagram)
+        ApplySimulatorConfig(config, simulator)
+        context = simulator.get_mutable_context()
+        context.SetAccuracy(config.accuracy)
+        q0 = self.trajectory.value(self.trajectory.start_time()).ravel()
+        self.plant.SetPositions(self.plant.GetMyMutableContextFromRoot(context), q0)
+        return simulator
+
+    def collect(self, context, **metadata) -> SimulationResult:
+        """The logged signals of a finished simulation in ``context``, its metadata and
+        (with a monitor) the diagnosis."""
+        data, time = {}, None
+        for name, (logger, index) in self.signals.items():
+            log = logger.FindLog(context)
+            if time is None:
+                time = log.sample_times().copy()
+            data[name] = log.data()[index].T.copy()
+        meta = {**self.metadata, **metadata}
+        if self.monitor is not None:
+            meta["diagnosis"] = self.monitor.diagnose(context).to_dict()
+        return SimulationResult(time=time, data=data, metadata=meta)
+
+    def simulate(self, duration: float, *, simulator_config: SimulatorConfig | None = None,
+                 progress: Callable[[float, float], None] | None = None,
+                 ) -> SimulationResult:  # fmt: skip
+        """Simulates ``duration`` s from q_d(t0) at rest; returns every logged signal.
+
+        ``progress(t, duration)`` is called as the simulation advances;
+        ``result.metadata["wall_time"]`` is the time spent in the simulator (s).
+        """
+        duration = check_finite_positive("duration", duration)
+        simulator = self.create_simulator(simulator_config)
+        start = _time.perf_counter()
+        simulator.Initialize()
+        chunk = max(duration / 100.0, 0.05) if progress else duration
+        t = 0.0
+        while t < duration:
+            t = min(t + chunk, duration)
+            simulator.AdvanceTo(t)
+            if progress:
+                progress(t, duration)
+        wall = _time.perf_counter() - start
+        return self.collect(simulator.get_context(), wall_time=wall, duration=duration)
+
+
+def _log(builder, signals, port, period, names):
+    """Logs ``port`` and registers each (name, slice) of it in ``signals``."""
+    logger = LogVectorOutput(port, builder, publish_period=period)
+    for name, index in names:
+        signals[name] = (logger, index)
+    return logger
+
+
+def build_tracking_diagram(
+    builder,
+    plant,
+    *,
+    trajectory,
+    gains: PidGains,
+    friction,
+    faults: Sequence = (),
+    monitor: bool = True,
+    monitor_config: MonitorConfig | None = None,
+    model_mass_error: float = 0.0,
+    model_friction_error: float = 0.0,
+    log_period: float = DEFAULT_LOG_PERIOD,
+    log_monitor: bool = True,
+) -> ExperimentDiagram:
+    """Wires a fault experiment around ``plant``: friction, PID tracking, faults, monitor.
+
+    Args:
+        builder: the DiagramBuilder that holds ``plant``; it is built here.
+        plant: a finalized, continuous MultibodyPlant with one actuator per velocity
+            (nq = nv = nu; the PID's generalized torques are mapped through B⁻¹).
+        trajectory: reference q_d(t), a PiecewisePolynomial column of nq positions.
+        gains: the PID gains, one per joint (or scalars).
+        friction: the plant's true joint friction (eq. 2).
+        faults: fault objects (see :mod:`drake_fdi.faults`) injected at the actuators.
+        monitor: add the energy monitor (see :func:`~drake_fdi.monitor.add_energy_monitor`).
+        monitor_config: the monitor's :class:`~drake_fdi.monitor.MonitorConfig`.
+        model_mass_error: the monitor's inertias are the plant's × (1 + this), in (−1, 1).
+        model_friction_error: the monitor's friction is the plant's × (1 + this).
+            The threshold always covers these errors: its relative bounds are at least
+            |e| / (1 − |e|) (more if ``monitor_config`` asks for more).
+        log_period: period of every VectorLogSink (s), > 0.
+        log_monitor: log the monitor's signals too (False: only the plant's, the
+            reference's and the injector's, e.g. to time the monitor alone).
+
+    Logged signals: ``q``, ``v``, ``q_desired``, ``v_desired``, ``commanded_actuation``
+    (u, the PID's), ``actuation`` (delivered, u + f) and ``fault_actuation`` (f); with
+    the monitor also ``fault_energy``, ``residual``, ``threshold``, ``detected``,
+    ``detection_time`` and the isolator's ``correlation``, ``isolated``, ``magnitude``,
+    ``status``, ``best_fit``, ``fit_quality``.
+    """
+    log_period = check_finite_positive("log_period", log_period)
+    check_friction(friction)
+    mass_cover = _cover("model_mass_error", model_mass_error)
+    friction_cover = _cover("model_friction_error", model_friction_error)
+    n, nu = plant.num_velocities(), plant.num_actuators()
+    if plant.num_positions() != n or nu != n:
+        raise ValueError(
+            f"plant must have one actuator per velocity and nq = nv for PID tracking; got "
+            f"nq = {plant.num_positions()}, nv = {n}, nu = {nu}"
+        )
+    if trajectory.rows() != n or trajectory.cols() != 1:
+        raise ValueError(
+            f"trajectory must be a column vector of {n} joint positions, got "
+            f"{trajectory.rows()}x{trajectory.cols()}"
+        )
+    joint_friction = builder.AddNamedSystem("joint_friction", JointFriction(plant, friction))
+    source = builder.AddNamedSystem("reference", TrajectorySource(trajectory, 1))
+    controller = builder.AddNamedSystem(
+        "pid",
+        PidController(
+            kp=as_finite_vector("gains.kp", gains.kp, n),
+            ki=as_finite_vector("gains.ki", gains.ki, n),
+            kd=as_finite_vector("gains.kd", gains.kd, n),
+        ),
+    )
+    injector = builder.AddNamedSystem("fault_injector", FaultInjector(plant, faults))
+    state = plant.get_state_output_port()
+    command = controller.get_output_port_control()
+    b = np.asarray(plant.MakeActuationMatrix(), dtype=float)
+    if not np.array_equal(b, np.eye(n)):  # generalized torques -> actuator commands
+        to_actuators = builder.AddNamedSystem("to_actuators", MatrixGain(np.linalg.inv(b)))
+        builder.Connect(command, to_actuators.get_input_port())
+        command = to_actuators.get_output_port()
+    builder.Connect(state, joint_friction.get_input_port())
+    builder.Connect(
+        joint_friction.get_output_port(), plant.get_applied_generalized_force_input_port()
+    )
+    builder.Connect(state, controller.get_input_port_estimated_state())
+    builder.Connect(source.get_output_port(), controller.get_input_port_desired_state())
+    builder.Connect(command, injector.GetInputPort("commanded_actuation"))
+    builder.Connect(state, injector.GetInputPort("state"))
+    builder.Connect(injector.GetOutputPort("actuation"), plant.get_actuation_input_port())
+
+    signals: dict = {}
+    _log(builder, signals, state, log_period, [("q", slice(0, n)), ("v", slice(n, None))])
+    _log(builder, signals, source.get_output_port(), log_period,
+         [("q_desired", slice(0, n)), ("v_desired", slice(n, None))])  # fmt: skip
+    for name, port in [("commanded_actuation", command),
+                       ("actuation", injector.GetOutputPort("actuation")),
+                       ("fault_actuation", injector.GetOutputPort("fault_actuation"))]:  # fmt: skip
+        _log(builder, signals, port, log_period, [(name, slice(None))])
+
+    actuators = actuator_joint_names(plant)
+    metadata = {
+        "actuator_names": actuators,
+        "position_names": position_names(plant),
+        "faults": [{**f.to_dict(), "label": f.label(actuators)} for f in faults],
+        "model_mass_error": float(model_mass_error),
+        "model_friction_error": float(model_friction_error),
+    }
+    blocks = None
+    if monitor:
+        config = replace(monitor_config or MonitorConfig())
+        config.mass_error_bound = max(config.mass_error_bound, mass_cover)
+        config.friction_error_bound = max(config.friction_error_bound, friction_cover)
+        blocks = add_energy_monitor(
+            builder, plant, friction.scaled(1.0 + model_friction_error),
+            state=state, commanded_actuation=command, config=config,
+            plant_context=scaled_inertia_context(plant, 1.0 + model_mass_error),
+        )  # fmt: skip
+        metadata["pattern_labels"] = blocks.labels
+        if log_monitor:
+            for name, port in blocks.output_ports().items():
+                _log(builder, signals, port, log_period, [(name, slice(None))])
+
+    diagram = builder.Build()
+    return ExperimentDiagram(
+        diagram=diagram, plant=plant, controller=controller, injector=injector,
+        friction=joint_friction, trajectory=trajectory, monitor=blocks, signals=signals,
+        metadata=metadata,
+    )  # fmt: skip
+
+
+def build_arm_diagram(faults: Sequence = (), *, friction=PAPER_FRICTION,
+                      gains: PidGains | None = None, trajectory=None,
+                      builder: DiagramBuilder | None = None,
+                      **options) -> ExperimentDiagram:  # fmt: skip
+    """The paper's experiment: its 2-link arm, friction, PID and trajectory.
+
+    Args:
+        faults: fault objects injected at the actuators (actuator i drives joint Ji+1).
+        friction: the arm's true joint friction (default: the paper's, F_C = F_V = 1).
+        gains: PID gains (default :class:`PidGains`, the paper's).
+        trajectory: reference q_d(t) (default: :func:`~drake_fdi.arm.paper_trajectory`).
+        builder: an existing DiagramBuilder to add to (a new one by default).
+        **options: the keyword options of :func:`build_tracking_diagram` (monitor,
+            monitor_config, model_mass_error, model_friction_error, log_period,
+            log_monitor).
+    """
+    builder = builder or DiagramBuilder()
+    plant = add_two_link_arm(builder)
+    handles = build_tracking_diagram(
+        builder, plant, trajectory=trajectory if trajectory is not None else paper_trajectory(),
+        gains=gains or PidGains(), friction=friction, faults=faults, **options,
+    )  # fmt: skip
+    handles.diagram.set_name("drake_fdi_arm")
+    return handles
+
+
+def simulate_arm(faults: Sequence = (), *, duration: float = PAPER_DURATION,
+                 simulator_config: SimulatorConfig | None = None,
+                 progress: Callable[[float, float], None] | None = None,
+                 **build_options) -> SimulationResult:  # fmt: skip
+    """Simulates the paper's experiment and returns every logged signal.
+
+    Args:
+        faults: fault objects to inject.
+        duration: simulated time (s), > 0 (default: the paper's 20 s).
+        simulator_config: Drake SimulatorConfig (default: :func:`default_simulator_config`).
+        progress: called as ``progress(t, duration)`` as the simulation advances.
+        **build_options: passed to :func:`build_arm_diagram` (monitor, monitor_config,
+            friction, gains, model_mass_error, ...).
+
+    Returns:
+        A :class:`~drake_fdi.results.SimulationResult`; ``result.diagnosis`` is the
+        monitor's verdict, ``result.metadata["wall_time"]`` the time spent simulating.
+    """
+    duration = check_finite_positive("duration", duration)
+    handles = build_arm_diagram(faults, **build_options)
+    return handles.simulate(duration, simulator_config=simulator_config, progress=progress)

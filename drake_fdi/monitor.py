@@ -1,0 +1,169 @@
+"""The energy monitor assembled on any MultibodyPlant: residual → threshold → detector →
+isolator, wired into a user's DiagramBuilder by :func:`add_energy_monitor`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from drake_fdi._validation import check_finite_nonnegative, configured
+from drake_fdi._window import DEFAULT_WINDOW_SAMPLE_PERIOD, check_window_samples
+from drake_fdi.detection import DetectorConfig, FaultDetector
+from drake_fdi.diagnosis import Diagnosis
+from drake_fdi.energy import EnergyResidual
+from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE, check_friction
+from drake_fdi.isolation import FaultIsolator, IsolatorConfig
+from drake_fdi.patterns import FaultPatterns
+from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds
+
+__all__ = ["EnergyMonitor", "MonitorConfig", "add_energy_monitor"]
+
+
+@dataclass
+class MonitorConfig:
+    """Options of the whole energy monitor; it composes the blocks' own configs.
+
+    Args:
+        window: T (s) of the residual (16) and threshold, a multiple of
+            ``window_sample_period`` spanning at least 2 of them.
+        window_sample_period: sampling period (s) of the window delay lines.
+        floor: th_0 (J) added to the threshold for integration and sensor error.
+        mass_error_bound: ε ≥ 0 such that the true inertias (masses and rotational
+            inertias) lie within the model's × [1 − ε, 1 + ε]; the threshold covers it
+            (eqs. 18–19 via :func:`~drake_fdi.threshold.relative_uncertainty_bounds`).
+            0: the model is exact.
+        friction_error_bound: the same for the friction coefficients.
+        detector: the :class:`~drake_fdi.detection.DetectorConfig`.
+        isolate: add the :class:`~drake_fdi.isolation.FaultIsolator` with the default
+            patterns (f1, f2 per actuator).
+        isolator: the :class:`~drake_fdi.isolation.IsolatorConfig`.
+        allow_discrete_plant: accept a discrete plant (see
+            :class:`~drake_fdi.energy.EnergyResidual`).
+    """
+
+    window: float = 1.0
+    window_sample_period: float = DEFAULT_WINDOW_SAMPLE_PERIOD
+    floor: float = 0.02
+    mass_error_bound: float = 0.0
+    friction_error_bound: float = 0.0
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    isolate: bool = True
+    isolator: IsolatorConfig = field(default_factory=IsolatorConfig)
+    allow_discrete_plant: bool = False
+
+    def validate(self) -> None:
+        """ValueError naming the first bad field."""
+        check_window_samples(self.window, self.window_sample_period)
+        for name in ("floor", "mass_error_bound", "friction_error_bound"):
+            setattr(self, name, check_finite_nonnegative(name, getattr(self, name)))
+        self.detector = configured(DetectorConfig, self.detector, {}, who="MonitorConfig.detector")
+        self.isolator = configured(IsolatorConfig, self.isolator, {}, who="MonitorConfig.isolator")
+
+
+@dataclass
+class EnergyMonitor:
+    """The blocks :func:`add_energy_monitor` added, and what they concluded.
+
+    Attributes:
+        residual: the :class:`~drake_fdi.energy.EnergyResidual`.
+        threshold: the :class:`~drake_fdi.threshold.EnergyThreshold`.
+        detector: the :class:`~drake_fdi.detection.FaultDetector`.
+        isolator: the :class:`~drake_fdi.isolation.FaultIsolator`, or None.
+    """
+
+    residual: EnergyResidual
+    threshold: EnergyThreshold
+    detector: FaultDetector
+    isolator: FaultIsolator | None = None
+
+    @property
+    def labels(self) -> list[str]:
+        """The isolator's pattern labels (empty without an isolator)."""
+        return [] if self.isolator is None else list(self.isolator.labels)
+
+    def output_ports(self) -> dict:
+        """Every monitor signal by name: ``fault_energy``, ``residual``, ``threshold``,
+        ``detected``, ``detection_time`` and the isolator's outputs (for loggers)."""
+        ports = {
+            "fault_energy": self.residual.GetOutputPort("fault_energy"),
+            "residual": self.residual.GetOutputPort("residual"),
+            "threshold": self.threshold.GetOutputPort("threshold"),
+            "detected": self.detector.GetOutputPort("detected"),
+            "detection_time": self.detector.GetOutputPort("detection_time"),
+        }
+        if self.isolator is not None:
+            for i in range(self.isolator.num_output_ports()):
+                port = self.isolator.get_output_port(i)
+                ports[port.get_name()] = port
+        return ports
+
+    def diagnose(self, root_context) -> Diagnosis:
+        """The monitor's verdict in ``root_context`` (the whole diagram's context, e.g.
+        ``simulator.get_context()``), partial if the isolation horizon has not ended."""
+        if self.isolator is not None:
+            return self.isolator.diagnose(root_context)
+        context = self.detector.GetMyContextFromRoot(root_context)
+        t_f = float(self.detector.GetOutputPort("detection_time").Eval(context)[0])
+        return Diagnosis(detection_time=t_f if t_f == t_f else None)
+
+
+def add_energy_monitor(builder, plant, friction, *, state, commanded_actuation,
+                       config: MonitorConfig | None = None,
+                       plant_context=None) -> EnergyMonitor:  # fmt: skip
+    """Adds residual → threshold → detector (→ isolator) for ``plant`` to ``builder``.
+
+    Args:
+        builder: the DiagramBuilder holding the plant.
+        plant: the monitored finalized MultibodyPlant (continuous, nq = nv).
+        friction: the monitor's friction model (eq. 2; e.g. CoulombViscousFriction).
+        state: the output port of the plant's state [q; v] (or of its measurement).
+        commanded_actuation: the output port of the commanded actuation u (the
+            controller's output, not the faulty actuators' delivery).
+        config: a :class:`MonitorConfig` (default: its defaults).
+        plant_context: a context of ``plant`` holding the monitor's inertial model
+            (default: the plant's own parameters).
+
+    Returns:
+        An :class:`EnergyMonitor` with the blocks; ``monitor.diagnose(context)`` after a
+        simulation gives the verdict.
+    """
+    config = configured(MonitorConfig, config, {}, who="add_energy_monitor")
+    check_friction(friction)
+    residual = builder.AddNamedSystem(
+        "energy_residual",
+        EnergyResidual(plant, friction, window=config.window,
+                       sample_period=config.window_sample_period, plant_context=plant_context,
+                       allow_discrete_plant=config.allow_discrete_plant),
+    )  # fmt: skip
+    bounds = {}
+    if config.mass_error_bound > 0 or config.friction_error_bound > 0:
+        bounds = relative_uncertainty_bounds(
+            plant, friction, mass_error=config.mass_error_bound,
+            friction_error=config.friction_error_bound, plant_context=plant_context,
+        )  # fmt: skip
+    threshold = builder.AddNamedSystem(
+        "energy_threshold",
+        EnergyThreshold(plant, window=config.window, floor=config.floor,
+                        sample_period=config.window_sample_period, **bounds),
+    )  # fmt: skip
+    detector = builder.AddNamedSystem("fault_detector", FaultDetector(config.detector))
+    builder.Connect(state, residual.GetInputPort("state"))
+    builder.Connect(commanded_actuation, residual.GetInputPort("commanded_actuation"))
+    builder.Connect(state, threshold.GetInputPort("state"))
+    builder.Connect(residual.GetOutputPort("residual"), detector.GetInputPort("residual"))
+    builder.Connect(threshold.GetOutputPort("threshold"), detector.GetInputPort("threshold"))
+    monitor = EnergyMonitor(residual=residual, threshold=threshold, detector=detector)
+    if config.isolate:
+        tolerance = getattr(friction, "velocity_tolerance", DEFAULT_VELOCITY_TOLERANCE)
+        isolator = builder.AddNamedSystem(
+            "fault_isolator",
+            FaultIsolator(plant, FaultPatterns(plant, velocity_tolerance=tolerance),
+                          config.isolator),
+        )  # fmt: skip
+        builder.Connect(state, isolator.GetInputPort("state"))
+        builder.Connect(commanded_actuation, isolator.GetInputPort("commanded_actuation"))
+        builder.Connect(residual.GetOutputPort("fault_energy"),
+                        isolator.GetInputPort("fault_energy"))  # fmt: skip
+        builder.Connect(detector.GetOutputPort("detection_time"),
+                        isolator.GetInputPort("detection_time"))  # fmt: skip
+        monitor.isolator = isolator
+    return monitor

@@ -1,0 +1,176 @@
+"""The fault patterns of the isolation stage, paper eqs. (20)–(22).
+
+A pattern is the power q̇ᵀB f_j of a unit-magnitude fault of type j on one actuator:
+its time integral e_j(t) = ∫_{t_F}^t q̇ᵀB f_j dξ is the energy such a fault would inject
+(eq. 21). The fault types are the paper's f1 = increased resistance (eq. 11) and f2 =
+loss of efficiency (eq. 12); a locked joint (f3) and a vibration (f4) have no
+unit-magnitude pattern (their f is not linear in a magnitude), so the isolator reports
+them as *unknown* faults. Users add their own patterns with :meth:`FaultPatterns.add`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from drake_fdi._numeric import as_array, tracing
+from drake_fdi._plant import actuated_joint_indices, actuator_joint_names, check_plant_nq_equals_nv
+from drake_fdi._symbolic import variables
+from drake_fdi._validation import check_finite_positive
+from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE, smooth_sign
+
+__all__ = ["PATTERN_KINDS", "FaultPatterns"]
+
+#: The default pattern kinds and their fault type j (the paper's f_j).
+PATTERN_KINDS = {"resistance": 1, "efficiency": 2}
+
+
+class FaultPatterns:
+    """The set of fault patterns (20): unit-magnitude fault powers (Bᵀq̇)_a f_ja(q, q̇, u).
+
+    By default, for every actuator a, increased resistance ``"{name}-f1"`` (f = −sgn_ε
+    of the velocity of the joint a drives, eq. 11) and loss of efficiency
+    ``"{name}-f2"`` (f = −u_a, eq. 12), in the paper's Table I order; ``name`` is the
+    name of the joint the actuator drives (the paper's arm: J1, J2; a UR5:
+    shoulder_pan_joint, ...). The power of a unit fault f_a on actuator a is
+    (Bᵀq̇)_a f_a (B the actuation matrix).
+
+    Args:
+        plant: a finalized MultibodyPlant with nq = nv.
+        velocity_tolerance: ε of the smoothed sign in the resistance patterns (use the
+            same as the faults and friction).
+        kinds: which default kinds to include: ``"resistance"`` and/or ``"efficiency"``
+            (a sequence, or one kind as a string; empty for none).
+        names: one name per actuator for the labels (default: the plant's joint names).
+    """
+
+    def __init__(self, plant, *, velocity_tolerance: float = DEFAULT_VELOCITY_TOLERANCE,
+                 kinds: Sequence[str] | str = ("resistance", "efficiency"),
+                 names: Sequence[str] | None = None):  # fmt: skip
+        check_plant_nq_equals_nv(plant)
+        check_finite_positive("velocity_tolerance", velocity_tolerance)
+        kinds = (kinds,) if isinstance(kinds, str) else tuple(kinds)
+        unknown = sorted(set(kinds) - set(PATTERN_KINDS))
+        if unknown:
+            raise ValueError(
+                f"kinds must be a sequence of {sorted(PATTERN_KINDS)}, got unknown {unknown}"
+            )
+        self.plant = plant
+        self.nq, self.nv, self.nu = (
+            plant.num_positions(),
+            plant.num_velocities(),
+            plant.num_actuators(),
+        )
+        if names is None:
+            names = actuator_joint_names(plant)
+        names = [str(n) for n in names]
+        if len(names) != self.nu:
+            raise ValueError(
+                f"names must have one entry per actuator ({self.nu}), got {len(names)}"
+            )
+        self.names = names
+        self._actuation_t = np.asarray(plant.MakeActuationMatrix(), dtype=float).T
+        self._labels: list[str] = []
+        self._powers: list[Callable] = []
+        _, v_index = actuated_joint_indices(plant)
+        eps = float(velocity_tolerance)
+        for a in range(self.nu):
+            b_row = self._actuation_t[a]
+            if "resistance" in kinds:
+                vi = self.nq + int(v_index[a])
+                self._add(f"{names[a]}-f1", _resistance_power(b_row, vi, eps, self.nq))
+            if "efficiency" in kinds:
+                self._add(f"{names[a]}-f2", _efficiency_power(b_row, a, self.nq))
+
+    def _add(self, label, power):
+        self._labels.append(label)
+        self._powers.append(power)
+
+    def add(self, label: str, power: Callable) -> FaultPatterns:
+        """Adds a user pattern: ``power(x, u)`` → the unit fault's power (a scalar).
+
+        ``x`` is the plant state [q; v], ``u`` the commanded actuation; write it with
+        numpy ufuncs: it is traced once with pydrake.symbolic. Returns self.
+        """
+        if not isinstance(label, str) or not label:
+            raise ValueError(f"label must be a non-empty string, got {label!r}")
+        if label in self._labels:
+            raise ValueError(f"label {label!r} is already a pattern; labels: {self._labels}")
+        if not callable(power):
+            raise ValueError(f"power must be a callable power(x, u), got {type(power).__name__}")
+        try:
+            with tracing():
+                traced = np.asarray(power(variables("x", self.nq + self.nv),
+                                          variables("u", self.nu)), dtype=object)  # fmt: skip
+        except Exception as e:  # noqa: BLE001 - report any failure to trace
+            raise ValueError(
+                f"power of pattern {label!r} must accept numpy arrays of pydrake.symbolic "
+                f"variables (write it with numpy ufuncs); tracing failed: {e}"
+            ) from None
+        if traced.size != 1:
+            raise ValueError(f"power of pattern {label!r} must return a scalar, got {traced.shape}")
+        self._add(label, power)
+        return self
+
+    @property
+    def labels(self) -> list[str]:
+        """Pattern labels in order, e.g. ``["J1-f1", "J1-f2", "J2-f1", "J2-f2"]``."""
+        return list(self._labels)
+
+    def matches_plant(self, plant) -> bool:
+        """True if the patterns were made for a plant of ``plant``'s sizes."""
+        return (self.nq, self.nv, self.nu) == (
+            plant.num_positions(), plant.num_velocities(), plant.num_actuators())  # fmt: skip
+
+    def __len__(self) -> int:
+        return len(self._labels)
+
+    def index(self, label: str) -> int:
+        """Position of ``label``; ValueError naming the known labels if absent."""
+        try:
+            return self._labels.index(label)
+        except ValueError:
+            raise ValueError(f"unknown pattern label {label!r}; labels: {self._labels}") from None
+
+    def subset(self, labels: Sequence[str]) -> FaultPatterns:
+        """A pattern set of the same plant with only ``labels`` (in this set's order)."""
+        keep = {self.index(label) for label in labels}
+        out = FaultPatterns(self.plant, kinds=(), names=self.names)
+        for i, (label, power) in enumerate(zip(self._labels, self._powers, strict=True)):
+            if i in keep:
+                out._add(label, power)
+        return out
+
+    def powers(self, x, u) -> np.ndarray:
+        """Unit fault powers, shape (..., m), for states (..., nx) and commands (..., nu).
+
+        Numeric or pydrake.symbolic: the kernel of FaultIsolator and of offline analysis.
+        """
+        x, u = as_array(x), as_array(u)
+        return np.stack([np.asarray(p(x, u)) for p in self._powers], axis=-1)
+
+    def energies(self, t, x, u, *, t_start: float | None = None) -> np.ndarray:
+        """Offline pattern energies e_j(t) = ∫_{t_start}^t p_j (trapezoid), (N, m)."""
+        t = np.asarray(t, dtype=float)
+        p = self.powers(x, u).astype(float)
+        e = np.concatenate(
+            [np.zeros((1, len(self))), np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(t)[:, None], 0)]
+        )
+        if t_start is not None:
+            e = e - np.array([np.interp(t_start, t, e[:, j]) for j in range(len(self))])
+        return e
+
+
+def _resistance_power(b_row, v_index, eps, nq):
+    def power(x, u):
+        return (x[..., nq:] @ b_row) * (-smooth_sign(x[..., v_index], eps))
+
+    return power
+
+
+def _efficiency_power(b_row, a, nq):
+    def power(x, u):
+        return (x[..., nq:] @ b_row) * (-u[..., a])
+
+    return power

@@ -1,0 +1,69 @@
+"""The result of a run: every logged signal, its metadata and the monitor's diagnosis.
+
+Pure numpy and JSON: a saved result loads anywhere, without Drake.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drake_fdi.diagnosis import Diagnosis
+
+__all__ = ["SimulationResult"]
+
+
+@dataclass
+class SimulationResult:
+    """Logged signals of one run: ``result.time`` (N,), ``result[name]`` (N, k).
+
+    ``result.names`` lists the signals; ``metadata`` holds the run's parameters and the
+    names the plant gives its parts: ``"pattern_labels"`` (the isolator's patterns, in
+    the order of the ``correlation``/``magnitude`` columns), ``"actuator_names"`` and
+    ``"position_names"``, ``"faults"`` (the injected faults as plain data, each with its
+    ``"label"``) and ``"diagnosis"`` (see :attr:`diagnosis`).
+    """
+
+    time: np.ndarray
+    data: dict
+    metadata: dict = field(default_factory=dict)
+
+    @property
+    def names(self) -> list[str]:
+        """The names of the logged signals."""
+        return list(self.data)
+
+    @property
+    def pattern_labels(self) -> list[str]:
+        """The isolator's pattern labels (empty if the run had no isolator)."""
+        return list(self.metadata.get("pattern_labels", []))
+
+    @property
+    def diagnosis(self) -> Diagnosis | None:
+        """The monitor's verdict at the end of the run (None without a monitor)."""
+        data = self.metadata.get("diagnosis")
+        return None if data is None else Diagnosis.from_dict(data)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.data[name]
+        except KeyError:
+            raise KeyError(f"no signal {name!r}; available: {self.names}") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.data
+
+    def save(self, path) -> None:
+        """Writes all signals, ``time`` and the metadata (as JSON) to an ``.npz`` file."""
+        meta = np.array(json.dumps(self.metadata, default=float))
+        np.savez_compressed(path, time=self.time, metadata=meta, **self.data)
+
+    @classmethod
+    def load(cls, path) -> SimulationResult:
+        """Reads a file written by :meth:`save`."""
+        with np.load(path) as f:
+            data = {k: f[k] for k in f.files if k not in ("time", "metadata")}
+            meta = json.loads(str(f["metadata"])) if "metadata" in f.files else {}
+            return cls(time=f["time"], data=data, metadata=meta)
