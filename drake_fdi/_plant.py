@@ -36,8 +36,9 @@ def check_plant_nq_equals_nv(plant, *, name: str = "plant") -> None:
 
 #: Measured fault-free energy residual of discrete plants (time stepping, not faults).
 DISCRETE_PLANT_RESIDUAL = (
-    "measured max |r_E| on fault-free runs: 6.9 J on the paper's 2-link arm at "
-    "time_step = 1 ms and 4.5 J on a UR5 at 1 ms, against 7e-8 J with time_step = 0"
+    "measured max |r_E| on fault-free runs at time_step = 1 ms: 6.9 J on the paper's "
+    "2-link arm, 0.94 J on a UR5 tracking run (a false alarm at 0.29 s); with "
+    "time_step = 0: 7e-8 J and 4e-7 J"
 )
 
 

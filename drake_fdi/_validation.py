@@ -11,6 +11,19 @@ import math
 
 import numpy as np
 
+__all__ = [
+    "as_finite_vector",
+    "as_log",
+    "check_choice",
+    "check_finite",
+    "check_finite_nonnegative",
+    "check_finite_positive",
+    "check_open_fraction",
+    "check_window",
+    "configured",
+    "from_plain",
+]
+
 
 def check_finite(name: str, value) -> float:
     """``value`` as a float; ValueError unless it is a finite real number.

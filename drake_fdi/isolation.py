@@ -197,7 +197,7 @@ class _IsolatorCore(LeafSystem):
         else:  # the run ended inside the horizon: the final rule on what was seen
             decision = isolate_from_sums(*unpack(sums, self._m), final=True, **self._rule)
             last = context.get_discrete_state(self._prev).value()[0]
-            partial, seen = True, max(0.0, last - t_f) if math.isfinite(last) else 0.0
+            partial, seen = True, float(max(0.0, last - t_f)) if math.isfinite(last) else 0.0
         sigma, isolated, magnitude, status, best_fit, fit_quality = decision
         return Diagnosis(
             detection_time=float(t_f), status=Status(status), partial=partial, seen=seen,

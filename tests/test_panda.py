@@ -1,6 +1,7 @@
 """The offline energy kernel on real hardware data: a recorded Franka Emika Panda run
 (shared/data/franka_panda_gaz2019, Gaz et al. 2019) on a 9-dof plant with a 9x7 B."""
 
+import os
 import sys
 from pathlib import Path
 
@@ -8,7 +9,9 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-DATA = ROOT.parent / "shared" / "data" / "franka_panda_gaz2019"
+# The data lives beside the checkout (../shared), never in it; DRAKE_FDI_PANDA_DATA overrides.
+DATA = Path(os.environ.get("DRAKE_FDI_PANDA_DATA",
+                           ROOT.parent / "shared" / "data" / "franka_panda_gaz2019"))  # fmt: skip
 
 sys.path.insert(0, str(ROOT / "examples"))
 import panda_real_data  # noqa: E402
@@ -18,8 +21,9 @@ try:
     panda_real_data.find_panda_urdf()
 except FileNotFoundError:  # example-robot-data is in the test extra: pip install ".[test]"
     pytest.skip("needs example-robot-data's panda.urdf", allow_module_level=True)
-if not (DATA / "time.txt").is_file():  # the data lives beside the checkout, not in it
-    pytest.skip(f"no Panda data at {DATA}", allow_module_level=True)
+if not (DATA / "time.txt").is_file():
+    pytest.skip(f"no Panda data at {DATA} (the shared data folder beside the checkout, or "
+                "set DRAKE_FDI_PANDA_DATA)", allow_module_level=True)  # fmt: skip
 
 
 @pytest.fixture(scope="module")
