@@ -138,7 +138,7 @@ def plot_residual(result, path=None, *, title: str | None = None) -> Figure:
     for k, ax in enumerate(axes):
         _mark_events(ax, result, label=k != 0)
     axes[0].legend(loc="upper left", fontsize=8, ncol=4)
-    axes[1].legend(loc="upper left", fontsize=8, ncol=2)
+    axes[1].legend(loc="best", fontsize=8, ncol=2)
     axes[2].legend(loc="upper left", fontsize=8, ncol=2)
     axes[0].set_title(title or "Energy residual and threshold")
     return _save(fig, path)

@@ -26,6 +26,17 @@ def test_readme_diagram_snippet_runs_and_identifies_the_fault():
     assert second.startswith("fault detected at 3.5") and "isolated: J2-f2" in second
 
 
+def test_readme_any_plant_snippet_isolates_on_the_acrobot():
+    readme = (ROOT / "README.md").read_text()
+    code = re.findall(r"```python\n(.*?)```", readme, flags=re.S)[1]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(code, "README.md", "exec"), {"__name__": "readme"})
+    line = out.getvalue().strip()
+    assert line.startswith("fault detected at 3.0"), line
+    assert line.endswith("isolated: elbow-f1 (elbow: increased resistance, K = 0.5)"), line
+
+
 def test_own_diagram_example(tmp_path):
     sys.path.insert(0, str(ROOT / "examples"))
     try:
