@@ -10,7 +10,7 @@ from pathlib import Path
 import drake_fdi
 
 ROOT = Path(__file__).resolve().parent.parent
-MODULES = sorted(m.name for m in pkgutil.iter_modules(drake_fdi.__path__))
+MODULES = sorted(m.name for m in pkgutil.iter_modules(drake_fdi.__path__) if not m.ispkg)
 
 
 def test_every_module_declares_what_it_exports():
