@@ -7,7 +7,12 @@ Drake ``SymbolicVectorSystem`` for the blocks (see :mod:`drake_fdi._symbolic`).
 
 import numpy as np
 
-__all__ = ["as_array", "tracing"]
+__all__ = ["VALID_LIMIT", "as_array", "is_valid", "tracing"]
+
+#: A measurement is valid when every entry is finite and smaller than this in magnitude
+#: (SI units: rad, m, rad/s, N m, ...). Larger values are sensor faults or overflow, and
+#: their squares would overflow the energy terms.
+VALID_LIMIT = 1e9
 
 
 def tracing():
@@ -23,3 +28,9 @@ def as_array(x) -> np.ndarray:
     """``x`` as an ndarray: float, unless it holds pydrake.symbolic objects."""
     a = np.asarray(x)
     return a if a.dtype == object else a.astype(float, copy=False)
+
+
+def is_valid(x) -> bool:
+    """True when every entry of ``x`` is finite and below :data:`VALID_LIMIT` in magnitude."""
+    a = np.asarray(x, dtype=float)
+    return bool(np.all(np.abs(a) < VALID_LIMIT))

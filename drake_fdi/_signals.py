@@ -15,12 +15,16 @@ __all__ = ["delayed", "window_start_value", "windowed_difference"]
 def window_start_value(s, t0, initial, a_value, a_time, b_value, b_time):
     """c(s) for s = t − T from the two delayed samples (a at a_time ≤ s ≤ b_time, b).
 
-    c(s) := ``initial`` for s ≤ t0; b's value while the delays hold their initial zero
+    c(s) := ``initial`` for s ≤ t0 (the window's start: the initial time or a restart);
+    a sample taken at or before t0 stands for (t0, ``initial``) (at a restart the delays
+    sampled the pre-restart output); b's value while the delays hold their initial zero
     buffers (b_time ≤ a_time); otherwise the linear interpolation between a and b,
     clamped to [a, b]. Values may be floats or arrays.
     """
     if s <= t0:
         return initial
+    if a_time <= t0:
+        a_value, a_time = initial, t0
     if b_time <= a_time:
         return b_value
     w = (s - a_time) / (b_time - a_time)

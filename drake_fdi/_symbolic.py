@@ -15,15 +15,50 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from pydrake.symbolic import Expression, MakeVectorVariable, Variable
+from pydrake.symbolic import (
+    Expression,
+    Formula,
+    MakeVectorVariable,
+    Variable,
+    if_then_else,
+    logical_and,
+)
+from pydrake.symbolic import abs as sym_abs
 from pydrake.systems.primitives import Demultiplexer, Multiplexer, SymbolicVectorSystem
 
-__all__ = ["add_symbolic_system", "variables"]
+from drake_fdi._numeric import VALID_LIMIT
+
+__all__ = ["add_symbolic_system", "gated", "valid_formula", "validity_dynamics", "variables"]
 
 
 def variables(name: str, size: int) -> np.ndarray:
     """A vector of ``size`` fresh symbolic variables."""
     return MakeVectorVariable(size, name) if size else np.array([], dtype=object)
+
+
+def valid_formula(*vectors) -> Formula:
+    """The Formula "every entry is finite and below VALID_LIMIT in magnitude".
+
+    Evaluated by Drake in C++: NaN < limit and inf < limit are false, so the formula is
+    false for NaN and inf entries (where arithmetic on them would poison an integral).
+    """
+    entries = [v for vec in vectors for v in np.asarray(vec, dtype=object).ravel()]
+    formulas = [sym_abs(v) < VALID_LIMIT for v in entries]
+    if not formulas:
+        return Formula.True_()
+    return formulas[0] if len(formulas) == 1 else logical_and(*formulas)
+
+
+def gated(ok: Formula, values) -> np.ndarray:
+    """``values`` where ``ok`` holds, 0 elsewhere (element-wise, as Expressions)."""
+    return np.array([if_then_else(ok, e, Expression(0.0)) for e in _expressions(values)],
+                    dtype=object)  # fmt: skip
+
+
+def validity_dynamics(ok: Formula):
+    """(d/dt invalid time, validity flag): 1 and 0 while ``ok`` fails, 0 and 1 otherwise."""
+    return (if_then_else(ok, Expression(0.0), Expression(1.0)),
+            if_then_else(ok, Expression(1.0), Expression(0.0)))  # fmt: skip
 
 
 def _expressions(values) -> np.ndarray:

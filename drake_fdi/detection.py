@@ -50,6 +50,11 @@ def crossing_time(times, margins) -> float:
     """
     t = np.asarray(times, dtype=float)
     g = np.asarray(margins, dtype=float)
+    if t.ndim != 1 or t.shape != g.shape or len(t) < 2:
+        raise ValueError(
+            f"times and margins must be 1-D arrays of the same length >= 2, got shapes "
+            f"{t.shape} and {g.shape}"
+        )
     t1, t2, g1, g2 = t[-2], t[-1], g[-2], g[-1]
     if not g1 <= 0.0 < g2:
         return float(t2)
@@ -78,7 +83,9 @@ class FaultDetector(LeafSystem):
 
     ``detected`` is 0 until |residual| first exceeds the threshold and 1 from then on
     (latched); ``detection_time`` is NaN until then and the detection instant t_F after.
-    Both are state output ports (no Python runs to evaluate them).
+    Both are state output ports (no Python runs to evaluate them). A NaN residual or
+    threshold (invalid measurements, see :class:`~drake_fdi.energy.EnergyResidual`)
+    decides nothing.
 
     Localization (``localization=``):
 
@@ -159,7 +166,9 @@ class FaultDetector(LeafSystem):
         key = (id(context), context.get_time())
         if key != self._memo_key:
             self._memo_key = key
-            self._memo_value = -self._margin(context)
+            value = -self._margin(context)
+            # NaN: invalid measurements, nothing to decide (the residual says so).
+            self._memo_value = value if value == value else 1.0
         return self._memo_value
 
     def _initialize_witness(self, context):
@@ -185,6 +194,9 @@ class FaultDetector(LeafSystem):
             return
         t = context.get_time()
         g = self._margin(context)
+        if g != g:  # invalid measurements: no decision, and no interpolation across them
+            discrete_state.get_mutable_vector(self._history).SetFromVector([math.nan] * 4)
+            return
         h = context.get_discrete_state(self._history).value()
         if g > 0.0:
             times = [h[0], h[2], t] if np.isfinite(h[0]) else [h[2], t]

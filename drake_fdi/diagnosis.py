@@ -53,6 +53,10 @@ class Diagnosis:
             the monitor thinks, also when it reports ``unknown``.
         fit_quality: uncentred R² of ``best_fit`` (1 = the patterns explain the
             residual exactly).
+        interruptions: stretches of invalid measurements (NaN, inf, absurd values) the
+            monitor paused for; 0 when the data was valid throughout.
+        invalid_time: seconds of invalid measurements.
+        resumed: when monitoring last resumed after invalid measurements (s), or None.
     """
 
     detection_time: float | None = None
@@ -66,6 +70,9 @@ class Diagnosis:
     magnitude: tuple[float, ...] = ()
     best_fit: tuple[float, ...] = ()
     fit_quality: float = 0.0
+    interruptions: int = 0
+    invalid_time: float = 0.0
+    resumed: float | None = None
 
     @property
     def detected(self) -> bool:
@@ -89,6 +96,18 @@ class Diagnosis:
     def summary(self) -> str:
         """One line for people, e.g. ``fault detected at 10.0020 s; isolated: J1-f1
         (J1: increased resistance, K = 10.14)``."""
+        return self._verdict() + self._data_note()
+
+    def _data_note(self) -> str:
+        if not self.interruptions:
+            return ""
+        stretches = "stretch" if self.interruptions == 1 else "stretches"
+        resumed = (f", monitoring resumed at {self.resumed:.4f} s" if self.resumed is not None
+                   else ", monitoring not resumed")  # fmt: skip
+        return (f"; invalid measurements: {self.interruptions} {stretches}, "
+                f"{self.invalid_time:.3g} s{resumed}")  # fmt: skip
+
+    def _verdict(self) -> str:
         if not self.detected:
             return "no fault detected"
         text = f"fault detected at {self.detection_time:.4f} s"

@@ -22,10 +22,16 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
-from drake_fdi._numeric import as_array, tracing
+from drake_fdi._numeric import VALID_LIMIT, as_array, tracing
 from drake_fdi._plant import check_continuous_plant, check_plant_nq_equals_nv, joint_damping
 from drake_fdi._signals import windowed_difference
-from drake_fdi._symbolic import add_symbolic_system, variables
+from drake_fdi._symbolic import (
+    add_symbolic_system,
+    gated,
+    valid_formula,
+    validity_dynamics,
+    variables,
+)
 from drake_fdi._validation import as_log, check_finite_positive
 from drake_fdi._window import (
     DEFAULT_WINDOW_SAMPLE_PERIOD,
@@ -114,7 +120,12 @@ class EnergyBalance:
 
 
 class _EnergyResidualCore(WindowedCore):
-    """Python half of EnergyResidual: W = E(x) − E(0) − ∫p, r = W(t) − W(t − T)."""
+    """Python half of EnergyResidual: W = W_ref + E(x) − E_ref − (∫p − I_ref), r = W(t) − W(t − T).
+
+    (E_ref, I_ref, W_ref) are taken when monitoring (re)starts: at the initial time
+    (W_ref = 0) and after invalid measurements (W_ref = W at the last good check), so W
+    excludes the stretches it could not observe.
+    """
 
     def __init__(self, balance: EnergyBalance, *, window, sample_period):
         super().__init__()
@@ -127,8 +138,9 @@ class _EnergyResidualCore(WindowedCore):
         self._potential = plant.CalcPotentialEnergy
         self._state = self.DeclareVectorInputPort("state", balance.nq + balance.nv)
         self._supplied = self.DeclareVectorInputPort("supplied_energy", 1)
-        self._e0 = self.DeclareDiscreteState(1)
-        self.DeclareInitializationDiscreteUpdateEvent(self._capture_e0)
+        validity = self.DeclareVectorInputPort("validity", 2)
+        # [E_ref, I_ref, W_ref, W at the last good check]
+        self._ref = self.DeclareDiscreteState(4)
         self._declare_window(
             window=window,
             sample_period=sample_period,
@@ -137,24 +149,35 @@ class _EnergyResidualCore(WindowedCore):
             prerequisites={
                 self._state.ticket(),
                 self._supplied.ticket(),
-                self.discrete_state_ticket(self._e0),
+                self.discrete_state_ticket(self._ref),
             },
+            validity=validity,
         )
 
-    def _capture_e0(self, context, discrete_state):
-        e0 = self._balance.total_energy(self._state.Eval(context))
-        discrete_state.get_mutable_vector(self._e0).SetAtIndex(0, e0)
+    def _energy(self, context):
+        """E(x), or None for an invalid state (never handed to the plant)."""
+        x = self._state.Eval(context)
+        if not np.abs(x).max(initial=0.0) < VALID_LIMIT:  # NaN compares false
+            return None
+        pc = self._plant_context
+        self._set_state(pc, x)
+        return self._kinetic(pc) + self._potential(pc)
 
     def _cumulative(self, context):
-        pc = self._plant_context
-        self._set_state(pc, self._state.Eval(context))
-        e = self._kinetic(pc) + self._potential(pc)
-        e0 = context.get_discrete_state(self._e0).GetAtIndex(0)
-        return (e - e0 - self._supplied.Eval(context)[0],)
+        e = self._energy(context)
+        if e is None:
+            return None
+        e_ref, i_ref, w_ref, _ = context.get_discrete_state(self._ref).value()
+        return (w_ref + e - e_ref - (self._supplied.Eval(context)[0] - i_ref),)
 
-    def _capture_initial(self, context, discrete_state):
-        # W(t0) = 0 by definition (E0 may not be captured yet in this event pass).
-        discrete_state.get_mutable_vector(self._initial).SetFromVector([0.0, context.get_time()])
+    def _good_check(self, context, discrete_state, now):
+        discrete_state.get_mutable_vector(self._ref).SetAtIndex(3, now[0])
+
+    def _restart(self, context, discrete_state, now):
+        w = context.get_discrete_state(self._ref).GetAtIndex(3)
+        ref = [self._energy(context), self._supplied.Eval(context)[0], w, w]
+        discrete_state.get_mutable_vector(self._ref).SetFromVector(ref)
+        return (w,)
 
     def _outputs(self, context, now, then):
         return now[0], now[0] - then[0]
@@ -172,13 +195,25 @@ class EnergyResidual(Diagram):
         output_ports:
         - fault_energy
         - residual
+        - valid
 
     ``state`` is the plant's state [q; v]; ``commanded_actuation`` is the actuation u the
     controller commands (size nu: what the monitor knows, not what a faulty actuator
     delivers).
     ``fault_energy`` is W(t) = E(t) − E(0) − ∫₀ᵗ q̇ᵀ(Bu − τ_F − Dq̇) dξ, the energy injected
     by faults since the initial time (15); ``residual`` is r_E(t) = W(t) − W(t − T) (16),
-    and W(t) − W(0) while t < T.
+    and W(t) − W(0) while t < T. ``valid`` is 1 while the inputs are valid and the
+    residual is live, 0 otherwise.
+
+    Invalid measurements (NaN, inf, or |value| ≥ 1e9 in ``state`` or
+    ``commanded_actuation``) never reach the plant or the integral: the integrand is
+    gated to 0 in C++, the invalid time is integrated beside it, and the Python core
+    checks the state before calling the plant. While measurements are invalid (and until
+    the next check, every ``sample_period``, finds them valid again) ``fault_energy`` and
+    ``residual`` are NaN and ``valid`` is 0: nothing is known about the energy then. At
+    that check monitoring resumes: W continues from its value at the last good check (the
+    unobserved stretch is excluded) and the window restarts, r_E = W(t) − W(t_restart)
+    until it has refilled. :meth:`health` counts the interruptions.
 
     Internals: ∫ q̇ᵀ(Bu − τ_F − Dq̇) is one continuous state of a C++
     SymbolicVectorSystem (the power kernel :meth:`EnergyBalance.supplied_power` traced
@@ -225,28 +260,38 @@ class EnergyResidual(Diagram):
         check_window_samples(window, sample_period)
         self.window = float(window)
         self.sample_period = float(sample_period)
-        x, u, z = variables("x", b.nq + b.nv), variables("u", b.nu), variables("supplied", 1)
+        x, u, z = variables("x", b.nq + b.nv), variables("u", b.nu), variables("supplied", 2)
+        ok = valid_formula(x, u)
         with tracing():
-            power = b.supplied_power(x, u)
+            power = gated(ok, b.supplied_power(x, u))[0]
+        invalid_rate, flag = validity_dynamics(ok)
         builder = DiagramBuilder()
         _, power_in, power_out = add_symbolic_system(
             builder,
             "supplied_power",
             inputs=[("state", x), ("commanded_actuation", u)],
-            outputs=[("supplied_energy", z)],
+            outputs=[("supplied_energy", z[:1]), ("validity", np.array([z[1], flag]))],
             state=z,
-            dynamics=np.array([power]),
+            dynamics=np.array([power, invalid_rate]),
         )
-        core = builder.AddNamedSystem(
+        self._core = core = builder.AddNamedSystem(
             "energy_balance",
             _EnergyResidualCore(b, window=window, sample_period=sample_period),
         )
         builder.Connect(power_out["supplied_energy"], core.GetInputPort("supplied_energy"))
+        builder.Connect(power_out["validity"], core.GetInputPort("validity"))
         outputs = add_window(builder, core, ["fault_energy", "residual"])
         state = builder.ExportInput(power_in["state"], "state")
         builder.ConnectInput(state, core.GetInputPort("state"))
         builder.ExportInput(power_in["commanded_actuation"], "commanded_actuation")
-        builder.ExportOutput(outputs["fault_energy"], "fault_energy")
-        builder.ExportOutput(outputs["residual"], "residual")
+        for name in ("fault_energy", "residual", "valid"):
+            builder.ExportOutput(outputs[name], name)
         builder.BuildInto(self)
         self.set_name("EnergyResidual")
+
+    def health(self, root_context) -> dict:
+        """How monitoring went in ``root_context`` (the whole diagram's context):
+        ``live`` (monitoring now), ``interruptions`` (stretches of invalid measurements),
+        ``invalid_time`` (s of invalid measurements) and ``restarted`` (time of the last
+        (re)start of the window)."""
+        return self._core.health(self._core.GetMyContextFromRoot(root_context))

@@ -55,7 +55,13 @@ from drake_fdi._statistics import (
     sums_of,
     unpack,
 )
-from drake_fdi._symbolic import add_symbolic_system, variables
+from drake_fdi._symbolic import (
+    add_symbolic_system,
+    gated,
+    valid_formula,
+    validity_dynamics,
+    variables,
+)
 from drake_fdi._validation import (
     as_log,
     check_choice,
@@ -122,10 +128,13 @@ class _IsolatorCore(LeafSystem):
         self._patterns = self.DeclareVectorInputPort("pattern_energy", m)
         self._energy = self.DeclareVectorInputPort("fault_energy", 1)
         self._t_f = self.DeclareVectorInputPort("detection_time", 1)
+        self._validity = self.DeclareVectorInputPort("validity", 2)
         nan = math.nan
-        # [t, W, P...] of the previous sample; [done, W_F, P_F...] at t_F (done: -1 not
-        # started, 0 isolating, 1 finished); the streaming sums (see _statistics).
+        # [t, W, P...] of the last valid sample; [invalid time g at the last sample, gap]
+        # (gap = 1: invalid data since the last valid sample); [done, W_F, P_F...] at t_F
+        # (done: -1 not started, 0 isolating, 1 finished); the streaming sums.
         self._prev = self.DeclareDiscreteState(np.full(m + 2, nan))
+        self._gap = self.DeclareDiscreteState(np.zeros(2))
         self._base = self.DeclareDiscreteState(np.concatenate([[-1.0], np.zeros(m + 1)]))
         self._sums = self.DeclareDiscreteState(np.zeros(num_sums(m)))
         self._groups = {
@@ -147,17 +156,30 @@ class _IsolatorCore(LeafSystem):
         now = np.concatenate([[t, self._energy.Eval(context)[0]],
                               self._patterns.Eval(context)])  # fmt: skip
         prev = context.get_discrete_state(self._prev).value()
+        g_prev, gap = context.get_discrete_state(self._gap).value()
+        g, ok = self._validity.Eval(context)
+        # Invalid data since the last sample (or a NaN residual): skip this interval, and
+        # re-reference at the next valid sample, so that W and the patterns both exclude
+        # the stretch the residual could not observe.
+        if ok < 0.5 or g > g_prev or not math.isfinite(now[1]):
+            discrete_state.get_mutable_vector(self._gap).SetFromVector([g, 1.0])
+            return
+        discrete_state.get_mutable_vector(self._gap).SetFromVector([g, 0.0])
         discrete_state.get_mutable_vector(self._prev).SetFromVector(now)
         if not math.isfinite(t_f) or t < t_f:
             return
         if base[0] < -0.5:  # first sample after the detection: the values at t_F
-            if math.isfinite(prev[0]) and prev[0] <= t_f < t:
+            if gap < 0.5 and math.isfinite(prev[0]) and prev[0] <= t_f < t:
                 w = (t_f - prev[0]) / (t - prev[0])
                 at_f = prev[1:] + w * (now[1:] - prev[1:])
             else:
                 at_f = now[1:]
             base = np.concatenate([[0.0], at_f])
             prev = np.concatenate([[t_f], at_f])
+        elif gap > 0.5:  # resume after invalid data: shift the reference past the gap
+            base = np.concatenate([[base[0]], base[1:] + now[1:] - prev[1:]])
+            discrete_state.get_mutable_vector(self._base).SetFromVector(base)
+            return
         ref = prev[1:] if self._increments else base[1:]
         sums = context.get_discrete_state(self._sums).value().copy()
         accumulate(sums, now[1] - ref[0], now[2:] - ref[1:])
@@ -236,7 +258,10 @@ class FaultIsolator(Diagram):
     Python core samples them and W every ``sample_period`` over (t_F, t_F + horizon],
     the first sample referred to the values at t_F, and reduces them by streaming sums
     (no buffer that grows with time). See :mod:`drake_fdi.isolation` for the
-    comparison (increments) and the decision rule.
+    comparison (increments) and the decision rule. Invalid measurements (NaN, inf or
+    |value| ≥ 1e9 in ``state`` or ``commanded_actuation``, or a NaN ``fault_energy``)
+    are gated out of the pattern integrals in C++, and the sample intervals that touch
+    them are skipped: residual and patterns are compared on the valid data only.
 
     Outputs (state output ports, one entry per pattern in ``patterns.labels`` order):
     ``correlation`` σ (23), live while isolating and final after the horizon;
@@ -273,16 +298,20 @@ class FaultIsolator(Diagram):
         self.horizon = config.horizon
         m = len(patterns)
         nx = plant.num_positions() + plant.num_velocities()
-        x, u, p = variables("x", nx), variables("u", plant.num_actuators()), variables("e", m)
+        x, u, p = variables("x", nx), variables("u", plant.num_actuators()), variables("e", m + 1)
+        ok = valid_formula(x, u)
         with tracing():
-            powers = patterns.powers(x, u)
+            powers = gated(ok, patterns.powers(x, u))
+        invalid_rate, flag = validity_dynamics(ok)
         builder = DiagramBuilder()
         _, ins, outs = add_symbolic_system(
             builder, "pattern_powers", inputs=[("state", x), ("commanded_actuation", u)],
-            outputs=[("pattern_energy", p)], state=p, dynamics=powers,
+            outputs=[("pattern_energy", p[:m]), ("validity", np.array([p[m], flag]))],
+            state=p, dynamics=np.concatenate([powers, [invalid_rate]]),
         )  # fmt: skip
         self._core = builder.AddNamedSystem("isolator_core", _IsolatorCore(m, config))
         builder.Connect(outs["pattern_energy"], self._core.GetInputPort("pattern_energy"))
+        builder.Connect(outs["validity"], self._core.GetInputPort("validity"))
         builder.ExportInput(ins["state"], "state")
         builder.ExportInput(ins["commanded_actuation"], "commanded_actuation")
         builder.ExportInput(self._core.GetInputPort("fault_energy"), "fault_energy")

@@ -3,7 +3,7 @@ isolator, wired into a user's DiagramBuilder by :func:`add_energy_monitor`."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from drake_fdi._validation import check_finite_nonnegative, configured
 from drake_fdi._window import DEFAULT_WINDOW_SAMPLE_PERIOD, check_window_samples
@@ -81,11 +81,13 @@ class EnergyMonitor:
         return [] if self.isolator is None else list(self.isolator.labels)
 
     def output_ports(self) -> dict:
-        """Every monitor signal by name: ``fault_energy``, ``residual``, ``threshold``,
-        ``detected``, ``detection_time`` and the isolator's outputs (for loggers)."""
+        """Every monitor signal by name: ``fault_energy``, ``residual``, ``valid``,
+        ``threshold``, ``detected``, ``detection_time`` and the isolator's outputs (for
+        loggers)."""
         ports = {
             "fault_energy": self.residual.GetOutputPort("fault_energy"),
             "residual": self.residual.GetOutputPort("residual"),
+            "valid": self.residual.GetOutputPort("valid"),
             "threshold": self.threshold.GetOutputPort("threshold"),
             "detected": self.detector.GetOutputPort("detected"),
             "detection_time": self.detector.GetOutputPort("detection_time"),
@@ -98,12 +100,20 @@ class EnergyMonitor:
 
     def diagnose(self, root_context) -> Diagnosis:
         """The monitor's verdict in ``root_context`` (the whole diagram's context, e.g.
-        ``simulator.get_context()``), partial if the isolation horizon has not ended."""
+        ``simulator.get_context()``), partial if the isolation horizon has not ended, with
+        the record of invalid measurements."""
         if self.isolator is not None:
-            return self.isolator.diagnose(root_context)
-        context = self.detector.GetMyContextFromRoot(root_context)
-        t_f = float(self.detector.GetOutputPort("detection_time").Eval(context)[0])
-        return Diagnosis(detection_time=t_f if t_f == t_f else None)
+            diagnosis = self.isolator.diagnose(root_context)
+        else:
+            context = self.detector.GetMyContextFromRoot(root_context)
+            t_f = float(self.detector.GetOutputPort("detection_time").Eval(context)[0])
+            diagnosis = Diagnosis(detection_time=t_f if t_f == t_f else None)
+        health = self.residual.health(root_context)
+        if not health["interruptions"] and not health["invalid_time"]:
+            return diagnosis
+        resumed = health["restarted"] if health["live"] and health["interruptions"] else None
+        return replace(diagnosis, interruptions=max(health["interruptions"], 1),
+                       invalid_time=health["invalid_time"], resumed=resumed)  # fmt: skip
 
 
 def add_energy_monitor(builder, plant, friction, *, state, commanded_actuation,

@@ -23,12 +23,19 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from pydrake.symbolic import Expression, if_then_else
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, PassThrough
 
-from drake_fdi._numeric import tracing
+from drake_fdi._numeric import VALID_LIMIT, tracing
 from drake_fdi._plant import check_plant_nq_equals_nv
-from drake_fdi._symbolic import add_symbolic_system, variables
+from drake_fdi._symbolic import (
+    add_symbolic_system,
+    gated,
+    valid_formula,
+    validity_dynamics,
+    variables,
+)
 from drake_fdi._validation import check_finite_nonnegative
 from drake_fdi._window import (
     DEFAULT_WINDOW_SAMPLE_PERIOD,
@@ -62,34 +69,57 @@ def _check_bound_vector(name, value, n, arg):
     return np.broadcast_to(arr, (n,)).astype(float)
 
 
+def _negative_time_rate(bound) -> Expression:
+    """d/dt of the time during which a traced bound has a negative entry (constant
+    bounds were checked >= 0 at construction)."""
+    terms = [if_then_else(b < 0, Expression(1.0), Expression(0.0))
+             for b in np.atleast_1d(bound) if isinstance(b, Expression)]  # fmt: skip
+    return sum(terms[1:], terms[0]) if terms else Expression(0.0)
+
+
 class _ThresholdCore(WindowedCore):
     """Python half of EnergyThreshold: kinetic terms and the windowed integral."""
 
-    def __init__(self, nq, nv, mass_bound, floor, *, window, sample_period, integral: bool):
+    def __init__(self, nq, nv, mass_bound, floor, *, window, sample_period):
         super().__init__()
         self._nq = nq
         self._mass_bound = mass_bound
         self._floor = floor
         self._state = self.DeclareVectorInputPort("state", nq + nv)
-        tickets = {self._state.ticket()}
-        self._integral = None
-        if integral:
-            self._integral = self.DeclareVectorInputPort("bound_integral", 1)
-            tickets.add(self._integral.ticket())
+        # [∫|q̇|ᵀ(ΔG + Δτ_F), time where ΔG < 0, time where Δτ_F < 0]
+        self._integral = self.DeclareVectorInputPort("bound_integral", 3)
+        validity = self.DeclareVectorInputPort("validity", 2)
         self._declare_window(
             window=window,
             sample_period=sample_period,
             num_outputs=1,
             num_cumulative=2,
-            prerequisites=tickets,
+            prerequisites={self._state.ticket(), self._integral.ticket()},
+            validity=validity,
         )
 
     def _cumulative(self, context):
         x = self._state.Eval(context)
+        if not np.abs(x).max(initial=0.0) < VALID_LIMIT:  # NaN compares false
+            return None
         v = x[self._nq :]
-        sigma = self._mass_bound(x[: self._nq]) if callable(self._mass_bound) else self._mass_bound
-        s = self._integral.Eval(context)[0] if self._integral is not None else 0.0
+        sigma = self._mass_bound
+        if callable(sigma):
+            sigma = float(sigma(x[: self._nq]))
+            if not 0.0 <= sigma < VALID_LIMIT:
+                raise ValueError(f"mass_bound(q) must be finite and >= 0 (eq. 18), got {sigma} "
+                                 f"at t = {context.get_time():.6g} s")  # fmt: skip
+        s = self._integral.Eval(context)[0]
         return np.array([s, sigma * float(v @ v)])
+
+    def _good_check(self, context, discrete_state, now):
+        for name, negative in zip(("gravity_bound", "friction_bound"),
+                                  self._integral.Eval(context)[1:], strict=True):  # fmt: skip
+            if negative > 0.0:
+                raise ValueError(
+                    f"{name} must be >= 0 (eq. 18), but it was negative for {negative:.3g} s "
+                    f"of the run up to t = {context.get_time():.6g} s"
+                )
 
     def _outputs(self, context, now, then):
         return np.array([0.5 * (now[1] + then[1]) + now[0] - then[0] + self._floor])
@@ -106,7 +136,7 @@ class EnergyThreshold(Diagram):
         output_ports:
         - threshold
 
-    ``state`` is the plant's state [q; v]; ``threshold`` is
+    ``state`` is the plant's state [q; v] (or its measurement); ``threshold`` is
 
         th(t) = ½ Δσ(q(t)) |q̇(t)|² + ½ Δσ(q(t−T)) |q̇(t−T)|²
                 + ∫_{t−T}^t |q̇|ᵀ (ΔG(q) + Δτ_F(q̇)) dξ + floor
@@ -114,7 +144,11 @@ class EnergyThreshold(Diagram):
     (derived in :mod:`drake_fdi.threshold`): an upper bound on |r_E| without faults when
     the true plant differs from the monitor's model within the bounds (18). The integral
     is a continuous state of a C++ SymbolicVectorSystem (the bounds are traced once);
-    the window works as in :class:`~drake_fdi.energy.EnergyResidual`.
+    the window works as in :class:`~drake_fdi.energy.EnergyResidual`, invalid states
+    included: while the state is invalid ``threshold`` is NaN (the detector then decides
+    nothing) and the window restarts with the residual's. A bound that turns out
+    negative on the run raises a ValueError naming it and the time (checked every
+    ``sample_period``).
 
     Args:
         plant: the monitor's finalized MultibodyPlant (nq = nv; only sizes are used).
@@ -168,24 +202,27 @@ class EnergyThreshold(Diagram):
             core = builder.AddNamedSystem(
                 "threshold_core",
                 _ThresholdCore(nq, nv, mass_bound, floor, window=window,
-                               sample_period=sample_period, integral=has_integral),
+                               sample_period=sample_period),
             )  # fmt: skip
             outputs = add_window(builder, core, ["threshold"])
             state = builder.ExportInput(core.GetInputPort("state"), "state")
-            if has_integral:
-                s = variables("bound_integral", 1)
-                with tracing():
-                    integrand = np.sum(np.abs(v) * (g_bound + f_bound))
-                _, ins, outs = add_symbolic_system(
-                    builder,
-                    "bound_power",
-                    inputs=[("state", x)],
-                    outputs=[("bound_integral", s)],
-                    state=s,
-                    dynamics=np.array([integrand]),
-                )
-                builder.ConnectInput(state, ins["state"])
-                builder.Connect(outs["bound_integral"], core.GetInputPort("bound_integral"))
+            z = variables("bound_integral", 4)
+            ok = valid_formula(x)
+            with tracing():
+                integrand = np.sum(np.abs(v) * (g_bound + f_bound))
+                negative = [_negative_time_rate(g_bound), _negative_time_rate(f_bound)]
+            invalid_rate, flag = validity_dynamics(ok)
+            _, ins, outs = add_symbolic_system(
+                builder,
+                "bound_power",
+                inputs=[("state", x)],
+                outputs=[("bound_integral", z[:3]), ("validity", np.array([z[3], flag]))],
+                state=z,
+                dynamics=np.concatenate([gated(ok, [integrand, *negative]), [invalid_rate]]),
+            )
+            builder.ConnectInput(state, ins["state"])
+            builder.Connect(outs["bound_integral"], core.GetInputPort("bound_integral"))
+            builder.Connect(outs["validity"], core.GetInputPort("validity"))
             builder.ExportOutput(outputs["threshold"], "threshold")
         builder.BuildInto(self)
         self.set_name("EnergyThreshold")
