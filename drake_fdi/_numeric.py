@@ -9,10 +9,11 @@ import numpy as np
 
 __all__ = ["VALID_LIMIT", "as_array", "is_valid", "tracing"]
 
-#: A measurement is valid when every entry is finite and smaller than this in magnitude
-#: (SI units: rad, m, rad/s, N m, ...). Larger values are sensor faults or overflow, and
-#: their squares would overflow the energy terms.
+#: A measurement vector is valid when its entries are finite and its norm is smaller
+#: than this (SI units: rad, m, rad/s, N m, ...). Larger values are sensor faults or
+#: overflow, and would overflow the energy terms.
 VALID_LIMIT = 1e9
+VALID_LIMIT_SQUARED = VALID_LIMIT**2
 
 
 def tracing():
@@ -31,6 +32,7 @@ def as_array(x) -> np.ndarray:
 
 
 def is_valid(x) -> bool:
-    """True when every entry of ``x`` is finite and below :data:`VALID_LIMIT` in magnitude."""
-    a = np.asarray(x, dtype=float)
-    return bool(np.all(np.abs(a) < VALID_LIMIT))
+    """True when Σ x² < VALID_LIMIT²: every entry finite and none absurd (NaN and inf make
+    the sum NaN or inf). One dot product: it runs once per integrator step."""
+    a = np.asarray(x, dtype=float).ravel()
+    return bool(a @ a < VALID_LIMIT_SQUARED)

@@ -21,14 +21,13 @@ from pydrake.symbolic import (
     MakeVectorVariable,
     Variable,
     if_then_else,
-    logical_and,
 )
 from pydrake.symbolic import abs as sym_abs
 from pydrake.systems.primitives import Demultiplexer, Multiplexer, SymbolicVectorSystem
 
 from drake_fdi._numeric import VALID_LIMIT
 
-__all__ = ["add_symbolic_system", "gated", "valid_formula", "validity_dynamics", "variables"]
+__all__ = ["add_symbolic_system", "invalid_time_rate", "sanitized", "valid_formula", "variables"]
 
 
 def variables(name: str, size: int) -> np.ndarray:
@@ -37,28 +36,38 @@ def variables(name: str, size: int) -> np.ndarray:
 
 
 def valid_formula(*vectors) -> Formula:
-    """The Formula "every entry is finite and below VALID_LIMIT in magnitude".
+    """The Formula Σ v² < VALID_LIMIT² over every entry: all finite and not absurd.
 
-    Evaluated by Drake in C++: NaN < limit and inf < limit are false, so the formula is
-    false for NaN and inf entries (where arithmetic on them would poison an integral).
+    Evaluated by Drake in C++: a NaN or an infinity makes the sum NaN or infinite and the
+    comparison false. The same test as :func:`drake_fdi._numeric.is_valid`.
     """
-    entries = [v for vec in vectors for v in np.asarray(vec, dtype=object).ravel()]
-    formulas = [sym_abs(v) < VALID_LIMIT for v in entries]
-    if not formulas:
+    entries = [Expression(v) if isinstance(v, Variable) else v
+               for vec in vectors for v in np.asarray(vec, dtype=object).ravel()]  # fmt: skip
+    if not entries:
         return Formula.True_()
-    return formulas[0] if len(formulas) == 1 else logical_and(*formulas)
+    total = entries[0] * entries[0]
+    for v in entries[1:]:
+        total = total + v * v
+    return total < VALID_LIMIT**2
 
 
-def gated(ok: Formula, values) -> np.ndarray:
-    """``values`` where ``ok`` holds, 0 elsewhere (element-wise, as Expressions)."""
-    return np.array([if_then_else(ok, e, Expression(0.0)) for e in _expressions(values)],
-                    dtype=object)  # fmt: skip
+def sanitized(expressions, inputs) -> np.ndarray:
+    """``expressions`` with each of ``variables`` replaced by ITE(|v| < VALID_LIMIT, v, 0).
+
+    A NaN, infinite or absurd input then contributes 0 instead of poisoning an integral
+    for good; each condition involves one variable, so the cost is a few nodes per
+    occurrence (a global validity formula in every integrand cost ~0.3 µs per copy per
+    evaluation). What such an integral accumulates while inputs are invalid is never
+    used: the blocks re-reference it when monitoring resumes.
+    """
+    env = {v: if_then_else(sym_abs(v) < VALID_LIMIT, Expression(v), Expression(0.0))
+           for v in np.asarray(inputs, dtype=object).ravel()}  # fmt: skip
+    return np.array([e.Substitute(env) for e in _expressions(expressions)], dtype=object)
 
 
-def validity_dynamics(ok: Formula):
-    """(d/dt invalid time, validity flag): 1 and 0 while ``ok`` fails, 0 and 1 otherwise."""
-    return (if_then_else(ok, Expression(0.0), Expression(1.0)),
-            if_then_else(ok, Expression(1.0), Expression(0.0)))  # fmt: skip
+def invalid_time_rate(*vectors) -> Expression:
+    """d/dt of the invalid time: 1 while an entry of ``vectors`` is invalid, else 0."""
+    return if_then_else(valid_formula(*vectors), Expression(0.0), Expression(1.0))
 
 
 def _expressions(values) -> np.ndarray:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import Demultiplexer, DiscreteTimeDelay
 
@@ -64,46 +63,47 @@ class WindowedCore(LeafSystem):
     """Base of a core LeafSystem whose outputs need its cumulative signals at t − T, and
     that keeps monitoring through invalid measurements.
 
-    Subclasses declare their own inputs, call :meth:`_declare_window` and implement
-    ``_cumulative(context) -> sequence | None`` (k values, or None when the current
-    measurements cannot give them, e.g. a NaN state) and
+    Subclasses declare their own inputs, among them one ``integrals`` port fed by their
+    C++ SymbolicVectorSystem whose last entry is the invalid time g (below); they call
+    :meth:`_declare_window` and implement ``_cumulative(context, integrals) -> sequence |
+    None`` (k values from the evaluated ``integrals``, or None when the current
+    measurements are invalid — checked before anything reaches the plant) and
     ``_outputs(context, now, then) -> sequence`` (p values) from the cumulative values
     now and at t − T. They may override ``_restart(context, discrete_state, now)``,
-    called when monitoring (re)starts, to re-reference their cumulative signals.
+    called when monitoring (re)starts, to re-reference their cumulative signals, and
+    ``_good_check(context, discrete_state, now)``.
 
-    Invalid measurements. The subclass's C++ integrals are gated (their integrands are
-    0 while an input is NaN, infinite or absurd, see :func:`~drake_fdi._symbolic.gated`)
-    and integrate the invalid time g; its ``validity`` input is [g, ok] (ok = 1 while the
-    inputs are valid). The window is *live* while no invalid time has accrued since the
-    last (re)start. When measurements turn invalid, the outputs become NaN and the
-    ``valid`` output 0 (the integrals no longer describe the robot); at the first check
-    (every ``sample_period``) with valid measurements the window restarts there:
-    c(t − T) := c(t_restart) until it has refilled, exactly as at the initial time.
-    Discrete state ``health`` = [live, g at the (re)start, interruptions, time of the last
-    (re)start].
+    Invalid measurements. The subclass's C++ integrals read sanitized inputs (a NaN,
+    infinite or absurd entry counts as 0, see :func:`~drake_fdi._symbolic.sanitized`)
+    and integrate the invalid time g beside them. The window is *live* while no invalid
+    time has accrued since the last (re)start. When measurements turn invalid, the
+    outputs become NaN and the ``valid`` output 0 (the integrals no longer describe the
+    robot); at the first check (every ``sample_period``) whose measurements are valid and
+    were so since the previous check, the window restarts there: c(t − T) := c(t_restart)
+    until it has refilled, exactly as at the initial time. One discrete state group holds
+    [c(t_restart)..., t_restart, live, g at the (re)start, interruptions, g at the last
+    check] (one read per evaluation: this runs once per integrator step under a witness).
     """
 
     def _declare_window(self, *, window, sample_period, num_outputs, num_cumulative,
-                        prerequisites, validity):  # fmt: skip
+                        prerequisites, integrals):  # fmt: skip
         self.window = float(window)
         self.sample_period = float(sample_period)
         self.num_window_samples = check_window_samples(window, sample_period)
         self._p, self._k = num_outputs, num_cumulative
-        self._validity = validity
+        self._integrals = integrals
+        self._invalid_sample = [*[math.nan] * num_outputs, 0.0, *[math.nan] * num_cumulative]
         size = num_outputs + 1 + num_cumulative + 1
         self._lag = self.DeclareVectorInputPort("lagged_sample", size)
         self._lead = self.DeclareVectorInputPort("leading_sample", size)
-        # The sample at the (re)start time: [cumulative..., t0].
-        self._initial = self.DeclareDiscreteState(num_cumulative + 1)
-        self._health = self.DeclareDiscreteState(np.array([0.0, 0.0, 0.0, 0.0]))
+        self._window_state = self.DeclareDiscreteState(num_cumulative + 5)
         self.DeclareInitializationDiscreteUpdateEvent(self._check)
         self.DeclarePeriodicDiscreteUpdateEvent(sample_period, 0.0, self._check)
         tickets = set(prerequisites) | {
             self._lag.ticket(),
             self._lead.ticket(),
-            self._validity.ticket(),
-            self.discrete_state_ticket(self._initial),
-            self.discrete_state_ticket(self._health),
+            integrals.ticket(),
+            self.discrete_state_ticket(self._window_state),
             self.time_ticket(),
         }
         self.DeclareVectorOutputPort(
@@ -117,63 +117,64 @@ class WindowedCore(LeafSystem):
     def _good_check(self, context, discrete_state, now):
         """Hook: a periodic check found the window live with cumulative values ``now``."""
 
-    def _live_cumulative(self, context):
-        """The cumulative values, or None when not live or the measurements are invalid."""
-        health = context.get_discrete_state(self._health).value()
-        if health[0] < 0.5 or self._validity.Eval(context)[0] > health[1]:
-            return None
-        return self._cumulative(context)
-
     def _check(self, context, discrete_state):
-        live, g_ref, interruptions, restarted = context.get_discrete_state(self._health).value()
-        g, ok = self._validity.Eval(context)
-        now = self._cumulative(context) if ok > 0.5 else None
+        k = self._k
+        state = context.get_discrete_state(self._window_state).value()
+        live, g_ref, interruptions, g_last = state[k + 1 :]
+        integrals = self._integrals.Eval(context)
+        g = integrals[-1]
+        now = self._cumulative(context, integrals)
         if live > 0.5 and (g > g_ref or now is None):
             live, interruptions = 0.0, interruptions + 1
         elif live < 0.5 and now is None and interruptions == 0:
             interruptions = 1.0  # invalid from the start
         elif live > 0.5:
             self._good_check(context, discrete_state, now)
-        if live < 0.5 and now is not None:
-            t = context.get_time()
+        start = state[: k + 1]
+        # (Re)start once the inputs are valid now and were so since the last check (at
+        # the initial time g = g_last = 0).
+        if live < 0.5 and now is not None and g == g_last:
             now = self._restart(context, discrete_state, now) or now
-            discrete_state.get_mutable_vector(self._initial).SetFromVector([*now, t])
-            live, g_ref, restarted = 1.0, g, t
-        discrete_state.get_mutable_vector(self._health).SetFromVector(
-            [live, g_ref, interruptions, restarted])
-
-    def _then(self, context, t):
-        """The cumulative values at t − T (interpolated between the delayed samples)."""
-        s = t - self.window
-        initial = context.get_discrete_state(self._initial).value()
-        t0 = initial[-1]
-        if s <= t0:
-            return initial[:-1]
-        a = self._lag.Eval(context)
-        b = self._lead.Eval(context)
-        lo, hi = self._p + 1, self._p + 1 + self._k
-        if self._k == 1:  # scalars: this runs once per integrator step under a witness
-            return (window_start_value(s, t0, initial[0], a[lo], a[-1], b[lo], b[-1]),)
-        return window_start_value(s, t0, initial[:-1], a[lo:hi], a[-1], b[lo:hi], b[-1])
+            start = [*now, context.get_time()]
+            live, g_ref = 1.0, g
+        discrete_state.get_mutable_vector(self._window_state).SetFromVector(
+            [*start, live, g_ref, interruptions, g])
 
     def _calc_sample(self, context, output):
+        # Runs once per integrator step under a witness: one state read, one Eval of the
+        # integrals, no Python check of the inputs beyond the subclass's.
         t = context.get_time()
-        now = self._live_cumulative(context)
+        k = self._k
+        state = context.get_discrete_state(self._window_state).value()
+        integrals = self._integrals.Eval(context)
+        now = None
+        if state[k + 1] > 0.5 and integrals[-1] <= state[k + 2]:
+            now = self._cumulative(context, integrals)
         if now is None:
-            output.SetFromVector([*[math.nan] * self._p, 0.0, *[math.nan] * self._k, t])
+            output.SetFromVector(self._invalid_sample + [t])
             return
-        ok = self._validity.Eval(context)[1]
-        output.SetFromVector((*self._outputs(context, now, self._then(context, t)),
-                              1.0 if ok > 0.5 else 0.0, *now, t))  # fmt: skip
+        s, t0 = t - self.window, state[k]
+        if s <= t0:
+            then = state[:k]
+        else:
+            a, b = self._lag.Eval(context), self._lead.Eval(context)
+            lo = self._p + 1
+            if k == 1:
+                then = (window_start_value(s, t0, state[0], a[lo], a[-1], b[lo], b[-1]),)
+            else:
+                then = window_start_value(s, t0, state[:k], a[lo : lo + k], a[-1],
+                                          b[lo : lo + k], b[-1])  # fmt: skip
+        output.SetFromVector((*self._outputs(context, now, then), 1.0, *now, t))
 
     def health(self, context) -> dict:
         """The window's record in this core's ``context``: ``live``, ``interruptions``
         (stretches of invalid measurements seen), ``invalid_time`` (s of them) and
         ``restarted`` (the time of the last (re)start)."""
-        live, _, interruptions, restarted = context.get_discrete_state(self._health).value()
-        return {"live": bool(live > 0.5), "interruptions": int(interruptions),
-                "invalid_time": float(self._validity.Eval(context)[0]),
-                "restarted": float(restarted)}  # fmt: skip
+        state = context.get_discrete_state(self._window_state).value()
+        k = self._k
+        return {"live": bool(state[k + 1] > 0.5), "interruptions": int(state[k + 3]),
+                "invalid_time": float(self._integrals.Eval(context)[-1]),
+                "restarted": float(state[k])}  # fmt: skip
 
 
 def add_delay_line(builder, sample_port, *, window, sample_period, size):

@@ -22,16 +22,10 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
-from drake_fdi._numeric import VALID_LIMIT, as_array, tracing
+from drake_fdi._numeric import VALID_LIMIT_SQUARED, as_array, tracing
 from drake_fdi._plant import check_continuous_plant, check_plant_nq_equals_nv, joint_damping
 from drake_fdi._signals import windowed_difference
-from drake_fdi._symbolic import (
-    add_symbolic_system,
-    gated,
-    valid_formula,
-    validity_dynamics,
-    variables,
-)
+from drake_fdi._symbolic import add_symbolic_system, invalid_time_rate, sanitized, variables
 from drake_fdi._validation import as_log, check_finite_positive
 from drake_fdi._window import (
     DEFAULT_WINDOW_SAMPLE_PERIOD,
@@ -137,8 +131,7 @@ class _EnergyResidualCore(WindowedCore):
         self._kinetic = plant.CalcKineticEnergy
         self._potential = plant.CalcPotentialEnergy
         self._state = self.DeclareVectorInputPort("state", balance.nq + balance.nv)
-        self._supplied = self.DeclareVectorInputPort("supplied_energy", 1)
-        validity = self.DeclareVectorInputPort("validity", 2)
+        integrals = self.DeclareVectorInputPort("supplied_energy", 2)  # [∫p, invalid time]
         # [E_ref, I_ref, W_ref, W at the last good check]
         self._ref = self.DeclareDiscreteState(4)
         self._declare_window(
@@ -146,37 +139,35 @@ class _EnergyResidualCore(WindowedCore):
             sample_period=sample_period,
             num_outputs=2,
             num_cumulative=1,
-            prerequisites={
-                self._state.ticket(),
-                self._supplied.ticket(),
-                self.discrete_state_ticket(self._ref),
-            },
-            validity=validity,
+            prerequisites={self._state.ticket(), self.discrete_state_ticket(self._ref)},
+            integrals=integrals,
         )
 
     def _energy(self, context):
-        """E(x), or None for an invalid state (never handed to the plant)."""
+        """E(x), or None for an invalid state: never handed to the plant, which would end
+        the process on a NaN."""
         x = self._state.Eval(context)
-        if not np.abs(x).max(initial=0.0) < VALID_LIMIT:  # NaN compares false
+        if not x @ x < VALID_LIMIT_SQUARED:  # NaN and inf compare false (is_valid)
             return None
         pc = self._plant_context
         self._set_state(pc, x)
         return self._kinetic(pc) + self._potential(pc)
 
-    def _cumulative(self, context):
+    def _cumulative(self, context, integrals):
         e = self._energy(context)
         if e is None:
             return None
         e_ref, i_ref, w_ref, _ = context.get_discrete_state(self._ref).value()
-        return (w_ref + e - e_ref - (self._supplied.Eval(context)[0] - i_ref),)
+        return (w_ref + e - e_ref - (integrals[0] - i_ref),)
 
     def _good_check(self, context, discrete_state, now):
         discrete_state.get_mutable_vector(self._ref).SetAtIndex(3, now[0])
 
     def _restart(self, context, discrete_state, now):
         w = context.get_discrete_state(self._ref).GetAtIndex(3)
-        ref = [self._energy(context), self._supplied.Eval(context)[0], w, w]
-        discrete_state.get_mutable_vector(self._ref).SetFromVector(ref)
+        supplied = self._integrals.Eval(context)[0]
+        discrete_state.get_mutable_vector(self._ref).SetFromVector(
+            [self._energy(context), supplied, w, w])
         return (w,)
 
     def _outputs(self, context, now, then):
@@ -206,8 +197,8 @@ class EnergyResidual(Diagram):
     residual is live, 0 otherwise.
 
     Invalid measurements (NaN, inf, or |value| ≥ 1e9 in ``state`` or
-    ``commanded_actuation``) never reach the plant or the integral: the integrand is
-    gated to 0 in C++, the invalid time is integrated beside it, and the Python core
+    ``commanded_actuation``) never reach the plant or poison the integral: the integrand
+    reads them as 0 in C++, the invalid time is integrated beside it, and the Python core
     checks the state before calling the plant. While measurements are invalid (and until
     the next check, every ``sample_period``, finds them valid again) ``fault_energy`` and
     ``residual`` are NaN and ``valid`` is 0: nothing is known about the energy then. At
@@ -261,25 +252,22 @@ class EnergyResidual(Diagram):
         self.window = float(window)
         self.sample_period = float(sample_period)
         x, u, z = variables("x", b.nq + b.nv), variables("u", b.nu), variables("supplied", 2)
-        ok = valid_formula(x, u)
         with tracing():
-            power = gated(ok, b.supplied_power(x, u))[0]
-        invalid_rate, flag = validity_dynamics(ok)
+            power = sanitized(b.supplied_power(x, u), [*x, *u])[0]
         builder = DiagramBuilder()
         _, power_in, power_out = add_symbolic_system(
             builder,
             "supplied_power",
             inputs=[("state", x), ("commanded_actuation", u)],
-            outputs=[("supplied_energy", z[:1]), ("validity", np.array([z[1], flag]))],
+            outputs=[("supplied_energy", z)],
             state=z,
-            dynamics=np.array([power, invalid_rate]),
+            dynamics=np.array([power, invalid_time_rate(x, u)]),
         )
         self._core = core = builder.AddNamedSystem(
             "energy_balance",
             _EnergyResidualCore(b, window=window, sample_period=sample_period),
         )
         builder.Connect(power_out["supplied_energy"], core.GetInputPort("supplied_energy"))
-        builder.Connect(power_out["validity"], core.GetInputPort("validity"))
         outputs = add_window(builder, core, ["fault_energy", "residual"])
         state = builder.ExportInput(power_in["state"], "state")
         builder.ConnectInput(state, core.GetInputPort("state"))

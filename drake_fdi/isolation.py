@@ -43,8 +43,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import Demultiplexer
 
-from drake_fdi._numeric import tracing
+from drake_fdi._numeric import is_valid, tracing
 from drake_fdi._plant import check_plant_nq_equals_nv
 from drake_fdi._statistics import (
     accumulate,
@@ -55,13 +56,7 @@ from drake_fdi._statistics import (
     sums_of,
     unpack,
 )
-from drake_fdi._symbolic import (
-    add_symbolic_system,
-    gated,
-    valid_formula,
-    validity_dynamics,
-    variables,
-)
+from drake_fdi._symbolic import add_symbolic_system, invalid_time_rate, sanitized, variables
 from drake_fdi._validation import (
     as_log,
     check_choice,
@@ -125,10 +120,10 @@ class _IsolatorCore(LeafSystem):
         self._config = config
         self._rule = config.rule()
         self._increments = config.comparison == "increments"
-        self._patterns = self.DeclareVectorInputPort("pattern_energy", m)
+        # [∫ unit pattern powers (m), invalid time]
+        self._patterns = self.DeclareVectorInputPort("pattern_energy", m + 1)
         self._energy = self.DeclareVectorInputPort("fault_energy", 1)
         self._t_f = self.DeclareVectorInputPort("detection_time", 1)
-        self._validity = self.DeclareVectorInputPort("validity", 2)
         nan = math.nan
         # [t, W, P...] of the last valid sample; [invalid time g at the last sample, gap]
         # (gap = 1: invalid data since the last valid sample); [done, W_F, P_F...] at t_F
@@ -153,15 +148,15 @@ class _IsolatorCore(LeafSystem):
             return
         t = context.get_time()
         t_f = self._t_f.Eval(context)[0]
-        now = np.concatenate([[t, self._energy.Eval(context)[0]],
-                              self._patterns.Eval(context)])  # fmt: skip
+        patterns = self._patterns.Eval(context)
+        now = np.concatenate([[t, self._energy.Eval(context)[0]], patterns[:-1]])
         prev = context.get_discrete_state(self._prev).value()
         g_prev, gap = context.get_discrete_state(self._gap).value()
-        g, ok = self._validity.Eval(context)
+        g = patterns[-1]
         # Invalid data since the last sample (or a NaN residual): skip this interval, and
         # re-reference at the next valid sample, so that W and the patterns both exclude
         # the stretch the residual could not observe.
-        if ok < 0.5 or g > g_prev or not math.isfinite(now[1]):
+        if g > g_prev or not is_valid(now):
             discrete_state.get_mutable_vector(self._gap).SetFromVector([g, 1.0])
             return
         discrete_state.get_mutable_vector(self._gap).SetFromVector([g, 0.0])
@@ -259,8 +254,8 @@ class FaultIsolator(Diagram):
     the first sample referred to the values at t_F, and reduces them by streaming sums
     (no buffer that grows with time). See :mod:`drake_fdi.isolation` for the
     comparison (increments) and the decision rule. Invalid measurements (NaN, inf or
-    |value| ≥ 1e9 in ``state`` or ``commanded_actuation``, or a NaN ``fault_energy``)
-    are gated out of the pattern integrals in C++, and the sample intervals that touch
+    absurd values in ``state`` or ``commanded_actuation``, or a NaN ``fault_energy``)
+    are read as 0 by the pattern integrals in C++, and the sample intervals that touch
     them are skipped: residual and patterns are compared on the valid data only.
 
     Outputs (state output ports, one entry per pattern in ``patterns.labels`` order):
@@ -299,26 +294,26 @@ class FaultIsolator(Diagram):
         m = len(patterns)
         nx = plant.num_positions() + plant.num_velocities()
         x, u, p = variables("x", nx), variables("u", plant.num_actuators()), variables("e", m + 1)
-        ok = valid_formula(x, u)
         with tracing():
-            powers = gated(ok, patterns.powers(x, u))
-        invalid_rate, flag = validity_dynamics(ok)
+            powers = sanitized(patterns.powers(x, u), [*x, *u])
         builder = DiagramBuilder()
         _, ins, outs = add_symbolic_system(
             builder, "pattern_powers", inputs=[("state", x), ("commanded_actuation", u)],
-            outputs=[("pattern_energy", p[:m]), ("validity", np.array([p[m], flag]))],
-            state=p, dynamics=np.concatenate([powers, [invalid_rate]]),
+            outputs=[("pattern_energy", p)],
+            state=p, dynamics=np.concatenate([powers, [invalid_time_rate(x, u)]]),
         )  # fmt: skip
         self._core = builder.AddNamedSystem("isolator_core", _IsolatorCore(m, config))
         builder.Connect(outs["pattern_energy"], self._core.GetInputPort("pattern_energy"))
-        builder.Connect(outs["validity"], self._core.GetInputPort("validity"))
+        # The exported pattern energies, without the invalid time.
+        public = builder.AddNamedSystem("pattern_energy", Demultiplexer([m, 1]))
+        builder.Connect(outs["pattern_energy"], public.get_input_port())
         builder.ExportInput(ins["state"], "state")
         builder.ExportInput(ins["commanded_actuation"], "commanded_actuation")
         builder.ExportInput(self._core.GetInputPort("fault_energy"), "fault_energy")
         builder.ExportInput(self._core.GetInputPort("detection_time"), "detection_time")
         for name in _OUTPUTS:
             builder.ExportOutput(self._core.GetOutputPort(name), name)
-        builder.ExportOutput(outs["pattern_energy"], "pattern_energy")
+        builder.ExportOutput(public.get_output_port(0), "pattern_energy")
         builder.BuildInto(self)
         self.set_name("FaultIsolator")
 

@@ -27,15 +27,9 @@ from pydrake.symbolic import Expression, if_then_else
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, PassThrough
 
-from drake_fdi._numeric import VALID_LIMIT, tracing
+from drake_fdi._numeric import VALID_LIMIT, VALID_LIMIT_SQUARED, tracing
 from drake_fdi._plant import check_plant_nq_equals_nv
-from drake_fdi._symbolic import (
-    add_symbolic_system,
-    gated,
-    valid_formula,
-    validity_dynamics,
-    variables,
-)
+from drake_fdi._symbolic import add_symbolic_system, invalid_time_rate, sanitized, variables
 from drake_fdi._validation import check_finite_nonnegative
 from drake_fdi._window import (
     DEFAULT_WINDOW_SAMPLE_PERIOD,
@@ -86,21 +80,20 @@ class _ThresholdCore(WindowedCore):
         self._mass_bound = mass_bound
         self._floor = floor
         self._state = self.DeclareVectorInputPort("state", nq + nv)
-        # [∫|q̇|ᵀ(ΔG + Δτ_F), time where ΔG < 0, time where Δτ_F < 0]
-        self._integral = self.DeclareVectorInputPort("bound_integral", 3)
-        validity = self.DeclareVectorInputPort("validity", 2)
+        # [∫|q̇|ᵀ(ΔG + Δτ_F), time where ΔG < 0, time where Δτ_F < 0, invalid time]
+        integrals = self.DeclareVectorInputPort("bound_integral", 4)
         self._declare_window(
             window=window,
             sample_period=sample_period,
             num_outputs=1,
             num_cumulative=2,
-            prerequisites={self._state.ticket(), self._integral.ticket()},
-            validity=validity,
+            prerequisites={self._state.ticket()},
+            integrals=integrals,
         )
 
-    def _cumulative(self, context):
+    def _cumulative(self, context, integrals):
         x = self._state.Eval(context)
-        if not np.abs(x).max(initial=0.0) < VALID_LIMIT:  # NaN compares false
+        if not x @ x < VALID_LIMIT_SQUARED:  # NaN and inf compare false (is_valid)
             return None
         v = x[self._nq :]
         sigma = self._mass_bound
@@ -109,12 +102,11 @@ class _ThresholdCore(WindowedCore):
             if not 0.0 <= sigma < VALID_LIMIT:
                 raise ValueError(f"mass_bound(q) must be finite and >= 0 (eq. 18), got {sigma} "
                                  f"at t = {context.get_time():.6g} s")  # fmt: skip
-        s = self._integral.Eval(context)[0]
-        return np.array([s, sigma * float(v @ v)])
+        return (integrals[0], sigma * float(v @ v))
 
     def _good_check(self, context, discrete_state, now):
         for name, negative in zip(("gravity_bound", "friction_bound"),
-                                  self._integral.Eval(context)[1:], strict=True):  # fmt: skip
+                                  self._integrals.Eval(context)[1:3], strict=True):  # fmt: skip
             if negative > 0.0:
                 raise ValueError(
                     f"{name} must be >= 0 (eq. 18), but it was negative for {negative:.3g} s "
@@ -207,22 +199,20 @@ class EnergyThreshold(Diagram):
             outputs = add_window(builder, core, ["threshold"])
             state = builder.ExportInput(core.GetInputPort("state"), "state")
             z = variables("bound_integral", 4)
-            ok = valid_formula(x)
             with tracing():
                 integrand = np.sum(np.abs(v) * (g_bound + f_bound))
                 negative = [_negative_time_rate(g_bound), _negative_time_rate(f_bound)]
-            invalid_rate, flag = validity_dynamics(ok)
             _, ins, outs = add_symbolic_system(
                 builder,
                 "bound_power",
                 inputs=[("state", x)],
-                outputs=[("bound_integral", z[:3]), ("validity", np.array([z[3], flag]))],
+                outputs=[("bound_integral", z)],
                 state=z,
-                dynamics=np.concatenate([gated(ok, [integrand, *negative]), [invalid_rate]]),
+                dynamics=np.concatenate([sanitized([integrand, *negative], x),
+                                         [invalid_time_rate(x)]]),  # fmt: skip
             )
             builder.ConnectInput(state, ins["state"])
             builder.Connect(outs["bound_integral"], core.GetInputPort("bound_integral"))
-            builder.Connect(outs["validity"], core.GetInputPort("validity"))
             builder.ExportOutput(outputs["threshold"], "threshold")
         builder.BuildInto(self)
         self.set_name("EnergyThreshold")
