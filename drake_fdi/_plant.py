@@ -7,6 +7,8 @@ from pydrake.multibody.tree import JointActuatorIndex
 
 __all__ = [
     "actuated_joint_indices",
+    "check_actuated",
+    "one_dof_joint_mask",
     "actuator_joint_names",
     "check_continuous_plant",
     "check_plant",
@@ -58,6 +60,28 @@ def check_continuous_plant(plant, *, allow_discrete: bool, who: str) -> None:
             "allow_discrete_plant=True if the states come from elsewhere (recorded data) "
             "or the threshold's floor covers the time-stepping error"
         )
+
+
+def check_actuated(plant, *, who: str) -> None:
+    """ValueError for a plant without actuators (nothing to command, nothing to fault)."""
+    if plant.num_actuators() == 0:
+        raise ValueError(
+            f"{who}: plant has no actuators (add JointActuators, e.g. from the URDF's "
+            "<transmission> elements, before Finalize())"
+        )
+
+
+def one_dof_joint_mask(plant) -> np.ndarray:
+    """Per velocity: True where it belongs to a 1-dof (revolute or prismatic) joint.
+
+    Joint friction acts there only, never on a floating base's six velocities.
+    """
+    mask = np.zeros(plant.num_velocities(), dtype=bool)
+    for index in plant.GetJointIndices():
+        joint = plant.get_joint(index)
+        if joint.num_velocities() == 1:
+            mask[joint.velocity_start()] = True
+    return mask
 
 
 def actuated_joint_indices(plant) -> tuple[np.ndarray, np.ndarray]:

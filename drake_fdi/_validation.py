@@ -11,17 +11,22 @@ import math
 
 import numpy as np
 
+from drake_fdi._numeric import VALID_LIMIT_SQUARED
+
 __all__ = [
     "as_finite_vector",
     "as_log",
+    "as_parameter",
     "check_choice",
     "check_finite",
     "check_finite_nonnegative",
     "check_finite_positive",
     "check_open_fraction",
+    "check_range",
     "check_window",
     "configured",
     "from_plain",
+    "valid_rows",
 ]
 
 
@@ -58,6 +63,18 @@ def check_finite_nonnegative(name: str, value) -> float:
     return x
 
 
+def check_range(name: str, value, low: float, high: float, *, low_open: bool = True,
+                why: str = "") -> float:  # fmt: skip
+    """``value`` as a float; ValueError unless low < value ≤ high (low ≤ value if not
+    ``low_open``). ``why`` tells what the upper limit protects (e.g. overflow)."""
+    x = check_finite(name, value)
+    if (x <= low if low_open else x < low) or x > high:
+        bracket = "(" if low_open else "["
+        reason = f" ({why})" if why and x > high else ""
+        raise ValueError(f"{name} must be in {bracket}{low:g}, {high:g}], got {value!r}{reason}")
+    return x
+
+
 def check_open_fraction(name: str, value) -> float:
     """``value`` as a float; ValueError unless it lies in the open interval (0, 1)."""
     x = check_finite(name, value)
@@ -71,6 +88,27 @@ def check_choice(name: str, value, choices) -> str:
     if not isinstance(value, str) or value not in choices:
         raise ValueError(f"{name} must be one of {tuple(choices)}, got {value!r}")
     return value
+
+
+def as_parameter(name: str, value) -> np.ndarray:
+    """A numeric parameter (scalar or 1-D array) as a float array; ValueError naming it
+    for text, booleans, other shapes and non-finite entries."""
+    items = value if isinstance(value, list | tuple | np.ndarray) else [value]
+    for item in np.ravel(np.asarray(items, dtype=object)):
+        if isinstance(item, bool | np.bool_ | str | bytes):
+            raise ValueError(f"{name} must be numeric (a number or an array of numbers), "
+                             f"got {value!r}")  # fmt: skip
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numeric (a number or an array of numbers), "
+                         f"got {value!r}") from None  # fmt: skip
+    if arr.ndim > 1:
+        raise ValueError(f"{name} must be a scalar or a 1-D array of per-joint values, "
+                         f"got shape {arr.shape}")  # fmt: skip
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr}")
+    return arr
 
 
 def as_finite_vector(name: str, value, size: int | None = None) -> np.ndarray:
@@ -104,18 +142,41 @@ def check_window(name: str, window, sample_period) -> int:
     return int(k)
 
 
-def as_log(t, x, u, *, nx: int, nu: int):
-    """(t, x, u) of a log as float arrays (N,), (N, nx), (N, nu); ValueError otherwise."""
-    t, x, u = (np.asarray(a, dtype=float) for a in (t, x, u))
-    if t.ndim != 1 or len(t) < 2 or np.any(np.diff(t) <= 0):
-        raise ValueError(f"t must be an increasing 1-D array of >= 2 times, got shape {t.shape}")
+def as_log(t, x, u, *, nx: int, nu: int, allow_invalid: bool = False):
+    """(t, x, u) of a log as float arrays (N,), (N, nx), (N, nu); ValueError otherwise,
+    naming the array and its first bad sample. ``allow_invalid``: x and u may hold NaN
+    or infinite rows (the caller skips them); t must be finite and increasing anyway."""
+    try:
+        t, x, u = (np.asarray(a, dtype=float) for a in (t, x, u))
+    except (TypeError, ValueError):
+        raise ValueError("t, x and u must be numeric arrays") from None
+    if t.ndim != 1 or len(t) < 2:
+        raise ValueError(f"t must be a 1-D array of >= 2 times, got shape {t.shape}")
+    bad = np.flatnonzero(~np.isfinite(t))
+    if len(bad):
+        raise ValueError(f"t must be finite; sample {bad[0]} is {t[bad[0]]}")
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if len(bad):
+        k = bad[0] + 1
+        raise ValueError(f"t must be increasing; sample {k} (t = {float(t[k])!r}) is not after "
+                         f"sample {k - 1} (t = {float(t[k - 1])!r})")  # fmt: skip
     for name, a, k in (("x", x, nx), ("u", u, nu)):
         if a.shape != (len(t), k):
             raise ValueError(f"{name} must have shape ({len(t)}, {k}), got {a.shape}")
-    for name, a in (("t", t), ("x", x), ("u", u)):
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"{name} must be finite")
+        if not allow_invalid:
+            bad = np.flatnonzero(~valid_rows(a))
+            if len(bad):
+                raise ValueError(f"{name} must be finite (and not absurd); sample {bad[0]} "
+                                 f"(t = {float(t[bad[0]])!r}) is {a[bad[0]]}")  # fmt: skip
     return t, x, u
+
+
+def valid_rows(a) -> np.ndarray:
+    """Per row of a 2-D array: finite and not absurd (the test of
+    :func:`drake_fdi._numeric.is_valid`, one row at a time)."""
+    a = np.asarray(a, dtype=float)
+    with np.errstate(invalid="ignore", over="ignore"):
+        return np.einsum("ij,ij->i", a, a) < VALID_LIMIT_SQUARED
 
 
 def configured(config_type, config, options: dict, *, who: str):

@@ -47,9 +47,23 @@ DEFAULT_SAMPLE_PERIOD = 1.0 / 128.0
 DEFAULT_WINDOW_SAMPLE_PERIOD = 1.0 / 64.0
 
 
+#: Most samples a window's delay line may hold: each holds a few floats and the
+#: simulator copies every delay line at each update (2**16 samples of 1/64 s: a 17 min
+#: window).
+MAX_WINDOW_SAMPLES = 2**16
+
+
 def check_window_samples(window, sample_period) -> int:
-    """T/h, validated: ``window`` a multiple of ``sample_period`` and ≥ 2 samples."""
+    """T/h, validated: ``window`` a multiple of ``sample_period``, ≥ 2 and at most
+    :data:`MAX_WINDOW_SAMPLES` samples."""
     check_finite_positive("window", window)
+    check_finite_positive("sample_period", sample_period)
+    if window / sample_period > MAX_WINDOW_SAMPLES:
+        raise ValueError(
+            f"window must span at most {MAX_WINDOW_SAMPLES} samples of {sample_period!r} s "
+            f"({MAX_WINDOW_SAMPLES * sample_period:g} s; the delay line holds every sample "
+            f"and is copied at each update), got {window!r} s"
+        )
     m = check_window("window", window, sample_period)
     if m < 2:
         raise ValueError(

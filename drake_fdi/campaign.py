@@ -6,8 +6,12 @@ worker builds its own diagram. Results (numpy arrays) come back as SimulationRes
 
 from __future__ import annotations
 
+import os
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 
 from drake_fdi.faults import make_fault
@@ -46,6 +50,26 @@ def run_case(case: dict, *, extra: Sequence[str] = ("labels",)):
     )
 
 
+def _exit_with_parent(parent: int, period: float = 0.25) -> None:
+    """Worker initializer: the worker ends itself as soon as its parent process is gone
+    (a SIGKILLed ``drake-fdi paper`` must not leave workers simulating on)."""
+
+    def watch():
+        while True:
+            if os.getppid() != parent:
+                os._exit(1)
+            time.sleep(period)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+_GUARD_HINT = (
+    "the worker processes died while starting. They are spawned and re-import the "
+    "__main__ module: if you call simulate_many from a script, put the call under "
+    "`if __name__ == \"__main__\":` (or pass processes=1)"
+)
+
+
 def simulate_many(cases: Sequence[dict], *, processes: int = 2,
                   progress: Callable[[int, int, dict], None] | None = None,
                   extra: Sequence[str] = ("labels",)) -> list:  # fmt: skip
@@ -67,11 +91,22 @@ def simulate_many(cases: Sequence[dict], *, processes: int = 2,
             if progress:
                 progress(i + 1, len(cases), case)
         return results
-    with ProcessPoolExecutor(max_workers=processes, mp_context=get_context("spawn")) as pool:
+    for case in cases:  # plain-data errors here, not in a worker
+        unknown = sorted(set(case) - set(CASE_KEYS) - set(extra))
+        if unknown:
+            raise ValueError(f"case: unknown key(s) {unknown}; expected some of "
+                             f"{list(CASE_KEYS)}")  # fmt: skip
+    pool = ProcessPoolExecutor(max_workers=processes, mp_context=get_context("spawn"),
+                               initializer=_exit_with_parent, initargs=(os.getpid(),))  # fmt: skip
+    try:
         futures = {pool.submit(run_case, case, extra=extra): i for i, case in enumerate(cases)}
         for done, future in enumerate(as_completed(futures), 1):
             i = futures[future]
             results[i] = future.result()
             if progress:
                 progress(done, len(cases), cases[i])
+    except BrokenProcessPool as e:
+        raise RuntimeError(f"simulate_many: {_GUARD_HINT}") from e
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
     return results

@@ -194,7 +194,7 @@ def _make_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--duration", default=str(PAPER_DURATION), metavar="D",
                      help=f"simulated time (s), default {PAPER_DURATION:g}")  # fmt: skip
-    sim.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    sim.add_argument("--out", required=True, metavar="DIR", help="output folder")
     sim.add_argument(
         "--no-monitor", action="store_true", help="simulate without the energy monitor"
     )
@@ -221,7 +221,7 @@ def _make_parser() -> argparse.ArgumentParser:
         "DIR/fig1_joints.png, DIR/fig2_resistance_j1.png, DIR/fig3_efficiency_j2.png, "
         "DIR/table1.md and DIR/results.json.",
     )
-    paper.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    paper.add_argument("--out", required=True, metavar="DIR", help="output folder")
     paper.add_argument("--processes", default="2", metavar="N",
                        help="worker processes (default 2, one per core)")  # fmt: skip
     paper.add_argument("--quiet", action="store_true", help="no progress display")
@@ -237,13 +237,19 @@ def _use_file_backend():
 
 def _cmd_paper(args) -> None:
     processes = _number("--processes", args.processes, low=1, low_open=False, integer=True)
+    _output_folder(args.out).discard()  # checked before the runs
     _use_file_backend()
     from drake_fdi.paper import reproduce
+    from drake_fdi.results import SimulationError
 
     def say(message):
         print(f"paper: {message}", file=sys.stderr, flush=True)
 
-    summary = reproduce(args.out, processes=processes, progress=None if args.quiet else say)
+    try:
+        summary = reproduce(args.out, processes=processes,
+                            progress=None if args.quiet else say)  # fmt: skip
+    except SimulationError as e:
+        raise CliError(str(e)) from None
     worst = max(
         err for entry in summary["single"] + summary["pairs"]
         for err in entry["identification_error"].values()
@@ -253,7 +259,7 @@ def _cmd_paper(args) -> None:
     print(
         f"paper: {'all 8 experiments isolated correctly' if ok else 'SOME ISOLATIONS WRONG'}, "
         f"worst identification error {100 * worst:.2f} %, {summary['run_time_s']:.0f} s; "
-        f"see {args.out / 'table1.md'}"
+        f"see {Path(args.out) / 'table1.md'}"
     )
 
 
@@ -277,13 +283,32 @@ def _simulate_options(args) -> dict:
     )
 
 
+def _output_folder(path):
+    """The run's OutputFolder, checked before anything runs (one-line errors)."""
+    from drake_fdi._outputs import OutputFolder
+
+    try:
+        return OutputFolder(path, flag="--out")
+    except ValueError as e:
+        raise CliError(str(e)) from None
+
+
 def _cmd_simulate(args) -> None:
     options = _simulate_options(args)
+    folder = _output_folder(args.out)
+    try:
+        _simulate(args, options, folder)
+    finally:
+        folder.discard()  # no-op after a commit
+
+
+def _simulate(args, options, folder) -> None:
     _use_file_backend()
     from drake_fdi.experiment import simulate_arm
     from drake_fdi.isolation import IsolatorConfig
     from drake_fdi.monitor import MonitorConfig
     from drake_fdi.plotting import plot_isolation, plot_joints, plot_residual
+    from drake_fdi.results import SimulationError
 
     try:
         config = MonitorConfig(window=options["window"],
@@ -293,29 +318,31 @@ def _cmd_simulate(args) -> None:
         field, _, rest = str(e).partition(" ")
         raise CliError(f"--{field.replace('_', '-')} {rest}") from None
     faults = options["faults"]
-    args.out.mkdir(parents=True, exist_ok=True)
     progress = None if args.quiet else _Progress("simulate")
-    result = simulate_arm(
-        faults, duration=options["duration"], monitor=not args.no_monitor, progress=progress,
-        monitor_config=config, model_mass_error=options["model_mass_error"],
-        model_friction_error=options["model_friction_error"],
-    )  # fmt: skip
-    result.save(args.out / "log.npz")
+    try:
+        result = simulate_arm(
+            faults, duration=options["duration"], monitor=not args.no_monitor,
+            progress=progress, monitor_config=config,
+            model_mass_error=options["model_mass_error"],
+            model_friction_error=options["model_friction_error"],
+        )  # fmt: skip
+    except SimulationError as e:
+        raise CliError(str(e)) from None
+    result.save(folder.file("log.npz"))
     labels = ", ".join(f["label"] for f in result.metadata["faults"]) or "no fault"
-    plot_joints(result, args.out / "joints.png", title=f"Joint motion ({labels})")
-    written, skipped = ["log.npz", "joints.png"], []
+    plot_joints(result, folder.file("joints.png"), title=f"Joint motion ({labels})")
+    skipped = []
     if "residual" in result:
-        plot_residual(result, args.out / "residual.png", title=f"Energy residual ({labels})")
-        written.append("residual.png")
-    if "correlation" in result:
-        if plot_isolation(result, args.out / "isolation.png",
-                          title=f"Fault isolation ({labels})") is None:  # fmt: skip
-            skipped.append("isolation.png (no fault detected)")
-        else:
-            written.append("isolation.png")
+        plot_residual(result, folder.file("residual.png"), title=f"Energy residual ({labels})")
+    if "correlation" in result and plot_isolation(
+        result, folder.file("isolation.png"), title=f"Fault isolation ({labels})"
+    ) is None:
+        skipped.append("isolation.png (no fault detected)")
+    written = folder.commit(command="drake-fdi simulate " + " ".join(sys.argv[2:]))
     print(
         f"simulated {options['duration']:g} s in {result.metadata['wall_time']:.2f} s; "
-        f"wrote {', '.join(str(args.out / w) for w in written)}"
+        f"wrote {', '.join(str(folder.path / w) for w in written)}, "
+        f"{folder.path / 'manifest.json'}"
         + (f"; not written: {', '.join(skipped)}" if skipped else "")
     )
     if result.diagnosis is not None:

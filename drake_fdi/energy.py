@@ -23,10 +23,16 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from drake_fdi._numeric import VALID_LIMIT_SQUARED, as_array, tracing
-from drake_fdi._plant import check_continuous_plant, check_plant_nq_equals_nv, joint_damping
+from drake_fdi._plant import (
+    check_actuated,
+    check_continuous_plant,
+    check_plant_nq_equals_nv,
+    joint_damping,
+    one_dof_joint_mask,
+)
 from drake_fdi._signals import windowed_difference
 from drake_fdi._symbolic import add_symbolic_system, invalid_time_rate, sanitized, variables
-from drake_fdi._validation import as_log, check_finite_positive
+from drake_fdi._validation import as_log, check_choice, check_finite_positive, valid_rows
 from drake_fdi._window import (
     DEFAULT_WINDOW_SAMPLE_PERIOD,
     WindowedCore,
@@ -35,7 +41,7 @@ from drake_fdi._window import (
 )
 from drake_fdi.friction import CoulombViscousFriction, check_friction
 
-__all__ = ["EnergyBalance", "EnergyResidual", "windowed_residual"]
+__all__ = ["EnergyBalance", "EnergyResidual", "invalid_stretches", "windowed_residual"]
 
 
 def windowed_residual(t, fault_energy, *, window: float):
@@ -70,6 +76,7 @@ class EnergyBalance:
         )
         self.actuation_matrix = np.asarray(plant.MakeActuationMatrix(), dtype=float)
         self.damping = joint_damping(plant)
+        self.joint_mask = one_dof_joint_mask(plant)  # friction acts on 1-dof joints only
         if plant_context is None:
             self.context = plant.CreateDefaultContext()
         else:
@@ -83,34 +90,85 @@ class EnergyBalance:
         """
         x, u = as_array(x), as_array(u)
         v = x[..., self.nq :]
-        generalized = u @ self.actuation_matrix.T - self.friction.torque(v) - self.damping * v
+        friction = self.friction.torque(v)
+        if not self.joint_mask.all():
+            friction = np.where(self.joint_mask, friction, 0.0)
+        generalized = u @ self.actuation_matrix.T - friction - self.damping * v
         return np.sum(v * generalized, axis=-1)
 
     def total_energy(self, x):
-        """E = K + P for one state (nx,) or a log (N, nx)."""
-        x = np.asarray(x, dtype=float)
-        if x.ndim == 1:
-            self.plant.SetPositionsAndVelocities(self.context, x)
-            return self.plant.CalcKineticEnergy(self.context) + self.plant.CalcPotentialEnergy(
-                self.context
-            )
-        return np.array([self.total_energy(row) for row in x])
+        """E = K + P for one state (nx,) or a log (N, nx).
 
-    def fault_energy(self, t, x, u):
+        ValueError naming ``x`` (and the first bad sample) for a wrong size or an invalid
+        entry: Drake would end the process on a NaN state.
+        """
+        x = np.asarray(x, dtype=float)
+        nx = self.nq + self.nv
+        if x.ndim not in (1, 2) or x.shape[-1] != nx:
+            raise ValueError(f"x must have shape ({nx},) or (N, {nx}), got {x.shape}")
+        rows = x.reshape(-1, nx)
+        bad = np.flatnonzero(~(np.einsum("ij,ij->i", rows, rows) < VALID_LIMIT_SQUARED))
+        if len(bad):
+            raise ValueError(
+                f"x must be finite (and not absurd); sample {bad[0]} is {rows[bad[0]]}"
+            )
+        set_state, pc = self.plant.SetPositionsAndVelocities, self.context
+        kinetic, potential = self.plant.CalcKineticEnergy, self.plant.CalcPotentialEnergy
+        energies = np.empty(len(rows))
+        for i, row in enumerate(rows):
+            set_state(pc, row)
+            energies[i] = kinetic(pc) + potential(pc)
+        return energies[0] if x.ndim == 1 else energies
+
+    def fault_energy(self, t, x, u, *, invalid: str = "raise"):
         """Offline W(t) (eq. 15) on a log: ``t`` (N,), ``x`` (N, nx), ``u`` (N, nu).
 
-        The supplied power is integrated with the trapezoidal rule (error O(h²)).
+        The supplied power is integrated with the trapezoidal rule (error O(h²)); the
+        sample times may be irregular. ``invalid``: what a NaN, infinite or absurd sample
+        of x or u does — ``"raise"`` a ValueError naming the array and the sample, or
+        ``"skip"`` it as the block does online: W is NaN on invalid samples and, after
+        each invalid stretch (:func:`invalid_stretches`), continues from its last valid
+        value (the unobserved stretch excluded).
         """
-        t, x, u = as_log(t, x, u, nx=self.nq + self.nv, nu=self.nu)
-        p = self.supplied_power(x, u)
-        supplied = np.concatenate([[0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(t))])
-        e = self.total_energy(x)
-        return e - e[0] - supplied
+        check_choice("invalid", invalid, ("raise", "skip"))
+        t, x, u = as_log(t, x, u, nx=self.nq + self.nv, nu=self.nu,
+                         allow_invalid=invalid == "skip")  # fmt: skip
+        w = np.full(len(t), np.nan)
+        carry = 0.0
+        for a, b in _valid_segments(valid_rows(x) & valid_rows(u)):
+            seg = slice(a, b)
+            p = self.supplied_power(x[seg], u[seg])
+            supplied = np.concatenate([[0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(t[seg]))])
+            e = self.total_energy(x[seg])
+            w[seg] = carry + e - e[0] - supplied
+            carry = w[b - 1]
+        return w
 
-    def residual(self, t, x, u, *, window: float):
+    def residual(self, t, x, u, *, window: float, invalid: str = "raise"):
         """Offline r_E(t) (eq. 16) on a log: :func:`windowed_residual` of
-        :meth:`fault_energy`."""
-        return windowed_residual(t, self.fault_energy(t, x, u), window=window)
+        :meth:`fault_energy`; with ``invalid="skip"`` NaN on invalid samples, and the
+        window restarts after each invalid stretch (as the block's does)."""
+        w = self.fault_energy(t, x, u, invalid=invalid)
+        if invalid == "raise":
+            return windowed_residual(t, w, window=window)
+        r = np.full(len(w), np.nan)
+        for a, b in _valid_segments(np.isfinite(w)):
+            r[a:b] = windowed_residual(t[a:b], w[a:b], window=window) if b - a > 1 else 0.0
+        return r
+
+
+def _valid_segments(valid: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) index ranges of the runs of True in ``valid``."""
+    edges = np.diff(np.concatenate([[0], valid.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True))
+
+
+def invalid_stretches(t, x, u) -> list[tuple[float, float]]:
+    """The (first, last) sample times of each stretch of a log where x or u is NaN,
+    infinite or absurd (what :meth:`EnergyBalance.fault_energy` skips)."""
+    t = np.asarray(t, dtype=float)
+    valid = valid_rows(np.reshape(x, (len(t), -1))) & valid_rows(np.reshape(u, (len(t), -1)))
+    return [(float(t[a]), float(t[b - 1])) for a, b in _valid_segments(~valid)]
 
 
 class _EnergyResidualCore(WindowedCore):
@@ -246,6 +304,7 @@ class EnergyResidual(Diagram):
     ):
         super().__init__()
         self.balance = EnergyBalance(plant, friction, plant_context=plant_context)
+        check_actuated(plant, who="EnergyResidual")
         check_continuous_plant(plant, allow_discrete=allow_discrete_plant, who="EnergyResidual")
         b = self.balance
         check_window_samples(window, sample_period)

@@ -20,7 +20,13 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, MatrixGain, TrajectorySource
 
 from drake_fdi._plant import actuator_joint_names, position_names
-from drake_fdi._validation import as_finite_vector, check_finite, check_finite_positive
+from drake_fdi._validation import (
+    as_finite_vector,
+    check_finite,
+    check_finite_positive,
+    check_range,
+    configured,
+)
 from drake_fdi.arm import PAPER_FRICTION, add_two_link_arm, paper_trajectory
 from drake_fdi.friction import check_friction
 from drake_fdi.injector import FaultInjector
@@ -28,12 +34,13 @@ from drake_fdi.joint_friction import JointFriction
 from drake_fdi.model import scaled_inertia_context
 from drake_fdi.monitor import EnergyMonitor, MonitorConfig, add_energy_monitor
 from drake_fdi.paper import PAPER_DURATION
-from drake_fdi.results import SimulationResult
+from drake_fdi.results import SimulationError, SimulationResult
 
 __all__ = [
     "DEFAULT_LOG_PERIOD",
     "ExperimentDiagram",
     "PidGains",
+    "SimulationError",
     "build_arm_diagram",
     "build_tracking_diagram",
     "default_simulator_config",
@@ -42,6 +49,15 @@ __all__ = [
 
 #: Default log period: binary-exact (1/1024 s), so sample times are exact multiples.
 DEFAULT_LOG_PERIOD = 1.0 / 1024.0
+
+#: Smallest step the error-controlled integrator may choose (s). Dynamics that need
+#: smaller steps (a 1e6 N m resistance, a runaway) stop with a SimulationError within
+#: milliseconds of wall time instead of crawling for minutes; the paper's runs step at
+#: ~1e-3 s, the stiffest locked joint (1e6 N m/rad) at ~1e-4 s.
+MINIMUM_STEP = 1e-7
+
+#: A vibration needs at least this many integrator steps per period.
+STEPS_PER_VIBRATION_PERIOD = 8
 
 
 @dataclass
@@ -106,10 +122,29 @@ class ExperimentDiagram:
     def create_simulator(self, config: SimulatorConfig | None = None) -> Simulator:
         """A Simulator for the diagram, configured with ``config`` (default:
         :func:`default_simulator_config`), with the accuracy set in its context (the
-        detector's witness function needs it) and the plant at q_d(t0), at rest."""
+        detector's witness function needs it) and the plant at q_d(t0), at rest.
+
+        With error control the integrator may not go below :data:`MINIMUM_STEP`: it
+        throws instead of crawling. A vibration fault faster than the steps can follow
+        (fewer than :data:`STEPS_PER_VIBRATION_PERIOD` steps per period at
+        ``max_step_size``) is refused with a ValueError.
+        """
         config = config or default_simulator_config()
+        for fault in self.injector.faults:
+            frequency = getattr(fault, "frequency", None)
+            if frequency and frequency * STEPS_PER_VIBRATION_PERIOD * config.max_step_size > 1:
+                raise ValueError(
+                    f"vibration frequency {frequency:g} Hz needs integrator steps <= "
+                    f"1/({STEPS_PER_VIBRATION_PERIOD} f) = "
+                    f"{1e3 / (STEPS_PER_VIBRATION_PERIOD * frequency):.3g} ms, but the "
+                    f"simulator's max_step_size is {1e3 * config.max_step_size:.3g} ms: lower "
+                    f"the frequency or SimulatorConfig.max_step_size"
+                )
         simulator = Simulator(self.diagram)
         ApplySimulatorConfig(config, simulator)
+        if config.use_error_control:
+            simulator.get_mutable_integrator().set_requested_minimum_step_size(MINIMUM_STEP)
+            simulator.get_mutable_integrator().set_throw_on_minimum_step_size_violation(True)
         context = simulator.get_mutable_context()
         context.SetAccuracy(config.accuracy)
         q0 = self.trajectory.value(self.trajectory.start_time()).ravel()
@@ -138,19 +173,36 @@ class ExperimentDiagram:
         ``progress(t, duration)`` is called as the simulation advances;
         ``result.metadata["wall_time"]`` is the time spent in the simulator (s).
         """
-        duration = check_finite_positive("duration", duration)
+        duration = check_range("duration", duration, 0.0, 1e7)
         simulator = self.create_simulator(simulator_config)
         start = _time.perf_counter()
-        simulator.Initialize()
         chunk = max(duration / 100.0, 0.05) if progress else duration
         t = 0.0
-        while t < duration:
-            t = min(t + chunk, duration)
-            simulator.AdvanceTo(t)
-            if progress:
-                progress(t, duration)
+        try:
+            simulator.Initialize()
+            while t < duration:
+                t = min(t + chunk, duration)
+                simulator.AdvanceTo(t)
+                if progress:
+                    progress(t, duration)
+        except RuntimeError as e:
+            raise self._failure(simulator, e) from e
         wall = _time.perf_counter() - start
         return self.collect(simulator.get_context(), wall_time=wall, duration=duration)
+
+
+    def _failure(self, simulator, error) -> SimulationError:
+        """A SimulationError saying when the run stopped and the likely cause."""
+        t = simulator.get_context().get_time()
+        first = str(error).strip().split(". ")[0].splitlines()[0]
+        active = [f.label(self.metadata["actuator_names"]) for f in self.injector.faults
+                  if f.active(t)]  # fmt: skip
+        cause = (f"the active faults ({', '.join(active)}) or the gains make the dynamics "
+                 "too stiff or unstable: lower their magnitudes"
+                 if active else "the gains, the trajectory or the model make the dynamics "
+                 "too stiff or unstable")  # fmt: skip
+        return SimulationError(f"the simulation stopped at t = {t:.6g} s ({first}); likely "
+                               f"cause: {cause}")  # fmt: skip
 
 
 def _log(builder, signals, port, period, names):
@@ -264,7 +316,8 @@ def build_tracking_diagram(
     }
     blocks = None
     if monitor:
-        config = replace(monitor_config or MonitorConfig())
+        config = replace(configured(MonitorConfig, monitor_config, {},
+                                    who="build_tracking_diagram: monitor_config"))  # fmt: skip
         config.mass_error_bound = max(config.mass_error_bound, mass_cover)
         config.friction_error_bound = max(config.friction_error_bound, friction_cover)
         blocks = add_energy_monitor(
@@ -329,6 +382,6 @@ def simulate_arm(faults: Sequence = (), *, duration: float = PAPER_DURATION,
         A :class:`~drake_fdi.results.SimulationResult`; ``result.diagnosis`` is the
         monitor's verdict, ``result.metadata["wall_time"]`` the time spent simulating.
     """
-    duration = check_finite_positive("duration", duration)
+    duration = check_range("duration", duration, 0.0, 1e7)
     handles = build_arm_diagram(faults, **build_options)
     return handles.simulate(duration, simulator_config=simulator_config, progress=progress)

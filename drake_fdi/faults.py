@@ -32,11 +32,7 @@ from dataclasses import MISSING, dataclass, fields
 import numpy as np
 
 from drake_fdi._numeric import as_array
-from drake_fdi._validation import (
-    check_finite,
-    check_finite_nonnegative,
-    check_finite_positive,
-)
+from drake_fdi._validation import check_finite, check_finite_nonnegative, check_range
 from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE, smooth_sign
 
 __all__ = [
@@ -68,6 +64,19 @@ def describe_pattern(label: str) -> str:
     return label
 
 
+#: Limits on fault parameters: beyond them the values are not actuator faults but numbers
+#: that overflow the dynamics (a 1e308 N m resistance) or make the integrator crawl.
+MAX_GENERALIZED_FORCE = 1e6  # N m or N: far beyond any robot actuator
+MAX_STIFFNESS = 1e9  # N m/rad or N/m, and N m s/rad for damping
+MAX_POSITION = 1e3  # rad or m
+MAX_FREQUENCY = 1e4  # Hz: above a rigid-body model's validity
+_OVERFLOW = "larger values overflow the dynamics or stall the integrator"
+
+
+def _set(fault, name, value) -> None:
+    object.__setattr__(fault, name, value)
+
+
 def _check_window(fault) -> None:
     actuator = fault.actuator
     if isinstance(actuator, bool) or not isinstance(actuator, int | np.integer) or actuator < 0:
@@ -75,14 +84,14 @@ def _check_window(fault) -> None:
             f"actuator must be a non-negative integer (the 0-based index of the plant's "
             f"actuator), got {actuator!r}"
         )
-    object.__setattr__(fault, "actuator", int(actuator))
+    _set(fault, "actuator", int(actuator))
     start = check_finite_nonnegative("start", fault.start)
-    object.__setattr__(fault, "start", start)
+    _set(fault, "start", start)
     if fault.end is not None:
         end = check_finite("end", fault.end)
         if end <= start:
             raise ValueError(f"end must be > start ({start!r} s), got {fault.end!r}")
-        object.__setattr__(fault, "end", end)
+        _set(fault, "end", end)
 
 
 class _FaultBase:
@@ -155,8 +164,10 @@ class IncreasedResistance(_FaultBase):
 
     def __post_init__(self):
         _check_window(self)
-        object.__setattr__(self, "magnitude", check_finite_positive("magnitude", self.magnitude))
-        check_finite_positive("velocity_tolerance", self.velocity_tolerance)
+        _set(self, "magnitude", check_range("magnitude", self.magnitude, 0.0,
+                                            MAX_GENERALIZED_FORCE, why=_OVERFLOW))  # fmt: skip
+        tolerance = check_range("velocity_tolerance", self.velocity_tolerance, 0.0, 1e3)
+        _set(self, "velocity_tolerance", tolerance)
 
     @property
     def magnitude_value(self) -> float:
@@ -188,10 +199,7 @@ class LossOfEfficiency(_FaultBase):
 
     def __post_init__(self):
         _check_window(self)
-        k = check_finite("fraction", self.fraction)
-        if not 0.0 < k <= 1.0:
-            raise ValueError(f"fraction must be in (0, 1], got {self.fraction!r}")
-        object.__setattr__(self, "fraction", k)
+        _set(self, "fraction", check_range("fraction", self.fraction, 0.0, 1.0))
 
     @property
     def magnitude_value(self) -> float:
@@ -231,9 +239,12 @@ class LockedJoint(_FaultBase):
     def __post_init__(self):
         _check_window(self)
         if self.position is not None:
-            object.__setattr__(self, "position", check_finite("position", self.position))
-        object.__setattr__(self, "stiffness", check_finite_positive("stiffness", self.stiffness))
-        object.__setattr__(self, "damping", check_finite_nonnegative("damping", self.damping))
+            _set(self, "position", check_range("position", self.position, -MAX_POSITION,
+                                               MAX_POSITION, low_open=False))  # fmt: skip
+        _set(self, "stiffness", check_range("stiffness", self.stiffness, 0.0, MAX_STIFFNESS,
+                                            why=_OVERFLOW))  # fmt: skip
+        _set(self, "damping", check_range("damping", self.damping, 0.0, MAX_STIFFNESS,
+                                          low_open=False, why=_OVERFLOW))  # fmt: skip
 
     def held_value(self, t, q, previous, switched_on):
         if not switched_on:
@@ -277,9 +288,12 @@ class Vibration(_FaultBase):
 
     def __post_init__(self):
         _check_window(self)
-        object.__setattr__(self, "amplitude", check_finite_positive("amplitude", self.amplitude))
-        object.__setattr__(self, "frequency", check_finite_positive("frequency", self.frequency))
-        if self.waveform not in _WAVEFORMS:
+        _set(self, "amplitude", check_range("amplitude", self.amplitude, 0.0,
+                                            MAX_GENERALIZED_FORCE, why=_OVERFLOW))  # fmt: skip
+        _set(self, "frequency", check_range("frequency", self.frequency, 0.0, MAX_FREQUENCY,
+                                            why="beyond a rigid-body model and the "
+                                            "simulator's steps"))  # fmt: skip
+        if not isinstance(self.waveform, str) or self.waveform not in _WAVEFORMS:
             raise ValueError(f"waveform must be one of {_WAVEFORMS}, got {self.waveform!r}")
 
     @property

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drake_fdi._numeric import as_array
-from drake_fdi._validation import check_finite_positive
+from drake_fdi._validation import as_parameter, check_finite_positive, check_range
 
 __all__ = [
     "DEFAULT_VELOCITY_TOLERANCE",
@@ -33,6 +33,10 @@ __all__ = [
     "check_friction",
     "smooth_sign",
 ]
+
+#: Largest friction coefficient accepted (N m, N m s/rad, ...): larger ones are typos
+#: that would stall the integrator.
+MAX_FRICTION = 1e6
 
 #: Default ε of the smoothed sign tanh(q̇/ε), in rad/s (m/s for prismatic joints).
 DEFAULT_VELOCITY_TOLERANCE = 1e-2
@@ -63,18 +67,14 @@ class CoulombViscousFriction:
 
     def __post_init__(self):
         for name in ("coulomb", "viscous"):
-            value = np.asarray(getattr(self, name), dtype=float)
-            if value.ndim > 1:
-                raise ValueError(
-                    f"{name} must be a scalar or a 1-D array of per-joint values, "
-                    f"got shape {value.shape}"
-                )
-            if not np.all(np.isfinite(value)):
-                raise ValueError(f"{name} must be finite, got {value}")
+            value = as_parameter(name, getattr(self, name))
             if np.any(value < 0):
                 raise ValueError(f"{name} must be >= 0 (friction dissipates), got {value}")
+            if np.any(value > MAX_FRICTION):
+                raise ValueError(f"{name} must be <= {MAX_FRICTION:g}, got {value}")
             object.__setattr__(self, name, value.copy() if value.ndim else float(value))
-        check_finite_positive("velocity_tolerance", self.velocity_tolerance)
+        object.__setattr__(self, "velocity_tolerance", check_range(
+            "velocity_tolerance", self.velocity_tolerance, 0.0, 1e3))  # fmt: skip
 
     @property
     def num_joints(self) -> int | None:
@@ -151,12 +151,14 @@ class SigmoidFriction:
     steepness: float | np.ndarray
 
     def __post_init__(self):
-        for name, low in (("amplitude", 0.0), ("offset", None), ("steepness", 0.0)):
-            value = np.asarray(getattr(self, name), dtype=float)
-            if value.ndim > 1 or not np.all(np.isfinite(value)):
-                raise ValueError(f"{name} must be a finite scalar or 1-D array, got {value}")
-            if low is not None and np.any(value < low if name == "amplitude" else value <= low):
-                raise ValueError(f"{name} must be {'>=' if name == 'amplitude' else '>'} 0")
+        for name in ("amplitude", "offset", "steepness"):
+            value = as_parameter(name, getattr(self, name))
+            if name == "amplitude" and np.any(value < 0):
+                raise ValueError(f"amplitude must be >= 0 (friction dissipates), got {value}")
+            if name == "steepness" and np.any(value <= 0):
+                raise ValueError(f"steepness must be > 0, got {value}")
+            if np.any(np.abs(value) > MAX_FRICTION):
+                raise ValueError(f"{name} must be <= {MAX_FRICTION:g} in magnitude, got {value}")
             object.__setattr__(self, name, value.copy() if value.ndim else float(value))
 
     def for_size(self, n: int) -> SigmoidFriction:

@@ -12,7 +12,7 @@ from pydrake.symbolic import Variable
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 
 from drake_fdi._numeric import as_array, tracing
-from drake_fdi._plant import actuated_joint_indices, check_plant
+from drake_fdi._plant import actuated_joint_indices, check_actuated, check_plant
 from drake_fdi._symbolic import add_symbolic_system, variables
 from drake_fdi.faults import FAULT_KINDS, Fault, _FaultBase
 
@@ -125,6 +125,9 @@ class FaultInjector(Diagram):
     def __init__(self, plant, faults: Sequence[Fault] = ()):
         super().__init__()
         check_plant(plant)
+        check_actuated(plant, who="FaultInjector")
+        if isinstance(faults, str) or not hasattr(faults, "__iter__"):
+            raise ValueError(f"faults must be a sequence of fault objects, got {faults!r}")
         faults = tuple(faults)
         nu = plant.num_actuators()
         for i, fault in enumerate(faults):

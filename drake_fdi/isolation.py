@@ -46,7 +46,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Demultiplexer
 
 from drake_fdi._numeric import is_valid, tracing
-from drake_fdi._plant import check_plant_nq_equals_nv
+from drake_fdi._plant import check_actuated, check_plant_nq_equals_nv
 from drake_fdi._statistics import (
     accumulate,
     correlations_from_sums,
@@ -280,6 +280,7 @@ class FaultIsolator(Diagram):
                  **options):  # fmt: skip
         super().__init__()
         check_plant_nq_equals_nv(plant)
+        check_actuated(plant, who="FaultIsolator")
         if not isinstance(patterns, FaultPatterns):
             raise ValueError(f"patterns must be a FaultPatterns, got {type(patterns).__name__}")
         if len(patterns) == 0:
@@ -361,9 +362,17 @@ def isolability(result_or_logs, patterns: FaultPatterns, *, t_start: float, t_en
     else:
         t, x, u = result_or_logs
     t, x, u = as_log(t, x, u, nx=patterns.nq + patterns.nv, nu=patterns.nu)
+    if not t[0] <= t_start < t[-1]:
+        raise ValueError(f"t_start must lie in the log's span [{t[0]:g}, {t[-1]:g}) s, "
+                         f"got {t_start!r}")  # fmt: skip
     e = patterns.energies(t, x, u)
     _, samples = sample_signals(t, np.zeros(len(t)), e, t_f=t_start, horizon=t_end - t_start,
                                 sample_period=sample_period, comparison=comparison)  # fmt: skip
+    if len(samples) < 3:
+        raise ValueError(
+            f"the interval [{t_start:g}, {min(t_end, t[-1]):g}] s holds {len(samples)} "
+            f"sample(s) of sample_period = {sample_period:g} s; correlations need >= 3"
+        )
     m = len(patterns)
     matrix = np.eye(m)
     for i in range(m):

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from drake_fdi._numeric import tracing
-from drake_fdi._plant import check_plant
+from drake_fdi._plant import check_plant, one_dof_joint_mask
 from drake_fdi._symbolic import add_symbolic_system, variables
 from drake_fdi.friction import CoulombViscousFriction, check_friction
 
@@ -24,7 +25,9 @@ class JointFriction(Diagram):
         - generalized_force
 
     ``state`` is the plant's state [q; v] (size nq + nv); ``generalized_force`` is
-    −τ_F(v) (size nv), to be connected to the plant's
+    −τ_F(v) (size nv) on the velocities of revolute and prismatic joints and 0 on the
+    others (a floating base's six velocities get no joint friction; the friction
+    model's entries for them are ignored), to be connected to the plant's
     ``applied_generalized_force`` input port. (Drake's MultibodyPlant models no Coulomb
     friction in joints, drake#18932, and ignores the URDF's ``<dynamics friction>``.)
 
@@ -46,9 +49,10 @@ class JointFriction(Diagram):
         check_friction(friction)
         self.friction = friction.for_plant(plant)
         nq, nv = plant.num_positions(), plant.num_velocities()
+        self.joint_mask = one_dof_joint_mask(plant)
         x = variables("x", nq + nv)
         with tracing():
-            force = -self.friction.torque(x[nq:])
+            force = np.where(self.joint_mask, -self.friction.torque(x[nq:]), 0.0)
         builder = DiagramBuilder()
         _, inputs, outputs = add_symbolic_system(
             builder,

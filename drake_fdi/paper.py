@@ -128,13 +128,23 @@ def reproduce(out: Path, *, processes: int = 2,
               progress: Callable[[str], None] | None = None) -> dict:  # fmt: skip
     """Runs the paper's experiments and writes figures, table1.md and results.json.
 
-    Returns the results dict (as written to ``out/results.json``).
+    The files appear in ``out`` together when all runs are done, listed in
+    ``out/manifest.json`` (see :mod:`drake_fdi._outputs`); a failed or killed run leaves
+    ``out`` as it was. Returns the results dict (as written to ``out/results.json``).
     """
+    from drake_fdi._outputs import OutputFolder
+
+    with OutputFolder(out, flag="out") as folder:  # checked before any simulation
+        summary = _reproduce(folder, processes=processes, progress=progress)
+        folder.commit(command="drake-fdi paper")
+    return summary
+
+
+def _reproduce(folder, *, processes, progress) -> dict:
     from drake_fdi.campaign import run_case, simulate_many
     from drake_fdi.plotting import plot_joints, plot_residual
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = folder.path
     start = time.perf_counter()
     say = progress or (lambda message: None)
     monitor = {"isolator": {"horizon": PAPER_HORIZON}}
@@ -145,7 +155,7 @@ def reproduce(out: Path, *, processes: int = 2,
     say("nominal run (max control torque)")
     nominal = run_case({"faults": [], "monitor": monitor})
     max_torque = np.abs(nominal["commanded_actuation"]).max(axis=0)
-    plot_joints(nominal, out / "fig1_joints.png", title="Fig. 1 — joint motion (no fault)")
+    plot_joints(nominal, folder.file("fig1_joints.png"), title="Fig. 1 — joint motion (no fault)")
     say(f"nominal done ({elapsed():.1f} s); max |u| = {np.round(max_torque, 2).tolist()} N m")
 
     cases = [*SINGLE, *PAIRS]
@@ -169,12 +179,12 @@ def reproduce(out: Path, *, processes: int = 2,
         "pairs": [summarize(results[c], c, magnitudes(c)) for c in PAIRS],
         "max_control_torque": max_torque.tolist(),
     }
-    plot_residual(results[("J1-f1",)], out / "fig2_resistance_j1.png",
+    plot_residual(results[("J1-f1",)], folder.file("fig2_resistance_j1.png"),
                   title="Fig. 2 — increased motion resistance (f1) in joint 1")  # fmt: skip
-    plot_residual(results[("J2-f2",)], out / "fig3_efficiency_j2.png",
+    plot_residual(results[("J2-f2",)], folder.file("fig3_efficiency_j2.png"),
                   title="Fig. 3 — loss of efficiency (f2) in joint 2")  # fmt: skip
-    (out / "table1.md").write_text(table_markdown(summary["pairs"]))
+    folder.file("table1.md").write_text(table_markdown(summary["pairs"]))
     summary["run_time_s"] = elapsed()
-    (out / "results.json").write_text(json.dumps(summary, indent=2) + "\n")
+    folder.file("results.json").write_text(json.dumps(summary, indent=2) + "\n")
     say(f"done in {summary['run_time_s']:.1f} s; wrote {out}")
     return summary

@@ -12,7 +12,11 @@ import numpy as np
 
 from drake_fdi.diagnosis import Diagnosis
 
-__all__ = ["SimulationResult"]
+__all__ = ["SimulationError", "SimulationResult"]
+
+
+class SimulationError(RuntimeError):
+    """A simulation that could not go on: when it stopped, and the likely cause."""
 
 
 @dataclass

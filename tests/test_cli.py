@@ -25,7 +25,7 @@ def test_parse_fault_maps_magnitude_per_kind():
         ("bogus:joint=0", "unknown kind 'bogus'"),
         ("resistance:joint=x:magnitude=1", "joint must be an integer, got 'x'"),
         ("resistance:joint=0:magnitude", "'magnitude' is not FIELD=VALUE"),
-        ("resistance:joint=0:magnitude=-3", "magnitude must be > 0"),
+        ("resistance:joint=0:magnitude=-3", r"magnitude must be in \(0, 1e\+06\], got -3.0"),
         ("efficiency:joint=0:magnitude=1.5", r"fraction must be in \(0, 1\]"),
         ("vibration:joint=0:magnitude=1", r"needs field\(s\) \['frequency'\]"),
         ("locked:joint=0:colour=red", r"unknown field 'colour' for kind 'locked'"),

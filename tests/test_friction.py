@@ -32,7 +32,7 @@ def test_scalars_broadcast_and_sizes_are_checked():
     [
         (dict(coulomb=-1.0), "coulomb must be >= 0"),
         (dict(viscous=np.nan), "viscous must be finite"),
-        (dict(velocity_tolerance=0.0), "velocity_tolerance must be > 0"),
+        (dict(velocity_tolerance=0.0), r"velocity_tolerance must be in \(0, 1000\], got 0.0"),
         (dict(coulomb=[[1.0]]), "coulomb must be a scalar or a 1-D array"),
     ],
 )

@@ -209,7 +209,7 @@ def test_isolability_rejects_malformed_logs(arm_plant):
     t = np.linspace(0, 1, 11)
     with pytest.raises(ValueError, match=r"x must have shape \(11, 4\), got \(11, 3\)"):
         isolability((t, np.zeros((11, 3)), np.zeros((11, 2))), patterns, t_start=0, t_end=1)
-    with pytest.raises(ValueError, match="t must be an increasing 1-D array"):
+    with pytest.raises(ValueError, match=r"t must be increasing; sample 1 \(t = 0.9\)"):
         isolability((t[::-1], np.zeros((11, 4)), np.zeros((11, 2))), patterns, t_start=0, t_end=1)
     with pytest.raises(ValueError, match="u must be finite"):
         isolability((t, np.zeros((11, 4)), np.full((11, 2), np.nan)), patterns, t_start=0, t_end=1)
