@@ -28,9 +28,12 @@ from drake_fdi._validation import as_parameter, check_finite_positive, check_ran
 
 __all__ = [
     "DEFAULT_VELOCITY_TOLERANCE",
+    "CorrectedFriction",
     "CoulombViscousFriction",
     "SigmoidFriction",
     "check_friction",
+    "friction_from_dict",
+    "friction_to_dict",
     "smooth_sign",
 ]
 
@@ -191,6 +194,128 @@ class SigmoidFriction:
         """q̇ᵀ τ_F(q̇) for (n,) or (N, n) ``v``."""
         v = as_array(v)
         return np.sum(v * self.torque(v), axis=-1)
+
+
+@dataclass(frozen=True)
+class CorrectedFriction:
+    """A friction model plus a signed Coulomb + viscous correction per joint:
+
+        τ_F(q̇) = base.τ_F(q̇) + δF_C sgn_ε(q̇) + δF_V q̇
+
+    What :func:`~drake_fdi.identification.identify_energy_model` returns for a prior that
+    is not a CoulombViscousFriction (the Panda's SigmoidFriction, say): the correction is
+    linear in δF_C and δF_V, so it is fitted by least squares with the inertias. Same
+    interface as the other models (``torque``, ``power``, ``for_plant``, ``scaled``).
+
+    Args:
+        base: the prior friction model.
+        coulomb: δF_C per joint (any sign), scalar or array.
+        viscous: δF_V per joint (any sign), scalar or array.
+        velocity_tolerance: ε of the correction's smoothed sign.
+    """
+
+    base: object
+    coulomb: float | np.ndarray = 0.0
+    viscous: float | np.ndarray = 0.0
+    velocity_tolerance: float = DEFAULT_VELOCITY_TOLERANCE
+
+    def __post_init__(self):
+        check_friction(self.base)
+        for name in ("coulomb", "viscous"):
+            value = as_parameter(name, getattr(self, name))
+            if np.any(np.abs(value) > MAX_FRICTION):
+                raise ValueError(f"{name} must be <= {MAX_FRICTION:g} in magnitude, got {value}")
+            object.__setattr__(self, name, value.copy() if value.ndim else float(value))
+        object.__setattr__(
+            self,
+            "velocity_tolerance",
+            check_range("velocity_tolerance", self.velocity_tolerance, 0.0, 1e3),
+        )
+
+    def for_size(self, n: int) -> CorrectedFriction:
+        sizes = {np.size(p) for p in (self.coulomb, self.viscous) if np.ndim(p)}
+        if sizes and sizes != {n}:
+            raise ValueError(
+                f"friction has {sorted(sizes)} per-joint values but the plant has "
+                f"{n} velocities; expected arrays of length {n} or scalars"
+            )
+        return CorrectedFriction(
+            self.base.for_size(n),
+            np.broadcast_to(self.coulomb, (n,)).copy(),
+            np.broadcast_to(self.viscous, (n,)).copy(),
+            self.velocity_tolerance,
+        )
+
+    def for_plant(self, plant) -> CorrectedFriction:
+        return self.for_size(plant.num_velocities())
+
+    def scaled(self, factor: float) -> CorrectedFriction:
+        check_finite_positive("factor", factor)
+        return CorrectedFriction(
+            self.base.scaled(factor),
+            np.asarray(self.coulomb) * factor,
+            np.asarray(self.viscous) * factor,
+            self.velocity_tolerance,
+        )
+
+    def torque(self, v):
+        v = as_array(v)
+        correction = self.coulomb * smooth_sign(v, self.velocity_tolerance) + self.viscous * v
+        return self.base.torque(v) + correction
+
+    def power(self, v):
+        v = as_array(v)
+        return np.sum(v * self.torque(v), axis=-1)
+
+
+def friction_to_dict(friction) -> dict:
+    """Plain data of a friction model (for JSON model files); see :func:`friction_from_dict`."""
+
+    def plain(value):
+        return np.asarray(value).tolist()
+
+    if isinstance(friction, CoulombViscousFriction):
+        return {
+            "kind": "coulomb_viscous",
+            "coulomb": plain(friction.coulomb),
+            "viscous": plain(friction.viscous),
+            "velocity_tolerance": friction.velocity_tolerance,
+        }
+    if isinstance(friction, SigmoidFriction):
+        return {
+            "kind": "sigmoid",
+            "amplitude": plain(friction.amplitude),
+            "offset": plain(friction.offset),
+            "steepness": plain(friction.steepness),
+        }
+    if isinstance(friction, CorrectedFriction):
+        return {
+            "kind": "corrected",
+            "base": friction_to_dict(friction.base),
+            "coulomb": plain(friction.coulomb),
+            "viscous": plain(friction.viscous),
+            "velocity_tolerance": friction.velocity_tolerance,
+        }
+    raise ValueError(f"friction must be a drake_fdi friction model, got {type(friction).__name__}")
+
+
+def friction_from_dict(data: dict):
+    """The friction model of :func:`friction_to_dict`'s plain data."""
+    if not isinstance(data, dict) or "kind" not in data:
+        raise ValueError(f"friction must be a dict with a 'kind', got {data!r}")
+    fields = {k: v for k, v in data.items() if k != "kind"}
+    kind = data["kind"]
+    try:
+        if kind == "coulomb_viscous":
+            return CoulombViscousFriction(**fields)
+        if kind == "sigmoid":
+            return SigmoidFriction(**fields)
+        if kind == "corrected":
+            fields["base"] = friction_from_dict(fields["base"])
+            return CorrectedFriction(**fields)
+    except TypeError as e:
+        raise ValueError(f"friction of kind {kind!r}: {e}") from None
+    raise ValueError(f"friction kind must be coulomb_viscous, sigmoid or corrected, got {kind!r}")
 
 
 def check_friction(friction):
