@@ -24,6 +24,7 @@ __all__ = [
     "nonnegative_fit_from_sums",
     "num_sums",
     "sample_signals",
+    "sample_times",
     "sums_of",
     "unpack",
 ]
@@ -136,6 +137,15 @@ def unpack(sums: np.ndarray, m: int):
             sums[3 + 2 * m :].reshape(m, m))  # fmt: skip
 
 
+def sample_times(t_end, *, t_f, horizon, sample_period) -> np.ndarray:
+    """The isolator's sampling instants in (t_F, t_F + horizon], up to ``t_end``: the
+    multiples of ``sample_period`` (its periodic event)."""
+    first = math.floor(t_f / sample_period) + 1
+    last = math.floor((t_f + horizon) / sample_period + 1e-9)
+    ts = sample_period * np.arange(first, last + 1)
+    return ts[ts <= t_end + 1e-12]
+
+
 def sample_signals(t, fault_energy, pattern_energies, *, t_f, horizon, sample_period,
                    comparison="increments"):  # fmt: skip
     """Offline: the samples the isolator compares, from logs (linear interpolation).
@@ -144,10 +154,7 @@ def sample_signals(t, fault_energy, pattern_energies, *, t_f, horizon, sample_pe
     the same samples the block takes.
     """
     t = np.asarray(t, dtype=float)
-    first = math.floor(t_f / sample_period) + 1
-    last = math.floor((t_f + horizon) / sample_period + 1e-9)
-    ts = sample_period * np.arange(first, last + 1)
-    ts = ts[ts <= t[-1] + 1e-12]
+    ts = sample_times(t[-1], t_f=t_f, horizon=horizon, sample_period=sample_period)
     w = np.interp(np.concatenate([[t_f], ts]), t, fault_energy)
     e = np.stack(
         [np.interp(np.concatenate([[t_f], ts]), t, pattern_energies[:, j])

@@ -39,7 +39,9 @@ from drake_fdi._window import (
     add_window,
     check_window_samples,
 )
-from drake_fdi.friction import CoulombViscousFriction, check_friction
+from drake_fdi.friction import CoulombViscousFriction
+from drake_fdi.model import resolve_model
+from drake_fdi.regressor import EnergyRegressor
 
 __all__ = ["EnergyBalance", "EnergyResidual", "invalid_stretches", "windowed_residual"]
 
@@ -55,10 +57,15 @@ def windowed_residual(t, fault_energy, *, window: float):
 class EnergyBalance:
     """The monitor's model of a plant's energy balance (the shared math kernel).
 
+    On logs, E = K + P is evaluated on whole arrays by the exact energy regressor
+    (:class:`~drake_fdi.regressor.EnergyRegressor`, ~2e6 samples/s on the paper's arm);
+    the block evaluates the same E with one plant call per sample.
+
     Args:
         plant: a finalized MultibodyPlant with nq = nv (revolute/prismatic joints).
         friction: the monitor's model of joint friction τ_F (eq. 2, or any friction model
-            such as :class:`~drake_fdi.friction.SigmoidFriction`).
+            such as :class:`~drake_fdi.friction.SigmoidFriction`), or an
+            :class:`~drake_fdi.model.EnergyModel` (its friction and inertias).
         plant_context: a context of ``plant`` holding the model's parameters (e.g.
             masses changed with ``SetSpatialInertiaInBodyFrame`` to model errors);
             default ``plant.CreateDefaultContext()``. It is copied.
@@ -66,7 +73,8 @@ class EnergyBalance:
 
     def __init__(self, plant, friction: CoulombViscousFriction, *, plant_context=None):
         check_plant_nq_equals_nv(plant)
-        check_friction(friction)
+        friction, plant_context = resolve_model(plant, friction, plant_context,
+                                                who="EnergyBalance")  # fmt: skip
         self.plant = plant
         self.friction = friction.for_plant(plant)
         self.nq, self.nv, self.nu = (
@@ -82,6 +90,12 @@ class EnergyBalance:
         else:
             plant.ValidateContext(plant_context)
             self.context = plant_context.Clone()
+        try:  # the batched, exact E = Y·π for logs (revolute, prismatic, weld joints)
+            self._regressor = EnergyRegressor(plant)
+            self._parameters = self._regressor.parameters(self.context)
+            self._static = self._regressor.static_energy(self.context)
+        except ValueError:  # other joints: one plant call per sample
+            self._regressor = None
 
     def supplied_power(self, x, u):
         """q̇ᵀ(Bu − τ_F(q̇) − Dq̇): power in from the actuators less friction losses.
@@ -112,6 +126,9 @@ class EnergyBalance:
             raise ValueError(
                 f"x must be finite (and not absurd); sample {bad[0]} is {rows[bad[0]]}"
             )
+        if self._regressor is not None and len(rows) > 1:
+            energies = self._regressor.rows(rows) @ self._parameters + self._static
+            return energies
         set_state, pc = self.plant.SetPositionsAndVelocities, self.context
         kinetic, potential = self.plant.CalcKineticEnergy, self.plant.CalcPotentialEnergy
         energies = np.empty(len(rows))
@@ -284,8 +301,9 @@ class EnergyResidual(Diagram):
     Args:
         plant: a finalized MultibodyPlant with nq = nv (any number of revolute and
             prismatic joints, any actuation matrix B).
-        friction: the monitor's model of joint friction (eq. 2); the plant's own joint
-            damping is added to it.
+        friction: the monitor's model of joint friction (eq. 2), or an
+            :class:`~drake_fdi.model.EnergyModel` (friction and inertias); the plant's
+            own joint damping is added to it.
         window: T (s), > 0, a multiple of ``sample_period`` spanning ≥ 2 samples.
         sample_period: h (s) of the window's delay line.
         plant_context: a context of ``plant`` with the monitor's model parameters.

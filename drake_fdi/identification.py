@@ -33,10 +33,6 @@ construction; the report names the bodies that were not and the cost of the cons
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass, field
-from pathlib import Path
-
 import numpy as np
 
 from drake_fdi._plant import check_plant_nq_equals_nv, joint_damping, one_dof_joint_mask
@@ -46,117 +42,17 @@ from drake_fdi.friction import (
     CorrectedFriction,
     CoulombViscousFriction,
     check_friction,
-    friction_from_dict,
-    friction_to_dict,
     smooth_sign,
 )
-from drake_fdi.regressor import PARAMETER_NAMES, EnergyRegressor
+from drake_fdi.model import EnergyModel
+from drake_fdi.regressor import EnergyRegressor
 
-__all__ = [
-    "EnergyModel",
-    "identify_energy_model",
-    "inconsistent_bodies",
-]
-
-_FORMAT = "drake_fdi.EnergyModel/1"
+__all__ = ["identify_energy_model", "inconsistent_bodies"]
 #: The λ grid of the ridge (J² per SI unit² of the parameters).
 DEFAULT_REGULARIZATION = tuple(np.logspace(-6, 5, 23))
 #: Windows to fit at most by default (the stride is chosen to stay below): overlapping
 #: 1 s windows every few ms carry the same information as every 1 ms.
 DEFAULT_MAX_WINDOWS = 4000
-
-
-@dataclass
-class EnergyModel:
-    """The monitor's model of a plant: its inertias, its friction, and how they were found.
-
-    Every monitor block takes it where it takes a friction model (EnergyResidual,
-    EnergyThreshold's bounds, FaultPatterns, add_energy_monitor): its ``friction`` and
-    ``plant_context`` are used.
-
-    Attributes:
-        plant: the MultibodyPlant the model is of.
-        plant_context: a context of ``plant`` holding the identified inertias.
-        friction: the friction model (the prior passed in, corrected).
-        report: plain data: ``"folds"`` (per fold ``train_std``, ``train_max``,
-            ``heldout_std``, ``heldout_max`` in J, and the same for the prior model),
-            ``"condition_number"``, ``"regularization"``, ``"moved"`` (the parameters that
-            changed most), ``"inconsistent"`` (bodies pulled back), ``"windows"``...
-    """
-
-    plant: object
-    plant_context: object
-    friction: object
-    report: dict = field(default_factory=dict)
-
-    @classmethod
-    def of_plant(cls, plant, friction, plant_context=None) -> EnergyModel:
-        """The model a plant's own parameters make (e.g. a prior)."""
-        check_friction(friction)
-        context = plant.CreateDefaultContext() if plant_context is None else plant_context
-        return cls(plant=plant, plant_context=context, friction=friction)
-
-    def parameters(self) -> np.ndarray:
-        """π of every moving body (see :class:`~drake_fdi.regressor.EnergyRegressor`)."""
-        return EnergyRegressor(self.plant).parameters(self.plant_context)
-
-    def to_dict(self) -> dict:
-        """Plain data: bodies by name with mass, centre of mass and rotational inertia
-        about the body origin (in the body frame), the friction model, the report."""
-        regressor = EnergyRegressor(self.plant)
-        pis = regressor.parameters(self.plant_context).reshape(-1, 10)
-        bodies = {}
-        for body, pi in zip(regressor.bodies, pis, strict=True):
-            m = float(pi[0])
-            bodies[body.name()] = {
-                "mass": m,
-                "com": (pi[1:4] / m).tolist(),
-                "inertia_about_origin": dict(zip(PARAMETER_NAMES[4:], map(float, pi[4:]),
-                                                 strict=True)),  # fmt: skip
-            }
-        return {"format": _FORMAT, "bodies": bodies, "friction": friction_to_dict(self.friction),
-                "report": self.report}  # fmt: skip
-
-    def save(self, path) -> None:
-        """Writes :meth:`to_dict` as JSON (atomically)."""
-        path = Path(path)
-        temporary = path.with_name(f".{path.name}.tmp")
-        temporary.write_text(json.dumps(self.to_dict(), indent=2, default=float) + "\n")
-        temporary.replace(path)
-
-    @classmethod
-    def from_dict(cls, data: dict, plant) -> EnergyModel:
-        """The model of :meth:`to_dict`'s data for ``plant`` (bodies matched by name)."""
-        if not isinstance(data, dict) or data.get("format") != _FORMAT:
-            raise ValueError(f"model data must be a dict with format {_FORMAT!r}")
-        regressor = EnergyRegressor(plant)
-        names = [b.name() for b in regressor.bodies]
-        missing = sorted(set(names) - set(data["bodies"]))
-        unknown = sorted(set(data["bodies"]) - set(names))
-        if missing or unknown:
-            raise ValueError(f"model bodies do not match the plant's moving bodies: missing "
-                             f"{missing}, unknown {unknown}")  # fmt: skip
-        pis = []
-        for name in names:
-            body = data["bodies"][name]
-            m = check_finite_positive(f"bodies[{name!r}].mass", body["mass"])
-            com = np.asarray(body["com"], dtype=float)
-            inertia = [float(body["inertia_about_origin"][k]) for k in PARAMETER_NAMES[4:]]
-            pis.append([m, *(m * com), *inertia])
-        context = plant.CreateDefaultContext()
-        regressor.set_parameters(context, np.concatenate(pis))
-        return cls(plant=plant, plant_context=context,
-                   friction=friction_from_dict(data["friction"]).for_plant(plant),
-                   report=data.get("report", {}))  # fmt: skip
-
-    @classmethod
-    def load(cls, path, plant) -> EnergyModel:
-        """Reads a file written by :meth:`save`."""
-        try:
-            data = json.loads(Path(path).read_text())
-        except (OSError, ValueError) as e:
-            raise ValueError(f"cannot read the model file {str(path)!r}: {e}") from None
-        return cls.from_dict(data, plant)
 
 
 def inconsistent_bodies(regressor: EnergyRegressor, parameters) -> dict[str, str]:

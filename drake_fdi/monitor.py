@@ -10,8 +10,9 @@ from drake_fdi._window import DEFAULT_WINDOW_SAMPLE_PERIOD, check_window_samples
 from drake_fdi.detection import DetectorConfig, FaultDetector
 from drake_fdi.diagnosis import Diagnosis
 from drake_fdi.energy import EnergyResidual
-from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE, check_friction
+from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE
 from drake_fdi.isolation import FaultIsolator, IsolatorConfig
+from drake_fdi.model import resolve_model
 from drake_fdi.patterns import FaultPatterns
 from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds
 
@@ -124,7 +125,8 @@ def add_energy_monitor(builder, plant, friction, *, state, commanded_actuation,
     Args:
         builder: the DiagramBuilder holding the plant.
         plant: the monitored finalized MultibodyPlant (continuous, nq = nv).
-        friction: the monitor's friction model (eq. 2; e.g. CoulombViscousFriction).
+        friction: the monitor's friction model (eq. 2; e.g. CoulombViscousFriction), or an
+            :class:`~drake_fdi.model.EnergyModel` (friction and inertias, e.g. identified).
         state: the output port of the plant's state [q; v] (or of its measurement).
         commanded_actuation: the output port of the commanded actuation u (the
             controller's output, not the faulty actuators' delivery).
@@ -137,7 +139,8 @@ def add_energy_monitor(builder, plant, friction, *, state, commanded_actuation,
         simulation gives the verdict.
     """
     config = configured(MonitorConfig, config, {}, who="add_energy_monitor")
-    check_friction(friction)
+    friction, plant_context = resolve_model(plant, friction, plant_context,
+                                            who="add_energy_monitor")  # fmt: skip
     residual = builder.AddNamedSystem(
         "energy_residual",
         EnergyResidual(plant, friction, window=config.window,

@@ -39,16 +39,23 @@ class FaultPatterns:
     Args:
         plant: a finalized MultibodyPlant with nq = nv.
         velocity_tolerance: ε of the smoothed sign in the resistance patterns (use the
-            same as the faults and friction).
+            same as the faults and friction); default: the ``model``'s friction's, else
+            0.01 rad/s.
         kinds: which default kinds to include: ``"resistance"`` and/or ``"efficiency"``
             (a sequence, or one kind as a string; empty for none).
         names: one name per actuator for the labels (default: the plant's joint names).
+        model: the monitor's friction model or :class:`~drake_fdi.model.EnergyModel`
+            (for its ε).
     """
 
-    def __init__(self, plant, *, velocity_tolerance: float = DEFAULT_VELOCITY_TOLERANCE,
+    def __init__(self, plant, *, velocity_tolerance: float | None = None,
                  kinds: Sequence[str] | str = ("resistance", "efficiency"),
-                 names: Sequence[str] | None = None):  # fmt: skip
+                 names: Sequence[str] | None = None, model=None):  # fmt: skip
         check_plant_nq_equals_nv(plant)
+        if velocity_tolerance is None:
+            friction = getattr(model, "friction", model)
+            velocity_tolerance = getattr(friction, "velocity_tolerance",
+                                         DEFAULT_VELOCITY_TOLERANCE)  # fmt: skip
         check_finite_positive("velocity_tolerance", velocity_tolerance)
         kinds = (kinds,) if isinstance(kinds, str) else tuple(kinds)
         unknown = sorted(set(kinds) - set(PATTERN_KINDS))

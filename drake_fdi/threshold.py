@@ -37,6 +37,7 @@ from drake_fdi._window import (
     add_window,
     check_window_samples,
 )
+from drake_fdi.model import resolve_model
 
 __all__ = ["EnergyThreshold", "relative_uncertainty_bounds"]
 
@@ -240,6 +241,8 @@ def relative_uncertainty_bounds(
     mass_error = check_finite_nonnegative("mass_error", mass_error)
     friction_error = check_finite_nonnegative("friction_error", friction_error)
     check_plant_nq_equals_nv(plant)
+    friction, plant_context = resolve_model(plant, friction, plant_context,
+                                            who="relative_uncertainty_bounds")  # fmt: skip
     friction = friction.for_plant(plant)
     context = plant.CreateDefaultContext() if plant_context is None else plant_context.Clone()
     symbolic = plant.ToSymbolic()

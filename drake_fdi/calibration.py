@@ -1,0 +1,109 @@
+"""Thresholds from data: calibrating the detection band on nominal logs.
+
+The model-based threshold (18)–(19) of :class:`~drake_fdi.threshold.EnergyThreshold`
+needs bounds on the model's error. With an identified model (or on a real robot) the
+error is better measured than bounded: run the model on nominal data it was not fitted
+to, and put the band just above what it leaves there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from drake_fdi._signals import windowed_difference
+from drake_fdi._validation import check_range
+
+__all__ = ["ThresholdCalibration", "calibrate_threshold"]
+
+
+@dataclass(frozen=True)
+class ThresholdCalibration:
+    """A threshold calibrated on nominal data (:func:`calibrate_threshold`).
+
+    th(t) = ``floor`` + ∫_{t−T}^t |q̇|ᵀ ``speed_gain`` dξ: a constant, plus (if fitted) a
+    part that grows with how much the joints moved in the window. Pass it to
+    :class:`EnergyThreshold` as ``**calibration.threshold_kwargs()`` (or
+    ``FaultDetector(threshold=calibration.floor)`` when ``speed_gain`` is 0), and to
+    :func:`~drake_fdi.offline.analyze_log` as ``threshold=calibration``.
+
+    Attributes:
+        floor: th_0 (J).
+        speed_gain: per-joint gain (J per rad of motion; Δτ_F of eq. 18 in effect).
+        window: the residual window T (s) it was calibrated for.
+        quantile: the quantile of |r_E| it covers (1.0: the maximum).
+        margin: the factor on that quantile.
+        covered: the nominal |r_E| quantile it was computed from (J).
+    """
+
+    floor: float
+    speed_gain: tuple[float, ...] = ()
+    window: float = 1.0
+    quantile: float = 1.0
+    margin: float = 1.5
+    covered: float = 0.0
+
+    def threshold_kwargs(self) -> dict:
+        """Keyword arguments for :class:`~drake_fdi.threshold.EnergyThreshold` (with
+        ``window``)."""
+        out = {"floor": self.floor, "window": self.window}
+        if any(self.speed_gain):
+            out["friction_bound"] = np.asarray(self.speed_gain, dtype=float)
+        return out
+
+    def on_log(self, t, x, nq: int) -> np.ndarray:
+        """th(t) on a log of states ``x`` (N, nq + nv), as the block computes it."""
+        if not any(self.speed_gain):
+            return np.full(len(t), self.floor)
+        speed = np.abs(np.asarray(x)[:, nq:]) @ np.asarray(self.speed_gain, dtype=float)
+        integral = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t))])
+        return self.floor + windowed_difference(t, integral, self.window)
+
+
+def calibrate_threshold(plant, t, x, u, *, model, window: float = 1.0,
+                        quantile: float = 1.0, margin: float = 1.5,
+                        grow_with_speed: bool = False) -> ThresholdCalibration:  # fmt: skip
+    """A threshold from nominal (fault-free) data: ``margin`` × the ``quantile`` of |r_E|.
+
+    Calibrate on data the model was *not* fitted to (a second nominal run, or the
+    held-out blocks): the training residual of an identified model is far smaller than
+    what it leaves on new data. The trade: a larger margin or quantile lowers the false
+    alarms on runs like the nominal one (quantile 1.0 with margin > 1 leaves none on the
+    calibration data itself) and raises the energy a fault must inject per window before
+    it is seen (a loss of efficiency K is seen once its window energy K·∫|q̇ᵀBu| exceeds
+    th). With ``grow_with_speed`` the band is th_0 + k ∫|q̇|₁: k is fitted to the upper
+    envelope of |r_E| against the joints' motion in the window (model errors scale with
+    motion), so that slow phases keep a tight band.
+
+    Args:
+        plant, t, x, u: the nominal log (as for :func:`~drake_fdi.offline.analyze_log`).
+        model: the monitor's model (an EnergyModel or a friction model).
+        window: T (s), the residual's window.
+        quantile: in (0, 1], of |r_E| over the log.
+        margin: ≥ 1, the factor on it.
+        grow_with_speed: fit the speed-proportional part too.
+    """
+    from drake_fdi.energy import EnergyBalance
+
+    quantile = check_range("quantile", quantile, 0.0, 1.0)
+    margin = check_range("margin", margin, 1.0, 1e3, low_open=False)
+    balance = EnergyBalance(plant, model)
+    r = np.abs(balance.residual(t, x, u, window=window))
+    nq = plant.num_positions()
+    gain = np.zeros(plant.num_velocities())
+    if grow_with_speed:
+        speed = np.abs(np.asarray(x)[:, nq:]).sum(axis=1)
+        integral = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) *
+                                                     np.diff(t))])  # fmt: skip
+        motion = windowed_difference(t, integral, window)
+        # The upper envelope through the origin: the smallest k with |r| <= k·motion on
+        # the 90 % of the samples with the most motion, half of it as the gain.
+        moving = motion > np.quantile(motion, 0.1)
+        k = float(np.quantile(r[moving] / motion[moving], quantile)) if moving.any() else 0.0
+        gain[:] = 0.5 * k
+        r = np.maximum(r - 0.5 * k * motion, 0.0)
+    covered = float(np.quantile(r, quantile))
+    return ThresholdCalibration(floor=margin * covered, speed_gain=tuple(margin * gain),
+                                window=float(window), quantile=quantile, margin=margin,
+                                covered=covered)  # fmt: skip
