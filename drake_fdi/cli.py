@@ -2,6 +2,8 @@
 
     drake-fdi simulate --fault efficiency:joint=1:magnitude=0.05 --out out/
     drake-fdi paper --out paper/
+    drake-fdi identify nominal/log.npz --out model/
+    drake-fdi analyze faulty/log.npz --model model/model.json --out analysis/
 
 Arguments are parsed and checked before Drake is imported (~1–2 s), so a typo is
 reported at once: one line on stderr, exit status 2.
@@ -16,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+from drake_fdi._cli_logs import add_commands, run_analyze, run_identify
 from drake_fdi.arm import ARM_JOINT_NAMES
 from drake_fdi.faults import FAULT_KINDS, FAULT_TYPES, make_fault
 from drake_fdi.paper import PAPER_DURATION, PAPER_FAULT_START
@@ -225,6 +228,7 @@ def _make_parser() -> argparse.ArgumentParser:
     paper.add_argument("--processes", default="2", metavar="N",
                        help="worker processes (default 2, one per core)")  # fmt: skip
     paper.add_argument("--quiet", action="store_true", help="no progress display")
+    add_commands(sub, _Parser)
     return parser
 
 
@@ -357,6 +361,10 @@ def main(argv=None) -> int:
             _cmd_simulate(args)
         elif args.command == "paper":
             _cmd_paper(args)
+        elif args.command in ("identify", "analyze"):
+            run = run_identify if args.command == "identify" else run_analyze
+            _use_file_backend()
+            run(args, number=_number, output_folder=_output_folder, error=CliError)
         return 0
     except (CliError, ValueError) as e:
         message = " ".join(str(e).split())  # one line

@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 
 from drake_fdi.faults import describe_pattern
 
-__all__ = ["plot_isolation", "plot_joints", "plot_residual"]
+__all__ = ["plot_identification", "plot_isolation", "plot_joints", "plot_residual"]
 
 _COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
            "tab:pink", "tab:gray", "tab:olive", "tab:cyan")  # fmt: skip
@@ -112,10 +112,13 @@ def plot_residual(result, path=None, *, title: str | None = None) -> Figure:
     t = result.time
     fig = Figure(figsize=(8, 8))
     axes = fig.subplots(3, 1)
-    e = result["q_desired"] - result["q"]
+    if "q_desired" in result:  # a simulation: the tracking error
+        e, unit, scale = result["q_desired"] - result["q"], "tracking error (mrad)", 1e3
+    else:  # a recorded log: the joints' velocities
+        e, unit, scale = result["v"], "velocity (rad/s)", 1.0
     for j, name in enumerate(_names(result, "position_names", e.shape[1], "q")):
-        axes[0].plot(t, 1e3 * e[:, j], color=_color(j), lw=1, label=name)
-    axes[0].set_ylabel("tracking error (mrad)")
+        axes[0].plot(t, scale * e[:, j], color=_color(j), lw=1, label=name)
+    axes[0].set_ylabel(unit)
     r = result["residual"][:, 0]
     th = result["threshold"][:, 0] if "threshold" in result else None
     t_d = _detection_time(result)
@@ -191,4 +194,40 @@ def plot_isolation(result, path=None, *, title: str | None = None) -> Figure | N
     bars.grid(alpha=0.3, axis="y")
     status = result.diagnosis.status.label if result.diagnosis else ""
     fig.suptitle(title or f"Fault isolation ({status})")
+    return _save(fig, path)
+
+
+def plot_identification(t, residuals: dict, *, block: float, path=None,
+                        title: str | None = None) -> Figure:  # fmt: skip
+    """The windowed residual r_E of a nominal log under several models (e.g. ``{"prior":
+    ..., "identified": ...}``), with the cross-validation's alternating blocks shaded
+    (white: fold 0, grey: fold 1). Returns the Figure; saves a PNG if ``path``."""
+    t = np.asarray(t)
+    fig = Figure(figsize=(9, 4.2))
+    ax = fig.subplots()
+    k = 0
+    while t[0] + k * block < t[-1]:
+        if k % 2:
+            ax.axvspan(t[0] + k * block, min(t[0] + (k + 1) * block, t[-1]), color="0.92", lw=0)
+        k += 1
+    for j, (name, r) in enumerate(residuals.items()):
+        r = np.asarray(r)
+        ax.plot(
+            t,
+            r,
+            color=_color(j),
+            lw=1.0 if j else 0.8,
+            label=f"{name}: std {np.nanstd(r):.3g} J, max |r| {np.nanmax(np.abs(r)):.3g} J",
+        )
+    ax.axhline(0, color="k", lw=0.6)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("residual $r_E$ (J)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    ax.set_title(
+        title
+        or f"Fault-free residual before and after identification "
+        f"(shading: alternating {block:g} s cross-validation blocks)",
+        fontsize=10,
+    )
     return _save(fig, path)
