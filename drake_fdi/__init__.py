@@ -18,9 +18,14 @@ module              stage
 ``isolation``       FaultIsolator and isolability, eqs. (23)–(25), Remark 2
 ``diagnosis``       Status and Diagnosis: what the monitor concludes (pure)
 ``model``           the monitor's model of a plant (inertias, friction)
+``regressor``       EnergyRegressor: E = Y(q, q̇)·π, exact, batched
+``identification``  identify_energy_model: the model from a nominal log
+``calibration``     thresholds from nominal data
 ``monitor``         MonitorConfig and add_energy_monitor: the chain on any plant
 ``experiment``      build_tracking_diagram, build_arm_diagram, simulate_arm
 ``results``         SimulationResult (pure)
+``offline``         analyze_log: the whole pipeline on a recorded log
+``logs``            log files (.npz, CSV) and URDF robots for the command line
 ``campaign``        many runs in worker processes
 ``paper``           the paper's constants and the reproduction of Section IV
 ``plotting``        figures; ``cli`` the ``drake-fdi`` command
@@ -41,6 +46,7 @@ __version__ = "0.2.0"
 
 _EXPORTS = {
     "CoulombViscousFriction": "friction",
+    "CorrectedFriction": "friction",
     "SigmoidFriction": "friction",
     "JointFriction": "joint_friction",
     "IncreasedResistance": "faults",
@@ -61,6 +67,12 @@ _EXPORTS = {
     "isolability": "isolation",
     "Diagnosis": "diagnosis",
     "Status": "diagnosis",
+    "EnergyRegressor": "regressor",
+    "EnergyModel": "model",
+    "identify_energy_model": "identification",
+    "ThresholdCalibration": "calibration",
+    "calibrate_threshold": "calibration",
+    "analyze_log": "offline",
     "EnergyMonitor": "monitor",
     "MonitorConfig": "monitor",
     "add_energy_monitor": "monitor",
@@ -72,6 +84,7 @@ _EXPORTS = {
     "default_simulator_config": "experiment",
     "simulate_arm": "experiment",
     "SimulationResult": "results",
+    "SimulationError": "results",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -93,6 +106,7 @@ def __dir__():
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are lazy
     from drake_fdi.arm import add_two_link_arm
+    from drake_fdi.calibration import ThresholdCalibration, calibrate_threshold
     from drake_fdi.detection import DetectorConfig, FaultDetector
     from drake_fdi.diagnosis import Diagnosis, Status
     from drake_fdi.energy import EnergyBalance, EnergyResidual
@@ -111,11 +125,15 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are laz
         Vibration,
         make_fault,
     )
-    from drake_fdi.friction import CoulombViscousFriction, SigmoidFriction
+    from drake_fdi.friction import CorrectedFriction, CoulombViscousFriction, SigmoidFriction
+    from drake_fdi.identification import identify_energy_model
     from drake_fdi.injector import FaultInjector
     from drake_fdi.isolation import FaultIsolator, IsolatorConfig, isolability
     from drake_fdi.joint_friction import JointFriction
+    from drake_fdi.model import EnergyModel
     from drake_fdi.monitor import EnergyMonitor, MonitorConfig, add_energy_monitor
+    from drake_fdi.offline import analyze_log
     from drake_fdi.patterns import FaultPatterns
-    from drake_fdi.results import SimulationResult
+    from drake_fdi.regressor import EnergyRegressor
+    from drake_fdi.results import SimulationError, SimulationResult
     from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds

@@ -225,6 +225,7 @@ def build_tracking_diagram(
     monitor_config: MonitorConfig | None = None,
     model_mass_error: float = 0.0,
     model_friction_error: float = 0.0,
+    monitor_model=None,
     log_period: float = DEFAULT_LOG_PERIOD,
     log_monitor: bool = True,
 ) -> ExperimentDiagram:
@@ -244,6 +245,9 @@ def build_tracking_diagram(
         model_friction_error: the monitor's friction is the plant's × (1 + this).
             The threshold always covers these errors: its relative bounds are at least
             |e| / (1 − |e|) (more if ``monitor_config`` asks for more).
+        monitor_model: the monitor's own :class:`~drake_fdi.model.EnergyModel` (e.g.
+            identified from a nominal run) instead of the plant's parameters with the
+            errors above (which must then be 0); its threshold is ``monitor_config``'s.
         log_period: period of every VectorLogSink (s), > 0.
         log_monitor: log the monitor's signals too (False: only the plant's, the
             reference's and the injector's, e.g. to time the monitor alone).
@@ -315,16 +319,21 @@ def build_tracking_diagram(
         "model_friction_error": float(model_friction_error),
     }
     blocks = None
+    if monitor_model is not None and (model_mass_error or model_friction_error):
+        raise ValueError("monitor_model: give either a monitor model or model errors, not both")
     if monitor:
         config = replace(configured(MonitorConfig, monitor_config, {},
                                     who="build_tracking_diagram: monitor_config"))  # fmt: skip
         config.mass_error_bound = max(config.mass_error_bound, mass_cover)
         config.friction_error_bound = max(config.friction_error_bound, friction_cover)
-        blocks = add_energy_monitor(
-            builder, plant, friction.scaled(1.0 + model_friction_error),
-            state=state, commanded_actuation=command, config=config,
-            plant_context=scaled_inertia_context(plant, 1.0 + model_mass_error),
-        )  # fmt: skip
+        if monitor_model is not None:
+            model, context = monitor_model, None
+        else:
+            model = friction.scaled(1.0 + model_friction_error)
+            context = scaled_inertia_context(plant, 1.0 + model_mass_error)
+        blocks = add_energy_monitor(builder, plant, model, state=state,
+                                    commanded_actuation=command, config=config,
+                                    plant_context=context)  # fmt: skip
         metadata["pattern_labels"] = blocks.labels
         if log_monitor:
             for name, port in blocks.output_ports().items():
@@ -351,8 +360,8 @@ def build_arm_diagram(faults: Sequence = (), *, friction=PAPER_FRICTION,
         trajectory: reference q_d(t) (default: :func:`~drake_fdi.arm.paper_trajectory`).
         builder: an existing DiagramBuilder to add to (a new one by default).
         **options: the keyword options of :func:`build_tracking_diagram` (monitor,
-            monitor_config, model_mass_error, model_friction_error, log_period,
-            log_monitor).
+            monitor_config, model_mass_error, model_friction_error, monitor_model,
+            log_period, log_monitor).
     """
     builder = builder or DiagramBuilder()
     plant = add_two_link_arm(builder)

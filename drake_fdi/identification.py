@@ -233,9 +233,10 @@ def identify_energy_model(plant, t, x, u, *, friction, prior=None, window: float
         return refined, {"inconsistent_in_ridge_fit": problems,
                          "cost_of_consistency": cost[0] / cost[1] - 1.0}  # fmt: skip
 
-    report_folds = []
+    report_folds, fold_thetas = [], []
     for train, test in splits:
         th, _ = consistent_fit(train)
+        fold_thetas.append(th)
         tr, te = data.residual(th, train), data.residual(th, test)
         prior_te = data.residual(data.theta0, test)
         report_folds.append({
@@ -275,11 +276,19 @@ def identify_energy_model(plant, t, x, u, *, friction, prior=None, window: float
         "all_windows": _stats(data.residual(theta)),
         "prior_all_windows": _stats(data.residual(data.theta0)),
     }  # fmt: skip
-    context = plant.CreateDefaultContext()
-    regressor.set_parameters(context, theta[:nb])
-    return EnergyModel(plant=plant, plant_context=context,
-                       friction=_corrected(plant, friction, data.friction_joints, theta[nb:]),
-                       report=report)  # fmt: skip
+    def model_of(th, report):
+        context = plant.CreateDefaultContext()
+        regressor.set_parameters(context, th[:nb])
+        return EnergyModel(plant=plant, plant_context=context,
+                           friction=_corrected(plant, friction, data.friction_joints, th[nb:]),
+                           report=report)  # fmt: skip
+
+    model = model_of(theta, report)
+    # The cross-validation's models: folds[f] was fitted on the blocks of parity f and
+    # evaluated on the others (to look at held-out residuals; not saved with the model).
+    model.folds = [model_of(th, {"fold": f, "trained_on_block_parity": f})
+                   for f, th in enumerate(fold_thetas)]  # fmt: skip
+    return model
 
 
 def _joints_of_velocities(plant, velocities) -> list:

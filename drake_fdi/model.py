@@ -63,6 +63,9 @@ class EnergyModel:
     plant_context: object
     friction: object
     report: dict = field(default_factory=dict)
+    #: The cross-validation's fold models of an identification (fold f fitted on the
+    #: blocks of parity f), for held-out residuals; not saved.
+    folds: list = field(default_factory=list, repr=False, compare=False)
 
     @classmethod
     def of_plant(cls, plant, friction, plant_context=None) -> EnergyModel:

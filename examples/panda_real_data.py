@@ -66,9 +66,9 @@ def load_run(data: Path):
     return t - t[0], q, v, tau
 
 
-def energy_balance(data: Path, *, urdf: Path | None = None, window: float = 1.0,
-                   friction: bool = True) -> dict:  # fmt: skip
-    """W(t) (eq. 15) and the windowed residual (16) of the recorded run."""
+def panda_log(data: Path, *, urdf: Path | None = None, friction: bool = True):
+    """(plant, t, x, tau, friction) of the recorded run: the plant's state [q; v] with the
+    fingers at rest, and the friction of Gaz et al. (zero for the fingers)."""
     plant = panda_plant(urdf)
     t, q, v, tau = load_run(data)
     n = plant.num_velocities()
@@ -83,6 +83,14 @@ def energy_balance(data: Path, *, urdf: Path | None = None, window: float = 1.0,
         offset=np.r_[GAZ_FRICTION["offset"], np.zeros(pad)],
         steepness=np.r_[GAZ_FRICTION["steepness"], np.ones(pad)],
     )
+    return plant, t, x, tau, model
+
+
+def energy_balance(data: Path, *, urdf: Path | None = None, window: float = 1.0,
+                   friction: bool = True) -> dict:  # fmt: skip
+    """W(t) (eq. 15) and the windowed residual (16) of the recorded run."""
+    plant, t, x, tau, model = panda_log(data, urdf=urdf, friction=friction)
+    v = x[:, plant.num_positions():][:, :7]
     balance = drake_fdi.EnergyBalance(plant, model)
     w = balance.fault_energy(t, x, tau)
     residual = windowed_residual(t, w, window=window)
