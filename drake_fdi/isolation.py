@@ -125,10 +125,11 @@ class _IsolatorCore(LeafSystem):
         self._energy = self.DeclareVectorInputPort("fault_energy", 1)
         self._t_f = self.DeclareVectorInputPort("detection_time", 1)
         nan = math.nan
-        # [t, W, P...] of the last valid sample; [invalid time g at the last sample, gap]
+        # [t, W, P...] of the last two valid samples (a sampled detector latches t_F up to
+        # a sample late); [invalid time g at the last sample, gap]
         # (gap = 1: invalid data since the last valid sample); [done, W_F, P_F...] at t_F
         # (done: -1 not started, 0 isolating, 1 finished); the streaming sums.
-        self._prev = self.DeclareDiscreteState(np.full(m + 2, nan))
+        self._prev = self.DeclareDiscreteState(np.full(2 * (m + 2), nan))  # last two
         self._gap = self.DeclareDiscreteState(np.zeros(2))
         self._base = self.DeclareDiscreteState(np.concatenate([[-1.0], np.zeros(m + 1)]))
         self._sums = self.DeclareDiscreteState(np.zeros(num_sums(m)))
@@ -150,7 +151,9 @@ class _IsolatorCore(LeafSystem):
         t_f = self._t_f.Eval(context)[0]
         patterns = self._patterns.Eval(context)
         now = np.concatenate([[t, self._energy.Eval(context)[0]], patterns[:-1]])
-        prev = context.get_discrete_state(self._prev).value()
+        history = context.get_discrete_state(self._prev).value()
+        size = len(now)
+        prev, prev2 = history[:size], history[size:]
         g_prev, gap = context.get_discrete_state(self._gap).value()
         g = patterns[-1]
         # Invalid data since the last sample (or a NaN residual): skip this interval, and
@@ -160,24 +163,30 @@ class _IsolatorCore(LeafSystem):
             discrete_state.get_mutable_vector(self._gap).SetFromVector([g, 1.0])
             return
         discrete_state.get_mutable_vector(self._gap).SetFromVector([g, 0.0])
-        discrete_state.get_mutable_vector(self._prev).SetFromVector(now)
+        discrete_state.get_mutable_vector(self._prev).SetFromVector(np.concatenate([now, prev]))
         if not math.isfinite(t_f) or t < t_f:
             return
+        samples = [now]
         if base[0] < -0.5:  # first sample after the detection: the values at t_F
+            at_f = now[1:]
             if gap < 0.5 and math.isfinite(prev[0]) and prev[0] <= t_f < t:
-                w = (t_f - prev[0]) / (t - prev[0])
-                at_f = prev[1:] + w * (now[1:] - prev[1:])
-            else:
-                at_f = now[1:]
+                at_f = prev[1:] + (t_f - prev[0]) / (t - prev[0]) * (now[1:] - prev[1:])
+            elif gap < 0.5 and math.isfinite(prev2[0]) and prev2[0] <= t_f < prev[0]:
+                # t_F fell before the last sample (decided a sample late): two increments
+                at_f = prev2[1:] + (t_f - prev2[0]) / (prev[0] - prev2[0]) * (prev[1:] -
+                                                                            prev2[1:])  # fmt: skip
+                samples = [prev, now]
             base = np.concatenate([[0.0], at_f])
             prev = np.concatenate([[t_f], at_f])
         elif gap > 0.5:  # resume after invalid data: shift the reference past the gap
             base = np.concatenate([[base[0]], base[1:] + now[1:] - prev[1:]])
             discrete_state.get_mutable_vector(self._base).SetFromVector(base)
             return
-        ref = prev[1:] if self._increments else base[1:]
         sums = context.get_discrete_state(self._sums).value().copy()
-        accumulate(sums, now[1] - ref[0], now[2:] - ref[1:])
+        for sample in samples:
+            ref = prev[1:] if self._increments else base[1:]
+            accumulate(sums, sample[1] - ref[0], sample[2:] - ref[1:])
+            prev = sample
         final = t >= t_f + self._config.horizon - 1e-9
         decision = isolate_from_sums(*unpack(sums, self._m), final=final, **self._rule)
         if final:
@@ -213,7 +222,7 @@ class _IsolatorCore(LeafSystem):
             partial, seen = False, self._config.horizon
         else:  # the run ended inside the horizon: the final rule on what was seen
             decision = isolate_from_sums(*unpack(sums, self._m), final=True, **self._rule)
-            last = context.get_discrete_state(self._prev).value()[0]
+            last = context.get_discrete_state(self._prev).value()[0]  # the last sample's t
             partial, seen = True, float(max(0.0, last - t_f)) if math.isfinite(last) else 0.0
         sigma, isolated, magnitude, status, best_fit, fit_quality = decision
         return Diagnosis(
