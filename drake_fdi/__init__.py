@@ -11,6 +11,7 @@ module              stage
 ``joint_friction``  JointFriction: a friction model applied to a MultibodyPlant
 ``faults``          the faults, eqs. (11)–(14), as value objects (pure)
 ``injector``        FaultInjector: faults added to the plant's actuation, eq. (10)
+``sensing``         encoders, noise, velocity from measured positions, sampling
 ``energy``          EnergyBalance (the kernel) and EnergyResidual, eqs. (6), (15)–(16)
 ``threshold``       EnergyThreshold, eqs. (18)–(19) corrected
 ``detection``       FaultDetector, eq. (17)
@@ -24,6 +25,7 @@ module              stage
 ``monitor``         MonitorConfig and add_energy_monitor: the chain on any plant
 ``experiment``      build_tracking_diagram, build_arm_diagram, simulate_arm
 ``results``         SimulationResult (pure)
+``scenario``        Scenario: one run as typed dataclasses, YAML
 ``offline``         analyze_log: the whole pipeline on a recorded log
 ``logs``            log files (.npz, CSV) and URDF robots for the command line
 ``campaign``        many runs in worker processes
@@ -85,6 +87,10 @@ _EXPORTS = {
     "simulate_arm": "experiment",
     "SimulationResult": "results",
     "SimulationError": "results",
+    "SensingConfig": "sensing",
+    "Scenario": "scenario",
+    "load_scenario": "scenario",
+    "simulate_scenario": "scenario",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -136,4 +142,6 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are laz
     from drake_fdi.patterns import FaultPatterns
     from drake_fdi.regressor import EnergyRegressor
     from drake_fdi.results import SimulationError, SimulationResult
+    from drake_fdi.scenario import Scenario, load_scenario, simulate_scenario
+    from drake_fdi.sensing import SensingConfig
     from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds

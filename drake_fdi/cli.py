@@ -215,6 +215,9 @@ def _make_parser() -> argparse.ArgumentParser:
         help="the monitor's friction is the plant's x (1 + E), -1 < E < 1; the threshold "
         "covers it",
     )  # fmt: skip
+    sim.add_argument("--scenario", default=None, metavar="FILE.yaml",
+                     help="the whole run as a drake_fdi.Scenario in YAML (instead of the "
+                     "run's flags: --fault, --duration, --window, --horizon, model errors)")
     sim.add_argument("--quiet", action="store_true", help="no progress display")
     paper = sub.add_parser(
         "paper",
@@ -298,7 +301,19 @@ def _output_folder(path):
 
 
 def _cmd_simulate(args) -> None:
-    options = _simulate_options(args)
+    if args.scenario is not None:
+        defaults = _make_parser().parse_args(["simulate", "--out", "x"])
+        given = [f"--{k.replace('_', '-')}" for k in ("fault", "duration", "window", "horizon",
+                                                       "model_mass_error", "model_friction_error",
+                                                       "no_monitor")
+                 if getattr(args, k) != getattr(defaults, k)]  # fmt: skip
+        if given:
+            raise CliError(f"--scenario holds the whole run: drop {', '.join(given)}")
+        if not Path(args.scenario).is_file():
+            raise CliError(f"--scenario {args.scenario!r} is not a file")
+        options = {"scenario": args.scenario}
+    else:
+        options = _simulate_options(args)
     folder = _output_folder(args.out)
     try:
         _simulate(args, options, folder)
@@ -314,22 +329,34 @@ def _simulate(args, options, folder) -> None:
     from drake_fdi.plotting import plot_isolation, plot_joints, plot_residual
     from drake_fdi.results import SimulationError
 
-    try:
-        config = MonitorConfig(window=options["window"],
-                               isolator=IsolatorConfig(**options["isolator"]))  # fmt: skip
-        config.validate()
-    except ValueError as e:  # name the flag, not the field
-        field, _, rest = str(e).partition(" ")
-        raise CliError(f"--{field.replace('_', '-')} {rest}") from None
-    faults = options["faults"]
+    if "scenario" in options:
+        from drake_fdi.scenario import load_scenario
+
+        try:
+            scenario = load_scenario(options["scenario"])
+        except ValueError as e:
+            raise CliError(f"--scenario {options['scenario']!r}: {e}") from None
+        options = {"duration": scenario.duration, "scenario": scenario}
+    config = None
+    if "scenario" not in options:
+        try:
+            config = MonitorConfig(window=options["window"],
+                                   isolator=IsolatorConfig(**options["isolator"]))  # fmt: skip
+            config.validate()
+        except ValueError as e:  # name the flag, not the field
+            field, _, rest = str(e).partition(" ")
+            raise CliError(f"--{field.replace('_', '-')} {rest}") from None
     progress = None if args.quiet else _Progress("simulate")
     try:
-        result = simulate_arm(
-            faults, duration=options["duration"], monitor=not args.no_monitor,
-            progress=progress, monitor_config=config,
-            model_mass_error=options["model_mass_error"],
-            model_friction_error=options["model_friction_error"],
-        )  # fmt: skip
+        if "scenario" in options:
+            result = simulate_arm(scenario=options["scenario"], progress=progress)
+        else:
+            result = simulate_arm(
+                options["faults"], duration=options["duration"], monitor=not args.no_monitor,
+                progress=progress, monitor_config=config,
+                model_mass_error=options["model_mass_error"],
+                model_friction_error=options["model_friction_error"],
+            )  # fmt: skip
     except SimulationError as e:
         raise CliError(str(e)) from None
     result.save(folder.file("log.npz"))

@@ -1,7 +1,5 @@
 """The detection decision, paper eq. (17): d_E = 1 once |r_E(t)| > th."""
 
-from __future__ import annotations
-
 import math
 from dataclasses import dataclass
 

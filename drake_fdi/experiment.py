@@ -7,13 +7,12 @@ MultibodyPlant already in a builder; :func:`build_arm_diagram` does it for the p
 diagnosis. :func:`simulate_arm` is both in one call.
 """
 
-from __future__ import annotations
-
 import time as _time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import DiagramBuilder
@@ -35,6 +34,7 @@ from drake_fdi.model import scaled_inertia_context
 from drake_fdi.monitor import EnergyMonitor, MonitorConfig, add_energy_monitor
 from drake_fdi.paper import PAPER_DURATION
 from drake_fdi.results import SimulationError, SimulationResult
+from drake_fdi.sensing import Sensing, SensingConfig, add_sensing
 
 __all__ = [
     "DEFAULT_LOG_PERIOD",
@@ -70,9 +70,9 @@ class PidGains:
         kd: derivative gains (N m s/rad).
     """
 
-    kp: Sequence[float] = (1.0e4, 4.0e3)
-    ki: Sequence[float] = (1.0e4, 4.0e3)
-    kd: Sequence[float] = (600.0, 200.0)
+    kp: list[float] = field(default_factory=lambda: [1.0e4, 4.0e3])
+    ki: list[float] = field(default_factory=lambda: [1.0e4, 4.0e3])
+    kd: list[float] = field(default_factory=lambda: [600.0, 200.0])
 
 
 def default_simulator_config() -> SimulatorConfig:
@@ -107,6 +107,9 @@ class ExperimentDiagram:
         monitor: the :class:`~drake_fdi.monitor.EnergyMonitor`, or None.
         signals: logged signal name -> (VectorLogSink, slice of its vector).
         metadata: plain data describing the run (names, faults), copied into results.
+        sensing: the :class:`~drake_fdi.sensing.Sensing` between plant and readers, or
+            None (they read the true state).
+        seed: the seed of every random source (noise) of the diagram.
     """
 
     diagram: object
@@ -118,6 +121,8 @@ class ExperimentDiagram:
     monitor: EnergyMonitor | None = None
     signals: dict = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)
+    sensing: Sensing | None = None
+    seed: int = 0
 
     def create_simulator(self, config: SimulatorConfig | None = None) -> Simulator:
         """A Simulator for the diagram, configured with ``config`` (default:
@@ -142,6 +147,9 @@ class ExperimentDiagram:
                 )
         simulator = Simulator(self.diagram)
         ApplySimulatorConfig(config, simulator)
+        # Every random source from the run's own seed (Drake's defaults repeat across
+        # processes): same seed, bitwise the same run.
+        self.diagram.SetRandomContext(simulator.get_mutable_context(), RandomGenerator(self.seed))
         if config.use_error_control:
             simulator.get_mutable_integrator().set_requested_minimum_step_size(MINIMUM_STEP)
             simulator.get_mutable_integrator().set_throw_on_minimum_step_size_violation(True)
@@ -149,6 +157,8 @@ class ExperimentDiagram:
         context.SetAccuracy(config.accuracy)
         q0 = self.trajectory.value(self.trajectory.start_time()).ravel()
         self.plant.SetPositions(self.plant.GetMyMutableContextFromRoot(context), q0)
+        if self.sensing is not None:
+            self.sensing.initialize(context, q0, self.plant.num_velocities())
         return simulator
 
     def collect(self, context, **metadata) -> SimulationResult:
@@ -226,7 +236,9 @@ def build_tracking_diagram(
     model_mass_error: float = 0.0,
     model_friction_error: float = 0.0,
     monitor_model=None,
-    log_period: float = DEFAULT_LOG_PERIOD,
+    sensing: SensingConfig | None = None,
+    seed: int = 0,
+    log_period: float | None = None,
     log_monitor: bool = True,
 ) -> ExperimentDiagram:
     """Wires a fault experiment around ``plant``: friction, PID tracking, faults, monitor.
@@ -248,7 +260,13 @@ def build_tracking_diagram(
         monitor_model: the monitor's own :class:`~drake_fdi.model.EnergyModel` (e.g.
             identified from a nominal run) instead of the plant's parameters with the
             errors above (which must then be 0); its threshold is ``monitor_config``'s.
-        log_period: period of every VectorLogSink (s), > 0.
+        sensing: a :class:`~drake_fdi.sensing.SensingConfig`: encoders, noise, velocity
+            estimated from the measured positions, sampling; the controller and the
+            monitor then read the measured signals. None: both read the true state.
+        seed: the seed of the sensing's random sources.
+        log_period: period of every VectorLogSink (s), > 0; default 1/1024 s, or the
+            sensors' period with ``sensing`` (each logger stops the integrator at its
+            samples: sharing the sensors' instants halves the steps).
         log_monitor: log the monitor's signals too (False: only the plant's, the
             reference's and the injector's, e.g. to time the monitor alone).
 
@@ -258,6 +276,8 @@ def build_tracking_diagram(
     ``detection_time`` and the isolator's ``correlation``, ``isolated``, ``magnitude``,
     ``status``, ``best_fit``, ``fit_quality``.
     """
+    if log_period is None:
+        log_period = DEFAULT_LOG_PERIOD if sensing is None else 1.0 / sensing.rate
     log_period = check_finite_positive("log_period", log_period)
     check_friction(friction)
     mass_cover = _cover("model_mass_error", model_mass_error)
@@ -295,7 +315,12 @@ def build_tracking_diagram(
     builder.Connect(
         joint_friction.get_output_port(), plant.get_applied_generalized_force_input_port()
     )
-    builder.Connect(state, controller.get_input_port_estimated_state())
+    measured_state, sensed = state, None
+    if sensing is not None:
+        sensed = add_sensing(builder, state=state, command=command, nq=n, nv=n, nu=nu,
+                             config=sensing)  # fmt: skip
+        measured_state, command = sensed.controller_state, sensed.commanded_actuation
+    builder.Connect(measured_state, controller.get_input_port_estimated_state())
     builder.Connect(source.get_output_port(), controller.get_input_port_desired_state())
     builder.Connect(command, injector.GetInputPort("commanded_actuation"))
     builder.Connect(state, injector.GetInputPort("state"))
@@ -331,29 +356,38 @@ def build_tracking_diagram(
         else:
             model = friction.scaled(1.0 + model_friction_error)
             context = scaled_inertia_context(plant, 1.0 + model_mass_error)
-        blocks = add_energy_monitor(builder, plant, model, state=state,
-                                    commanded_actuation=command, config=config,
-                                    plant_context=context)  # fmt: skip
+        blocks = add_energy_monitor(
+            builder, plant, model,
+            state=state if sensed is None else sensed.monitor_state,
+            commanded_actuation=command if sensed is None else sensed.monitor_actuation,
+            config=config, plant_context=context,
+        )  # fmt: skip
         metadata["pattern_labels"] = blocks.labels
         if log_monitor:
             for name, port in blocks.output_ports().items():
                 _log(builder, signals, port, log_period, [(name, slice(None))])
 
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not (
+            0 <= seed < 2**32):  # fmt: skip
+        raise ValueError(f"seed must be an integer in [0, 2**32), got {seed!r}")
+    metadata["seed"] = int(seed)
     diagram = builder.Build()
     return ExperimentDiagram(
         diagram=diagram, plant=plant, controller=controller, injector=injector,
         friction=joint_friction, trajectory=trajectory, monitor=blocks, signals=signals,
-        metadata=metadata,
+        metadata=metadata, sensing=sensed, seed=int(seed),
     )  # fmt: skip
 
 
 def build_arm_diagram(faults: Sequence = (), *, friction=PAPER_FRICTION,
                       gains: PidGains | None = None, trajectory=None,
-                      builder: DiagramBuilder | None = None,
+                      builder: DiagramBuilder | None = None, scenario=None,
                       **options) -> ExperimentDiagram:  # fmt: skip
     """The paper's experiment: its 2-link arm, friction, PID and trajectory.
 
     Args:
+        scenario: a :class:`~drake_fdi.scenario.Scenario` holding the whole run instead
+            (then give no other option).
         faults: fault objects injected at the actuators (actuator i drives joint Ji+1).
         friction: the arm's true joint friction (default: the paper's, F_C = F_V = 1).
         gains: PID gains (default :class:`PidGains`, the paper's).
@@ -363,6 +397,12 @@ def build_arm_diagram(faults: Sequence = (), *, friction=PAPER_FRICTION,
             monitor_config, model_mass_error, model_friction_error, monitor_model,
             log_period, log_monitor).
     """
+    if scenario is not None:
+        if faults or options or gains or trajectory is not None or builder is not None:
+            raise ValueError("scenario: give either a Scenario or the run's options, not both")
+        from drake_fdi.scenario import scenario_diagram
+
+        return scenario_diagram(scenario)
     builder = builder or DiagramBuilder()
     plant = add_two_link_arm(builder)
     handles = build_tracking_diagram(
@@ -376,11 +416,13 @@ def build_arm_diagram(faults: Sequence = (), *, friction=PAPER_FRICTION,
 def simulate_arm(faults: Sequence = (), *, duration: float = PAPER_DURATION,
                  simulator_config: SimulatorConfig | None = None,
                  progress: Callable[[float, float], None] | None = None,
-                 **build_options) -> SimulationResult:  # fmt: skip
+                 scenario=None, **build_options) -> SimulationResult:  # fmt: skip
     """Simulates the paper's experiment and returns every logged signal.
 
     Args:
         faults: fault objects to inject.
+        scenario: a :class:`~drake_fdi.scenario.Scenario` holding the whole run instead
+            (then give no other option).
         duration: simulated time (s), > 0 (default: the paper's 20 s).
         simulator_config: Drake SimulatorConfig (default: :func:`default_simulator_config`).
         progress: called as ``progress(t, duration)`` as the simulation advances.
@@ -391,6 +433,12 @@ def simulate_arm(faults: Sequence = (), *, duration: float = PAPER_DURATION,
         A :class:`~drake_fdi.results.SimulationResult`; ``result.diagnosis`` is the
         monitor's verdict, ``result.metadata["wall_time"]`` the time spent simulating.
     """
+    if scenario is not None:
+        if faults or build_options or simulator_config is not None:
+            raise ValueError("scenario: give either a Scenario or the run's options, not both")
+        from drake_fdi.scenario import simulate_scenario
+
+        return simulate_scenario(scenario, progress=progress)
     duration = check_range("duration", duration, 0.0, 1e7)
     handles = build_arm_diagram(faults, **build_options)
     return handles.simulate(duration, simulator_config=simulator_config, progress=progress)

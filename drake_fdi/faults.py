@@ -24,10 +24,8 @@ sgn_ε is the smoothed sign of :mod:`drake_fdi.friction`. The vibration's phase 
 at the onset, so a sine fault switches on without a jump.
 """
 
-from __future__ import annotations
-
 import math
-from dataclasses import MISSING, dataclass, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -99,6 +97,7 @@ class _FaultBase:
 
     kind: str = ""
     pattern_index: int = 0  # the paper's fault-type number j in f_ij (eqs. 11–14)
+    required: tuple = ()  # the fields plain data (make_fault, the CLI) must give
 
     def active(self, t):
         """True where ``start <= t < end`` (``t`` scalar or array)."""
@@ -141,7 +140,7 @@ class _FaultBase:
         return out
 
 
-@dataclass(frozen=True)
+@dataclass
 class IncreasedResistance(_FaultBase):
     """Increased motion resistance, f = −K sgn_ε(q̇) (paper eq. 11).
 
@@ -153,16 +152,22 @@ class IncreasedResistance(_FaultBase):
         velocity_tolerance: ε of the smoothed sign tanh(q̇/ε).
     """
 
-    actuator: int
-    magnitude: float
-    start: float
+    actuator: int = 0
+    magnitude: float = 1.0
+    start: float = 0.0
     end: float | None = None
     velocity_tolerance: float = DEFAULT_VELOCITY_TOLERANCE
 
+    required = ("actuator", "magnitude", "start")
     kind = "resistance"
     pattern_index = 1
 
     def __post_init__(self):
+        self.validate()
+
+    def validate(self) -> None:
+        """ValueError naming the first bad field; converts the fields (as construction does,
+        e.g. after a YAML loader set them one by one)."""
         _check_window(self)
         _set(self, "magnitude", check_range("magnitude", self.magnitude, 0.0,
                                             MAX_GENERALIZED_FORCE, why=_OVERFLOW))  # fmt: skip
@@ -178,7 +183,7 @@ class IncreasedResistance(_FaultBase):
         return -self.magnitude * smooth_sign(v, self.velocity_tolerance)
 
 
-@dataclass(frozen=True)
+@dataclass
 class LossOfEfficiency(_FaultBase):
     """Loss of actuator efficiency, f = −K τ (paper eq. 12); K = 1 is a free joint.
 
@@ -189,15 +194,21 @@ class LossOfEfficiency(_FaultBase):
         end: time the fault disappears (s, > start), or None for permanent.
     """
 
-    actuator: int
-    fraction: float
-    start: float
+    actuator: int = 0
+    fraction: float = 0.05
+    start: float = 0.0
     end: float | None = None
 
+    required = ("actuator", "fraction", "start")
     kind = "efficiency"
     pattern_index = 2
 
     def __post_init__(self):
+        self.validate()
+
+    def validate(self) -> None:
+        """ValueError naming the first bad field; converts the fields (as construction does,
+        e.g. after a YAML loader set them one by one)."""
         _check_window(self)
         _set(self, "fraction", check_range("fraction", self.fraction, 0.0, 1.0))
 
@@ -209,7 +220,7 @@ class LossOfEfficiency(_FaultBase):
         return -self.fraction * as_array(tau)
 
 
-@dataclass(frozen=True)
+@dataclass
 class LockedJoint(_FaultBase):
     """Locked joint, f = −τ + u(q, q_L), u = −k_p (q − q_L) − k_d q̇ (paper eq. 13).
 
@@ -226,17 +237,23 @@ class LockedJoint(_FaultBase):
         damping: k_d ≥ 0 (N m s/rad or N s/m).
     """
 
-    actuator: int
-    start: float
+    actuator: int = 0
+    start: float = 0.0
     end: float | None = None
     position: float | None = None
     stiffness: float = 1e6
     damping: float = 6e3
 
+    required = ("actuator", "start")
     kind = "locked"
     pattern_index = 3
 
     def __post_init__(self):
+        self.validate()
+
+    def validate(self) -> None:
+        """ValueError naming the first bad field; converts the fields (as construction does,
+        e.g. after a YAML loader set them one by one)."""
         _check_window(self)
         if self.position is not None:
             _set(self, "position", check_range("position", self.position, -MAX_POSITION,
@@ -260,7 +277,7 @@ class LockedJoint(_FaultBase):
 _WAVEFORMS = ("sine", "square")
 
 
-@dataclass(frozen=True)
+@dataclass
 class Vibration(_FaultBase):
     """Vibration, f = K s(ω (t − start)), ω = 2π ``frequency`` (paper eq. 14).
 
@@ -276,17 +293,23 @@ class Vibration(_FaultBase):
         waveform: ``"sine"`` or ``"square"``.
     """
 
-    actuator: int
-    amplitude: float
-    frequency: float
-    start: float
+    actuator: int = 0
+    amplitude: float = 1.0
+    frequency: float = 1.0
+    start: float = 0.0
     end: float | None = None
     waveform: str = "sine"
 
+    required = ("actuator", "amplitude", "frequency", "start")
     kind = "vibration"
     pattern_index = 4
 
     def __post_init__(self):
+        self.validate()
+
+    def validate(self) -> None:
+        """ValueError naming the first bad field; converts the fields (as construction does,
+        e.g. after a YAML loader set them one by one)."""
         _check_window(self)
         _set(self, "amplitude", check_range("amplitude", self.amplitude, 0.0,
                                             MAX_GENERALIZED_FORCE, why=_OVERFLOW))  # fmt: skip
@@ -332,7 +355,9 @@ FAULT_KINDS: dict[str, type] = {
 
 def make_fault(kind: str, **fields_) -> Fault:
     """A fault from plain data, e.g. ``make_fault("efficiency", actuator=1, fraction=0.05,
-    start=10)``. ValueError for an unknown kind or field."""
+    start=10)``. ValueError for an unknown kind or field, or a missing one of the kind's
+    ``required`` fields (the dataclasses give every field a default so that YAML loaders
+    can build them; plain data must say what it means)."""
     try:
         cls = FAULT_KINDS[kind]
     except (KeyError, TypeError):
@@ -343,11 +368,7 @@ def make_fault(kind: str, **fields_) -> Fault:
         raise ValueError(
             f"unknown field(s) {unknown} for fault kind {kind!r}; expected {sorted(known)}"
         )
-    missing = sorted(
-        f.name
-        for f in fields(cls)
-        if f.name not in fields_ and f.default is MISSING and f.default_factory is MISSING
-    )
+    missing = sorted(set(cls.required) - set(fields_))
     if missing:
         raise ValueError(f"fault kind {kind!r} needs field(s) {missing}")
     return cls(**fields_)

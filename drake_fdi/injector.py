@@ -136,6 +136,7 @@ class FaultInjector(Diagram):
                     f"faults[{i}] must be a fault object (one of "
                     f"{sorted(FAULT_KINDS)}), got {type(fault).__name__}"
                 )
+            fault.validate()  # fields may have been set one by one (a YAML loader)
             if fault.actuator >= nu:
                 raise ValueError(
                     f"faults[{i}].actuator must be an actuator index in [0, {nu - 1}] "

@@ -35,8 +35,6 @@ live: isolated = σ > th1, magnitudes by (24)/(25) over those. σ is always repo
 statistics are the pure functions of :mod:`drake_fdi._statistics`.
 """
 
-from __future__ import annotations
-
 import math
 import warnings
 from dataclasses import dataclass

@@ -1,7 +1,6 @@
 """The energy monitor assembled on any MultibodyPlant: residual → threshold → detector →
 isolator, wired into a user's DiagramBuilder by :func:`add_energy_monitor`."""
 
-from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
