@@ -272,6 +272,8 @@ def build_tracking_diagram(
 
     Logged signals: ``q``, ``v``, ``q_desired``, ``v_desired``, ``commanded_actuation``
     (u, the PID's), ``actuation`` (delivered, u + f) and ``fault_actuation`` (f); with
+    ``sensing`` also what the monitor reads, ``q_measured``, ``v_measured`` and
+    ``actuation_measured``; with
     the monitor also ``fault_energy``, ``residual``, ``threshold``, ``detected``,
     ``detection_time`` and the isolator's ``correlation``, ``isolated``, ``magnitude``,
     ``status``, ``best_fit``, ``fit_quality``.
@@ -335,6 +337,11 @@ def build_tracking_diagram(
                        ("fault_actuation", injector.GetOutputPort("fault_actuation"))]:  # fmt: skip
         _log(builder, signals, port, log_period, [(name, slice(None))])
 
+    if sensed is not None:  # what the monitor reads: for identification from measurements
+        _log(builder, signals, sensed.monitor_state, log_period,
+             [("q_measured", slice(0, n)), ("v_measured", slice(n, None))])
+        _log(builder, signals, sensed.monitor_actuation, log_period,
+             [("actuation_measured", slice(None))])
     actuators = actuator_joint_names(plant)
     metadata = {
         "actuator_names": actuators,

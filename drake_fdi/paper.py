@@ -141,7 +141,7 @@ def reproduce(out: Path, *, processes: int = 2,
 
 
 def _reproduce(folder, *, processes, progress) -> dict:
-    from drake_fdi.campaign import run_case, simulate_many
+    from drake_fdi.parallel import run_case, simulate_many
     from drake_fdi.plotting import plot_joints, plot_residual
 
     out = folder.path

@@ -15,7 +15,15 @@ from matplotlib.figure import Figure
 
 from drake_fdi.faults import describe_pattern
 
-__all__ = ["plot_identification", "plot_isolation", "plot_joints", "plot_residual"]
+__all__ = [
+    "plot_confusion",
+    "plot_delays",
+    "plot_identification",
+    "plot_isolation",
+    "plot_joints",
+    "plot_residual",
+    "plot_roc",
+]
 
 _COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
            "tab:pink", "tab:gray", "tab:olive", "tab:cyan")  # fmt: skip
@@ -230,4 +238,63 @@ def plot_identification(t, residuals: dict, *, block: float, path=None,
         f"(shading: alternating {block:g} s cross-validation blocks)",
         fontsize=10,
     )
+    return _save(fig, path)
+
+
+def plot_roc(metrics: dict, path=None, *, extra: dict | None = None) -> Figure:
+    """The ROC of a campaign (false-alarm rate vs detection rate over the threshold
+    sweep); ``extra``: more {name: roc dict} curves on the same axes (e.g. another
+    residual). Returns the Figure; saves a PNG if ``path``."""
+    fig = Figure(figsize=(5.5, 4.6))
+    ax = fig.subplots()
+    curves = {"energy residual": metrics["roc"], **(extra or {})}
+    for j, (name, roc) in enumerate(curves.items()):
+        far = np.array([np.nan if v is None else v for v in roc["false_alarm_rate"]])
+        dr = np.array([np.nan if v is None else v for v in roc["detection_rate"]])
+        ax.plot(far, dr, "-o", ms=2.5, color=_color(j), label=name)
+    ax.plot([0, 1], [0, 1], color="0.7", lw=0.8, ls=":")
+    ax.set_xlabel("false-alarm rate (nominal runs with an alarm)")
+    ax.set_ylabel(f"detection rate within {metrics['deadline']:g} s")
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title(f"ROC over a constant threshold ({metrics['roc']['nominal_runs']} nominal, "
+                 f"{metrics['roc']['faulty_runs']} faulty runs)", fontsize=9)  # fmt: skip
+    return _save(fig, path)
+
+
+def plot_delays(metrics: dict, path=None) -> Figure:
+    """Histogram of the detection delays (ms) of a campaign."""
+    fig = Figure(figsize=(5.5, 3.6))
+    ax = fig.subplots()
+    delays = 1e3 * np.asarray(metrics["delays"], dtype=float)
+    if len(delays):
+        ax.hist(delays, bins=min(40, max(5, len(delays) // 3)), color="tab:blue", alpha=0.8)
+        for q, ls in ((metrics["delay_median"], "-"), (metrics["delay_p95"], "--")):
+            if q is not None:
+                ax.axvline(1e3 * q, color="tab:red", ls=ls, lw=1)
+    ax.set_xlabel("detection delay after the onset (ms); red: median, dashed: 95th percentile")
+    ax.set_ylabel("runs")
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_confusion(metrics: dict, path=None) -> Figure:
+    """The isolation confusion matrix of a campaign (counts)."""
+    confusion = metrics["confusion"]
+    rows = list(confusion)
+    columns = sorted({c for row in confusion.values() for c in row})
+    counts = np.array([[confusion[r].get(c, 0) for c in columns] for r in rows], dtype=float)
+    fig = Figure(figsize=(1.6 + 1.1 * max(1, len(columns)), 1.4 + 0.5 * max(1, len(rows))))
+    ax = fig.subplots()
+    if counts.size:
+        ax.imshow(counts, cmap="Blues", aspect="auto")
+        for i in range(len(rows)):
+            for j in range(len(columns)):
+                ax.text(j, i, f"{int(counts[i, j])}", ha="center", va="center", fontsize=9)
+    ax.set_xticks(range(len(columns)), columns, rotation=30, ha="right", fontsize=8)
+    ax.set_yticks(range(len(rows)), rows, fontsize=8)
+    ax.set_xlabel("concluded")
+    ax.set_ylabel("true fault")
     return _save(fig, path)

@@ -14,8 +14,8 @@ import argparse
 import json
 from pathlib import Path
 
-from drake_fdi.campaign import simulate_many
 from drake_fdi.paper import PAPER_HORIZON
+from drake_fdi.parallel import simulate_many
 
 FRACTIONS = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)
 MODELS = {
