@@ -18,10 +18,12 @@ from drake_fdi.diagnosis import Status
 __all__ = [
     "Decision",
     "accumulate",
+    "accumulate_block",
     "correlations_from_sums",
     "isolate_from_sums",
     "least_squares_from_sums",
     "nonnegative_fit_from_sums",
+    "noise_level",
     "num_sums",
     "sample_signals",
     "sample_times",
@@ -84,13 +86,59 @@ class Decision(NamedTuple):
     fit_quality: float
 
 
-def isolate_from_sums(n, s_r, s_rr, s_e, s_re, gram, *, correlation_threshold, significance,
-                      fit_threshold, final: bool) -> Decision:  # fmt: skip
+#: With a noise estimate, a pattern enters the fit only if it lowers the residual's sum
+#: of squares by at least this many times the noise's mean square (a 3σ test).
+NOISE_SIGNIFICANCE = 9.0
+
+
+def _forward_selection(gram, s_re, s_rr, noise):
+    """Stepwise non-negative fit: add the pattern that lowers the sum of squares most,
+    while it lowers it by ≥ NOISE_SIGNIFICANCE × noise. Returns (K, SSR)."""
+    m = len(s_re)
+    chosen: list[int] = []
+    k, ssr = np.zeros(m), s_rr
+    while len(chosen) < m:
+        best = None
+        for j in set(range(m)) - set(chosen):
+            idx = chosen + [j]
+            kj, r2 = nonnegative_fit_from_sums(gram[np.ix_(idx, idx)], s_re[idx], s_rr)
+            if kj[-1] > 0 and (best is None or (1 - r2) * s_rr < best[2]):
+                best = (idx, kj, (1 - r2) * s_rr)
+        if best is None or ssr - best[2] < NOISE_SIGNIFICANCE * noise:
+            break
+        chosen, ssr = best[0], best[2]
+        k = np.zeros(m)
+        k[chosen] = best[1]
+    return k, ssr
+
+
+def isolate_from_sums(
+    n,
+    s_r,
+    s_rr,
+    s_e,
+    s_re,
+    gram,
+    *,
+    correlation_threshold,
+    significance,
+    fit_threshold,
+    final: bool,
+    noise: float = 0.0,
+) -> Decision:
     """The isolation decision from streaming sums (see :mod:`drake_fdi.isolation`).
 
     While isolating (``final`` False) the paper's rule σ > th1 (eq. 23); at the end of
     the horizon (``final``) the non-negative fit: the patterns explaining at least
     ``significance`` of ‖Δr‖ if the fit reaches R² ≥ ``fit_threshold``, else *unknown*.
+
+    ``noise`` > 0: the mean square of one observation of the residual without a fault
+    (sensor noise and model error, estimated before the detection). The fit is then
+    stepwise: a pattern enters only if it lowers the sum of squares by at least
+    NOISE_SIGNIFICANCE × ``noise`` (noise alone fits a spurious pattern by ~``noise``),
+    and R² is of the part above the noise: 1 − (SSR − n·ν)/(s_rr − n·ν) with ν =
+    min(``noise``, SSR/n) — a fit that leaves only noise-sized residual is complete,
+    one that leaves more is short of it (fit_quality reports this R²).
     """
     m = len(s_e)
     sigma = correlations_from_sums(n, s_r, s_rr, s_e, np.diag(gram), s_re)
@@ -98,13 +146,25 @@ def isolate_from_sums(n, s_r, s_rr, s_e, s_re, gram, *, correlation_threshold, s
     if n < 2 or s_rr <= 0:
         status = Status.UNKNOWN if final else Status.ISOLATING
         return Decision(sigma, none, np.zeros(m), status, np.zeros(m), 0.0)
-    best_fit, r2 = nonnegative_fit_from_sums(gram, s_re, s_rr)
+    noise = max(float(noise), 0.0)
+    if noise > 0.0:
+        best_fit, ssr = _forward_selection(gram, s_re, s_rr, noise)
+        nu = min(noise, ssr / n)
+        above = s_rr - n * nu
+        r2 = 1.0 - (ssr - n * nu) / above if above > 0 else 0.0
+    else:
+        best_fit, r2 = nonnegative_fit_from_sums(gram, s_re, s_rr)
+        above = s_rr
     if not final:
         isolated = sigma > correlation_threshold
         status = Status.ISOLATING
     else:
-        share = best_fit * np.sqrt(np.maximum(np.diag(gram), 0.0)) / math.sqrt(s_rr)
-        isolated = (share >= significance) if r2 >= fit_threshold else none
+        share = (
+            best_fit * np.sqrt(np.maximum(np.diag(gram), 0.0)) / math.sqrt(above)
+            if above > 0
+            else np.zeros(m)
+        )
+        isolated = (share >= significance) & (best_fit > 0) if r2 >= fit_threshold else none
         status = Status.ISOLATED if isolated.any() else Status.UNKNOWN
     if isolated.sum() == 1:
         j = int(np.flatnonzero(isolated)[0])
@@ -113,6 +173,19 @@ def isolate_from_sums(n, s_r, s_rr, s_e, s_re, gram, *, correlation_threshold, s
     else:
         magnitude = least_squares_from_sums(gram, s_re, isolated)  # eq. (25)
     return Decision(sigma, isolated, magnitude, status, best_fit, r2)
+
+
+def noise_level(increments, *, sample_period: float, window: float) -> float:
+    """The running mean of Δr² with time constant ``window`` at the last of
+    ``increments`` (one per ``sample_period``; NaN skipped), as FaultIsolator keeps it
+    before the detection: Σ λ^{N−1−k} Δr_k² / Σ λ^{N−1−k}, λ = exp(−h/τ); 0 for no data
+    or ``window`` 0."""
+    d = np.asarray(increments, dtype=float)
+    d = d[np.isfinite(d)]
+    if window <= 0 or not len(d):
+        return 0.0
+    weights = np.exp(-sample_period / window * np.arange(len(d))[::-1])
+    return float(weights @ (d * d) / weights.sum())
 
 
 def num_sums(m: int) -> int:
@@ -131,10 +204,28 @@ def accumulate(sums: np.ndarray, r: float, e: np.ndarray) -> None:
     sums[3 + 2 * m :] += np.outer(e, e).ravel()
 
 
+def accumulate_block(sums: np.ndarray, r: np.ndarray, e: np.ndarray) -> None:
+    """Adds n observations at once, r (n,) against e (n, m), to the flat sums, in place
+    (the momentum observer: one observation per joint)."""
+    m = e.shape[1]
+    sums[0] += len(r)
+    sums[1] += r.sum()
+    sums[2] += r @ r
+    sums[3 : 3 + m] += e.sum(axis=0)
+    sums[3 + m : 3 + 2 * m] += e.T @ r
+    sums[3 + 2 * m :] += (e.T @ e).ravel()
+
+
 def unpack(sums: np.ndarray, m: int):
     """(n, Σr, Σr², Σe, Σre, Σeeᵀ) from the flat sums vector."""
-    return (sums[0], sums[1], sums[2], sums[3 : 3 + m], sums[3 + m : 3 + 2 * m],
-            sums[3 + 2 * m :].reshape(m, m))  # fmt: skip
+    return (
+        sums[0],
+        sums[1],
+        sums[2],
+        sums[3 : 3 + m],
+        sums[3 + m : 3 + 2 * m],
+        sums[3 + 2 * m :].reshape(m, m),
+    )
 
 
 def sample_times(t_end, *, t_f, horizon, sample_period) -> np.ndarray:
@@ -146,8 +237,9 @@ def sample_times(t_end, *, t_f, horizon, sample_period) -> np.ndarray:
     return ts[ts <= t_end + 1e-12]
 
 
-def sample_signals(t, fault_energy, pattern_energies, *, t_f, horizon, sample_period,
-                   comparison="increments"):  # fmt: skip
+def sample_signals(
+    t, fault_energy, pattern_energies, *, t_f, horizon, sample_period, comparison="increments"
+):
     """Offline: the samples the isolator compares, from logs (linear interpolation).
 
     Returns (r (N,), e (N, m)) over the sampling instants in (t_F, t_F + horizon] —
@@ -157,9 +249,12 @@ def sample_signals(t, fault_energy, pattern_energies, *, t_f, horizon, sample_pe
     ts = sample_times(t[-1], t_f=t_f, horizon=horizon, sample_period=sample_period)
     w = np.interp(np.concatenate([[t_f], ts]), t, fault_energy)
     e = np.stack(
-        [np.interp(np.concatenate([[t_f], ts]), t, pattern_energies[:, j])
-         for j in range(pattern_energies.shape[1])], axis=1,
-    )  # fmt: skip
+        [
+            np.interp(np.concatenate([[t_f], ts]), t, pattern_energies[:, j])
+            for j in range(pattern_energies.shape[1])
+        ],
+        axis=1,
+    )
     if comparison == "increments":
         return np.diff(w), np.diff(e, axis=0)
     return w[1:] - w[0], e[1:] - e[0]

@@ -214,6 +214,11 @@ def simulate_run(config_text: str, index: int, base_directory: str = "") -> dict
                 "simulation_time": result.metadata["wall_time"],
             }
         )
+        if "observer_diagnosis" in result.metadata:
+            thresholds = scenario.monitor.observer.thresholds(result["observer_residual"].shape[1])
+            margin = np.nanmax(np.abs(result["observer_residual"]) / thresholds, axis=1)
+            record["observer_diagnosis"] = result.metadata["observer_diagnosis"]
+            record["observer_residual"] = np.round(margin, 7).tolist()
     except Exception as e:  # noqa: BLE001 - a failed run is recorded, not raised
         record.update(
             {
@@ -401,12 +406,39 @@ def write_metrics(records, out, *, deadline: float, **throughput) -> dict:
         if ok
         else None,
     }
+    if ok and all("observer_diagnosis" in r for r in ok):
+        observer = compute_metrics(records, deadline=deadline, method="observer")
+        folder = out / "observer"
+        folder.mkdir(exist_ok=True)
+        _write_atomically(
+            folder / "metrics.json", json.dumps(observer, indent=1, default=float) + "\n"
+        )
+        _write_atomically(
+            folder / "metrics.md",
+            metrics_markdown(observer, title="Campaign metrics: momentum observer"),
+        )
+        plot_roc(observer, folder / "roc.png")
+        plot_delays(observer, folder / "delays.png")
+        plot_confusion(observer, folder / "confusion.png")
+        metrics["observer"] = {k: observer[k] for k in _SUMMARY}
     _write_atomically(out / "metrics.json", json.dumps(metrics, indent=1, default=float) + "\n")
     _write_atomically(out / "metrics.md", metrics_markdown(metrics))
     plot_roc(metrics, out / "roc.png")
     plot_delays(metrics, out / "delays.png")
     plot_confusion(metrics, out / "confusion.png")
     return metrics
+
+
+#: The headline metrics (also of the observer, under ``metrics["observer"]``).
+_SUMMARY = (
+    "runs",
+    "failed",
+    "false_alarm_rate",
+    "detection_rate",
+    "delay_median",
+    "delay_p95",
+    "isolation_accuracy",
+)
 
 
 #: ``drake-fdi campaign --print-config``: the good-encoder profile of the README.

@@ -26,9 +26,6 @@ from drake_fdi._numeric import VALID_LIMIT_SQUARED, as_array, tracing
 from drake_fdi._plant import (
     check_actuated,
     check_continuous_plant,
-    check_plant_nq_equals_nv,
-    joint_damping,
-    one_dof_joint_mask,
 )
 from drake_fdi._signals import windowed_difference
 from drake_fdi._symbolic import add_symbolic_system, invalid_time_rate, sanitized, variables
@@ -40,7 +37,7 @@ from drake_fdi._window import (
     check_window_samples,
 )
 from drake_fdi.friction import CoulombViscousFriction
-from drake_fdi.model import resolve_model
+from drake_fdi.model import PlantBalance
 from drake_fdi.regressor import EnergyRegressor
 
 __all__ = ["EnergyBalance", "EnergyResidual", "invalid_stretches", "windowed_residual"]
@@ -54,7 +51,7 @@ def windowed_residual(t, fault_energy, *, window: float):
     return windowed_difference(t, fault_energy, window)
 
 
-class EnergyBalance:
+class EnergyBalance(PlantBalance):
     """The monitor's model of a plant's energy balance (the shared math kernel).
 
     On logs, E = K + P is evaluated on whole arrays by the exact energy regressor
@@ -72,24 +69,7 @@ class EnergyBalance:
     """
 
     def __init__(self, plant, friction: CoulombViscousFriction, *, plant_context=None):
-        check_plant_nq_equals_nv(plant)
-        friction, plant_context = resolve_model(plant, friction, plant_context,
-                                                who="EnergyBalance")  # fmt: skip
-        self.plant = plant
-        self.friction = friction.for_plant(plant)
-        self.nq, self.nv, self.nu = (
-            plant.num_positions(),
-            plant.num_velocities(),
-            plant.num_actuators(),
-        )
-        self.actuation_matrix = np.asarray(plant.MakeActuationMatrix(), dtype=float)
-        self.damping = joint_damping(plant)
-        self.joint_mask = one_dof_joint_mask(plant)  # friction acts on 1-dof joints only
-        if plant_context is None:
-            self.context = plant.CreateDefaultContext()
-        else:
-            plant.ValidateContext(plant_context)
-            self.context = plant_context.Clone()
+        super().__init__(plant, friction, plant_context, who="EnergyBalance")
         try:  # the batched, exact E = Y·π for logs (revolute, prismatic, weld joints)
             self._regressor = EnergyRegressor(plant)
             self._parameters = self._regressor.parameters(self.context)
@@ -102,13 +82,8 @@ class EnergyBalance:
 
         ``x`` (..., nq + nv) and ``u`` (..., nu); numeric or pydrake.symbolic.
         """
-        x, u = as_array(x), as_array(u)
-        v = x[..., self.nq :]
-        friction = self.friction.torque(v)
-        if not self.joint_mask.all():
-            friction = np.where(self.joint_mask, friction, 0.0)
-        generalized = u @ self.actuation_matrix.T - friction - self.damping * v
-        return np.sum(v * generalized, axis=-1)
+        x = as_array(x)
+        return np.sum(x[..., self.nq :] * self.supplied_torque(x, u), axis=-1)
 
     def total_energy(self, x):
         """E = K + P for one state (nx,) or a log (N, nx).
@@ -116,16 +91,7 @@ class EnergyBalance:
         ValueError naming ``x`` (and the first bad sample) for a wrong size or an invalid
         entry: Drake would end the process on a NaN state.
         """
-        x = np.asarray(x, dtype=float)
-        nx = self.nq + self.nv
-        if x.ndim not in (1, 2) or x.shape[-1] != nx:
-            raise ValueError(f"x must have shape ({nx},) or (N, {nx}), got {x.shape}")
-        rows = x.reshape(-1, nx)
-        bad = np.flatnonzero(~(np.einsum("ij,ij->i", rows, rows) < VALID_LIMIT_SQUARED))
-        if len(bad):
-            raise ValueError(
-                f"x must be finite (and not absurd); sample {bad[0]} is {rows[bad[0]]}"
-            )
+        x, rows = self.checked_states(x)
         if self._regressor is not None and len(rows) > 1:
             energies = self._regressor.rows(rows) @ self._parameters + self._static
             return energies

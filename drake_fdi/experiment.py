@@ -173,6 +173,8 @@ class ExperimentDiagram:
         meta = {**self.metadata, **metadata}
         if self.monitor is not None:
             meta["diagnosis"] = self.monitor.diagnose(context).to_dict()
+            if self.monitor.observer is not None:
+                meta["observer_diagnosis"] = self.monitor.diagnose_observer(context).to_dict()
         return SimulationResult(time=time, data=data, metadata=meta)
 
     def simulate(self, duration: float, *, simulator_config: SimulatorConfig | None = None,

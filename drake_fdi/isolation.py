@@ -61,6 +61,7 @@ from drake_fdi._validation import (
     check_finite,
     check_finite_positive,
     check_open_fraction,
+    check_range,
     configured,
 )
 from drake_fdi._window import DEFAULT_SAMPLE_PERIOD
@@ -86,6 +87,10 @@ class IsolatorConfig:
         fit_threshold: uncentred R² the final fit must reach, ∈ (0, 1); else unknown.
         sample_period: h (s) of the samples.
         comparison: ``"increments"`` (default) or ``"cumulative"``.
+        noise_window: τ (s) of the running mean of Δr² before the detection, the
+            residual's noise (sensor noise and model error) that the final fit sets
+            aside (see :func:`~drake_fdi._statistics.isolate_from_sums`); 0: assume
+            noise-free data. Increments only.
     """
 
     horizon: float = 2.0
@@ -94,10 +99,12 @@ class IsolatorConfig:
     fit_threshold: float = 0.9
     sample_period: float = DEFAULT_SAMPLE_PERIOD
     comparison: str = "increments"
+    noise_window: float = 2.0
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
         self.horizon = check_finite_positive("horizon", self.horizon)
+        self.noise_window = check_range("noise_window", self.noise_window, 0.0, 1e6, low_open=False)
         for name in ("correlation_threshold", "significance", "fit_threshold"):
             setattr(self, name, check_open_fraction(name, getattr(self, name)))
         self.sample_period = check_finite_positive("sample_period", self.sample_period)
@@ -105,8 +112,11 @@ class IsolatorConfig:
 
     def rule(self) -> dict:
         """The decision rule's keyword arguments for ``isolate_from_sums``."""
-        return dict(correlation_threshold=self.correlation_threshold,
-                    significance=self.significance, fit_threshold=self.fit_threshold)  # fmt: skip
+        return dict(
+            correlation_threshold=self.correlation_threshold,
+            significance=self.significance,
+            fit_threshold=self.fit_threshold,
+        )
 
 
 class _IsolatorCore(LeafSystem):
@@ -131,10 +141,15 @@ class _IsolatorCore(LeafSystem):
         self._gap = self.DeclareDiscreteState(np.zeros(2))
         self._base = self.DeclareDiscreteState(np.concatenate([[-1.0], np.zeros(m + 1)]))
         self._sums = self.DeclareDiscreteState(np.zeros(num_sums(m)))
+        # the running mean of Δr² before t_F: [Σ λ^k Δr², Σ λ^k]
+        self._noise = self.DeclareDiscreteState(np.zeros(2))
+        self._lambda = (
+            math.exp(-config.sample_period / config.noise_window)
+            if config.noise_window > 0 and self._increments
+            else None
+        )
         self._groups = {
-            name: self.DeclareDiscreteState(
-                np.zeros(1 if name in ("status", "fit_quality") else m)
-            )  # fmt: skip
+            name: self.DeclareDiscreteState(np.zeros(1 if name in ("status", "fit_quality") else m))
             for name in _OUTPUTS
         }
         for name, group in self._groups.items():
@@ -163,6 +178,12 @@ class _IsolatorCore(LeafSystem):
         discrete_state.get_mutable_vector(self._gap).SetFromVector([g, 0.0])
         discrete_state.get_mutable_vector(self._prev).SetFromVector(np.concatenate([now, prev]))
         if not math.isfinite(t_f) or t < t_f:
+            if self._lambda is not None and gap < 0.5 and math.isfinite(prev[1]):
+                lam = self._lambda
+                acc = context.get_discrete_state(self._noise).value()
+                discrete_state.get_mutable_vector(self._noise).SetFromVector(
+                    [lam * acc[0] + (1 - lam) * (now[1] - prev[1]) ** 2, lam * acc[1] + (1 - lam)]
+                )
             return
         samples = [now]
         if base[0] < -0.5:  # first sample after the detection: the values at t_F
@@ -171,8 +192,7 @@ class _IsolatorCore(LeafSystem):
                 at_f = prev[1:] + (t_f - prev[0]) / (t - prev[0]) * (now[1:] - prev[1:])
             elif gap < 0.5 and math.isfinite(prev2[0]) and prev2[0] <= t_f < prev[0]:
                 # t_F fell before the last sample (decided a sample late): two increments
-                at_f = prev2[1:] + (t_f - prev2[0]) / (prev[0] - prev2[0]) * (prev[1:] -
-                                                                            prev2[1:])  # fmt: skip
+                at_f = prev2[1:] + (t_f - prev2[0]) / (prev[0] - prev2[0]) * (prev[1:] - prev2[1:])
                 samples = [prev, now]
             base = np.concatenate([[0.0], at_f])
             prev = np.concatenate([[t_f], at_f])
@@ -186,18 +206,34 @@ class _IsolatorCore(LeafSystem):
             accumulate(sums, sample[1] - ref[0], sample[2:] - ref[1:])
             prev = sample
         final = t >= t_f + self._config.horizon - 1e-9
-        decision = isolate_from_sums(*unpack(sums, self._m), final=final, **self._rule)
+        decision = isolate_from_sums(
+            *unpack(sums, self._m), final=final, noise=self._noise_level(context), **self._rule
+        )
         if final:
             base = base.copy()
             base[0] = 1.0
         discrete_state.get_mutable_vector(self._base).SetFromVector(base)
         discrete_state.get_mutable_vector(self._sums).SetFromVector(sums)
-        values = dict(zip(_OUTPUTS, (decision.sigma, decision.isolated.astype(float),
-                                     decision.magnitude, [float(decision.status)],
-                                     decision.best_fit, [decision.fit_quality]),
-                          strict=True))  # fmt: skip
+        values = dict(
+            zip(
+                _OUTPUTS,
+                (
+                    decision.sigma,
+                    decision.isolated.astype(float),
+                    decision.magnitude,
+                    [float(decision.status)],
+                    decision.best_fit,
+                    [decision.fit_quality],
+                ),
+                strict=True,
+            )
+        )
         for name, value in values.items():
             discrete_state.get_mutable_vector(self._groups[name]).SetFromVector(value)
+
+    def _noise_level(self, context) -> float:
+        acc = context.get_discrete_state(self._noise).value()
+        return float(acc[0] / acc[1]) if acc[1] > 0 else 0.0
 
     def diagnose(self, context, labels) -> Diagnosis:
         """The diagnosis from this core's ``context`` (see FaultIsolator.diagnose)."""
@@ -219,16 +255,24 @@ class _IsolatorCore(LeafSystem):
             )
             partial, seen = False, self._config.horizon
         else:  # the run ended inside the horizon: the final rule on what was seen
-            decision = isolate_from_sums(*unpack(sums, self._m), final=True, **self._rule)
+            decision = isolate_from_sums(
+                *unpack(sums, self._m), final=True, noise=self._noise_level(context), **self._rule
+            )
             last = context.get_discrete_state(self._prev).value()[0]  # the last sample's t
             partial, seen = True, float(max(0.0, last - t_f)) if math.isfinite(last) else 0.0
         sigma, isolated, magnitude, status, best_fit, fit_quality = decision
         return Diagnosis(
-            detection_time=float(t_f), status=Status(status), partial=partial, seen=seen,
-            correlation=tuple(map(float, sigma)), isolated=tuple(map(bool, isolated)),
-            magnitude=tuple(map(float, magnitude)), best_fit=tuple(map(float, best_fit)),
-            fit_quality=float(fit_quality), **common,
-        )  # fmt: skip
+            detection_time=float(t_f),
+            status=Status(status),
+            partial=partial,
+            seen=seen,
+            correlation=tuple(map(float, sigma)),
+            isolated=tuple(map(bool, isolated)),
+            magnitude=tuple(map(float, magnitude)),
+            best_fit=tuple(map(float, best_fit)),
+            fit_quality=float(fit_quality),
+            **common,
+        )
 
 
 class FaultIsolator(Diagram):
@@ -283,8 +327,9 @@ class FaultIsolator(Diagram):
         **options: fields of :class:`IsolatorConfig` overriding ``config``'s.
     """
 
-    def __init__(self, plant, patterns: FaultPatterns, config: IsolatorConfig | None = None,
-                 **options):  # fmt: skip
+    def __init__(
+        self, plant, patterns: FaultPatterns, config: IsolatorConfig | None = None, **options
+    ):
         super().__init__()
         check_plant_nq_equals_nv(plant)
         check_actuated(plant, who="FaultIsolator")
@@ -306,10 +351,13 @@ class FaultIsolator(Diagram):
             powers = sanitized(patterns.powers(x, u), [*x, *u])
         builder = DiagramBuilder()
         _, ins, outs = add_symbolic_system(
-            builder, "pattern_powers", inputs=[("state", x), ("commanded_actuation", u)],
+            builder,
+            "pattern_powers",
+            inputs=[("state", x), ("commanded_actuation", u)],
             outputs=[("pattern_energy", p)],
-            state=p, dynamics=np.concatenate([powers, [invalid_time_rate(x, u)]]),
-        )  # fmt: skip
+            state=p,
+            dynamics=np.concatenate([powers, [invalid_time_rate(x, u)]]),
+        )
         self._core = builder.AddNamedSystem("isolator_core", _IsolatorCore(m, config))
         builder.Connect(outs["pattern_energy"], self._core.GetInputPort("pattern_energy"))
         # The exported pattern energies, without the invalid time.
@@ -339,9 +387,16 @@ class FaultIsolator(Diagram):
 # --- isolability (Remark 2) ------------------------------------------------------------
 
 
-def isolability(result_or_logs, patterns: FaultPatterns, *, t_start: float, t_end: float,
-                similarity: float = 0.95, sample_period: float = DEFAULT_SAMPLE_PERIOD,
-                comparison: str = "increments"):  # fmt: skip
+def isolability(
+    result_or_logs,
+    patterns: FaultPatterns,
+    *,
+    t_start: float,
+    t_end: float,
+    similarity: float = 0.95,
+    sample_period: float = DEFAULT_SAMPLE_PERIOD,
+    comparison: str = "increments",
+):
     """Pairwise pattern correlations on a fault-free run, and the truncated set (Remark 2).
 
     Args:
@@ -370,11 +425,19 @@ def isolability(result_or_logs, patterns: FaultPatterns, *, t_start: float, t_en
         t, x, u = result_or_logs
     t, x, u = as_log(t, x, u, nx=patterns.nq + patterns.nv, nu=patterns.nu)
     if not t[0] <= t_start < t[-1]:
-        raise ValueError(f"t_start must lie in the log's span [{t[0]:g}, {t[-1]:g}) s, "
-                         f"got {t_start!r}")  # fmt: skip
+        raise ValueError(
+            f"t_start must lie in the log's span [{t[0]:g}, {t[-1]:g}) s, got {t_start!r}"
+        )
     e = patterns.energies(t, x, u)
-    _, samples = sample_signals(t, np.zeros(len(t)), e, t_f=t_start, horizon=t_end - t_start,
-                                sample_period=sample_period, comparison=comparison)  # fmt: skip
+    _, samples = sample_signals(
+        t,
+        np.zeros(len(t)),
+        e,
+        t_f=t_start,
+        horizon=t_end - t_start,
+        sample_period=sample_period,
+        comparison=comparison,
+    )
     if len(samples) < 3:
         raise ValueError(
             f"the interval [{t_start:g}, {min(t_end, t[-1]):g}] s holds {len(samples)} "

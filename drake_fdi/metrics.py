@@ -33,7 +33,14 @@ from collections import Counter, defaultdict
 
 import numpy as np
 
-__all__ = ["compute_metrics", "confusion_label", "metrics_markdown", "roc_curve"]
+__all__ = [
+    "METHODS",
+    "compute_metrics",
+    "confusion_label",
+    "method_view",
+    "metrics_markdown",
+    "roc_curve",
+]
 
 
 def _ok(records):
@@ -112,11 +119,52 @@ def roc_curve(records, *, deadline: float = 1.0, thresholds=None) -> dict:
     }
 
 
+#: The record keys each method's metrics read: (diagnosis, residual).
+METHODS = {
+    "energy": ("diagnosis", "residual"),
+    "observer": ("observer_diagnosis", "observer_residual"),
+}
+
+
+def method_view(records, method: str) -> list:
+    """``records`` as the metrics read them for ``method``: ``"energy"`` (the energy
+    monitor's diagnosis and |r_E|) or ``"observer"`` (the momentum observer's diagnosis
+    and its normalized residual max_i |r_i|/th_i, so that the ROC sweeps a factor on the
+    per-joint thresholds)."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
+    diagnosis, residual = METHODS[method]
+    if method == "energy":
+        return list(records)
+    out = []
+    for r in records:
+        if r.get("status") == "ok" and diagnosis not in r:
+            raise ValueError(
+                f"record {r.get('index')} has no {diagnosis!r} (run without "
+                "the observer: monitor.observe)"
+            )
+        out.append(
+            {
+                **r,
+                "diagnosis": r.get(diagnosis),
+                "residual": r.get(residual, []),
+                "threshold": [1.0] * len(r.get(residual, [])),
+            }
+        )
+    return out
+
+
 def compute_metrics(
-    records, *, deadline: float = 1.0, magnitude_bins=None, thresholds=None
+    records,
+    *,
+    deadline: float = 1.0,
+    magnitude_bins=None,
+    thresholds=None,
+    method: str = "energy",
 ) -> dict:
     """The metrics of the module docstring over ``records`` (failed runs are counted and
-    left out of the rates)."""
+    left out of the rates), for ``method`` (see :func:`method_view`)."""
+    records = method_view(records, method)
     ok = _ok(records)
     nominal = [r for r in ok if r.get("fault") is None]
     faulty = [r for r in ok if r.get("fault") is not None]

@@ -164,3 +164,64 @@ def resolve_model(plant, friction, plant_context=None, *, who: str):
         return model.friction, context
     check_friction(friction)
     return friction, plant_context
+
+
+
+class PlantBalance:
+    """What both balance kernels (:class:`~drake_fdi.energy.EnergyBalance`,
+    :class:`~drake_fdi.momentum.MomentumBalance`) know of the monitor's model: the plant,
+    its sizes, B, its own joint damping D, the friction (on 1-dof joints only) and a
+    context with the model's parameters (copied), and the generalized force the
+    actuators supply less friction, Bu − τ_F(q̇) − Dq̇.
+    """
+
+    def __init__(self, plant, friction, plant_context, *, who: str):
+        from drake_fdi._plant import check_plant_nq_equals_nv, joint_damping, one_dof_joint_mask
+
+        check_plant_nq_equals_nv(plant)
+        friction, plant_context = resolve_model(plant, friction, plant_context, who=who)
+        self.plant = plant
+        self.friction = friction.for_plant(plant)
+        self.nq, self.nv, self.nu = (
+            plant.num_positions(),
+            plant.num_velocities(),
+            plant.num_actuators(),
+        )
+        self.actuation_matrix = np.asarray(plant.MakeActuationMatrix(), dtype=float)
+        self.damping = joint_damping(plant)
+        self.joint_mask = one_dof_joint_mask(plant)  # friction acts on 1-dof joints only
+        if plant_context is None:
+            self.context = plant.CreateDefaultContext()
+        else:
+            plant.ValidateContext(plant_context)
+            self.context = plant_context.Clone()
+
+    def checked_states(self, x):
+        """(x as floats, x as rows (N, nx)); ValueError naming ``x`` (and the first bad
+        sample) for a wrong size or an invalid entry — Drake would end the process on a
+        NaN state."""
+        from drake_fdi._numeric import VALID_LIMIT_SQUARED
+
+        x = np.asarray(x, dtype=float)
+        nx = self.nq + self.nv
+        if x.ndim not in (1, 2) or x.shape[-1] != nx:
+            raise ValueError(f"x must have shape ({nx},) or (N, {nx}), got {x.shape}")
+        rows = x.reshape(-1, nx)
+        bad = np.flatnonzero(~(np.einsum("ij,ij->i", rows, rows) < VALID_LIMIT_SQUARED))
+        if len(bad):
+            raise ValueError(
+                f"x must be finite (and not absurd); sample {bad[0]} is {rows[bad[0]]}"
+            )
+        return x, rows
+
+    def supplied_torque(self, x, u):
+        """Bu − τ_F(q̇) − Dq̇, (..., nv), for states (..., nq + nv) and commands (..., nu);
+        numeric or pydrake.symbolic."""
+        from drake_fdi._numeric import as_array
+
+        x, u = as_array(x), as_array(u)
+        v = x[..., self.nq :]
+        friction = self.friction.torque(v)
+        if not self.joint_mask.all():
+            friction = np.where(self.joint_mask, friction, 0.0)
+        return u @ self.actuation_matrix.T - friction - self.damping * v

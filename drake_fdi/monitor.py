@@ -12,6 +12,7 @@ from drake_fdi.energy import EnergyResidual
 from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE
 from drake_fdi.isolation import FaultIsolator, IsolatorConfig
 from drake_fdi.model import resolve_model
+from drake_fdi.observer import MomentumObserver, ObserverConfig, ObserverDiagnoser
 from drake_fdi.patterns import FaultPatterns
 from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds
 
@@ -38,6 +39,10 @@ class MonitorConfig:
         isolator: the :class:`~drake_fdi.isolation.IsolatorConfig`.
         allow_discrete_plant: accept a discrete plant (see
             :class:`~drake_fdi.energy.EnergyResidual`).
+        observe: add the generalized-momentum observer beside the energy residual
+            (:class:`~drake_fdi.observer.MomentumObserver` and its
+            :class:`~drake_fdi.observer.ObserverDiagnoser`), on the same signals.
+        observer: the :class:`~drake_fdi.observer.ObserverConfig`.
     """
 
     window: float = 1.0
@@ -49,6 +54,8 @@ class MonitorConfig:
     isolate: bool = True
     isolator: IsolatorConfig = field(default_factory=IsolatorConfig)
     allow_discrete_plant: bool = False
+    observe: bool = False
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
@@ -57,6 +64,7 @@ class MonitorConfig:
             setattr(self, name, check_finite_nonnegative(name, getattr(self, name)))
         self.detector = configured(DetectorConfig, self.detector, {}, who="MonitorConfig.detector")
         self.isolator = configured(IsolatorConfig, self.isolator, {}, who="MonitorConfig.isolator")
+        self.observer = configured(ObserverConfig, self.observer, {}, who="MonitorConfig.observer")
 
 
 @dataclass
@@ -68,12 +76,16 @@ class EnergyMonitor:
         threshold: the :class:`~drake_fdi.threshold.EnergyThreshold`.
         detector: the :class:`~drake_fdi.detection.FaultDetector`.
         isolator: the :class:`~drake_fdi.isolation.FaultIsolator`, or None.
+        observer: the :class:`~drake_fdi.observer.MomentumObserver`, or None.
+        observer_diagnoser: its :class:`~drake_fdi.observer.ObserverDiagnoser`, or None.
     """
 
     residual: EnergyResidual
     threshold: EnergyThreshold
     detector: FaultDetector
     isolator: FaultIsolator | None = None
+    observer: MomentumObserver | None = None
+    observer_diagnoser: ObserverDiagnoser | None = None
 
     @property
     def labels(self) -> list[str]:
@@ -82,8 +94,9 @@ class EnergyMonitor:
 
     def output_ports(self) -> dict:
         """Every monitor signal by name: ``fault_energy``, ``residual``, ``valid``,
-        ``threshold``, ``detected``, ``detection_time`` and the isolator's outputs (for
-        loggers)."""
+        ``threshold``, ``detected``, ``detection_time``, the isolator's outputs and, with
+        the observer, ``observer_residual``, ``observer_valid``, ``observer_detected``,
+        ``observer_detection_time`` and ``observer_status`` (for loggers)."""
         ports = {
             "fault_energy": self.residual.GetOutputPort("fault_energy"),
             "residual": self.residual.GetOutputPort("residual"),
@@ -96,7 +109,20 @@ class EnergyMonitor:
             for i in range(self.isolator.num_output_ports()):
                 port = self.isolator.get_output_port(i)
                 ports[port.get_name()] = port
+        if self.observer is not None:
+            ports["observer_residual"] = self.observer.GetOutputPort("residual")
+            ports["observer_valid"] = self.observer.GetOutputPort("valid")
+            for name in ("detected", "detection_time", "status"):
+                ports[f"observer_{name}"] = self.observer_diagnoser.GetOutputPort(name)
         return ports
+
+    def diagnose_observer(self, root_context) -> Diagnosis | None:
+        """The momentum observer's verdict (None without the observer), with its record
+        of invalid measurements."""
+        if self.observer is None:
+            return None
+        return _with_health(self.observer_diagnoser.diagnose(root_context),
+                            self.observer.health(root_context))  # fmt: skip
 
     def diagnose(self, root_context) -> Diagnosis:
         """The monitor's verdict in ``root_context`` (the whole diagram's context, e.g.
@@ -108,12 +134,15 @@ class EnergyMonitor:
             context = self.detector.GetMyContextFromRoot(root_context)
             t_f = float(self.detector.GetOutputPort("detection_time").Eval(context)[0])
             diagnosis = Diagnosis(detection_time=t_f if t_f == t_f else None)
-        health = self.residual.health(root_context)
-        if not health["interruptions"] and not health["invalid_time"]:
-            return diagnosis
-        resumed = health["restarted"] if health["live"] and health["interruptions"] else None
-        return replace(diagnosis, interruptions=max(health["interruptions"], 1),
-                       invalid_time=health["invalid_time"], resumed=resumed)  # fmt: skip
+        return _with_health(diagnosis, self.residual.health(root_context))
+
+
+def _with_health(diagnosis: Diagnosis, health: dict) -> Diagnosis:
+    if not health["interruptions"] and not health["invalid_time"]:
+        return diagnosis
+    resumed = health["restarted"] if health["live"] and health["interruptions"] else None
+    return replace(diagnosis, interruptions=max(health["interruptions"], 1),
+                   invalid_time=health["invalid_time"], resumed=resumed)  # fmt: skip
 
 
 def add_energy_monitor(builder, plant, friction, *, state, commanded_actuation,
@@ -178,4 +207,12 @@ def add_energy_monitor(builder, plant, friction, *, state, commanded_actuation,
         builder.Connect(detector.GetOutputPort("detection_time"),
                         isolator.GetInputPort("detection_time"))  # fmt: skip
         monitor.isolator = isolator
+    if config.observe:
+        from drake_fdi.observer import add_momentum_observer
+
+        monitor.observer, monitor.observer_diagnoser = add_momentum_observer(
+            builder, plant, friction, state=state, commanded_actuation=commanded_actuation,
+            config=config.observer, plant_context=plant_context,
+            allow_discrete_plant=config.allow_discrete_plant,
+        )  # fmt: skip
     return monitor

@@ -20,6 +20,7 @@ from drake_fdi._plant import actuator_joint_names, position_names
 from drake_fdi._statistics import (
     correlations_from_sums,
     isolate_from_sums,
+    noise_level,
     sample_signals,
     sample_times,
     sums_of,
@@ -160,7 +161,14 @@ def _isolate(t, w, e, t_f, config, patterns, outputs, status, fit_quality) -> Di
     s_ee = np.cumsum(e_k * e_k, axis=0)
     sigma = correlations_from_sums(n[:, None], s_r[:, None], s_rr[:, None], s_e, s_ee, s_re)
     final_reached = times[-1] >= t_f + config.horizon - 1e-9 or t[-1] >= t_f + config.horizon
-    decision = isolate_from_sums(*sums_of(r_k, e_k), final=True, **config.rule())
+    noise = 0.0
+    if config.comparison == "increments" and config.noise_window > 0:
+        h = config.sample_period
+        before = np.arange(math.ceil(t[0] / h), math.floor(t_f / h) + 1) * h
+        before = before[before < t_f]
+        noise = noise_level(np.diff(np.interp(before, t, w)), sample_period=h,
+                            window=config.noise_window)  # fmt: skip
+    decision = isolate_from_sums(*sums_of(r_k, e_k), final=True, noise=noise, **config.rule())
     index = np.searchsorted(times, t, side="right") - 1  # the last sample at or before t
     live = (index >= 0) & (t >= t_f)
     after = t >= t_f + config.horizon - 1e-9

@@ -80,19 +80,25 @@ class FaultPatterns:
         self._actuation_t = np.asarray(plant.MakeActuationMatrix(), dtype=float).T
         self._labels: list[str] = []
         self._powers: list[Callable] = []
+        # (actuator, unit actuator fault f(x, u)) of the default patterns, None for
+        # user patterns (given by their power only).
+        self._units: list[tuple[int, Callable] | None] = []
         _, v_index = actuated_joint_indices(plant)
         eps = float(velocity_tolerance)
         for a in range(self.nu):
             b_row = self._actuation_t[a]
             if "resistance" in kinds:
                 vi = self.nq + int(v_index[a])
-                self._add(f"{names[a]}-f1", _resistance_power(b_row, vi, eps, self.nq))
+                self._add(f"{names[a]}-f1", _resistance_power(b_row, vi, eps, self.nq),
+                          (a, _resistance_fault(vi, eps)))  # fmt: skip
             if "efficiency" in kinds:
-                self._add(f"{names[a]}-f2", _efficiency_power(b_row, a, self.nq))
+                self._add(f"{names[a]}-f2", _efficiency_power(b_row, a, self.nq),
+                          (a, _efficiency_fault(a)))  # fmt: skip
 
-    def _add(self, label, power):
+    def _add(self, label, power, unit=None):
         self._labels.append(label)
         self._powers.append(power)
+        self._units.append(unit)
 
     def add(self, label: str, power: Callable) -> FaultPatterns:
         """Adds a user pattern: ``power(x, u)`` → the unit fault's power (a scalar).
@@ -146,7 +152,7 @@ class FaultPatterns:
         out = FaultPatterns(self.plant, kinds=(), names=self.names)
         for i, (label, power) in enumerate(zip(self._labels, self._powers, strict=True)):
             if i in keep:
-                out._add(label, power)
+                out._add(label, power, self._units[i])
         return out
 
     def powers(self, x, u) -> np.ndarray:
@@ -156,6 +162,26 @@ class FaultPatterns:
         """
         x, u = as_array(x), as_array(u)
         return np.stack([np.asarray(p(x, u)) for p in self._powers], axis=-1)
+
+    def unit_faults(self, x, u) -> np.ndarray:
+        """The actuator fault f_a of each pattern at unit magnitude, shape (..., m): the
+        torque the pattern adds to its actuator (what the momentum observer sees,
+        filtered, on the joints ``actuation_columns`` map it to). ValueError if a user
+        pattern (given by its power only) is in the set."""
+        missing = [lab for lab, unit in zip(self._labels, self._units, strict=True) if unit is None]
+        if missing:
+            raise ValueError(
+                f"patterns {missing} are given by their power only; the momentum observer "
+                "needs the default patterns' actuator faults"
+            )
+        x, u = as_array(x), as_array(u)
+        return np.stack([np.asarray(unit[1](x, u)) for unit in self._units], axis=-1)
+
+    @property
+    def actuation_columns(self) -> np.ndarray:
+        """(nv, m): the column of B of each pattern's actuator (generalized force per unit
+        actuator fault)."""
+        return np.stack([self._actuation_t[unit[0]] for unit in self._units], axis=1)
 
     def energies(self, t, x, u, *, t_start: float | None = None) -> np.ndarray:
         """Offline pattern energies e_j(t) = ∫_{t_start}^t p_j (trapezoid), (N, m)."""
@@ -174,6 +200,20 @@ def _resistance_power(b_row, v_index, eps, nq):
         return (x[..., nq:] @ b_row) * (-smooth_sign(x[..., v_index], eps))
 
     return power
+
+
+def _resistance_fault(v_index, eps):
+    def fault(x, u):
+        return -smooth_sign(x[..., v_index], eps)
+
+    return fault
+
+
+def _efficiency_fault(a):
+    def fault(x, u):
+        return -u[..., a]
+
+    return fault
 
 
 def _efficiency_power(b_row, a, nq):

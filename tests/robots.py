@@ -65,3 +65,35 @@ def simulate_ur5(faults=(), *, duration=6.0, time_step=0.0, **options):
         faults=faults, **options,
     )  # fmt: skip
     return handles.simulate(duration)
+
+
+#: Drake's own plants beyond arms: the Acrobot (B = [0; 1], joint damping) and the
+#: cart-pole (a prismatic and a revolute joint).
+OTHER_PLANTS = {
+    "acrobot": "package://drake/examples/acrobot/Acrobot.urdf",
+    "cart_pole": "package://drake/examples/multibody/cart_pole/cart_pole.sdf",
+}
+OTHER_FRICTION = drake_fdi.CoulombViscousFriction(coulomb=0.2, viscous=0.05)
+
+
+def add_driven_plant(builder, name, faults):
+    """One of OTHER_PLANTS with friction, driven open-loop by a 2 N m (N) sine at 2.5
+    rad/s through a FaultInjector; returns (plant, state port, commanded actuation port)."""
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.systems.primitives import Sine
+
+    plant = builder.AddSystem(MultibodyPlant(0.0))
+    Parser(plant).AddModels(url=OTHER_PLANTS[name])
+    plant.Finalize()
+    joint_friction = builder.AddSystem(drake_fdi.JointFriction(plant, OTHER_FRICTION))
+    drive = builder.AddSystem(Sine(amplitude=2.0, frequency=2.5, phase=0.0, size=1))
+    injector = builder.AddSystem(drake_fdi.FaultInjector(plant, faults))
+    state = plant.get_state_output_port()
+    builder.Connect(state, joint_friction.get_input_port())
+    builder.Connect(
+        joint_friction.get_output_port(), plant.get_applied_generalized_force_input_port()
+    )
+    builder.Connect(drive.get_output_port(0), injector.GetInputPort("commanded_actuation"))
+    builder.Connect(state, injector.GetInputPort("state"))
+    builder.Connect(injector.GetOutputPort("actuation"), plant.get_actuation_input_port())
+    return plant, state, drive.get_output_port(0)

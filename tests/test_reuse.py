@@ -3,40 +3,23 @@ joints, B = [0; 1]) and cart-pole (a prismatic and a revolute joint)."""
 
 import numpy as np
 import pytest
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, Sine
+from pydrake.systems.primitives import LogVectorOutput
 
 import drake_fdi
 from drake_fdi import MonitorConfig, add_energy_monitor, default_simulator_config
+from robots import OTHER_FRICTION, OTHER_PLANTS, add_driven_plant
 
-MODELS = {
-    "acrobot": "package://drake/examples/acrobot/Acrobot.urdf",
-    "cart_pole": "package://drake/examples/multibody/cart_pole/cart_pole.sdf",
-}
+MODELS = OTHER_PLANTS
 
 
 def simulate_other_plant(name, faults, duration=6.0):
     builder = DiagramBuilder()
-    plant = builder.AddSystem(MultibodyPlant(0.0))
-    Parser(plant).AddModels(url=MODELS[name])
-    plant.Finalize()
-    friction = drake_fdi.CoulombViscousFriction(coulomb=0.2, viscous=0.05)
-    joint_friction = builder.AddSystem(drake_fdi.JointFriction(plant, friction))
-    drive = builder.AddSystem(Sine(amplitude=2.0, frequency=2.5, phase=0.0, size=1))
-    injector = builder.AddSystem(drake_fdi.FaultInjector(plant, faults))
-    state = plant.get_state_output_port()
-    builder.Connect(state, joint_friction.get_input_port())
-    builder.Connect(
-        joint_friction.get_output_port(), plant.get_applied_generalized_force_input_port()
-    )
-    builder.Connect(drive.get_output_port(0), injector.GetInputPort("commanded_actuation"))
-    builder.Connect(state, injector.GetInputPort("state"))
-    builder.Connect(injector.GetOutputPort("actuation"), plant.get_actuation_input_port())
+    plant, state, command = add_driven_plant(builder, name, faults)
+    friction = OTHER_FRICTION
     monitor = add_energy_monitor(
-        builder, plant, friction, state=state, commanded_actuation=drive.get_output_port(0),
+        builder, plant, friction, state=state, commanded_actuation=command,
         config=MonitorConfig(window=0.5, floor=0.01),
     )  # fmt: skip
     logs = {
