@@ -9,6 +9,9 @@ Runs, interleaved so that drift of the shared machine hits all variants alike:
   monitored_sampled  the same with the detector's sampled localization (1/128 s)
   monitored_logged   monitored, with every monitor signal logged too (simulate_arm's
                      default)
+  observed           monitored plus the momentum observer and its diagnoser (1/256 s)
+  observer_only      baseline plus the momentum observer and diagnoser alone (no energy
+                     chain's isolator; the residual, threshold and detector still run)
 Each at 1/1024 s logging, the default simulator (RK3, accuracy 1e-5, steps <= 1/1024 s),
 no faults. Reports the median of each and the ratios to the baseline, writes JSON.
 """
@@ -35,6 +38,14 @@ VARIANTS = {
         monitor_config=MonitorConfig(detector=DetectorConfig(localization="sampled")),
     ),
     "monitored_logged": dict(monitor=True, log_monitor=True),
+    "observed": dict(monitor=True, log_monitor=False, monitor_config=MonitorConfig(observe=True)),
+    "observer_only": dict(
+        monitor=True,
+        log_monitor=False,
+        monitor_config=MonitorConfig(
+            observe=True, isolate=False, detector=DetectorConfig(localization="sampled")
+        ),
+    ),
 }
 
 

@@ -13,6 +13,8 @@ module              stage
 ``injector``        FaultInjector: faults added to the plant's actuation, eq. (10)
 ``sensing``         encoders, noise, velocity from measured positions, sampling
 ``energy``          EnergyBalance (the kernel) and EnergyResidual, eqs. (6), (15)–(16)
+``momentum``        MomentumBalance: the momentum balance (kernel of the observer)
+``observer``        MomentumObserver and ObserverDiagnoser: the momentum observer
 ``threshold``       EnergyThreshold, eqs. (18)–(19) corrected
 ``detection``       FaultDetector, eq. (17)
 ``patterns``        FaultPatterns, eqs. (20)–(22)
@@ -28,7 +30,8 @@ module              stage
 ``scenario``        Scenario: one run as typed dataclasses, YAML
 ``offline``         analyze_log: the whole pipeline on a recorded log
 ``logs``            log files (.npz, CSV) and URDF robots for the command line
-``campaign``        many runs in worker processes
+``parallel``        many runs of the paper's experiment in worker processes
+``campaign``        Monte Carlo campaigns on Dask, resumable; ``metrics`` their FDI metrics
 ``paper``           the paper's constants and the reproduction of Section IV
 ``plotting``        figures; ``cli`` the ``drake-fdi`` command
 ==================  =============================================================
@@ -74,6 +77,16 @@ _EXPORTS = {
     "identify_energy_model": "identification",
     "ThresholdCalibration": "calibration",
     "calibrate_threshold": "calibration",
+    "calibrate_observer_thresholds": "calibration",
+    "MomentumBalance": "momentum",
+    "MomentumObserver": "observer",
+    "ObserverConfig": "observer",
+    "ObserverDiagnoser": "observer",
+    "add_momentum_observer": "observer",
+    "CampaignConfig": "campaign",
+    "load_campaign": "campaign",
+    "run_campaign": "campaign",
+    "compute_metrics": "metrics",
     "analyze_log": "offline",
     "EnergyMonitor": "monitor",
     "MonitorConfig": "monitor",
@@ -112,7 +125,12 @@ def __dir__():
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are lazy
     from drake_fdi.arm import add_two_link_arm
-    from drake_fdi.calibration import ThresholdCalibration, calibrate_threshold
+    from drake_fdi.calibration import (
+        ThresholdCalibration,
+        calibrate_observer_thresholds,
+        calibrate_threshold,
+    )
+    from drake_fdi.campaign import CampaignConfig, load_campaign, run_campaign
     from drake_fdi.detection import DetectorConfig, FaultDetector
     from drake_fdi.diagnosis import Diagnosis, Status
     from drake_fdi.energy import EnergyBalance, EnergyResidual
@@ -136,8 +154,16 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are laz
     from drake_fdi.injector import FaultInjector
     from drake_fdi.isolation import FaultIsolator, IsolatorConfig, isolability
     from drake_fdi.joint_friction import JointFriction
+    from drake_fdi.metrics import compute_metrics
     from drake_fdi.model import EnergyModel
+    from drake_fdi.momentum import MomentumBalance
     from drake_fdi.monitor import EnergyMonitor, MonitorConfig, add_energy_monitor
+    from drake_fdi.observer import (
+        MomentumObserver,
+        ObserverConfig,
+        ObserverDiagnoser,
+        add_momentum_observer,
+    )
     from drake_fdi.offline import analyze_log
     from drake_fdi.patterns import FaultPatterns
     from drake_fdi.regressor import EnergyRegressor

@@ -125,6 +125,7 @@ def isolate_from_sums(
     fit_threshold,
     final: bool,
     noise: float = 0.0,
+    single: str = "ratio",
 ) -> Decision:
     """The isolation decision from streaming sums (see :mod:`drake_fdi.isolation`).
 
@@ -139,6 +140,10 @@ def isolate_from_sums(
     and R² is of the part above the noise: 1 − (SSR − n·ν)/(s_rr − n·ν) with ν =
     min(``noise``, SSR/n) — a fit that leaves only noise-sized residual is complete,
     one that leaves more is short of it (fit_quality reports this R²).
+
+    ``single``: the magnitude of a single isolated pattern, ``"ratio"`` of sums (24)
+    or ``"least_squares"`` (25) (the observer: its residual and patterns change sign, so
+    their sums cancel).
     """
     m = len(s_e)
     sigma = correlations_from_sums(n, s_r, s_rr, s_e, np.diag(gram), s_re)
@@ -166,7 +171,7 @@ def isolate_from_sums(
         )
         isolated = (share >= significance) & (best_fit > 0) if r2 >= fit_threshold else none
         status = Status.ISOLATED if isolated.any() else Status.UNKNOWN
-    if isolated.sum() == 1:
+    if isolated.sum() == 1 and single == "ratio":
         j = int(np.flatnonzero(isolated)[0])
         magnitude = np.zeros(m)
         magnitude[j] = s_r / s_e[j] if s_e[j] != 0 else 0.0  # eq. (24)

@@ -407,20 +407,18 @@ def write_metrics(records, out, *, deadline: float, **throughput) -> dict:
         else None,
     }
     if ok and all("observer_diagnosis" in r for r in ok):
-        observer = compute_metrics(records, deadline=deadline, method="observer")
-        folder = out / "observer"
-        folder.mkdir(exist_ok=True)
-        _write_atomically(
-            folder / "metrics.json", json.dumps(observer, indent=1, default=float) + "\n"
-        )
-        _write_atomically(
-            folder / "metrics.md",
-            metrics_markdown(observer, title="Campaign metrics: momentum observer"),
-        )
-        plot_roc(observer, folder / "roc.png")
-        plot_delays(observer, folder / "delays.png")
-        plot_confusion(observer, folder / "confusion.png")
-        metrics["observer"] = {k: observer[k] for k in _SUMMARY}
+        for method in ("observer", "combined"):
+            other = compute_metrics(records, deadline=deadline, method=method)
+            folder = out / method
+            folder.mkdir(exist_ok=True)
+            text = json.dumps(other, indent=1, default=float) + "\n"
+            _write_atomically(folder / "metrics.json", text)
+            title = f"Campaign metrics: {_TITLES[method]}"
+            _write_atomically(folder / "metrics.md", metrics_markdown(other, title=title))
+            plot_roc(other, folder / "roc.png")
+            plot_delays(other, folder / "delays.png")
+            plot_confusion(other, folder / "confusion.png")
+            metrics[method] = {k: other[k] for k in _SUMMARY}
     _write_atomically(out / "metrics.json", json.dumps(metrics, indent=1, default=float) + "\n")
     _write_atomically(out / "metrics.md", metrics_markdown(metrics))
     plot_roc(metrics, out / "roc.png")
@@ -429,8 +427,14 @@ def write_metrics(records, out, *, deadline: float, **throughput) -> dict:
     return metrics
 
 
+_TITLES = {
+    "observer": "momentum observer",
+    "combined": "first alarm of either, the observer's isolation",
+}
+
 #: The headline metrics (also of the observer, under ``metrics["observer"]``).
 _SUMMARY = (
+    "identification_error",
     "runs",
     "failed",
     "false_alarm_rate",
@@ -466,6 +470,8 @@ base:                     # the Scenario every run starts from
     identified: ""        # or model errors drawn per run from mass_error/friction_error
   monitor:
     floor: 0.5            # J: must cover the sensing noise floor (calibrate it)
+    detector: {localization: sampled}   # decisions every 1/128 s: a third cheaper than
+                          # the witness, which evaluates the residual at every step
     isolator: {horizon: 2.0}
 mass_error: [-0.05, 0.05]     # the monitor's inertias: the plant's x (1 + e), uniform
 friction_error: [-0.2, 0.2]   # its friction likewise

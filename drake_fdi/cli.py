@@ -215,6 +215,8 @@ def _make_parser() -> argparse.ArgumentParser:
         help="the monitor's friction is the plant's x (1 + E), -1 < E < 1; the threshold "
         "covers it",
     )  # fmt: skip
+    sim.add_argument("--observer", action="store_true",
+                     help="run the momentum observer beside the energy residual (observer.png)")
     sim.add_argument("--scenario", default=None, metavar="FILE.yaml",
                      help="the whole run as a drake_fdi.Scenario in YAML (instead of the "
                      "run's flags: --fault, --duration, --window, --horizon, model errors)")
@@ -364,7 +366,7 @@ def _cmd_simulate(args) -> None:
         defaults = _make_parser().parse_args(["simulate", "--out", "x"])
         given = [f"--{k.replace('_', '-')}" for k in ("fault", "duration", "window", "horizon",
                                                        "model_mass_error", "model_friction_error",
-                                                       "no_monitor")
+                                                       "no_monitor", "observer")
                  if getattr(args, k) != getattr(defaults, k)]  # fmt: skip
         if given:
             raise CliError(f"--scenario holds the whole run: drop {', '.join(given)}")
@@ -385,7 +387,7 @@ def _simulate(args, options, folder) -> None:
     from drake_fdi.experiment import simulate_arm
     from drake_fdi.isolation import IsolatorConfig
     from drake_fdi.monitor import MonitorConfig
-    from drake_fdi.plotting import plot_isolation, plot_joints, plot_residual
+    from drake_fdi.plotting import plot_isolation, plot_joints, plot_observer, plot_residual
     from drake_fdi.results import SimulationError
 
     if "scenario" in options:
@@ -399,7 +401,7 @@ def _simulate(args, options, folder) -> None:
     config = None
     if "scenario" not in options:
         try:
-            config = MonitorConfig(window=options["window"],
+            config = MonitorConfig(window=options["window"], observe=args.observer,
                                    isolator=IsolatorConfig(**options["isolator"]))  # fmt: skip
             config.validate()
         except ValueError as e:  # name the flag, not the field
@@ -428,6 +430,9 @@ def _simulate(args, options, folder) -> None:
         result, folder.file("isolation.png"), title=f"Fault isolation ({labels})"
     ) is None:
         skipped.append("isolation.png (no fault detected)")
+    if "observer_residual" in result:
+        plot_observer(result, folder.file("observer.png"),
+                      title=f"Energy residual and momentum observer ({labels})")
     written = folder.commit(command="drake-fdi simulate " + " ".join(sys.argv[2:]))
     print(
         f"simulated {options['duration']:g} s in {result.metadata['wall_time']:.2f} s; "
@@ -437,6 +442,11 @@ def _simulate(args, options, folder) -> None:
     )
     if result.diagnosis is not None:
         print(result.diagnosis.summary())
+    if "observer_diagnosis" in result.metadata:
+        from drake_fdi.diagnosis import Diagnosis
+
+        print("momentum observer: "
+              + Diagnosis.from_dict(result.metadata["observer_diagnosis"]).summary())
 
 
 def main(argv=None) -> int:

@@ -372,6 +372,9 @@ def build_tracking_diagram(
             config=config, plant_context=context,
         )  # fmt: skip
         metadata["pattern_labels"] = blocks.labels
+        if config.observe:
+            nv = plant.num_velocities()
+            metadata["observer_thresholds"] = config.observer.thresholds(nv).tolist()
         if log_monitor:
             for name, port in blocks.output_ports().items():
                 _log(builder, signals, port, log_period, [(name, slice(None))])

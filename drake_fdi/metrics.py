@@ -128,11 +128,15 @@ METHODS = {
 
 def method_view(records, method: str) -> list:
     """``records`` as the metrics read them for ``method``: ``"energy"`` (the energy
-    monitor's diagnosis and |r_E|) or ``"observer"`` (the momentum observer's diagnosis
+    monitor's diagnosis and |r_E|), ``"observer"`` (the momentum observer's diagnosis
     and its normalized residual max_i |r_i|/th_i, so that the ROC sweeps a factor on the
-    per-joint thresholds)."""
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
+    per-joint thresholds) or ``"combined"`` (an alarm when either detects, the
+    observer's isolation where it isolated, else the energy monitor's; the ROC sweeps a
+    common factor on both thresholds, r_E/th)."""
+    if method not in (*METHODS, "combined"):
+        raise ValueError(f"method must be one of {sorted([*METHODS, 'combined'])}, got {method!r}")
+    if method == "combined":
+        return [_combined(r) for r in records]
     diagnosis, residual = METHODS[method]
     if method == "energy":
         return list(records)
@@ -152,6 +156,32 @@ def method_view(records, method: str) -> list:
             }
         )
     return out
+
+
+def _combined(record) -> dict:
+    """Both monitors on one run: the alarm of whichever detects first, the isolation of
+    the observer where it isolated, else the energy monitor's."""
+    if record.get("status") != "ok":
+        return record
+    if "observer_diagnosis" not in record:
+        raise ValueError(
+            f"record {record.get('index')} has no 'observer_diagnosis' (run "
+            "without the observer: monitor.observe)"
+        )
+    energy, observer = record["diagnosis"], record["observer_diagnosis"]
+    times = [d.get("detection_time") for d in (energy, observer)]
+    times = [t for t in times if t is not None and math.isfinite(t)]
+    chosen = observer if any(observer.get("isolated", [])) else energy
+    diagnosis = dict(chosen, detection_time=min(times) if times else None)
+    if not times:
+        diagnosis["status"] = "no fault"
+    # the ROC of "either alarms": each residual over its own threshold, the larger
+    r_e = np.abs(np.asarray(record["residual"], dtype=float))
+    th_e = np.asarray(record.get("threshold", [1.0] * len(r_e)), dtype=float)
+    r_o = np.asarray(record["observer_residual"], dtype=float)
+    margin = np.fmax(r_e / np.where(th_e > 0, th_e, 1.0), r_o)
+    return {**record, "diagnosis": diagnosis, "residual": margin.tolist(),
+            "threshold": [1.0] * len(margin)}  # fmt: skip
 
 
 def compute_metrics(

@@ -48,7 +48,7 @@ import numpy as np
 from drake_fdi._validation import as_log, check_finite_positive
 from drake_fdi.model import PlantBalance
 
-__all__ = ["MomentumBalance", "filter_coefficients", "momentum_increment"]
+__all__ = ["MomentumBalance", "filter_coefficients", "filter_impulse", "momentum_increment"]
 
 #: The step δ (rad or m) of the central difference of M along q̇.
 MASS_MATRIX_STEP = 1e-5

@@ -100,7 +100,9 @@ class ObserverConfig:
         return as_finite_vector("joint_thresholds", self.joint_thresholds, nv)
 
     def rule(self) -> dict:
+        """The decision rule's keyword arguments for ``isolate_from_sums``."""
         return dict(
+            single="least_squares",
             correlation_threshold=self.correlation_threshold,
             significance=self.significance,
             fit_threshold=self.fit_threshold,

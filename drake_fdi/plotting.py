@@ -20,6 +20,7 @@ __all__ = [
     "plot_delays",
     "plot_identification",
     "plot_isolation",
+    "plot_observer",
     "plot_joints",
     "plot_residual",
     "plot_roc",
@@ -152,6 +153,50 @@ def plot_residual(result, path=None, *, title: str | None = None) -> Figure:
     axes[1].legend(loc="best", fontsize=8, ncol=2)
     axes[2].legend(loc="upper left", fontsize=8, ncol=2)
     axes[0].set_title(title or "Energy residual and threshold")
+    return _save(fig, path)
+
+
+def plot_observer(result, path=None, *, title: str | None = None) -> Figure | None:
+    """Both residuals of one run: the energy residual r_E with its band, and the momentum
+    observer's r_i per joint with their bands ±th_i, the injected fault torque (ground
+    truth, dashed, where logged) and each method's detection instant. None (nothing
+    written) for a run without the observer."""
+    if "observer_residual" not in result:
+        return None
+    t = result.time
+    fig = Figure(figsize=(9, 6.5))
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    r_e = result["residual"][:, 0]
+    if "threshold" in result:
+        th = result["threshold"][:, 0]
+        top.fill_between(t, -th, th, color="tab:green", alpha=0.25, label="band ±th")
+    top.plot(t, r_e, color="k", lw=1.1, label="energy residual $r_E$ (16)")
+    top.set_ylabel("energy (J)")
+    r = result["observer_residual"]
+    names = _names(result, "position_names", r.shape[1], "q")
+    thresholds = result.metadata.get("observer_thresholds") or []
+    for j, name in enumerate(names):
+        bottom.plot(t, r[:, j], color=_color(j), lw=1.1, label=f"observer $r_{{{name}}}$")
+        if len(thresholds) == r.shape[1]:
+            bottom.axhline(thresholds[j], color=_color(j), lw=0.8, ls="--", alpha=0.6)
+            bottom.axhline(-thresholds[j], color=_color(j), lw=0.8, ls="--", alpha=0.6)
+    if "fault_actuation" in result and result["fault_actuation"].shape[1] == r.shape[1]:
+        f = result["fault_actuation"]
+        for j in range(f.shape[1]):
+            if np.any(f[:, j]):
+                bottom.plot(t, f[:, j], color=_color(j), lw=0.8, ls=":",
+                            label=f"injected fault torque on {names[j]}")
+    bottom.set_ylabel("generalized torque (N m)")
+    bottom.set_xlabel("time (s)")
+    for ax, key in ((top, "detection_time"), (bottom, "observer_detection_time")):
+        for k, onset in enumerate(_onsets(result)):
+            ax.axvline(onset, color="0.35", ls=":", lw=1.2, label="fault onset" if k == 0 else None)
+        if key in result and np.isfinite(result[key][-1, 0]):
+            t_d = float(result[key][-1, 0])
+            ax.axvline(t_d, color="tab:red", lw=1.2, label=f"detected at {t_d:.3f} s")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper left", fontsize=8, ncol=2)
+    top.set_title(title or "Energy residual and momentum observer on the same run")
     return _save(fig, path)
 
 

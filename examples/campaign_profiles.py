@@ -9,12 +9,16 @@ torque noise of 0.5 N m, 0.5 % of the arm's largest control torque):
 1. commissioning: a nominal run, as the monitor would see it (measured, filtered), and
    the monitor's model identified from it, starting from a prior with masses +5 % and
    friction +20 % off (drake_fdi.identify_energy_model);
-2. calibration: a second nominal run (another noise seed) sets the threshold floor to
-   1.5 × its largest |r_E| (drake_fdi.calibrate_threshold);
+2. calibration: a second nominal run (another noise seed) sets the energy threshold's
+   floor to 1.5 × its largest |r_E| (drake_fdi.calibrate_threshold) and the momentum
+   observer's per-joint thresholds to 1.5 × its largest |r_i|
+   (drake_fdi.calibrate_observer_thresholds);
 3. the campaign: half nominal runs, half with one loss of efficiency on a random joint at
    a random onset in 5–15 s (good: 5 %; noisy: 2–40 %, log-uniform), each with its own
-   noise seed, on Dask; metrics and figures per profile, and for the noisy profile the
-   smallest loss detected within 1 s in ≥ 95 % of the runs at ≤ 1 % false alarms.
+   noise seed, on Dask, the energy monitor and the momentum observer on the same runs;
+   metrics and figures per profile and method (DIR/observer/), and for the noisy
+   profile the smallest loss detected within 1 s in ≥ 95 % of the runs at ≤ 1 % false
+   alarms.
 """
 
 import argparse
@@ -41,8 +45,9 @@ def measured(result):
             result["actuation_measured"])  # fmt: skip
 
 
-def prepare(profile: str, folder: Path) -> float:
-    """Commission (identify) and calibrate the monitor of ``profile``; returns the floor."""
+def prepare(profile: str, folder: Path) -> dict:
+    """Commission (identify) and calibrate the monitor of ``profile``; returns the
+    calibration (energy floor, observer thresholds)."""
     sensing = SensingConfig(position_noise=PROFILES[profile]["position_noise"],
                             torque_noise=TORQUE_NOISE)  # fmt: skip
     plant = drake_fdi.build_arm_diagram(monitor=False).plant
@@ -54,14 +59,19 @@ def prepare(profile: str, folder: Path) -> float:
     second = drake_fdi.simulate_arm(monitor=False, sensing=sensing, seed=300)
     calibration = drake_fdi.calibrate_threshold(plant, *measured(second), model=model,
                                                 margin=1.5)  # fmt: skip
-    (folder / "commissioning.json").write_text(json.dumps({
-        "identification_folds": model.report["folds"], "floor": calibration.floor,
-        "calibration_max": calibration.covered}, indent=1) + "\n")  # fmt: skip
-    return calibration.floor
+    thresholds = drake_fdi.calibrate_observer_thresholds(plant, *measured(second),
+                                                         model=model, margin=1.5)  # fmt: skip
+    record = {"identification_folds": model.report["folds"], "floor": calibration.floor,
+              "calibration_max": calibration.covered,
+              "observer_thresholds": thresholds}  # fmt: skip
+    (folder / "commissioning.json").write_text(json.dumps(record, indent=1) + "\n")
+    return record
 
 
-def config_text(profile: str, floor: float, runs: int) -> str:
+def config_text(profile: str, calibration: dict, runs: int) -> str:
     p = PROFILES[profile]
+    floor = calibration["floor"]
+    thresholds = ", ".join(f"{th:.6g}" for th in calibration["observer_thresholds"])
     return f"""\
 runs: {runs}
 nominal_share: 0.5
@@ -75,16 +85,20 @@ base:
   sensing: {{rate: 1000.0, ticks_per_revolution: 262144, position_noise: {p['position_noise']},
             torque_noise: {TORQUE_NOISE}, controller_cutoff: 100.0, monitor_cutoff: 10.0}}
   model: {{identified: model.json}}
-  monitor: {{floor: {floor:.6g}, isolator: {{horizon: 2.0}}}}
+  monitor: {{floor: {floor:.6g}, detector: {{localization: sampled}}, isolator: {{horizon: 2.0}},
+            observe: true,
+            observer: {{joint_thresholds: [{thresholds}], horizon: 2.0}}}}
 """
 
 
-def smallest_detected(metrics_path: Path, records_dir: Path, *, far: float = 0.01,
+def smallest_detected(records_dir: Path, *, method: str = "energy", far: float = 0.01,
                       share: float = 0.95, deadline: float = 1.0) -> dict:  # fmt: skip
     """The threshold with ≤ ``far`` false alarms and, at it, the detection rate per
     magnitude bin; the smallest magnitude bin detected in ≥ ``share`` of the runs."""
+    from drake_fdi.metrics import method_view
+
     records = [json.loads(p.read_text()) for p in sorted(records_dir.glob("run-*.json"))]
-    ok = [r for r in records if r["status"] == "ok"]
+    ok = [r for r in method_view(records, method) if r["status"] == "ok"]
     nominal = sorted(float(np.nanmax(np.abs(r["residual"]))) for r in ok if r["fault"] is None)
     allowed = int(np.floor(far * len(nominal)))
     th = nominal[-1 - allowed] if len(nominal) > allowed else 0.0  # alarms above th only
@@ -120,20 +134,21 @@ def main():
     for profile in args.profiles:
         folder = args.out / profile
         folder.mkdir(parents=True, exist_ok=True)
-        floor_file = folder / "commissioning.json"
-        floor = (json.loads(floor_file.read_text())["floor"] if floor_file.is_file()
-                 else prepare(profile, folder))  # fmt: skip
-        (folder / "campaign.yaml").write_text(config_text(profile, floor, args.runs))
+        commissioning = folder / "commissioning.json"
+        calibration = (json.loads(commissioning.read_text()) if commissioning.is_file()
+                       else prepare(profile, folder))  # fmt: skip
+        (folder / "campaign.yaml").write_text(config_text(profile, calibration, args.runs))
         config = load_campaign(folder / "campaign.yaml")
         metrics = run_campaign(config, folder, workers=args.workers,
                                config_text=(folder / "campaign.yaml").read_text())  # fmt: skip
-        summary = {k: metrics[k] for k in ("runs", "failed", "false_alarm_rate",
-                                           "detection_rate", "delay_median", "delay_p95",
-                                           "isolation_accuracy")}  # fmt: skip
-        summary["floor"] = floor
+        keys = ("runs", "failed", "false_alarm_rate", "detection_rate", "delay_median",
+                "delay_p95", "isolation_accuracy", "identification_error")
+        summary = {"energy": {k: metrics.get(k) for k in keys},
+                   "observer": metrics.get("observer"), "calibration": calibration}  # fmt: skip
         if profile == "noisy_encoders":
-            summary["operating_point"] = smallest_detected(folder / "metrics.json",
-                                                           folder / "runs")  # fmt: skip
+            summary["operating_point"] = {
+                method: smallest_detected(folder / "runs", method=method)
+                for method in ("energy", "observer")}  # fmt: skip
         (folder / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
         print(profile, json.dumps(summary, indent=1))
 

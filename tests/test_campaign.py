@@ -26,7 +26,7 @@ from drake_fdi.campaign import (
     run_spec,
     simulate_run,
 )
-from drake_fdi.metrics import compute_metrics, confusion_label, roc_curve
+from drake_fdi.metrics import compute_metrics, confusion_label, method_view, roc_curve
 from drake_fdi.scenario import Scenario, dump_scenario, loads_scenario, simulate_scenario
 from drake_fdi.sensing import SensingConfig, add_sensing
 
@@ -183,6 +183,30 @@ def test_metrics_on_synthetic_records():
     assert roc["detection_rate"] == [1.0, 0.75, 0.25]
     assert m["errors"] == [{"index": 9, "error": "RuntimeError: boom"}]
     assert confusion_label(record(fault("J1-f1", 5.0, 1.0), 4.0)) == "false alarm"
+
+
+def test_observer_metrics_read_the_observer_keys():
+    energy = record(fault("J1-f2", 5.0, 0.05), 5.1, ("J1-f2",), 0.05, residual_peak=3.0)
+    observed = dict(energy, observer_diagnosis=dict(energy["diagnosis"], detection_time=5.02,
+                                                    isolated=[False, False, True, False]),
+                    observer_residual=[0.0] * 20 + [2.0] * 60)  # fmt: skip
+    nominal = dict(record(residual_peak=0.5), observer_diagnosis={"detection_time": None},
+                   observer_residual=[0.5] * 80)  # fmt: skip
+    m = compute_metrics([observed, nominal], method="observer")
+    assert m["delays"] == pytest.approx([0.02])
+    assert m["confusion"] == {"J1-f2": {"J2-f1": 1}} and m["isolation_accuracy"] == 0.0
+    roc = roc_curve(method_view([observed, nominal], "observer"), thresholds=[0.4, 1.0, 3.0])
+    assert roc["false_alarm_rate"] == [1.0, 0.0, 0.0]
+    assert roc["detection_rate"] == [1.0, 1.0, 0.0]
+    assert compute_metrics([observed, nominal])["confusion"] == {"J1-f2": {"J1-f2": 1}}
+    both = compute_metrics([observed, nominal], method="combined")
+    assert both["delays"] == pytest.approx([0.02])  # the first alarm
+    assert both["confusion"] == {"J1-f2": {"J2-f1": 1}}  # the observer's isolation
+    assert both["false_alarm_rate"] == 0.0
+    with pytest.raises(ValueError, match="record None has no 'observer_diagnosis'"):
+        compute_metrics([energy], method="observer")
+    with pytest.raises(ValueError, match="method must be one of"):
+        compute_metrics([energy], method="kalman")
 
 
 # --- campaigns on Dask -----------------------------------------------------------------

@@ -151,3 +151,16 @@ def test_console_script_help_documents_fault_syntax():
     ).stdout  # fmt: skip
     assert "KIND:joint=J:magnitude=K" in out and "examples:" in out
     assert "f1 increased resistance, f2 loss of efficiency" in out
+
+
+def test_simulate_with_the_observer_plots_both_residuals(tmp_path, capsys):
+    status = main(["simulate", "--fault", "efficiency:joint=1:magnitude=0.3:start=1",
+                   "--duration", "1.6", "--observer", "--quiet", "--out", str(tmp_path)])
+    out = capsys.readouterr().out.splitlines()
+    assert status == 0
+    assert (tmp_path / "observer.png").is_file()
+    assert out[-2].startswith("fault detected at 1.0")
+    assert out[-1].startswith("momentum observer: fault detected at 1.00")
+    assert "J2-f2" in out[-1]
+    log = np.load(tmp_path / "log.npz")
+    assert log["observer_residual"].shape == (len(log["time"]), 2)
