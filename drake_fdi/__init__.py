@@ -30,6 +30,7 @@ module              stage
 ``scenario``        Scenario: one run as typed dataclasses, YAML
 ``offline``         analyze_log: the whole pipeline on a recorded log
 ``logs``            log files (.npz, CSV) and URDF robots for the command line
+``replay``          write_replay: a Meshcat replay of a run as one HTML file
 ``parallel``        many runs of the paper's experiment in worker processes
 ``campaign``        Monte Carlo campaigns on Dask, resumable; ``metrics`` their FDI metrics
 ``paper``           the paper's constants and the reproduction of Section IV
@@ -83,6 +84,7 @@ _EXPORTS = {
     "ObserverConfig": "observer",
     "ObserverDiagnoser": "observer",
     "add_momentum_observer": "observer",
+    "write_replay": "replay",
     "CampaignConfig": "campaign",
     "load_campaign": "campaign",
     "run_campaign": "campaign",
@@ -167,6 +169,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are laz
     from drake_fdi.offline import analyze_log
     from drake_fdi.patterns import FaultPatterns
     from drake_fdi.regressor import EnergyRegressor
+    from drake_fdi.replay import write_replay
     from drake_fdi.results import SimulationError, SimulationResult
     from drake_fdi.scenario import Scenario, load_scenario, simulate_scenario
     from drake_fdi.sensing import SensingConfig

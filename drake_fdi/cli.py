@@ -217,6 +217,8 @@ def _make_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     sim.add_argument("--observer", action="store_true",
                      help="run the momentum observer beside the energy residual (observer.png)")
+    sim.add_argument("--replay", action="store_true",
+                     help="write replay.html: a Meshcat replay of the run (opens in a browser)")
     sim.add_argument("--scenario", default=None, metavar="FILE.yaml",
                      help="the whole run as a drake_fdi.Scenario in YAML (instead of the "
                      "run's flags: --fault, --duration, --window, --horizon, model errors)")
@@ -430,6 +432,13 @@ def _simulate(args, options, folder) -> None:
         result, folder.file("isolation.png"), title=f"Fault isolation ({labels})"
     ) is None:
         skipped.append("isolation.png (no fault detected)")
+    if args.replay:
+        from drake_fdi.replay import write_replay
+
+        try:
+            write_replay(result, folder.file("replay.html"))
+        except RuntimeError as e:
+            raise CliError(str(e)) from None
     if "observer_residual" in result:
         plot_observer(result, folder.file("observer.png"),
                       title=f"Energy residual and momentum observer ({labels})")
