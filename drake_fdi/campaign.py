@@ -17,7 +17,9 @@ does the same (said on stderr). Each worker builds its run's diagram from plain 
 (Drake objects do not pickle) and returns a small record (the diagnosis, the fault, the
 residual sampled at 1/64 s for the ROC); the client writes ``DIR/runs/run-NNNNN.json``
 atomically (a temporary name, then a rename). Rerunning the same command after a crash or
-``kill -9`` skips the runs already written and loses none. A run that raises is recorded
+``kill -9`` skips the runs already written and loses none; a larger ``runs`` extends a
+campaign (each run's draws depend only on the seed and its index), any other change to
+the config is refused for a folder that holds runs. A run that raises is recorded
 as failed, with its error, and the campaign goes on. At the end, :mod:`drake_fdi.metrics`
 writes ``DIR/metrics.json``, ``DIR/metrics.md`` and the figures ``roc.png``,
 ``delays.png`` and ``confusion.png``.
@@ -249,6 +251,23 @@ def _done(runs: Path) -> set[int]:
     return done
 
 
+def _check_same_campaign(path: Path, config: CampaignConfig) -> None:
+    """Refuses to resume into a folder whose runs belong to another campaign (only
+    ``runs`` may change: more runs extend a campaign, its draws are per run)."""
+    try:
+        previous = loads_campaign(path.read_text())
+    except (OSError, ValueError):
+        previous = None
+    mine = replace(config, runs=1)
+    if previous is None or yaml_dump_typed(replace(previous, runs=1)) != (
+        yaml_dump_typed(mine)
+    ):
+        raise ValueError(
+            f"{path.parent}: its runs/ belong to another campaign (its campaign.yaml differs "
+            "in more than runs); use a new --out, or remove that folder to start over"
+        )
+
+
 class _Progress:
     """runs done / failed / ETA on one line of stderr."""
 
@@ -306,7 +325,9 @@ def run_campaign(
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     text = config_text if config_text is not None else yaml_dump_typed(config)
-    (out / "campaign.yaml").write_text(text)
+    if _done(runs_dir):
+        _check_same_campaign(out / "campaign.yaml", config)
+    _write_atomically(out / "campaign.yaml", text)
     base = getattr(config.base, "_base_directory", "")
     todo = sorted(set(range(config.runs)) - _done(runs_dir))
     report = _Progress(config.runs, config.runs - len(todo)) if progress else None

@@ -21,6 +21,7 @@ import drake_fdi
 from drake_fdi.campaign import (
     EXAMPLE_CONFIG,
     CampaignConfig,
+    _check_same_campaign,
     loads_campaign,
     run_campaign,
     run_spec,
@@ -227,7 +228,6 @@ def test_dask_campaign_of_short_runs_records_failures_and_metrics(tmp_path):
     pytest.importorskip("dask.distributed")
     text = SHORT.format(runs=4)
     config = loads_campaign(text)
-    bad = loads_campaign(text)  # run 1 fails: a vibration its steps cannot follow
     m = run_campaign(config, tmp_path / "camp", workers=1, progress=False, config_text=text)
     assert m["runs"] == 4 and m["failed"] == 0
     for name in ("metrics.json", "metrics.md", "roc.png", "delays.png", "confusion.png"):
@@ -235,7 +235,14 @@ def test_dask_campaign_of_short_runs_records_failures_and_metrics(tmp_path):
     faulty = [r for r in (json.loads(p.read_text()) for p in
               sorted((tmp_path / "camp" / "runs").glob("run-*.json"))) if r["fault"]]  # fmt: skip
     assert faulty and all(confusion_label(r) == r["fault"]["label"] for r in faulty)
-    del bad
+    # Resuming into it: more runs extend the campaign, another campaign is refused whole.
+    _check_same_campaign(tmp_path / "camp" / "campaign.yaml", loads_campaign(SHORT.format(runs=9)))
+    other = SHORT.format(runs=4).replace("floor: 0.05", "floor: 0.07")
+    before = (tmp_path / "camp" / "campaign.yaml").read_text()
+    with pytest.raises(ValueError, match=r"camp: its runs/ belong to another campaign \(its "
+                       r"campaign.yaml differs in more than runs\); use a new --out"):
+        run_campaign(loads_campaign(other), tmp_path / "camp", workers=1, progress=False)
+    assert (tmp_path / "camp" / "campaign.yaml").read_text() == before
     failing = SHORT.format(runs=2).replace("{efficiency: [0.3, 0.3]}", "{vibration: [1.0, 1.0]}"
                                            ).replace("nominal_share: 0.5", "nominal_share: 0.0")
     failing += "vibration_frequency: 1000.0\n"
