@@ -129,9 +129,11 @@ def isolate_from_sums(
 ) -> Decision:
     """The isolation decision from streaming sums (see :mod:`drake_fdi.isolation`).
 
-    While isolating (``final`` False) the paper's rule σ > th1 (eq. 23); at the end of
-    the horizon (``final``) the non-negative fit: the patterns explaining at least
-    ``significance`` of ‖Δr‖ if the fit reaches R² ≥ ``fit_threshold``, else *unknown*.
+    While isolating (``final`` False) the paper's rule σ > th1 (eq. 23), magnitudes by
+    (24)/(25) over those, and no fit (``best_fit`` 0, R² 0: it runs once, at the end,
+    as offline); at the end of the horizon (``final``) the non-negative fit: the
+    patterns explaining at least ``significance`` of ‖Δr‖ if the fit reaches R² ≥
+    ``fit_threshold``, else *unknown*.
 
     ``noise`` > 0: the mean square of one observation of the residual without a fault
     (sensor noise and model error, estimated before the detection). The fit is then
@@ -151,6 +153,10 @@ def isolate_from_sums(
     if n < 2 or s_rr <= 0:
         status = Status.UNKNOWN if final else Status.ISOLATING
         return Decision(sigma, none, np.zeros(m), status, np.zeros(m), 0.0)
+    if not final:  # the paper's rule, live; the fit only at the end of the horizon
+        isolated = sigma > correlation_threshold
+        magnitude = _magnitudes(isolated, s_r, s_e, s_re, gram, single)
+        return Decision(sigma, isolated, magnitude, Status.ISOLATING, np.zeros(m), 0.0)
     noise = max(float(noise), 0.0)
     if noise > 0.0:
         best_fit, ssr = _forward_selection(gram, s_re, s_rr, noise)
@@ -160,24 +166,37 @@ def isolate_from_sums(
     else:
         best_fit, r2 = nonnegative_fit_from_sums(gram, s_re, s_rr)
         above = s_rr
-    if not final:
-        isolated = sigma > correlation_threshold
-        status = Status.ISOLATING
-    else:
-        share = (
-            best_fit * np.sqrt(np.maximum(np.diag(gram), 0.0)) / math.sqrt(above)
-            if above > 0
-            else np.zeros(m)
-        )
-        isolated = (share >= significance) & (best_fit > 0) if r2 >= fit_threshold else none
-        status = Status.ISOLATED if isolated.any() else Status.UNKNOWN
+    share = (
+        best_fit * np.sqrt(np.maximum(np.diag(gram), 0.0)) / math.sqrt(above)
+        if above > 0
+        else np.zeros(m)
+    )
+    isolated = (share >= significance) & (best_fit > 0) if r2 >= fit_threshold else none
+    status = Status.ISOLATED if isolated.any() else Status.UNKNOWN
+    magnitude = _magnitudes(isolated, s_r, s_e, s_re, gram, single)
+    return Decision(sigma, isolated, magnitude, status, best_fit, r2)
+
+
+def _magnitudes(isolated, s_r, s_e, s_re, gram, single) -> np.ndarray:
+    """The isolated patterns' magnitudes: (24) for one (``single="ratio"``), else (25)."""
     if isolated.sum() == 1 and single == "ratio":
         j = int(np.flatnonzero(isolated)[0])
-        magnitude = np.zeros(m)
+        magnitude = np.zeros(len(s_e))
         magnitude[j] = s_r / s_e[j] if s_e[j] != 0 else 0.0  # eq. (24)
-    else:
-        magnitude = least_squares_from_sums(gram, s_re, isolated)  # eq. (25)
-    return Decision(sigma, isolated, magnitude, status, best_fit, r2)
+        return magnitude
+    return least_squares_from_sums(gram, s_re, isolated)  # eq. (25)
+
+
+def update_running_mean(acc, value: float, lam: float) -> None:
+    """One step of the exponentially weighted mean kept as ``acc`` = [Σ λ^k v, Σ λ^k]
+    (in place; ``noise_level`` computes the same over a whole array)."""
+    acc[0] = lam * acc[0] + (1.0 - lam) * value
+    acc[1] = lam * acc[1] + (1.0 - lam)
+
+
+def running_mean(acc) -> float:
+    """The mean kept by :func:`update_running_mean` (0 before any value)."""
+    return float(acc[0] / acc[1]) if acc[1] > 0 else 0.0
 
 
 def noise_level(increments, *, sample_period: float, window: float) -> float:

@@ -15,6 +15,9 @@ import numpy as np
 from drake_fdi._signals import windowed_difference
 from drake_fdi._validation import check_range
 
+#: The most samples the observer's calibration resamples a log to (10 h at 256 Hz).
+MAX_RESAMPLED = 10_000_000
+
 __all__ = ["ThresholdCalibration", "calibrate_observer_thresholds", "calibrate_threshold"]
 
 
@@ -109,28 +112,43 @@ def calibrate_threshold(plant, t, x, u, *, model, window: float = 1.0,
                                 covered=covered)  # fmt: skip
 
 
-def calibrate_observer_thresholds(plant, t, x, u, *, model, gain: float = 50.0,
-                                  sample_period: float = 1.0 / 256.0, quantile: float = 1.0,
-                                  margin: float = 1.5) -> list[float]:
+def calibrate_observer_thresholds(plant, t, x, u, *, model, gain: float | None = None,
+                                  sample_period: float | None = None, quantile: float = 1.0,
+                                  margin: float = 1.5) -> list[float]:  # fmt: skip
     """Per-joint thresholds th_i of the momentum observer from nominal data: ``margin`` ×
     the ``quantile`` of |r_i| of the offline observer (:meth:`~drake_fdi.momentum.
     MomentumBalance.observer_residual`) on the log resampled at the observer's
     ``sample_period``, for :class:`~drake_fdi.observer.ObserverConfig`'s
     ``joint_thresholds``. As for :func:`calibrate_threshold`, calibrate on data the model
-    was not fitted to."""
-    from drake_fdi._validation import as_log, check_finite_positive
+    was not fitted to. ``gain`` and ``sample_period``: the observer's (default
+    :class:`~drake_fdi.observer.ObserverConfig`'s)."""
+    from drake_fdi._validation import as_log
     from drake_fdi.momentum import MomentumBalance
+    from drake_fdi.observer import ObserverConfig
 
     quantile = check_range("quantile", quantile, 0.0, 1.0)
     margin = check_range("margin", margin, 1.0, 1e3, low_open=False)
-    sample_period = check_finite_positive("sample_period", sample_period)
+    observer = ObserverConfig()
+    observer.gain = observer.gain if gain is None else gain
+    observer.sample_period = observer.sample_period if sample_period is None else sample_period
+    observer.validate()
+    gain, sample_period = observer.gain, observer.sample_period
     balance = MomentumBalance(plant, model)
     t, x, u = as_log(t, x, u, nx=balance.nq + balance.nv, nu=balance.nu)
-    ts = np.arange(t[0], t[-1] + 1e-12, sample_period)
-    if len(ts) < 3:
+    count = int((t[-1] - t[0]) / sample_period) + 1
+    if count < 3:
         raise ValueError(f"the log spans {t[-1] - t[0]:g} s: too short for sample_period = "
                          f"{sample_period:g} s")
+    if count > MAX_RESAMPLED:
+        raise ValueError(f"the log spans {t[-1] - t[0]:g} s: {count} samples at sample_period "
+                         f"= {sample_period:g} s, more than {MAX_RESAMPLED}")  # fmt: skip
+    ts = np.arange(t[0], t[-1] + 1e-12, sample_period)
     xs = np.stack([np.interp(ts, t, x[:, i]) for i in range(x.shape[1])], axis=1)
     us = np.stack([np.interp(ts, t, u[:, i]) for i in range(u.shape[1])], axis=1)
     r = np.abs(balance.observer_residual(ts, xs, us, gain=gain))
-    return [float(margin * np.quantile(r[:, i], quantile)) for i in range(r.shape[1])]
+    thresholds = [float(margin * np.quantile(r[:, i], quantile)) for i in range(r.shape[1])]
+    for i, th in enumerate(thresholds):
+        if not th > 0.0:
+            raise ValueError(f"the observer's |r_{i}| is 0 on the whole log: a nominal log must "
+                             "move the robot (a constant log calibrates nothing)")  # fmt: skip
+    return thresholds

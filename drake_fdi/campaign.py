@@ -217,8 +217,9 @@ def simulate_run(config_text: str, index: int, base_directory: str = "") -> dict
             }
         )
         if "observer_diagnosis" in result.metadata:
-            thresholds = scenario.monitor.observer.thresholds(result["observer_residual"].shape[1])
-            margin = np.nanmax(np.abs(result["observer_residual"]) / thresholds, axis=1)
+            thresholds = np.asarray(result.metadata["observer_thresholds"], dtype=float)
+            # NaN where the observer paused on invalid data (a whole row)
+            margin = np.max(np.abs(result["observer_residual"]) / thresholds, axis=1)
             record["observer_diagnosis"] = result.metadata["observer_diagnosis"]
             record["observer_residual"] = np.round(margin, 7).tolist()
     except Exception as e:  # noqa: BLE001 - a failed run is recorded, not raised

@@ -364,6 +364,8 @@ def _output_folder(path):
 
 
 def _cmd_simulate(args) -> None:
+    if args.observer and args.no_monitor:
+        raise CliError("--observer runs beside the monitor: drop --no-monitor")
     if args.scenario is not None:
         defaults = _make_parser().parse_args(["simulate", "--out", "x"])
         given = [f"--{k.replace('_', '-')}" for k in ("fault", "duration", "window", "horizon",

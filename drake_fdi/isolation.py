@@ -31,7 +31,8 @@ K_j ‖Δe_j‖ / ‖Δr‖, is at least ``significance``, provided the fit expl
 best fit and its R² are still reported (``best_fit``, ``fit_quality``). The isolated
 magnitudes are (24) for one pattern and the least squares (25) over the isolated set for
 several. While isolating (before the horizon ends) the outputs follow the paper's rule
-live: isolated = σ > th1, magnitudes by (24)/(25) over those. σ is always reported. The
+live: isolated = σ > th1, magnitudes by (24)/(25) over those; ``best_fit`` and
+``fit_quality`` are 0 until the fit at the end. σ is always reported. The
 statistics are the pure functions of :mod:`drake_fdi._statistics`.
 """
 
@@ -50,9 +51,11 @@ from drake_fdi._statistics import (
     correlations_from_sums,
     isolate_from_sums,
     num_sums,
+    running_mean,
     sample_signals,
     sums_of,
     unpack,
+    update_running_mean,
 )
 from drake_fdi._symbolic import add_symbolic_system, invalid_time_rate, sanitized, variables
 from drake_fdi._validation import (
@@ -180,10 +183,8 @@ class _IsolatorCore(LeafSystem):
         if not math.isfinite(t_f) or t < t_f:
             if self._lambda is not None and gap < 0.5 and math.isfinite(prev[1]):
                 lam = self._lambda
-                acc = context.get_discrete_state(self._noise).value()
-                discrete_state.get_mutable_vector(self._noise).SetFromVector(
-                    [lam * acc[0] + (1 - lam) * (now[1] - prev[1]) ** 2, lam * acc[1] + (1 - lam)]
-                )
+                acc = discrete_state.get_mutable_vector(self._noise).get_mutable_value()
+                update_running_mean(acc, (now[1] - prev[1]) ** 2, lam)
             return
         samples = [now]
         if base[0] < -0.5:  # first sample after the detection: the values at t_F
@@ -232,8 +233,7 @@ class _IsolatorCore(LeafSystem):
             discrete_state.get_mutable_vector(self._groups[name]).SetFromVector(value)
 
     def _noise_level(self, context) -> float:
-        acc = context.get_discrete_state(self._noise).value()
-        return float(acc[0] / acc[1]) if acc[1] > 0 else 0.0
+        return running_mean(context.get_discrete_state(self._noise).value())
 
     def diagnose(self, context, labels) -> Diagnosis:
         """The diagnosis from this core's ``context`` (see FaultIsolator.diagnose)."""

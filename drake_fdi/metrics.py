@@ -158,6 +158,10 @@ def method_view(records, method: str) -> list:
     return out
 
 
+def _finite(t) -> bool:
+    return t is not None and math.isfinite(t)
+
+
 def _combined(record) -> dict:
     """Both monitors on one run: the alarm of whichever detects first, the isolation of
     the observer where it isolated, else the energy monitor's."""
@@ -169,9 +173,12 @@ def _combined(record) -> dict:
             "without the observer: monitor.observe)"
         )
     energy, observer = record["diagnosis"], record["observer_diagnosis"]
-    times = [d.get("detection_time") for d in (energy, observer)]
-    times = [t for t in times if t is not None and math.isfinite(t)]
-    chosen = observer if any(observer.get("isolated", [])) else energy
+    detected = [d for d in (observer, energy) if _finite(d.get("detection_time"))]
+    if any(observer.get("isolated", [])) or not detected:
+        chosen = observer
+    else:  # the energy monitor's conclusion where it detected, else the observer's
+        chosen = energy if energy in detected else observer
+    times = [d["detection_time"] for d in detected]
     diagnosis = dict(chosen, detection_time=min(times) if times else None)
     if not times:
         diagnosis["status"] = "no fault"

@@ -66,13 +66,14 @@ def momentum_increment(samples, h: float) -> np.ndarray:
     ``samples`` (k, ...) holds its last k ∈ {2, 3, 4} samples, oldest first (order k
     Adams–Moulton)."""
     samples = np.asarray(samples)
-    return h * np.tensordot(_ADAMS_MOULTON[len(samples)], samples, axes=1)
+    w = _ADAMS_MOULTON[len(samples)]
+    return h * (w @ samples if samples.ndim <= 2 else np.tensordot(w, samples, axes=1))
 
 
 def filter_coefficients(h, gain):
     """(α, β) of the exact sampled filter r_{k+1} = α r_k + β (e_{k+1} − e_k) (M3)."""
-    alpha = np.exp(-gain * np.asarray(h, dtype=float))
-    return alpha, (1.0 - alpha) / h
+    decay = gain * np.asarray(h, dtype=float)
+    return np.exp(-decay), -np.expm1(-decay) / h
 
 
 class MomentumBalance(PlantBalance):

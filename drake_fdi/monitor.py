@@ -12,7 +12,12 @@ from drake_fdi.energy import EnergyResidual
 from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE
 from drake_fdi.isolation import FaultIsolator, IsolatorConfig
 from drake_fdi.model import resolve_model
-from drake_fdi.observer import MomentumObserver, ObserverConfig, ObserverDiagnoser
+from drake_fdi.observer import (
+    MomentumObserver,
+    ObserverConfig,
+    ObserverDiagnoser,
+    add_momentum_observer,
+)
 from drake_fdi.patterns import FaultPatterns
 from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds
 
@@ -208,8 +213,6 @@ def add_energy_monitor(builder, plant, friction, *, state, commanded_actuation,
                         isolator.GetInputPort("detection_time"))  # fmt: skip
         monitor.isolator = isolator
     if config.observe:
-        from drake_fdi.observer import add_momentum_observer
-
         monitor.observer, monitor.observer_diagnoser = add_momentum_observer(
             builder, plant, friction, state=state, commanded_actuation=commanded_actuation,
             config=config.observer, plant_context=plant_context,

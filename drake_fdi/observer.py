@@ -12,15 +12,22 @@ least-squares rule of :mod:`drake_fdi.isolation`, so the diagnosis is a
 """
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Demultiplexer
 
-from drake_fdi._numeric import VALID_LIMIT_SQUARED, tracing
+from drake_fdi._numeric import is_valid, tracing
 from drake_fdi._plant import check_actuated, check_continuous_plant
-from drake_fdi._statistics import accumulate_block, isolate_from_sums, num_sums, unpack
+from drake_fdi._statistics import (
+    accumulate_block,
+    isolate_from_sums,
+    num_sums,
+    running_mean,
+    unpack,
+    update_running_mean,
+)
 from drake_fdi._symbolic import add_symbolic_system, invalid_time_rate, sanitized, variables
 from drake_fdi._validation import (
     as_finite_vector,
@@ -43,6 +50,10 @@ DEFAULT_OBSERVER_PERIOD = 1.0 / 256.0
 
 #: Observer gains above this (1/s) would make K_O h large at any practical period.
 MAX_GAIN = 1e4
+
+#: The shortest sampling period (s): 100 kHz, beyond any robot's sensors (and the
+#: simulator would stop at every sample).
+MIN_SAMPLE_PERIOD = 1e-5
 
 
 @dataclass
@@ -78,6 +89,11 @@ class ObserverConfig:
         """ValueError naming the first bad field."""
         self.gain = check_range("gain", self.gain, 0.0, MAX_GAIN)
         self.sample_period = check_range("sample_period", self.sample_period, 0.0, 1.0)
+        if self.sample_period < MIN_SAMPLE_PERIOD:
+            raise ValueError(
+                f"sample_period must be >= {MIN_SAMPLE_PERIOD} s (100 kHz), "
+                f"got {self.sample_period!r}"
+            )
         if self.gain * self.sample_period > 1.0:
             raise ValueError(
                 f"gain × sample_period must be <= 1 (the filter would lag its own samples), "
@@ -97,6 +113,10 @@ class ObserverConfig:
         """th_i per generalized velocity."""
         if not self.joint_thresholds:
             return np.full(nv, self.threshold)
+        if not isinstance(self.joint_thresholds, (list, tuple, np.ndarray)):
+            raise ValueError(
+                f"joint_thresholds must be a list of {nv} thresholds, got {self.joint_thresholds!r}"
+            )
         return as_finite_vector("joint_thresholds", self.joint_thresholds, nv)
 
     def rule(self) -> dict:
@@ -122,7 +142,7 @@ class _ObserverCore(LeafSystem):
         self._state = self.DeclareVectorInputPort("state", nx)
         self._integrals = self.DeclareVectorInputPort("integrals", nv + m + 1)
         # [t_last, live, g_last, interruptions, restarted, count, I_d (nv), e (nv),
-        #  Φ (m), p0 (nv), Ic0 (nv), Φ0 (m), h_{k-2}, h_{k-1}, h_k (3 nv)]
+        #  Φ (m), p0 (nv), Ic0 (nv), Φ0 (m), h_{k-3}, h_{k-2}, h_{k-1}, h_k (4 nv)]
         self._layout = _Layout(nv, m)
         start = np.zeros(self._layout.size)
         start[0] = -math.inf
@@ -137,50 +157,44 @@ class _ObserverCore(LeafSystem):
 
     def _update(self, context, discrete_state):
         t = context.get_time()
-        lay = self._layout
-        mem = context.get_discrete_state(self._memory).value().copy()
-        if t <= mem[0]:  # the initialization event and the periodic one at t0
-            return
-        nv, m = self._nv, self._m
+        if t <= context.get_discrete_state(self._memory).value()[0]:
+            return  # the initialization event and the periodic one at t0
+        lay, nv, m = self._layout, self._nv, self._m
+        mem = discrete_state.get_mutable_vector(self._memory).get_mutable_value()
+        sample = discrete_state.get_mutable_vector(self._sample).get_mutable_value()
         x = self._state.Eval(context)
         ints = self._integrals.Eval(context)
         g = ints[-1]
-        valid = bool(x @ x < VALID_LIMIT_SQUARED) and g <= mem[2]
+        valid = is_valid(x) and g <= mem[2]
         mem[0], mem[2] = t, g
-        sample = discrete_state.get_mutable_vector(self._sample)
+        sample[0] = t
         if not valid:
             if mem[1] > 0.5 or mem[3] == 0:
                 mem[3] += 1.0
             mem[1] = 0.0
-            discrete_state.get_mutable_vector(self._memory).SetFromVector(mem)
-            sample.SetFromVector(np.concatenate([[t, 0.0], np.full(nv + m, math.nan)]))
+            sample[1:] = (0.0, *([math.nan] * (nv + m)))
             return
         p, ct_v, tau_g = self._balance._terms(x)
-        plant_part = ct_v + tau_g
+        hist = mem[lay.hist].reshape(4, nv)  # 3 past plant parts and this one (a view)
+        hist[3] = ct_v + tau_g
         i_c, phi = ints[:nv], ints[nv : nv + m]
+        sample[1] = 1.0
         if mem[1] < 0.5:  # (re)start: e = 0, r = 0 from here
             mem[1], mem[4], mem[5] = 1.0, t, 1.0
-            mem[lay.i_d] = 0.0
-            mem[lay.e] = 0.0
-            mem[lay.phi] = 0.0
+            mem[lay.i_d] = mem[lay.e] = mem[lay.phi] = 0.0
             mem[lay.p0], mem[lay.ic0], mem[lay.phi0] = p, i_c, phi
-            mem[lay.hist] = np.tile(plant_part, 3)
-            r, y = np.zeros(nv), np.zeros(m)
+            sample[2:] = 0.0
         else:
             count = int(min(mem[5], 3.0))
-            history = mem[lay.hist].reshape(3, nv)[3 - count :]
-            i_d = mem[lay.i_d] + momentum_increment(np.vstack([history, plant_part]), self._h)
-            e = p - mem[lay.p0] - (i_c - mem[lay.ic0]) - i_d
+            mem[lay.i_d] += momentum_increment(hist[3 - count :], self._h)
+            e = p - mem[lay.p0] - (i_c - mem[lay.ic0]) - mem[lay.i_d]
             phi_now = phi - mem[lay.phi0]
-            old = context.get_discrete_state(self._sample).value()
             a, b = self._alpha, self._beta
-            r = a * old[2 : 2 + nv] + b * (e - mem[lay.e])
-            y = a * old[2 + nv :] + b * (phi_now - mem[lay.phi])
-            mem[lay.i_d], mem[lay.e], mem[lay.phi] = i_d, e, phi_now
-            mem[lay.hist] = np.concatenate([mem[lay.hist][nv:], plant_part])
+            sample[2 : 2 + nv] = a * sample[2 : 2 + nv] + b * (e - mem[lay.e])
+            sample[2 + nv :] = a * sample[2 + nv :] + b * (phi_now - mem[lay.phi])
+            mem[lay.e], mem[lay.phi] = e, phi_now
             mem[5] += 1.0
-        discrete_state.get_mutable_vector(self._memory).SetFromVector(mem)
-        sample.SetFromVector(np.concatenate([[t, 1.0], r, y]))
+        hist[:3] = hist[1:].copy()
 
     def health(self, context) -> dict:
         mem = context.get_discrete_state(self._memory).value()
@@ -203,7 +217,7 @@ class _Layout:
             ("p0", nv),
             ("ic0", nv),
             ("phi0", m),
-            ("hist", 3 * nv),
+            ("hist", 4 * nv),
         ]
         at = 6
         for name, n in sizes:
@@ -369,6 +383,13 @@ class ObserverDiagnoser(LeafSystem):
         if not isinstance(observer, MomentumObserver):
             raise ValueError(f"observer must be a MomentumObserver, got {type(observer).__name__}")
         config = configured(ObserverConfig, config, options, who="ObserverDiagnoser")
+        for name in ("gain", "sample_period"):
+            if name in options and getattr(config, name) != getattr(observer, name):
+                raise ValueError(
+                    f"ObserverDiagnoser: {name} is the observer's ({getattr(observer, name)!r}), "
+                    f"got {options[name]!r}"
+                )
+        config = replace(config, gain=observer.gain, sample_period=observer.sample_period)
         nv, m = observer.balance.nv, len(observer.labels)
         self.config, self.labels = config, observer.labels
         self._nv, self._m = nv, m
@@ -378,10 +399,10 @@ class ObserverDiagnoser(LeafSystem):
         self._input = self.DeclareVectorInputPort("sample", 2 + nv + m)
         self._alpha = float(filter_coefficients(observer.sample_period, observer.gain)[0])
         # [t, margin] of the last three valid samples; [t_F, done, t_last, decay];
-        # y of the last valid sample, then (after t_F) y at the last sample before t_F
+        # [y; r] of the last valid sample, then (after t_F) at the last sample before t_F
         self._history = self.DeclareDiscreteState(np.full(6, math.nan))
         self._flags = self.DeclareDiscreteState(np.array([math.nan, 0.0, -math.inf, 1.0]))
-        self._reference = self.DeclareDiscreteState(np.zeros(m))
+        self._reference = self.DeclareDiscreteState(np.zeros(m + nv))
         # the running mean of (r_i/th_i)² before t_F: [Σ λ^k mean_i, Σ λ^k]
         self._noise = self.DeclareDiscreteState(np.zeros(2))
         self._lambda = (
@@ -424,13 +445,12 @@ class ObserverDiagnoser(LeafSystem):
             history = np.concatenate([history[2:], [t_k, margin]])
             discrete_state.get_mutable_vector(self._history).SetFromVector(history)
             if margin <= 0.0:
-                discrete_state.get_mutable_vector(self._reference).SetFromVector(y)
+                reference = discrete_state.get_mutable_vector(self._reference)
+                reference.SetFromVector(np.concatenate([y, r]))
                 if self._lambda is not None:
                     lam = self._lambda
-                    acc = context.get_discrete_state(self._noise).value()
-                    discrete_state.get_mutable_vector(self._noise).SetFromVector(
-                        [lam * acc[0] + (1 - lam) * (r @ r) / nv, lam * acc[1] + (1 - lam)]
-                    )
+                    acc = discrete_state.get_mutable_vector(self._noise).get_mutable_value()
+                    update_running_mean(acc, (r @ r) / nv, lam)
                 return
             times, margins = history[0::2], history[1::2]
             known = np.isfinite(times)
@@ -440,10 +460,14 @@ class ObserverDiagnoser(LeafSystem):
             discrete_state.get_mutable_vector(self._detected).SetFromVector([1.0])
             discrete_state.get_mutable_vector(self._time).SetFromVector([t_f])
             discrete_state.get_mutable_vector(self._status).SetFromVector([float(Status.ISOLATING)])
-        # The patterns as faults that start at t_F: y minus the free response of the
-        # filter state at the last sample before t_F (the filter is linear).
+        # Residual and patterns as responses to what acts after t_F: each minus the free
+        # response of its filter state at the last sample before t_F (the filter is
+        # linear), so that a fault that started before t_F is matched by patterns that
+        # start at t_F.
         flags[3] *= self._alpha
-        y = y - flags[3] * context.get_discrete_state(self._reference).value()
+        reference = context.get_discrete_state(self._reference).value()
+        y = y - flags[3] * reference[: self._m]
+        r = r - flags[3] * reference[self._m :]
         discrete_state.get_mutable_vector(self._flags).SetFromVector(flags)
         sums = context.get_discrete_state(self._sums).value().copy()
         accumulate_block(sums, r, self._columns * y)
@@ -464,8 +488,7 @@ class ObserverDiagnoser(LeafSystem):
             discrete_state.get_mutable_vector(self._quality).SetFromVector([decision.fit_quality])
 
     def _noise_level(self, context) -> float:
-        acc = context.get_discrete_state(self._noise).value()
-        return float(acc[0] / acc[1]) if acc[1] > 0 else 0.0
+        return running_mean(context.get_discrete_state(self._noise).value())
 
     def diagnose(self, root_context) -> Diagnosis:
         """The verdict in ``root_context`` (the whole diagram's), partial if the horizon

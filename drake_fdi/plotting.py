@@ -159,7 +159,8 @@ def plot_residual(result, path=None, *, title: str | None = None) -> Figure:
 def plot_observer(result, path=None, *, title: str | None = None) -> Figure | None:
     """Both residuals of one run: the energy residual r_E with its band, and the momentum
     observer's r_i per joint with their bands ±th_i, the injected fault torque (ground
-    truth, dashed, where logged) and each method's detection instant. None (nothing
+    truth, dotted, where logged and actuator j drives joint j) and each method's
+    detection instant. None (nothing
     written) for a run without the observer."""
     if "observer_residual" not in result:
         return None
@@ -180,7 +181,8 @@ def plot_observer(result, path=None, *, title: str | None = None) -> Figure | No
         if len(thresholds) == r.shape[1]:
             bottom.axhline(thresholds[j], color=_color(j), lw=0.8, ls="--", alpha=0.6)
             bottom.axhline(-thresholds[j], color=_color(j), lw=0.8, ls="--", alpha=0.6)
-    if "fault_actuation" in result and result["fault_actuation"].shape[1] == r.shape[1]:
+    actuated = list(result.metadata.get("actuator_names", []))
+    if "fault_actuation" in result and actuated == names:  # actuator j drives joint j
         f = result["fault_actuation"]
         for j in range(f.shape[1]):
             if np.any(f[:, j]):

@@ -24,6 +24,7 @@ or a machine without networking raises a one-line RuntimeError.
 
 from __future__ import annotations
 
+import gc
 import html
 import math
 from pathlib import Path
@@ -118,7 +119,7 @@ def _ring_at_joint(meshcat, plant, joint, path_name, radius):
     return path
 
 
-def _blamed_actuators(diagnosis, labels, plant) -> list[int]:
+def _blamed_actuators(diagnosis, plant) -> list[int]:
     """Actuators of the isolated patterns (labels ``"{joint name}-f{j}"``)."""
     from drake_fdi._plant import actuator_joint_names
 
@@ -179,75 +180,94 @@ def write_replay(
         port: Meshcat's local port (None: the first free one in 7000–7099).
         fps: frames per second of the replay.
     """
+    from drake_fdi._validation import as_finite_vector, check_range
+
+    fps = check_range("fps", fps, 0.0, 240.0)
+    if port is not None and (
+        isinstance(port, bool) or not isinstance(port, (int, np.integer)) or not
+        1024 <= port <= 65535
+    ):  # fmt: skip
+        raise ValueError(f"port must be an integer in 1024-65535 or None, got {port!r}")
+    if camera is not None:
+        if len(camera) != 2:
+            raise ValueError(f"camera must be (position, target), got {camera!r}")
+        camera = tuple(as_finite_vector(f"camera[{i}]", c, 3) for i, c in enumerate(camera))
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise ValueError(f"path: the folder {str(path.parent)!r} does not exist")
+    if "q" not in result:
+        raise ValueError("result must hold the logged joint positions 'q'")
+    q = np.asarray(result["q"], dtype=float)
+    if q.ndim != 2 or len(q) != len(result.time):
+        raise ValueError(f"result's q must be (samples, positions), got shape {q.shape}")
+    for i, fault in enumerate(result.metadata.get("faults", [])):
+        if not math.isfinite(fault.get("start", math.nan)):
+            raise ValueError(f"result's faults[{i}] has no finite start: {fault!r}")
+    page = _record(result, q, plant_builder, camera, port, fps)
+    gc.collect()  # the recording's last references (a cycle): the server closes here
+    caption = _caption(result, result.diagnosis)
+    page = (
+        page.replace("</body>", caption + "\n</body>", 1) if "</body>" in page else page + caption
+    )
+    temporary = path.with_name(f".{path.name}.tmp")
+    temporary.write_text(page)
+    temporary.replace(path)
+    return path
+
+
+def _record(result, q, plant_builder, camera, port, fps) -> str:
+    """The StaticHtml of the replay (the Meshcat server lives inside this call)."""
     from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
     from pydrake.systems.framework import DiagramBuilder
 
-    from drake_fdi._validation import check_range
     from drake_fdi.arm import add_two_link_arm
 
-    fps = check_range("fps", fps, 0.0, 240.0)
-    if "q" not in result:
-        raise ValueError("result must hold the logged joint positions 'q'")
     builder = DiagramBuilder()
     plant = (plant_builder or add_two_link_arm)(builder)
     scene_graph = _scene_graph(builder)
-    q = np.asarray(result["q"], dtype=float)
     if q.shape[1] != plant.num_positions():
         raise ValueError(
             f"result's q has {q.shape[1]} columns, the plant has {plant.num_positions()} positions"
         )
     meshcat = _open_meshcat(port)
-    visualizer = diagram = context = plant_context = visualizer_context = None
-    try:
-        visualizer = MeshcatVisualizer.AddToBuilder(
-            builder, scene_graph, meshcat, MeshcatVisualizerParams()
-        )
-        diagram = builder.Build()
-        context = diagram.CreateDefaultContext()
-        plant_context = plant.GetMyMutableContextFromRoot(context)
-        visualizer_context = visualizer.GetMyContextFromRoot(context)
-        visualizer.ForcedPublish(visualizer_context)  # the scene, before the markers
-        recording = visualizer.StartRecording(set_transforms_while_recording=False)
-        t = np.asarray(result.time, dtype=float)
-        frames = np.arange(t[0], t[-1] + 1e-9, 1.0 / fps)
-        finite = np.all(np.isfinite(q), axis=1)
-        for time in frames:
-            k = min(int(np.searchsorted(t, time)), len(t) - 1)
-            if not finite[k]:
-                continue
-            context.SetTime(time)
-            plant.SetPositions(plant_context, q[k])
-            visualizer.ForcedPublish(visualizer_context)
-        visualizer.StopRecording()
-        inspector = scene_graph.model_inspector()
-        end_frame = recording.frame(float(frames[-1]))
-        for i, fault in enumerate(result.metadata.get("faults", [])):
-            joint = _joint_of_actuator(plant, fault["actuator"])
-            marker = _overlay_link(meshcat, plant, inspector, joint, f"drake_fdi_fault_{i}")
-            _animate_visibility(recording, marker, fault["start"], fault.get("end"), end_frame)
-        diagnosis = result.diagnosis
-        if diagnosis is not None and diagnosis.detected:
-            radius = 0.15
-            for a in _blamed_actuators(diagnosis, diagnosis.labels, plant):
-                ring = _ring_at_joint(
-                    meshcat, plant, _joint_of_actuator(plant, a), f"drake_fdi_blamed_{a}", radius
-                )
-                _animate_visibility(recording, ring, diagnosis.detection_time, None, end_frame)
-        visualizer.PublishRecording()
-        position, target = camera or ((0.9, -3.0, 0.6), (0.0, 0.0, 0.0))
-        meshcat.SetCameraPose(np.asarray(position, float), np.asarray(target, float))
-        page = meshcat.StaticHtml()
-    finally:  # the last references: the server closes here
-        del visualizer, diagram, context, plant_context, visualizer_context, meshcat
-    caption = _caption(result, result.diagnosis)
-    page = (
-        page.replace("</body>", caption + "\n</body>", 1) if "</body>" in page else page + caption
+    visualizer = MeshcatVisualizer.AddToBuilder(
+        builder, scene_graph, meshcat, MeshcatVisualizerParams()
     )
-    path = Path(path)
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_text(page)
-    temporary.replace(path)
-    return path
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    visualizer_context = visualizer.GetMyContextFromRoot(context)
+    visualizer.ForcedPublish(visualizer_context)  # the scene, before the markers
+    recording = visualizer.StartRecording(set_transforms_while_recording=False)
+    t = np.asarray(result.time, dtype=float)
+    frames = np.arange(t[0], t[-1] + 1e-9, 1.0 / fps)
+    finite = np.all(np.isfinite(q), axis=1)
+    for time in frames:
+        k = min(int(np.searchsorted(t, time)), len(t) - 1)
+        if not finite[k]:
+            continue
+        context.SetTime(time)
+        plant.SetPositions(plant_context, q[k])
+        visualizer.ForcedPublish(visualizer_context)
+    visualizer.StopRecording()
+    inspector = scene_graph.model_inspector()
+    end_frame = recording.frame(float(frames[-1]))
+    for i, fault in enumerate(result.metadata.get("faults", [])):
+        joint = _joint_of_actuator(plant, fault["actuator"])
+        marker = _overlay_link(meshcat, plant, inspector, joint, f"drake_fdi_fault_{i}")
+        _animate_visibility(recording, marker, fault["start"], fault.get("end"), end_frame)
+    diagnosis = result.diagnosis
+    if diagnosis is not None and diagnosis.detected:
+        radius = 0.15
+        for a in _blamed_actuators(diagnosis, plant):
+            ring = _ring_at_joint(
+                meshcat, plant, _joint_of_actuator(plant, a), f"drake_fdi_blamed_{a}", radius
+            )
+            _animate_visibility(recording, ring, diagnosis.detection_time, None, end_frame)
+    visualizer.PublishRecording()
+    position, target = camera or ((0.9, -3.0, 0.6), (0.0, 0.0, 0.0))
+    meshcat.SetCameraPose(np.asarray(position, float), np.asarray(target, float))
+    return meshcat.StaticHtml()
 
 
 def _animate_visibility(recording, path, start, end, end_frame):

@@ -204,6 +204,14 @@ def test_observer_metrics_read_the_observer_keys():
     assert both["delays"] == pytest.approx([0.02])  # the first alarm
     assert both["confusion"] == {"J1-f2": {"J2-f1": 1}}  # the observer's isolation
     assert both["false_alarm_rate"] == 0.0
+    # only the observer alarms, without isolating: the run is detected, its fault unknown
+    quiet = record(fault("J2-f2", 5.0, 0.05), None, (), status="no fault")
+    alone = dict(quiet, observer_diagnosis=dict(quiet["diagnosis"], detection_time=5.3,
+                                                status="unknown"),
+                 observer_residual=[0.0] * 20 + [2.0] * 60)  # fmt: skip
+    lone = compute_metrics([alone, nominal], method="combined")
+    assert lone["detection_rate"] == 1.0 and lone["delays"] == pytest.approx([0.3])
+    assert lone["confusion"] == {"J2-f2": {"unknown": 1}}
     with pytest.raises(ValueError, match="record None has no 'observer_diagnosis'"):
         compute_metrics([energy], method="observer")
     with pytest.raises(ValueError, match="method must be one of"):

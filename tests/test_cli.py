@@ -164,3 +164,7 @@ def test_simulate_with_the_observer_plots_both_residuals(tmp_path, capsys):
     assert "J2-f2" in out[-1]
     log = np.load(tmp_path / "log.npz")
     assert log["observer_residual"].shape == (len(log["time"]), 2)
+    status = main(["simulate", "--observer", "--no-monitor", "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err == "drake-fdi: error: --observer runs beside the monitor: drop --no-monitor\n"

@@ -293,6 +293,12 @@ def test_bad_observer_options_are_rejected(arm):
         ObserverConfig(joint_thresholds=[0.1, 0.0]).validate()
     with pytest.raises(ValueError, match="observer must be a MomentumObserver"):
         ObserverDiagnoser(arm)
+    with pytest.raises(ValueError, match=r"sample_period must be >= 1e-05 s \(100 kHz\)"):
+        MomentumObserver(arm, PAPER_FRICTION, sample_period=1e-300)
+    with pytest.raises(ValueError, match=r"ObserverDiagnoser: gain is the observer's \(50.0\)"):
+        ObserverDiagnoser(MomentumObserver(arm, PAPER_FRICTION), gain=1.0)
+    with pytest.raises(ValueError, match=r"joint_thresholds must be a list of 2 thresholds"):
+        ObserverConfig(joint_thresholds=0.5).thresholds(2)
     patterns = FaultPatterns(arm).add("mine", lambda x, u: x[..., 2] * 0.0)
     with pytest.raises(ValueError, match=r"patterns \['mine'\] are given by their power only"):
         MomentumObserver(arm, PAPER_FRICTION, patterns=patterns)
@@ -308,3 +314,31 @@ def test_bad_observer_options_are_rejected(arm):
         balance.terms([0.0, math.nan, 0.0, 0.0])
     with pytest.raises(ValueError, match="gain must be > 0"):
         balance.observer_residual([0, 1], np.zeros((2, 4)), np.zeros((2, 2)), gain=0)
+
+
+def test_observer_thresholds_from_nominal_data(arm):
+    """Calibrated on one nominal run of a monitor whose masses are 5 % off: no alarm on
+    another nominal run along another path, a 5 % loss of efficiency on J2 detected."""
+    from drake_fdi.arm import ARM_INITIAL_POSITION, paper_trajectory
+    from drake_fdi.model import scaled_inertia_context
+
+    prior = scaled_inertia_context(arm, 1.05)
+    model = drake_fdi.EnergyModel.of_plant(arm, PAPER_FRICTION, prior)
+    nominal = drake_fdi.simulate_arm(monitor=False, duration=8.0)
+    log = (nominal.time, np.hstack([nominal["q"], nominal["v"]]), nominal["commanded_actuation"])
+    exact = drake_fdi.calibrate_observer_thresholds(arm, *log, model=PAPER_FRICTION)
+    thresholds = drake_fdi.calibrate_observer_thresholds(arm, *log, model=model)
+    assert max(exact) < 0.05  # the exact model: the quadrature of a 1 kHz log
+    assert min(thresholds) > 10 * max(exact)  # the mass error, seen by the observer
+    config = MonitorConfig(observe=True, observer=ObserverConfig(joint_thresholds=thresholds))
+    path = paper_trajectory(ARM_INITIAL_POSITION + np.array([0.4, -0.3]))
+    other = drake_fdi.simulate_arm(duration=8.0, trajectory=path, monitor_config=config,
+                                   monitor_model=model)  # fmt: skip
+    assert other.metadata["observer_diagnosis"]["status"] == "no fault"
+    fault = drake_fdi.LossOfEfficiency(1, fraction=0.3, start=4.0)
+    faulty = drake_fdi.simulate_arm([fault], duration=8.0, monitor_config=config,
+                                    monitor_model=model)  # fmt: skip
+    d = drake_fdi.Diagnosis.from_dict(faulty.metadata["observer_diagnosis"])
+    assert 4.0 < d.detection_time < 5.0
+    with pytest.raises(ValueError, match=r"gain must be in \(0, 10000\], got 1000000.0"):
+        drake_fdi.calibrate_observer_thresholds(arm, *log, model=model, gain=1e6)

@@ -74,6 +74,7 @@ def test_replay_renders_in_a_headless_browser(arm_run, tmp_path):
     scene = image[40:560]  # above the caption
     assert colored(scene, (0.9, 0.5, 0.1)) > 50  # link 2's orange
     assert colored(scene, (1.0, 0.85, 0.0), tol=0.2) > 50  # the blamed joint's disc
+    assert colored(scene, (0.69, 0.26, 0.33), tol=0.1) > 50  # link 1 under the red overlay
     # the check itself: a page with a JavaScript error is caught
     broken = tmp_path / "broken.html"
     broken.write_text("<html><body><script>undefinedFunction();</script></body></html>")
@@ -133,6 +134,24 @@ def test_replay_errors_are_one_line(arm_run, tmp_path):
         write_replay(SimulationResult(time=np.zeros(2), data={}, metadata={}), tmp_path / "x")
     with pytest.raises(ValueError, match="fps must be in"):
         write_replay(arm_run, tmp_path / "x.html", fps=1e6)
+    # checked before a server starts or a frame is recorded
+    for port in (80, -5, 7001.7, "abc", True):
+        with pytest.raises(ValueError, match=r"port must be an integer in 1024-65535 or None"):
+            write_replay(arm_run, tmp_path / "x.html", port=port)
+    with pytest.raises(ValueError, match=r"camera\[1\] must have length 3, got length 2"):
+        write_replay(arm_run, tmp_path / "x.html", camera=((1, 2, 3), (0, 0)))
+    with pytest.raises(ValueError, match=r"path: the folder '.*missing' does not exist"):
+        write_replay(arm_run, tmp_path / "missing" / "x.html")
+
+
+def test_replay_closes_its_server(arm_run, tmp_path):
+    with socket.socket() as probe:  # a port free now
+        probe.bind(("localhost", 0))
+        port = probe.getsockname()[1]
+    for name in ("first.html", "second.html"):  # the second needs the first's port back
+        write_replay(arm_run, tmp_path / name, port=port, fps=4)
+    with socket.socket() as again:  # and it is free once write_replay returns
+        again.bind(("localhost", port))
 
 
 def test_simulate_replay_flag(tmp_path, capsys):
