@@ -260,9 +260,7 @@ def _check_same_campaign(path: Path, config: CampaignConfig) -> None:
     except (OSError, ValueError):
         previous = None
     mine = replace(config, runs=1)
-    if previous is None or yaml_dump_typed(replace(previous, runs=1)) != (
-        yaml_dump_typed(mine)
-    ):
+    if previous is None or yaml_dump_typed(replace(previous, runs=1)) != (yaml_dump_typed(mine)):
         raise ValueError(
             f"{path.parent}: its runs/ belong to another campaign (its campaign.yaml differs "
             "in more than runs); use a new --out, or remove that folder to start over"
@@ -322,6 +320,11 @@ def run_campaign(
     config.validate()
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if scheduler is not None and (not isinstance(scheduler, str) or not scheduler.strip()):
+        raise ValueError(
+            "scheduler must be a Dask scheduler's address (e.g. 'tcp://host:8786'), "
+            f"got {scheduler!r}"
+        )
     out = Path(out)
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)

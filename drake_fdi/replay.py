@@ -183,6 +183,10 @@ def write_replay(
     from drake_fdi._validation import as_finite_vector, check_range
 
     fps = check_range("fps", fps, 0.0, 240.0)
+    if plant_builder is not None and not callable(plant_builder):
+        raise ValueError(
+            f"plant_builder must be a function of a DiagramBuilder, got {plant_builder!r}"
+        )
     if port is not None and (
         isinstance(port, bool) or not isinstance(port, (int, np.integer)) or not
         1024 <= port <= 65535
@@ -218,12 +222,17 @@ def write_replay(
 def _record(result, q, plant_builder, camera, port, fps) -> str:
     """The StaticHtml of the replay (the Meshcat server lives inside this call)."""
     from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+    from pydrake.multibody.plant import MultibodyPlant
     from pydrake.systems.framework import DiagramBuilder
 
     from drake_fdi.arm import add_two_link_arm
 
     builder = DiagramBuilder()
     plant = (plant_builder or add_two_link_arm)(builder)
+    if not isinstance(plant, MultibodyPlant) or not plant.is_finalized():
+        raise ValueError(
+            f"plant_builder must return the finalized MultibodyPlant it added, got {plant!r}"
+        )
     scene_graph = _scene_graph(builder)
     if q.shape[1] != plant.num_positions():
         raise ValueError(

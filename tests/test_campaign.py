@@ -284,7 +284,13 @@ def test_campaign_resumes_after_kill_9(tmp_path):
     assert json.loads((out / "metrics.json").read_text())["runs"] == 20
 
 
-def test_campaign_config_is_checked():
+def test_campaign_config_is_checked(tmp_path):
+    for scheduler in (5, "", True):
+        with pytest.raises(ValueError, match=r"scheduler must be a Dask scheduler's address"):
+            run_campaign(loads_campaign(SHORT.format(runs=1)), tmp_path, scheduler=scheduler)
+    with pytest.raises(ValueError, match=r"workers must be an integer >= 1, got 0"):
+        run_campaign(loads_campaign(SHORT.format(runs=1)), tmp_path, workers=0)
+    assert not list(tmp_path.iterdir())  # refused before anything is written
     with pytest.raises(ValueError, match=r"onset must end before the base scenario's duration"):
         loads_campaign("onset: [5.0, 30.0]\n")
     with pytest.raises(ValueError, match=r"faults must map some of"):

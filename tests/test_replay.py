@@ -142,6 +142,10 @@ def test_replay_errors_are_one_line(arm_run, tmp_path):
         write_replay(arm_run, tmp_path / "x.html", camera=((1, 2, 3), (0, 0)))
     with pytest.raises(ValueError, match=r"path: the folder '.*missing' does not exist"):
         write_replay(arm_run, tmp_path / "missing" / "x.html")
+    with pytest.raises(ValueError, match=r"plant_builder must be a function of a DiagramBuilder"):
+        write_replay(arm_run, tmp_path / "x.html", plant_builder="arm.urdf")
+    with pytest.raises(ValueError, match=r"plant_builder must return the finalized MultibodyPlant"):
+        write_replay(arm_run, tmp_path / "x.html", plant_builder=lambda builder: None)
 
 
 def test_replay_closes_its_server(arm_run, tmp_path):
