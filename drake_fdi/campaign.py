@@ -34,11 +34,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed
 
 from drake_fdi._validation import check_range
 from drake_fdi.faults import make_fault
-from drake_fdi.scenario import Scenario
+from drake_fdi.scenario import Scenario, _loads_typed, _read_yaml_text
 
 __all__ = [
     "EXAMPLE_CONFIG",
@@ -137,22 +137,14 @@ def _span(name, span, low, high):
 def load_campaign(path) -> CampaignConfig:
     """The CampaignConfig of a YAML file (ValueError naming what is wrong)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise ValueError(f"cannot read the campaign {str(path)!r}: {e.strerror or e}") from None
-    config = loads_campaign(text)
+    config = loads_campaign(_read_yaml_text(path, "campaign"))
     config.base._base_directory = str(path.resolve().parent)
     return config
 
 
 def loads_campaign(text: str) -> CampaignConfig:
-    try:
-        config = yaml_load_typed(schema=CampaignConfig, data=text)
-    except (RuntimeError, ValueError, TypeError, KeyError) as e:
-        raise ValueError(f"campaign: {' '.join(str(e).split())}") from None
-    config.validate()
-    return config
+    """The CampaignConfig of a YAML text (see :func:`load_campaign`)."""
+    return _loads_typed(CampaignConfig, text, "campaign")
 
 
 def run_spec(config: CampaignConfig, index: int) -> Scenario:

@@ -142,23 +142,33 @@ def load_scenario(path) -> Scenario:
     """The Scenario of a YAML file; ValueError (with the loader's message) if it does not
     fit the schema, or if its values are wrong."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise ValueError(f"cannot read the scenario {str(path)!r}: {e.strerror or e}") from None
-    scenario = loads_scenario(text)
+    scenario = loads_scenario(_read_yaml_text(path, "scenario"))
     scenario._base_directory = str(path.resolve().parent)  # for relative paths in it
     return scenario
 
 
 def loads_scenario(text: str) -> Scenario:
     """The Scenario of a YAML text (see :func:`load_scenario`)."""
+    return _loads_typed(Scenario, text, "scenario")
+
+
+def _read_yaml_text(path: Path, what: str) -> str:
+    """The text of ``path``; ValueError naming ``what`` and the file if it cannot be read."""
     try:
-        scenario = yaml_load_typed(schema=Scenario, data=text)
+        return path.read_text()
+    except OSError as e:
+        raise ValueError(f"cannot read the {what} {str(path)!r}: {e.strerror or e}") from None
+
+
+def _loads_typed(schema, text: str, what: str):
+    """``schema`` (a dataclass with ``validate()``) from YAML ``text`` by Drake's
+    ``yaml_load_typed``, validated; ValueError prefixed with ``what``."""
+    try:
+        value = yaml_load_typed(schema=schema, data=text)
     except (RuntimeError, ValueError, TypeError, KeyError) as e:
-        raise ValueError(f"scenario: {' '.join(str(e).split())}") from None
-    scenario.validate()
-    return scenario
+        raise ValueError(f"{what}: {' '.join(str(e).split())}") from None
+    value.validate()
+    return value
 
 
 def dump_scenario(scenario: Scenario) -> str:

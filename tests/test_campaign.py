@@ -291,6 +291,14 @@ def test_campaign_config_is_checked(tmp_path):
     with pytest.raises(ValueError, match=r"workers must be an integer >= 1, got 0"):
         run_campaign(loads_campaign(SHORT.format(runs=1)), tmp_path, workers=0)
     assert not list(tmp_path.iterdir())  # refused before anything is written
+    from drake_fdi.campaign import load_campaign
+    from drake_fdi.scenario import load_scenario
+
+    for load, what in ((load_campaign, "campaign"), (load_scenario, "scenario")):
+        with pytest.raises(ValueError, match=rf"cannot read the {what} '.*nothing.yaml': No such"):
+            load(tmp_path / "nothing.yaml")
+    with pytest.raises(ValueError, match=r"^scenario: .*durations"):
+        loads_scenario("durations: 3\n")
     with pytest.raises(ValueError, match=r"onset must end before the base scenario's duration"):
         loads_campaign("onset: [5.0, 30.0]\n")
     with pytest.raises(ValueError, match=r"faults must map some of"):
