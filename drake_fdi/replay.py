@@ -143,6 +143,8 @@ def _caption(result, diagnosis) -> str:
                 f"fault (<span style='color:#e00'>red link</span>): {f['label']} "
                 f"from {f['start']:g} s{until}"
             )
+    elif result.metadata.get("source") == "analyze_log":
+        lines.append("ground truth: not known (a recorded log, analysed offline)")
     else:
         lines.append("no fault injected")
     verdict = diagnosis.summary() if diagnosis is not None else "no monitor"

@@ -148,6 +148,20 @@ def test_replay_errors_are_one_line(arm_run, tmp_path):
         write_replay(arm_run, tmp_path / "x.html", plant_builder=lambda builder: None)
 
 
+def test_replay_of_a_log_analysed_offline(arm_run, tmp_path):
+    from drake_fdi.arm import PAPER_FRICTION
+    from drake_fdi.isolation import IsolatorConfig
+
+    plant = drake_fdi.build_arm_diagram(monitor=False).plant
+    x = np.hstack([arm_run["q"], arm_run["v"]])
+    u = arm_run["commanded_actuation"]
+    log = drake_fdi.analyze_log(plant, arm_run.time, x, u, model=PAPER_FRICTION,
+                                isolator=IsolatorConfig(horizon=0.5))  # fmt: skip
+    text = write_replay(log, tmp_path / "log.html", fps=4).read_text()
+    assert "ground truth: not known (a recorded log, analysed offline)" in text
+    assert "isolated: J1-f1" in text
+
+
 def test_replay_closes_its_server(arm_run, tmp_path):
     with socket.socket() as probe:  # a port free now
         probe.bind(("localhost", 0))

@@ -384,4 +384,6 @@ def test_missing_main_guard_is_explained(tmp_path):
     result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
                             timeout=120)  # fmt: skip
     assert result.returncode != 0
-    assert 'put the call under `if __name__ == "__main__":`' in result.stderr.splitlines()[-1]
+    # the traceback's last exception line (multiprocessing's resource tracker may warn after it)
+    errors = [line for line in result.stderr.splitlines() if line.startswith("RuntimeError")]
+    assert errors and 'put the call under `if __name__ == "__main__":`' in errors[-1]
