@@ -33,7 +33,7 @@ def _common(parser) -> None:
                         help="residual window T (s), default 1")  # fmt: skip
 
 
-def add_commands(sub, parser_class) -> None:
+def add_commands(sub) -> None:
     """Adds the ``identify`` and ``analyze`` subcommands to ``sub``."""
     ident = sub.add_parser(
         "identify", help="identify the monitor's model from a nominal log",

@@ -235,7 +235,7 @@ def _make_parser() -> argparse.ArgumentParser:
     paper.add_argument("--processes", default="2", metavar="N",
                        help="worker processes (default 2, one per core)")  # fmt: skip
     paper.add_argument("--quiet", action="store_true", help="no progress display")
-    add_commands(sub, _Parser)
+    add_commands(sub)
     camp = sub.add_parser(
         "campaign", help="Monte Carlo campaign of randomized runs with FDI metrics",
         description="Runs CONFIG's randomized runs of the arm (on Dask: a local cluster, or "
