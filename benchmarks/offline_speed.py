@@ -50,12 +50,17 @@ def cases() -> dict:
     t, x, u = run.time, np.hstack([run["q"], run["v"]]), run["commanded_actuation"]
     panda, tp, xp, up, fp = panda_real_data.panda_log(DATA)
     rng = np.random.default_rng(0)
-    regressors = {name: drake_fdi.EnergyRegressor(p) for name, p in (("arm", arm),
-                                                                   ("panda", panda))}  # fmt: skip
-    states = {name: rng.normal(size=(20480, 2 * p.num_velocities()))
-              for name, p in (("arm", arm), ("panda", panda))}  # fmt: skip
-    balances = {"arm": drake_fdi.EnergyBalance(arm, PAPER_FRICTION),
-                "panda": drake_fdi.EnergyBalance(panda, fp)}  # fmt: skip
+    regressors = {
+        name: drake_fdi.EnergyRegressor(p) for name, p in (("arm", arm), ("panda", panda))
+    }
+    states = {
+        name: rng.normal(size=(20480, 2 * p.num_velocities()))
+        for name, p in (("arm", arm), ("panda", panda))
+    }
+    balances = {
+        "arm": drake_fdi.EnergyBalance(arm, PAPER_FRICTION),
+        "panda": drake_fdi.EnergyBalance(panda, fp),
+    }
     context = arm.CreateDefaultContext()
 
     def plant_calls():
@@ -70,11 +75,17 @@ def cases() -> dict:
         "residual_arm": (lambda: balances["arm"].residual(t, x, u, window=1.0), len(t)),
         "residual_panda": (lambda: balances["panda"].residual(tp, xp, up, window=1.0), len(tp)),
         "plant_calls_arm": (plant_calls, len(t)),
-        "identify_arm": (lambda: drake_fdi.identify_energy_model(
-            arm, t, x, u, friction=PAPER_FRICTION.scaled(1.2), prior=prior), None),
-        "identify_panda": (lambda: drake_fdi.identify_energy_model(
-            panda, tp, xp, up, friction=fp), None),
-    }  # fmt: skip
+        "identify_arm": (
+            lambda: drake_fdi.identify_energy_model(
+                arm, t, x, u, friction=PAPER_FRICTION.scaled(1.2), prior=prior
+            ),
+            None,
+        ),
+        "identify_panda": (
+            lambda: drake_fdi.identify_energy_model(panda, tp, xp, up, friction=fp),
+            None,
+        ),
+    }
 
 
 def run(*, repeats: int) -> dict:
@@ -83,8 +94,9 @@ def run(*, repeats: int) -> dict:
     for i in range(repeats):
         for name, (function, _) in work.items():
             times[name].append(_timed(function))
-        print(f"round {i + 1}/{repeats}: " + ", ".join(f"{k} {v[-1]:.3g} s"
-                                                       for k, v in times.items()))  # fmt: skip
+        print(
+            f"round {i + 1}/{repeats}: " + ", ".join(f"{k} {v[-1]:.3g} s" for k, v in times.items())
+        )
     median = {name: statistics.median(v) for name, v in times.items()}
     throughput = {name: n / median[name] for name, (_, n) in work.items() if n}
     return {
@@ -108,8 +120,9 @@ def run(*, repeats: int) -> dict:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--out", type=Path,
-                        default=Path(__file__).parent / "results" / "offline_speed.json")
+    parser.add_argument(
+        "--out", type=Path, default=Path(__file__).parent / "results" / "offline_speed.json"
+    )
     args = parser.parse_args()
     summary = run(repeats=args.repeats)
     args.out.parent.mkdir(parents=True, exist_ok=True)

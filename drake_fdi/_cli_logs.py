@@ -29,53 +29,88 @@ def _common(parser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
     parser.add_argument("--urdf", metavar="FILE", help="the robot (default: the paper's arm)")
     parser.add_argument("--base", metavar="LINK", help="the link welded to the world")
-    parser.add_argument("--window", default="1", metavar="T",
-                        help="residual window T (s), default 1")  # fmt: skip
+    parser.add_argument(
+        "--window", default="1", metavar="T", help="residual window T (s), default 1"
+    )
 
 
 def add_commands(sub) -> None:
     """Adds the ``identify`` and ``analyze`` subcommands to ``sub``."""
     ident = sub.add_parser(
-        "identify", help="identify the monitor's model from a nominal log",
+        "identify",
+        help="identify the monitor's model from a nominal log",
         description="Fits the inertial parameters of every moving body and a Coulomb + "
         "viscous correction of the prior friction to a nominal (fault-free) log, by least "
         "squares on the windowed energy balance, ridge toward the prior chosen by blocked "
         "cross-validation, physically consistent. Writes DIR/model.json, "
         "DIR/identification.json (the report) and DIR/identification.png (the residual "
         "before and after).",
-        epilog=LOG_HELP, formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
+        epilog=LOG_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     _common(ident)
-    ident.add_argument("--friction", default=None, metavar="PRIOR",
-                       help="prior friction: paper (default for the arm), none, or FILE.json")
-    ident.add_argument("--block", default="2", metavar="B",
-                       help="cross-validation block length (s), default 2")  # fmt: skip
-    ident.add_argument("--prior-mass-error", default="0", metavar="E",
-                       help="the prior's inertias are the URDF's x (1 + E), -1 < E < 1")
-    ident.add_argument("--prior-friction-error", default="0", metavar="E",
-                       help="the prior friction is PRIOR x (1 + E), -1 < E < 1")
+    ident.add_argument(
+        "--friction",
+        default=None,
+        metavar="PRIOR",
+        help="prior friction: paper (default for the arm), none, or FILE.json",
+    )
+    ident.add_argument(
+        "--block", default="2", metavar="B", help="cross-validation block length (s), default 2"
+    )
+    ident.add_argument(
+        "--prior-mass-error",
+        default="0",
+        metavar="E",
+        help="the prior's inertias are the URDF's x (1 + E), -1 < E < 1",
+    )
+    ident.add_argument(
+        "--prior-friction-error",
+        default="0",
+        metavar="E",
+        help="the prior friction is PRIOR x (1 + E), -1 < E < 1",
+    )
     analyze = sub.add_parser(
-        "analyze", help="run the monitor on a log: detection, isolation, magnitudes",
+        "analyze",
+        help="run the monitor on a log: detection, isolation, magnitudes",
         description="Runs residual -> threshold -> detection -> isolation -> "
         "identification on a log with the blocks' kernels. Writes DIR/analysis.npz (every "
         "signal, as drake_fdi.SimulationResult), DIR/residual.png and, once a fault was "
         "detected, DIR/isolation.png; prints the diagnosis.",
-        epilog=LOG_HELP, formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
+        epilog=LOG_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     _common(analyze)
     analyze.add_argument("--model", metavar="FILE", help="an identified model (model.json)")
-    analyze.add_argument("--friction", default=None, metavar="PRIOR",
-                         help="without --model: the friction model (as for identify)")
-    analyze.add_argument("--threshold", default=None, metavar="TH",
-                         help="constant threshold (J), default 0.02")
-    analyze.add_argument("--calibrate", default=None, metavar="NOMINAL",
-                         help="calibrate the threshold on this nominal log instead")
-    analyze.add_argument("--margin", default="1.5", metavar="M",
-                         help="with --calibrate: th = M x max |r_E| on it, default 1.5")
-    analyze.add_argument("--horizon", default=None, metavar="T_F",
-                         help="isolation horizon (s), default 2")
-    analyze.add_argument("--skip-invalid", action="store_true",
-                         help="skip NaN/inf stretches (reported) instead of refusing the log")
+    analyze.add_argument(
+        "--friction",
+        default=None,
+        metavar="PRIOR",
+        help="without --model: the friction model (as for identify)",
+    )
+    analyze.add_argument(
+        "--threshold", default=None, metavar="TH", help="constant threshold (J), default 0.02"
+    )
+    analyze.add_argument(
+        "--calibrate",
+        default=None,
+        metavar="NOMINAL",
+        help="calibrate the threshold on this nominal log instead",
+    )
+    analyze.add_argument(
+        "--margin",
+        default="1.5",
+        metavar="M",
+        help="with --calibrate: th = M x max |r_E| on it, default 1.5",
+    )
+    analyze.add_argument(
+        "--horizon", default=None, metavar="T_F", help="isolation horizon (s), default 2"
+    )
+    analyze.add_argument(
+        "--skip-invalid",
+        action="store_true",
+        help="skip NaN/inf stretches (reported) instead of refusing the log",
+    )
 
 
 def _robot(args, error):
@@ -98,8 +133,7 @@ def _friction(text, plant, *, is_arm: bool, error):
     if text is None:
         text = "paper" if is_arm else None
     if text is None:
-        raise error("--friction: give the prior friction of this robot (paper, none or "
-                    "FILE.json)")  # fmt: skip
+        raise error("--friction: give the prior friction of this robot (paper, none or FILE.json)")
     if text == "paper":
         return PAPER_FRICTION.for_plant(plant)
     if text == "none":
@@ -120,8 +154,15 @@ def run_identify(args, *, number, output_folder, error) -> None:
         raise error(f"LOG {args.log!r} is not a file")
     folder = output_folder(args.out)
     try:
-        _identify(args, folder, window=window, block=block, mass_error=mass_error,
-                  friction_error=friction_error, error=error)  # fmt: skip
+        _identify(
+            args,
+            folder,
+            window=window,
+            block=block,
+            mass_error=mass_error,
+            friction_error=friction_error,
+            error=error,
+        )
     finally:
         folder.discard()
 
@@ -139,25 +180,30 @@ def _identify(args, folder, *, window, block, mass_error, friction_error, error)
     prior = scaled_inertia_context(plant, 1.0 + mass_error)
     try:
         t, x, u, info = load_log(args.log, plant)
-        model = identify_energy_model(plant, t, x, u, friction=friction, prior=prior,
-                                      window=window, block=block)  # fmt: skip
+        model = identify_energy_model(
+            plant, t, x, u, friction=friction, prior=prior, window=window, block=block
+        )
     except ValueError as e:
         raise error(str(e)) from None
     model.save(folder.file("model.json"))
-    folder.file("identification.json").write_text(json.dumps(model.report, indent=2,
-                                                             default=float) + "\n")  # fmt: skip
+    folder.file("identification.json").write_text(
+        json.dumps(model.report, indent=2, default=float) + "\n"
+    )
     residuals = {
         "prior": EnergyBalance(plant, EnergyModel.of_plant(plant, friction, prior)).residual(
-            t, x, u, window=window),
+            t, x, u, window=window
+        ),
         "identified": EnergyBalance(plant, model).residual(t, x, u, window=window),
-    }  # fmt: skip
+    }
     plot_identification(t, residuals, block=block, path=folder.file("identification.png"))
     written = folder.commit(command="drake-fdi identify " + " ".join(sys.argv[2:]))
     print(f"wrote {', '.join(str(folder.path / w) for w in written)}")
     for k, fold in enumerate(model.report["folds"]):
-        print(f"fold {k}: held-out residual std {fold['heldout_std']:.3g} J, max "
-              f"{fold['heldout_max']:.3g} J (prior model: std {fold['prior_heldout_std']:.3g} J, "
-              f"max {fold['prior_heldout_max']:.3g} J)")  # fmt: skip
+        print(
+            f"fold {k}: held-out residual std {fold['heldout_std']:.3g} J, max "
+            f"{fold['heldout_max']:.3g} J (prior model: std {fold['prior_heldout_std']:.3g} J, "
+            f"max {fold['prior_heldout_max']:.3g} J)"
+        )
     if info["at_rest"]:
         print(f"joints not in the log, taken at rest: {', '.join(info['at_rest'])}")
 
@@ -171,14 +217,24 @@ def run_analyze(args, *, number, output_folder, error) -> None:
         raise error("--threshold and --calibrate: give one of them")
     if args.model is not None and args.friction is not None:
         raise error("--model and --friction: give one of them (a model holds its friction)")
-    for flag, value in (("LOG", args.log), ("--model", args.model),
-                        ("--calibrate", args.calibrate)):  # fmt: skip
+    for flag, value in (
+        ("LOG", args.log),
+        ("--model", args.model),
+        ("--calibrate", args.calibrate),
+    ):
         if value is not None and not Path(value).is_file():
             raise error(f"{flag} {value!r} is not a file")
     folder = output_folder(args.out)
     try:
-        _analyze(args, folder, window=window, margin=margin, threshold=threshold,
-                 horizon=horizon, error=error)  # fmt: skip
+        _analyze(
+            args,
+            folder,
+            window=window,
+            margin=margin,
+            threshold=threshold,
+            horizon=horizon,
+            error=error,
+        )
     finally:
         folder.discard()
 
@@ -196,18 +252,27 @@ def _analyze(args, folder, *, window, margin, threshold, horizon, error) -> None
         if args.model is not None:
             model = EnergyModel.load(args.model, plant)
         else:
-            model = EnergyModel.of_plant(plant, _friction(args.friction, plant, is_arm=is_arm,
-                                                          error=error))  # fmt: skip
+            model = EnergyModel.of_plant(
+                plant, _friction(args.friction, plant, is_arm=is_arm, error=error)
+            )
         t, x, u, info = load_log(args.log, plant)
         if args.calibrate is not None:
             tc, xc, uc, _ = load_log(args.calibrate, plant)
-            threshold = calibrate_threshold(plant, tc, xc, uc, model=model, window=window,
-                                            margin=margin)  # fmt: skip
+            threshold = calibrate_threshold(
+                plant, tc, xc, uc, model=model, window=window, margin=margin
+            )
         isolator = IsolatorConfig() if horizon is None else IsolatorConfig(horizon=horizon)
-        result = analyze_log(plant, t, x, u, model=model, window=window,
-                             threshold=0.02 if threshold is None else threshold,
-                             isolator=isolator,
-                             invalid="skip" if args.skip_invalid else "raise")  # fmt: skip
+        result = analyze_log(
+            plant,
+            t,
+            x,
+            u,
+            model=model,
+            window=window,
+            threshold=0.02 if threshold is None else threshold,
+            isolator=isolator,
+            invalid="skip" if args.skip_invalid else "raise",
+        )
     except ValueError as e:
         raise error(str(e)) from None
     result.save(folder.file("analysis.npz"))
@@ -216,9 +281,11 @@ def _analyze(args, folder, *, window, margin, threshold, horizon, error) -> None
     if plot_isolation(result, folder.file("isolation.png")) is None:
         skipped.append("isolation.png (no fault detected)")
     written = folder.commit(command="drake-fdi analyze " + " ".join(sys.argv[2:]))
-    print(f"analysed {len(t)} samples ({t[-1] - t[0]:.3g} s); wrote "
-          f"{', '.join(str(folder.path / w) for w in written)}"
-          + (f"; not written: {', '.join(skipped)}" if skipped else ""))  # fmt: skip
+    print(
+        f"analysed {len(t)} samples ({t[-1] - t[0]:.3g} s); wrote "
+        f"{', '.join(str(folder.path / w) for w in written)}"
+        + (f"; not written: {', '.join(skipped)}" if skipped else "")
+    )
     if info["at_rest"]:
         print(f"joints not in the log, taken at rest: {', '.join(info['at_rest'])}")
     print(result.diagnosis.summary())

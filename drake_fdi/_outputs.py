@@ -53,11 +53,11 @@ class OutputFolder:
             raise ValueError(f"{flag} {str(self.path)!r} exists and is not a folder")
         try:
             self.path.mkdir(parents=True, exist_ok=True)
-            self.stage = Path(tempfile.mkdtemp(prefix=f"{_STAGING}{os.getpid()}-",
-                                               dir=self.path))  # fmt: skip
+            self.stage = Path(tempfile.mkdtemp(prefix=f"{_STAGING}{os.getpid()}-", dir=self.path))
         except OSError as e:
-            raise ValueError(f"{flag} {str(self.path)!r} cannot be written: "
-                             f"{e.strerror or e}") from None  # fmt: skip
+            raise ValueError(
+                f"{flag} {str(self.path)!r} cannot be written: {e.strerror or e}"
+            ) from None
 
     def file(self, name: str) -> Path:
         """Where the run writes its file ``name`` (in the staging folder)."""
@@ -96,7 +96,7 @@ class OutputFolder:
     def _remove_stale(self) -> None:
         for stage in self.path.glob(f"{_STAGING}*"):
             try:
-                pid = int(stage.name[len(_STAGING):].split("-")[0])
+                pid = int(stage.name[len(_STAGING) :].split("-")[0])
             except ValueError:
                 continue
             if not _alive(pid):

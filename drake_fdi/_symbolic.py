@@ -41,8 +41,11 @@ def valid_formula(*vectors) -> Formula:
     Evaluated by Drake in C++: a NaN or an infinity makes the sum NaN or infinite and the
     comparison false. The same test as :func:`drake_fdi._numeric.is_valid`.
     """
-    entries = [Expression(v) if isinstance(v, Variable) else v
-               for vec in vectors for v in np.asarray(vec, dtype=object).ravel()]  # fmt: skip
+    entries = [
+        Expression(v) if isinstance(v, Variable) else v
+        for vec in vectors
+        for v in np.asarray(vec, dtype=object).ravel()
+    ]
     if not entries:
         return Formula.True_()
     total = entries[0] * entries[0]
@@ -60,8 +63,10 @@ def sanitized(expressions, inputs) -> np.ndarray:
     evaluation). What such an integral accumulates while inputs are invalid is never
     used: the blocks re-reference it when monitoring resumes.
     """
-    env = {v: if_then_else(sym_abs(v) < VALID_LIMIT, Expression(v), Expression(0.0))
-           for v in np.asarray(inputs, dtype=object).ravel()}  # fmt: skip
+    env = {
+        v: if_then_else(sym_abs(v) < VALID_LIMIT, Expression(v), Expression(0.0))
+        for v in np.asarray(inputs, dtype=object).ravel()
+    }
     return np.array([e.Substitute(env) for e in _expressions(expressions)], dtype=object)
 
 

@@ -63,8 +63,9 @@ def check_finite_nonnegative(name: str, value) -> float:
     return x
 
 
-def check_range(name: str, value, low: float, high: float, *, low_open: bool = True,
-                why: str = "") -> float:  # fmt: skip
+def check_range(
+    name: str, value, low: float, high: float, *, low_open: bool = True, why: str = ""
+) -> float:
     """``value`` as a float; ValueError unless low < value ≤ high (low ≤ value if not
     ``low_open``). ``why`` tells what the upper limit protects (e.g. overflow)."""
     x = check_finite(name, value)
@@ -96,16 +97,19 @@ def as_parameter(name: str, value) -> np.ndarray:
     items = value if isinstance(value, list | tuple | np.ndarray) else [value]
     for item in np.ravel(np.asarray(items, dtype=object)):
         if isinstance(item, bool | np.bool_ | str | bytes):
-            raise ValueError(f"{name} must be numeric (a number or an array of numbers), "
-                             f"got {value!r}")  # fmt: skip
+            raise ValueError(
+                f"{name} must be numeric (a number or an array of numbers), got {value!r}"
+            )
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be numeric (a number or an array of numbers), "
-                         f"got {value!r}") from None  # fmt: skip
+        raise ValueError(
+            f"{name} must be numeric (a number or an array of numbers), got {value!r}"
+        ) from None
     if arr.ndim > 1:
-        raise ValueError(f"{name} must be a scalar or a 1-D array of per-joint values, "
-                         f"got shape {arr.shape}")  # fmt: skip
+        raise ValueError(
+            f"{name} must be a scalar or a 1-D array of per-joint values, got shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr}")
     return arr
@@ -158,16 +162,20 @@ def as_log(t, x, u, *, nx: int, nu: int, allow_invalid: bool = False):
     bad = np.flatnonzero(np.diff(t) <= 0)
     if len(bad):
         k = bad[0] + 1
-        raise ValueError(f"t must be increasing; sample {k} (t = {float(t[k])!r}) is not after "
-                         f"sample {k - 1} (t = {float(t[k - 1])!r})")  # fmt: skip
+        raise ValueError(
+            f"t must be increasing; sample {k} (t = {float(t[k])!r}) is not after "
+            f"sample {k - 1} (t = {float(t[k - 1])!r})"
+        )
     for name, a, k in (("x", x, nx), ("u", u, nu)):
         if a.shape != (len(t), k):
             raise ValueError(f"{name} must have shape ({len(t)}, {k}), got {a.shape}")
         if not allow_invalid:
             bad = np.flatnonzero(~valid_rows(a))
             if len(bad):
-                raise ValueError(f"{name} must be finite (and not absurd); sample {bad[0]} "
-                                 f"(t = {float(t[bad[0]])!r}) is {a[bad[0]]}")  # fmt: skip
+                raise ValueError(
+                    f"{name} must be finite (and not absurd); sample {bad[0]} "
+                    f"(t = {float(t[bad[0]])!r}) is {a[bad[0]]}"
+                )
     return t, x, u
 
 

@@ -99,8 +99,9 @@ class WindowedCore(LeafSystem):
     check] (one read per evaluation: this runs once per integrator step under a witness).
     """
 
-    def _declare_window(self, *, window, sample_period, num_outputs, num_cumulative,
-                        prerequisites, integrals):  # fmt: skip
+    def _declare_window(
+        self, *, window, sample_period, num_outputs, num_cumulative, prerequisites, integrals
+    ):
         self.window = float(window)
         self.sample_period = float(sample_period)
         self.num_window_samples = check_window_samples(window, sample_period)
@@ -152,7 +153,8 @@ class WindowedCore(LeafSystem):
             start = [*now, context.get_time()]
             live, g_ref = 1.0, g
         discrete_state.get_mutable_vector(self._window_state).SetFromVector(
-            [*start, live, g_ref, interruptions, g])
+            [*start, live, g_ref, interruptions, g]
+        )
 
     def _calc_sample(self, context, output):
         # Runs once per integrator step under a witness: one state read, one Eval of the
@@ -176,8 +178,9 @@ class WindowedCore(LeafSystem):
             if k == 1:
                 then = (window_start_value(s, t0, state[0], a[lo], a[-1], b[lo], b[-1]),)
             else:
-                then = window_start_value(s, t0, state[:k], a[lo : lo + k], a[-1],
-                                          b[lo : lo + k], b[-1])  # fmt: skip
+                then = window_start_value(
+                    s, t0, state[:k], a[lo : lo + k], a[-1], b[lo : lo + k], b[-1]
+                )
         output.SetFromVector((*self._outputs(context, now, then), 1.0, *now, t))
 
     def health(self, context) -> dict:
@@ -186,9 +189,12 @@ class WindowedCore(LeafSystem):
         ``restarted`` (the time of the last (re)start)."""
         state = context.get_discrete_state(self._window_state).value()
         k = self._k
-        return {"live": bool(state[k + 1] > 0.5), "interruptions": int(state[k + 3]),
-                "invalid_time": float(self._integrals.Eval(context)[-1]),
-                "restarted": float(state[k])}  # fmt: skip
+        return {
+            "live": bool(state[k + 1] > 0.5),
+            "interruptions": int(state[k + 3]),
+            "invalid_time": float(self._integrals.Eval(context)[-1]),
+            "restarted": float(state[k]),
+        }
 
 
 def add_delay_line(builder, sample_port, *, window, sample_period, size):

@@ -64,9 +64,18 @@ class ThresholdCalibration:
         return self.floor + windowed_difference(t, integral, self.window)
 
 
-def calibrate_threshold(plant, t, x, u, *, model, window: float = 1.0,
-                        quantile: float = 1.0, margin: float = 1.5,
-                        grow_with_speed: bool = False) -> ThresholdCalibration:  # fmt: skip
+def calibrate_threshold(
+    plant,
+    t,
+    x,
+    u,
+    *,
+    model,
+    window: float = 1.0,
+    quantile: float = 1.0,
+    margin: float = 1.5,
+    grow_with_speed: bool = False,
+) -> ThresholdCalibration:
     """A threshold from nominal (fault-free) data: ``margin`` × the ``quantile`` of |r_E|.
 
     Calibrate on data the model was *not* fitted to (a second nominal run, or the
@@ -97,8 +106,7 @@ def calibrate_threshold(plant, t, x, u, *, model, window: float = 1.0,
     gain = np.zeros(plant.num_velocities())
     if grow_with_speed:
         speed = np.abs(np.asarray(x)[:, nq:]).sum(axis=1)
-        integral = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) *
-                                                     np.diff(t))])  # fmt: skip
+        integral = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t))])
         motion = windowed_difference(t, integral, window)
         # The upper envelope through the origin: the smallest k with |r| <= k·motion on
         # the 90 % of the samples with the most motion, half of it as the gain.
@@ -107,14 +115,28 @@ def calibrate_threshold(plant, t, x, u, *, model, window: float = 1.0,
         gain[:] = 0.5 * k
         r = np.maximum(r - 0.5 * k * motion, 0.0)
     covered = float(np.quantile(r, quantile))
-    return ThresholdCalibration(floor=margin * covered, speed_gain=tuple(margin * gain),
-                                window=float(window), quantile=quantile, margin=margin,
-                                covered=covered)  # fmt: skip
+    return ThresholdCalibration(
+        floor=margin * covered,
+        speed_gain=tuple(margin * gain),
+        window=float(window),
+        quantile=quantile,
+        margin=margin,
+        covered=covered,
+    )
 
 
-def calibrate_observer_thresholds(plant, t, x, u, *, model, gain: float | None = None,
-                                  sample_period: float | None = None, quantile: float = 1.0,
-                                  margin: float = 1.5) -> list[float]:  # fmt: skip
+def calibrate_observer_thresholds(
+    plant,
+    t,
+    x,
+    u,
+    *,
+    model,
+    gain: float | None = None,
+    sample_period: float | None = None,
+    quantile: float = 1.0,
+    margin: float = 1.5,
+) -> list[float]:
     """Per-joint thresholds th_i of the momentum observer from nominal data: ``margin`` ×
     the ``quantile`` of |r_i| of the offline observer (:meth:`~drake_fdi.momentum.
     MomentumBalance.observer_residual`) on the log resampled at the observer's
@@ -137,11 +159,14 @@ def calibrate_observer_thresholds(plant, t, x, u, *, model, gain: float | None =
     t, x, u = as_log(t, x, u, nx=balance.nq + balance.nv, nu=balance.nu)
     count = int((t[-1] - t[0]) / sample_period) + 1
     if count < 3:
-        raise ValueError(f"the log spans {t[-1] - t[0]:g} s: too short for sample_period = "
-                         f"{sample_period:g} s")
+        raise ValueError(
+            f"the log spans {t[-1] - t[0]:g} s: too short for sample_period = {sample_period:g} s"
+        )
     if count > MAX_RESAMPLED:
-        raise ValueError(f"the log spans {t[-1] - t[0]:g} s: {count} samples at sample_period "
-                         f"= {sample_period:g} s, more than {MAX_RESAMPLED}")  # fmt: skip
+        raise ValueError(
+            f"the log spans {t[-1] - t[0]:g} s: {count} samples at sample_period "
+            f"= {sample_period:g} s, more than {MAX_RESAMPLED}"
+        )
     ts = np.arange(t[0], t[-1] + 1e-12, sample_period)
     xs = np.stack([np.interp(ts, t, x[:, i]) for i in range(x.shape[1])], axis=1)
     us = np.stack([np.interp(ts, t, u[:, i]) for i in range(u.shape[1])], axis=1)
@@ -149,6 +174,8 @@ def calibrate_observer_thresholds(plant, t, x, u, *, model, gain: float | None =
     thresholds = [float(margin * np.quantile(r[:, i], quantile)) for i in range(r.shape[1])]
     for i, th in enumerate(thresholds):
         if not th > 0.0:
-            raise ValueError(f"the observer's |r_{i}| is 0 on the whole log: a nominal log must "
-                             "move the robot (a constant log calibrates nothing)")  # fmt: skip
+            raise ValueError(
+                f"the observer's |r_{i}| is 0 on the whole log: a nominal log must "
+                "move the robot (a constant log calibrates nothing)"
+            )
     return thresholds

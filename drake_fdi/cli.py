@@ -69,8 +69,9 @@ def parse_fault(text: str, *, duration: float | None = None):
     parts = text.split(":")
     kind = parts[0].strip()
     if kind not in FAULT_KINDS:
-        raise CliError(f"{prefix}: unknown kind {kind!r}; expected one of "
-                       f"{', '.join(sorted(FAULT_KINDS))}")  # fmt: skip
+        raise CliError(
+            f"{prefix}: unknown kind {kind!r}; expected one of {', '.join(sorted(FAULT_KINDS))}"
+        )
     known = {f.name for f in dataclasses.fields(FAULT_KINDS[kind])}
     fields: dict = {}
     given: dict = {}
@@ -85,11 +86,14 @@ def parse_fault(text: str, *, duration: float | None = None):
             key = "actuator"
         if key not in known:
             others = sorted(known - {"actuator"})
-            raise CliError(f"{prefix}: unknown field {typed!r} for kind {kind!r}; expected "
-                           f"joint, magnitude or one of {others}")  # fmt: skip
+            raise CliError(
+                f"{prefix}: unknown field {typed!r} for kind {kind!r}; expected "
+                f"joint, magnitude or one of {others}"
+            )
         if key in given:
-            raise CliError(f"{prefix}: {typed}= given twice ({given[key]}= and {typed}=); "
-                           "give each field once")  # fmt: skip
+            raise CliError(
+                f"{prefix}: {typed}= given twice ({given[key]}= and {typed}=); give each field once"
+            )
         given[key] = typed
         try:
             if key in _INT_FIELDS:
@@ -105,20 +109,22 @@ def parse_fault(text: str, *, duration: float | None = None):
     actuator = fields.get("actuator")
     if actuator is not None and not 0 <= actuator < len(ARM_JOINT_NAMES):
         joints = ", ".join(f"{i} ({n})" for i, n in enumerate(ARM_JOINT_NAMES))
-        raise CliError(f"{prefix}: joint must be one of the arm's joints {joints}, "
-                       f"got {actuator}")  # fmt: skip
+        raise CliError(f"{prefix}: joint must be one of the arm's joints {joints}, got {actuator}")
     try:
         fault = make_fault(kind, **fields)
     except (ValueError, TypeError) as e:
         raise CliError(f"{prefix}: {e}") from None
     if duration is not None and fault.start >= duration:
-        raise CliError(f"{prefix}: start={fault.start:g} s is not before the end of the run "
-                       f"(--duration {duration:g} s)")  # fmt: skip
+        raise CliError(
+            f"{prefix}: start={fault.start:g} s is not before the end of the run "
+            f"(--duration {duration:g} s)"
+        )
     return fault
 
 
-def _number(flag: str, text: str, *, low=None, high=None, low_open=True, high_open=True,
-            integer=False):  # fmt: skip
+def _number(
+    flag: str, text: str, *, low=None, high=None, low_open=True, high_open=True, integer=False
+):
     """The value of ``flag`` (as the user typed it: ``text``), range-checked."""
     try:
         value = int(text) if integer else float(text)
@@ -195,33 +201,53 @@ def _make_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--fault", action="append", default=[], metavar="SPEC", help="a fault (repeatable)"
     )
-    sim.add_argument("--duration", default=str(PAPER_DURATION), metavar="D",
-                     help=f"simulated time (s), default {PAPER_DURATION:g}")  # fmt: skip
+    sim.add_argument(
+        "--duration",
+        default=str(PAPER_DURATION),
+        metavar="D",
+        help=f"simulated time (s), default {PAPER_DURATION:g}",
+    )
     sim.add_argument("--out", required=True, metavar="DIR", help="output folder")
     sim.add_argument(
         "--no-monitor", action="store_true", help="simulate without the energy monitor"
     )
-    sim.add_argument("--window", default="1", metavar="T",
-                     help="residual window T (s), default 1")  # fmt: skip
-    sim.add_argument("--horizon", default=None, metavar="T_F",
-                     help="isolation horizon after the detection (s), default 2")  # fmt: skip
+    sim.add_argument("--window", default="1", metavar="T", help="residual window T (s), default 1")
     sim.add_argument(
-        "--model-mass-error", default="0", metavar="E",
+        "--horizon",
+        default=None,
+        metavar="T_F",
+        help="isolation horizon after the detection (s), default 2",
+    )
+    sim.add_argument(
+        "--model-mass-error",
+        default="0",
+        metavar="E",
         help="the monitor's inertias are the plant's x (1 + E), -1 < E < 1; the threshold "
         "covers it",
-    )  # fmt: skip
+    )
     sim.add_argument(
-        "--model-friction-error", default="0", metavar="E",
-        help="the monitor's friction is the plant's x (1 + E), -1 < E < 1; the threshold "
-        "covers it",
-    )  # fmt: skip
-    sim.add_argument("--observer", action="store_true",
-                     help="run the momentum observer beside the energy residual (observer.png)")
-    sim.add_argument("--replay", action="store_true",
-                     help="write replay.html: a Meshcat replay of the run (opens in a browser)")
-    sim.add_argument("--scenario", default=None, metavar="FILE.yaml",
-                     help="the whole run as a drake_fdi.Scenario in YAML (instead of the "
-                     "run's flags: --fault, --duration, --window, --horizon, model errors)")
+        "--model-friction-error",
+        default="0",
+        metavar="E",
+        help="the monitor's friction is the plant's x (1 + E), -1 < E < 1; the threshold covers it",
+    )
+    sim.add_argument(
+        "--observer",
+        action="store_true",
+        help="run the momentum observer beside the energy residual (observer.png)",
+    )
+    sim.add_argument(
+        "--replay",
+        action="store_true",
+        help="write replay.html: a Meshcat replay of the run (opens in a browser)",
+    )
+    sim.add_argument(
+        "--scenario",
+        default=None,
+        metavar="FILE.yaml",
+        help="the whole run as a drake_fdi.Scenario in YAML (instead of the "
+        "run's flags: --fault, --duration, --window, --horizon, model errors)",
+    )
     sim.add_argument("--quiet", action="store_true", help="no progress display")
     paper = sub.add_parser(
         "paper",
@@ -232,25 +258,32 @@ def _make_parser() -> argparse.ArgumentParser:
         "DIR/table1.md and DIR/results.json.",
     )
     paper.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    paper.add_argument("--processes", default="2", metavar="N",
-                       help="worker processes (default 2, one per core)")  # fmt: skip
+    paper.add_argument(
+        "--processes", default="2", metavar="N", help="worker processes (default 2, one per core)"
+    )
     paper.add_argument("--quiet", action="store_true", help="no progress display")
     add_commands(sub)
     camp = sub.add_parser(
-        "campaign", help="Monte Carlo campaign of randomized runs with FDI metrics",
+        "campaign",
+        help="Monte Carlo campaign of randomized runs with FDI metrics",
         description="Runs CONFIG's randomized runs of the arm (on Dask: a local cluster, or "
         "--scheduler), writes DIR/runs/run-NNNNN.json one by one (a rerun skips what is "
         "done), then DIR/metrics.json, DIR/metrics.md, DIR/roc.png, DIR/delays.png and "
         "DIR/confusion.png. `--print-config` writes a commented example CONFIG.",
-    )  # fmt: skip
+    )
     camp.add_argument("config", nargs="?", metavar="CONFIG.yaml", help="the campaign")
     camp.add_argument("--out", metavar="DIR", help="output folder")
     camp.add_argument("--workers", default="2", metavar="N", help="local workers, default 2")
-    camp.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                      help="a running Dask scheduler (e.g. tcp://host:8786)")  # fmt: skip
+    camp.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="a running Dask scheduler (e.g. tcp://host:8786)",
+    )
     camp.add_argument("--runs", default=None, metavar="N", help="override the number of runs")
-    camp.add_argument("--print-config", action="store_true",
-                      help="print a commented example CONFIG and exit")  # fmt: skip
+    camp.add_argument(
+        "--print-config", action="store_true", help="print a commented example CONFIG and exit"
+    )
     camp.add_argument("--quiet", action="store_true", help="no progress display")
     return parser
 
@@ -273,16 +306,19 @@ def _cmd_paper(args) -> None:
         print(f"paper: {message}", file=sys.stderr, flush=True)
 
     try:
-        summary = reproduce(args.out, processes=processes,
-                            progress=None if args.quiet else say)  # fmt: skip
+        summary = reproduce(args.out, processes=processes, progress=None if args.quiet else say)
     except SimulationError as e:
         raise CliError(str(e)) from None
     worst = max(
-        err for entry in summary["single"] + summary["pairs"]
+        err
+        for entry in summary["single"] + summary["pairs"]
         for err in entry["identification_error"].values()
-    )  # fmt: skip
-    ok = all(e["status"] == "isolated" and sorted(e["isolated"]) == sorted(
-        f["label"] for f in e["faults"]) for e in summary["single"] + summary["pairs"])  # fmt: skip
+    )
+    ok = all(
+        e["status"] == "isolated"
+        and sorted(e["isolated"]) == sorted(f["label"] for f in e["faults"])
+        for e in summary["single"] + summary["pairs"]
+    )
     print(
         f"paper: {'all 8 experiments isolated correctly' if ok else 'SOME ISOLATIONS WRONG'}, "
         f"worst identification error {100 * worst:.2f} %, {summary['run_time_s']:.0f} s; "
@@ -292,15 +328,23 @@ def _cmd_paper(args) -> None:
 
 def _cmd_campaign(args) -> None:
     workers = _number("--workers", args.workers, low=1, low_open=False, integer=True)
-    runs = None if args.runs is None else _number("--runs", args.runs, low=1, low_open=False,
-                                                  integer=True)  # fmt: skip
+    runs = (
+        None
+        if args.runs is None
+        else _number("--runs", args.runs, low=1, low_open=False, integer=True)
+    )
     if args.print_config:
         from drake_fdi.campaign import EXAMPLE_CONFIG
 
         text = EXAMPLE_CONFIG
         if runs is not None:
-            text = "\n".join(f"runs: {runs}" if line.startswith("runs:") else line
-                             for line in text.splitlines()) + "\n"  # fmt: skip
+            text = (
+                "\n".join(
+                    f"runs: {runs}" if line.startswith("runs:") else line
+                    for line in text.splitlines()
+                )
+                + "\n"
+            )
         sys.stdout.write(text)
         return
     if args.config is None or args.out is None:
@@ -319,18 +363,21 @@ def _cmd_campaign(args) -> None:
             base = config.base
             config = replace(config, runs=runs)
             config.base = base
-        m = run_campaign(config, args.out, workers=workers, scheduler=args.scheduler,
-                         progress=not args.quiet)  # fmt: skip
+        m = run_campaign(
+            config, args.out, workers=workers, scheduler=args.scheduler, progress=not args.quiet
+        )
     except ValueError as e:
         raise CliError(str(e)) from None
 
     def pct(x):
         return "—" if x is None else f"{100 * x:.1f} %"
 
-    print(f"campaign: {m['runs']} runs ({m['failed']} failed); false alarms "
-          f"{pct(m['false_alarm_rate'])} of nominal runs; detected within {m['deadline']:g} s "
-          f"{pct(m['detection_rate'])}; isolated right {pct(m['isolation_accuracy'])}; see "
-          f"{Path(args.out) / 'metrics.md'}")  # fmt: skip
+    print(
+        f"campaign: {m['runs']} runs ({m['failed']} failed); false alarms "
+        f"{pct(m['false_alarm_rate'])} of nominal runs; detected within {m['deadline']:g} s "
+        f"{pct(m['detection_rate'])}; isolated right {pct(m['isolation_accuracy'])}; see "
+        f"{Path(args.out) / 'metrics.md'}"
+    )
 
 
 def _simulate_options(args) -> dict:
@@ -349,7 +396,7 @@ def _simulate_options(args) -> dict:
         model_mass_error=_number("--model-mass-error", args.model_mass_error, low=-1, high=1),
         model_friction_error=_number(
             "--model-friction-error", args.model_friction_error, low=-1, high=1
-        ),  # fmt: skip
+        ),
     )
 
 
@@ -368,10 +415,20 @@ def _cmd_simulate(args) -> None:
         raise CliError("--observer runs beside the monitor: drop --no-monitor")
     if args.scenario is not None:
         defaults = _make_parser().parse_args(["simulate", "--out", "x"])
-        given = [f"--{k.replace('_', '-')}" for k in ("fault", "duration", "window", "horizon",
-                                                       "model_mass_error", "model_friction_error",
-                                                       "no_monitor", "observer")
-                 if getattr(args, k) != getattr(defaults, k)]  # fmt: skip
+        given = [
+            f"--{k.replace('_', '-')}"
+            for k in (
+                "fault",
+                "duration",
+                "window",
+                "horizon",
+                "model_mass_error",
+                "model_friction_error",
+                "no_monitor",
+                "observer",
+            )
+            if getattr(args, k) != getattr(defaults, k)
+        ]
         if given:
             raise CliError(f"--scenario holds the whole run: drop {', '.join(given)}")
         if not Path(args.scenario).is_file():
@@ -405,8 +462,11 @@ def _simulate(args, options, folder) -> None:
     config = None
     if "scenario" not in options:
         try:
-            config = MonitorConfig(window=options["window"], observe=args.observer,
-                                   isolator=IsolatorConfig(**options["isolator"]))  # fmt: skip
+            config = MonitorConfig(
+                window=options["window"],
+                observe=args.observer,
+                isolator=IsolatorConfig(**options["isolator"]),
+            )
             config.validate()
         except ValueError as e:  # name the flag, not the field
             field, _, rest = str(e).partition(" ")
@@ -417,11 +477,14 @@ def _simulate(args, options, folder) -> None:
             result = simulate_arm(scenario=options["scenario"], progress=progress)
         else:
             result = simulate_arm(
-                options["faults"], duration=options["duration"], monitor=not args.no_monitor,
-                progress=progress, monitor_config=config,
+                options["faults"],
+                duration=options["duration"],
+                monitor=not args.no_monitor,
+                progress=progress,
+                monitor_config=config,
                 model_mass_error=options["model_mass_error"],
                 model_friction_error=options["model_friction_error"],
-            )  # fmt: skip
+            )
     except SimulationError as e:
         raise CliError(str(e)) from None
     result.save(folder.file("log.npz"))
@@ -430,9 +493,13 @@ def _simulate(args, options, folder) -> None:
     skipped = []
     if "residual" in result:
         plot_residual(result, folder.file("residual.png"), title=f"Energy residual ({labels})")
-    if "correlation" in result and plot_isolation(
-        result, folder.file("isolation.png"), title=f"Fault isolation ({labels})"
-    ) is None:
+    if (
+        "correlation" in result
+        and plot_isolation(
+            result, folder.file("isolation.png"), title=f"Fault isolation ({labels})"
+        )
+        is None
+    ):
         skipped.append("isolation.png (no fault detected)")
     if args.replay:
         from drake_fdi.replay import write_replay
@@ -442,8 +509,11 @@ def _simulate(args, options, folder) -> None:
         except RuntimeError as e:
             raise CliError(str(e)) from None
     if "observer_residual" in result:
-        plot_observer(result, folder.file("observer.png"),
-                      title=f"Energy residual and momentum observer ({labels})")
+        plot_observer(
+            result,
+            folder.file("observer.png"),
+            title=f"Energy residual and momentum observer ({labels})",
+        )
     written = folder.commit(command="drake-fdi simulate " + " ".join(sys.argv[2:]))
     print(
         f"simulated {options['duration']:g} s in {result.metadata['wall_time']:.2f} s; "
@@ -456,8 +526,10 @@ def _simulate(args, options, folder) -> None:
     if "observer_diagnosis" in result.metadata:
         from drake_fdi.diagnosis import Diagnosis
 
-        print("momentum observer: "
-              + Diagnosis.from_dict(result.metadata["observer_diagnosis"]).summary())
+        print(
+            "momentum observer: "
+            + Diagnosis.from_dict(result.metadata["observer_diagnosis"]).summary()
+        )
 
 
 def main(argv=None) -> int:

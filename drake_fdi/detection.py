@@ -111,8 +111,9 @@ class FaultDetector(LeafSystem):
             ``sample_period``) overriding ``config``'s.
     """
 
-    def __init__(self, config: DetectorConfig | None = None, *,
-                 threshold: float | None = None, **options):  # fmt: skip
+    def __init__(
+        self, config: DetectorConfig | None = None, *, threshold: float | None = None, **options
+    ):
         super().__init__()
         config = configured(DetectorConfig, config, options, who="FaultDetector")
         if threshold is not None:

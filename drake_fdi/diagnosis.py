@@ -102,10 +102,15 @@ class Diagnosis:
         if not self.interruptions:
             return ""
         stretches = "stretch" if self.interruptions == 1 else "stretches"
-        resumed = (f", monitoring resumed at {self.resumed:.4f} s" if self.resumed is not None
-                   else ", monitoring not resumed")  # fmt: skip
-        return (f"; invalid measurements: {self.interruptions} {stretches}, "
-                f"{self.invalid_time:.3g} s{resumed}")  # fmt: skip
+        resumed = (
+            f", monitoring resumed at {self.resumed:.4f} s"
+            if self.resumed is not None
+            else ", monitoring not resumed"
+        )
+        return (
+            f"; invalid measurements: {self.interruptions} {stretches}, "
+            f"{self.invalid_time:.3g} s{resumed}"
+        )
 
     def _verdict(self) -> str:
         if not self.detected:
@@ -115,20 +120,25 @@ class Diagnosis:
             return text
 
         def listing(faults):
-            return ", ".join(f"{lab} ({describe_pattern(lab)}, K = {k:.4g})"
-                             for lab, k in faults.items())  # fmt: skip
+            return ", ".join(
+                f"{lab} ({describe_pattern(lab)}, K = {k:.4g})" for lab, k in faults.items()
+            )
 
         if self.status == Status.ISOLATED:
             text += f"; isolated: {listing(self.isolated_faults)}"
         elif self.status == Status.UNKNOWN:
             best = listing(self.best_fit_faults) or "none"
-            text += (f"; unknown fault: the patterns explain R² = {self.fit_quality:.3f} of "
-                     f"the residual (best fit: {best})")  # fmt: skip
+            text += (
+                f"; unknown fault: the patterns explain R² = {self.fit_quality:.3f} of "
+                f"the residual (best fit: {best})"
+            )
         else:
             text += f"; {self.status.label}"
         if self.partial:
-            text += (f" [partial: the run ended {self.seen:.3g} s into the "
-                     f"{self.horizon:g} s isolation horizon]")  # fmt: skip
+            text += (
+                f" [partial: the run ended {self.seen:.3g} s into the "
+                f"{self.horizon:g} s isolation horizon]"
+            )
         return text
 
     def to_dict(self) -> dict:

@@ -114,8 +114,7 @@ class EnergyBalance(PlantBalance):
         value (the unobserved stretch excluded).
         """
         check_choice("invalid", invalid, ("raise", "skip"))
-        t, x, u = as_log(t, x, u, nx=self.nq + self.nv, nu=self.nu,
-                         allow_invalid=invalid == "skip")  # fmt: skip
+        t, x, u = as_log(t, x, u, nx=self.nq + self.nv, nu=self.nu, allow_invalid=invalid == "skip")
         w = np.full(len(t), np.nan)
         carry = 0.0
         for a, b in _valid_segments(valid_rows(x) & valid_rows(u)):
@@ -208,7 +207,8 @@ class _EnergyResidualCore(WindowedCore):
         w = context.get_discrete_state(self._ref).GetAtIndex(3)
         supplied = self._integrals.Eval(context)[0]
         discrete_state.get_mutable_vector(self._ref).SetFromVector(
-            [self._energy(context), supplied, w, w])
+            [self._energy(context), supplied, w, w]
+        )
         return (w,)
 
     def _outputs(self, context, now, then):

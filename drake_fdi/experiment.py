@@ -177,9 +177,13 @@ class ExperimentDiagram:
                 meta["observer_diagnosis"] = self.monitor.diagnose_observer(context).to_dict()
         return SimulationResult(time=time, data=data, metadata=meta)
 
-    def simulate(self, duration: float, *, simulator_config: SimulatorConfig | None = None,
-                 progress: Callable[[float, float], None] | None = None,
-                 ) -> SimulationResult:  # fmt: skip
+    def simulate(
+        self,
+        duration: float,
+        *,
+        simulator_config: SimulatorConfig | None = None,
+        progress: Callable[[float, float], None] | None = None,
+    ) -> SimulationResult:
         """Simulates ``duration`` s from q_d(t0) at rest; returns every logged signal.
 
         ``progress(t, duration)`` is called as the simulation advances;
@@ -202,19 +206,22 @@ class ExperimentDiagram:
         wall = _time.perf_counter() - start
         return self.collect(simulator.get_context(), wall_time=wall, duration=duration)
 
-
     def _failure(self, simulator, error) -> SimulationError:
         """A SimulationError saying when the run stopped and the likely cause."""
         t = simulator.get_context().get_time()
         first = str(error).strip().split(". ")[0].splitlines()[0]
-        active = [f.label(self.metadata["actuator_names"]) for f in self.injector.faults
-                  if f.active(t)]  # fmt: skip
-        cause = (f"the active faults ({', '.join(active)}) or the gains make the dynamics "
-                 "too stiff or unstable: lower their magnitudes"
-                 if active else "the gains, the trajectory or the model make the dynamics "
-                 "too stiff or unstable")  # fmt: skip
-        return SimulationError(f"the simulation stopped at t = {t:.6g} s ({first}); likely "
-                               f"cause: {cause}")  # fmt: skip
+        active = [
+            f.label(self.metadata["actuator_names"]) for f in self.injector.faults if f.active(t)
+        ]
+        cause = (
+            f"the active faults ({', '.join(active)}) or the gains make the dynamics "
+            "too stiff or unstable: lower their magnitudes"
+            if active
+            else "the gains, the trajectory or the model make the dynamics too stiff or unstable"
+        )
+        return SimulationError(
+            f"the simulation stopped at t = {t:.6g} s ({first}); likely cause: {cause}"
+        )
 
 
 def _log(builder, signals, port, period, names):
@@ -321,8 +328,9 @@ def build_tracking_diagram(
     )
     measured_state, sensed = state, None
     if sensing is not None:
-        sensed = add_sensing(builder, state=state, command=command, nq=n, nv=n, nu=nu,
-                             config=sensing)  # fmt: skip
+        sensed = add_sensing(
+            builder, state=state, command=command, nq=n, nv=n, nu=nu, config=sensing
+        )
         measured_state, command = sensed.controller_state, sensed.commanded_actuation
     builder.Connect(measured_state, controller.get_input_port_estimated_state())
     builder.Connect(source.get_output_port(), controller.get_input_port_desired_state())
@@ -332,18 +340,35 @@ def build_tracking_diagram(
 
     signals: dict = {}
     _log(builder, signals, state, log_period, [("q", slice(0, n)), ("v", slice(n, None))])
-    _log(builder, signals, source.get_output_port(), log_period,
-         [("q_desired", slice(0, n)), ("v_desired", slice(n, None))])  # fmt: skip
-    for name, port in [("commanded_actuation", command),
-                       ("actuation", injector.GetOutputPort("actuation")),
-                       ("fault_actuation", injector.GetOutputPort("fault_actuation"))]:  # fmt: skip
+    _log(
+        builder,
+        signals,
+        source.get_output_port(),
+        log_period,
+        [("q_desired", slice(0, n)), ("v_desired", slice(n, None))],
+    )
+    for name, port in [
+        ("commanded_actuation", command),
+        ("actuation", injector.GetOutputPort("actuation")),
+        ("fault_actuation", injector.GetOutputPort("fault_actuation")),
+    ]:
         _log(builder, signals, port, log_period, [(name, slice(None))])
 
     if sensed is not None:  # what the monitor reads: for identification from measurements
-        _log(builder, signals, sensed.monitor_state, log_period,
-             [("q_measured", slice(0, n)), ("v_measured", slice(n, None))])
-        _log(builder, signals, sensed.monitor_actuation, log_period,
-             [("actuation_measured", slice(None))])
+        _log(
+            builder,
+            signals,
+            sensed.monitor_state,
+            log_period,
+            [("q_measured", slice(0, n)), ("v_measured", slice(n, None))],
+        )
+        _log(
+            builder,
+            signals,
+            sensed.monitor_actuation,
+            log_period,
+            [("actuation_measured", slice(None))],
+        )
     actuators = actuator_joint_names(plant)
     metadata = {
         "actuator_names": actuators,
@@ -356,8 +381,11 @@ def build_tracking_diagram(
     if monitor_model is not None and (model_mass_error or model_friction_error):
         raise ValueError("monitor_model: give either a monitor model or model errors, not both")
     if monitor:
-        config = replace(configured(MonitorConfig, monitor_config, {},
-                                    who="build_tracking_diagram: monitor_config"))  # fmt: skip
+        config = replace(
+            configured(
+                MonitorConfig, monitor_config, {}, who="build_tracking_diagram: monitor_config"
+            )
+        )
         config.mass_error_bound = max(config.mass_error_bound, mass_cover)
         config.friction_error_bound = max(config.friction_error_bound, friction_cover)
         if monitor_model is not None:
@@ -366,11 +394,14 @@ def build_tracking_diagram(
             model = friction.scaled(1.0 + model_friction_error)
             context = scaled_inertia_context(plant, 1.0 + model_mass_error)
         blocks = add_energy_monitor(
-            builder, plant, model,
+            builder,
+            plant,
+            model,
             state=state if sensed is None else sensed.monitor_state,
             commanded_actuation=command if sensed is None else sensed.monitor_actuation,
-            config=config, plant_context=context,
-        )  # fmt: skip
+            config=config,
+            plant_context=context,
+        )
         metadata["pattern_labels"] = blocks.labels
         if config.observe:
             nv = plant.num_velocities()
@@ -379,22 +410,35 @@ def build_tracking_diagram(
             for name, port in blocks.output_ports().items():
                 _log(builder, signals, port, log_period, [(name, slice(None))])
 
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not (
-            0 <= seed < 2**32):  # fmt: skip
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not (0 <= seed < 2**32):
         raise ValueError(f"seed must be an integer in [0, 2**32), got {seed!r}")
     metadata["seed"] = int(seed)
     diagram = builder.Build()
     return ExperimentDiagram(
-        diagram=diagram, plant=plant, controller=controller, injector=injector,
-        friction=joint_friction, trajectory=trajectory, monitor=blocks, signals=signals,
-        metadata=metadata, sensing=sensed, seed=int(seed),
-    )  # fmt: skip
+        diagram=diagram,
+        plant=plant,
+        controller=controller,
+        injector=injector,
+        friction=joint_friction,
+        trajectory=trajectory,
+        monitor=blocks,
+        signals=signals,
+        metadata=metadata,
+        sensing=sensed,
+        seed=int(seed),
+    )
 
 
-def build_arm_diagram(faults: Sequence = (), *, friction=PAPER_FRICTION,
-                      gains: PidGains | None = None, trajectory=None,
-                      builder: DiagramBuilder | None = None, scenario=None,
-                      **options) -> ExperimentDiagram:  # fmt: skip
+def build_arm_diagram(
+    faults: Sequence = (),
+    *,
+    friction=PAPER_FRICTION,
+    gains: PidGains | None = None,
+    trajectory=None,
+    builder: DiagramBuilder | None = None,
+    scenario=None,
+    **options,
+) -> ExperimentDiagram:
     """The paper's experiment: its 2-link arm, friction, PID and trajectory.
 
     Args:
@@ -418,17 +462,27 @@ def build_arm_diagram(faults: Sequence = (), *, friction=PAPER_FRICTION,
     builder = builder or DiagramBuilder()
     plant = add_two_link_arm(builder)
     handles = build_tracking_diagram(
-        builder, plant, trajectory=trajectory if trajectory is not None else paper_trajectory(),
-        gains=gains or PidGains(), friction=friction, faults=faults, **options,
-    )  # fmt: skip
+        builder,
+        plant,
+        trajectory=trajectory if trajectory is not None else paper_trajectory(),
+        gains=gains or PidGains(),
+        friction=friction,
+        faults=faults,
+        **options,
+    )
     handles.diagram.set_name("drake_fdi_arm")
     return handles
 
 
-def simulate_arm(faults: Sequence = (), *, duration: float = PAPER_DURATION,
-                 simulator_config: SimulatorConfig | None = None,
-                 progress: Callable[[float, float], None] | None = None,
-                 scenario=None, **build_options) -> SimulationResult:  # fmt: skip
+def simulate_arm(
+    faults: Sequence = (),
+    *,
+    duration: float = PAPER_DURATION,
+    simulator_config: SimulatorConfig | None = None,
+    progress: Callable[[float, float], None] | None = None,
+    scenario=None,
+    **build_options,
+) -> SimulationResult:
     """Simulates the paper's experiment and returns every logged signal.
 
     Args:

@@ -169,8 +169,11 @@ class IncreasedResistance(_FaultBase):
         """ValueError naming the first bad field; converts the fields (as construction does,
         e.g. after a YAML loader set them one by one)."""
         _check_window(self)
-        _set(self, "magnitude", check_range("magnitude", self.magnitude, 0.0,
-                                            MAX_GENERALIZED_FORCE, why=_OVERFLOW))  # fmt: skip
+        _set(
+            self,
+            "magnitude",
+            check_range("magnitude", self.magnitude, 0.0, MAX_GENERALIZED_FORCE, why=_OVERFLOW),
+        )
         tolerance = check_range("velocity_tolerance", self.velocity_tolerance, 0.0, 1e3)
         _set(self, "velocity_tolerance", tolerance)
 
@@ -256,12 +259,21 @@ class LockedJoint(_FaultBase):
         e.g. after a YAML loader set them one by one)."""
         _check_window(self)
         if self.position is not None:
-            _set(self, "position", check_range("position", self.position, -MAX_POSITION,
-                                               MAX_POSITION, low_open=False))  # fmt: skip
-        _set(self, "stiffness", check_range("stiffness", self.stiffness, 0.0, MAX_STIFFNESS,
-                                            why=_OVERFLOW))  # fmt: skip
-        _set(self, "damping", check_range("damping", self.damping, 0.0, MAX_STIFFNESS,
-                                          low_open=False, why=_OVERFLOW))  # fmt: skip
+            _set(
+                self,
+                "position",
+                check_range("position", self.position, -MAX_POSITION, MAX_POSITION, low_open=False),
+            )
+        _set(
+            self,
+            "stiffness",
+            check_range("stiffness", self.stiffness, 0.0, MAX_STIFFNESS, why=_OVERFLOW),
+        )
+        _set(
+            self,
+            "damping",
+            check_range("damping", self.damping, 0.0, MAX_STIFFNESS, low_open=False, why=_OVERFLOW),
+        )
 
     def held_value(self, t, q, previous, switched_on):
         if not switched_on:
@@ -311,11 +323,22 @@ class Vibration(_FaultBase):
         """ValueError naming the first bad field; converts the fields (as construction does,
         e.g. after a YAML loader set them one by one)."""
         _check_window(self)
-        _set(self, "amplitude", check_range("amplitude", self.amplitude, 0.0,
-                                            MAX_GENERALIZED_FORCE, why=_OVERFLOW))  # fmt: skip
-        _set(self, "frequency", check_range("frequency", self.frequency, 0.0, MAX_FREQUENCY,
-                                            why="beyond a rigid-body model and the "
-                                            "simulator's steps"))  # fmt: skip
+        _set(
+            self,
+            "amplitude",
+            check_range("amplitude", self.amplitude, 0.0, MAX_GENERALIZED_FORCE, why=_OVERFLOW),
+        )
+        _set(
+            self,
+            "frequency",
+            check_range(
+                "frequency",
+                self.frequency,
+                0.0,
+                MAX_FREQUENCY,
+                why="beyond a rigid-body model and the simulator's steps",
+            ),
+        )
         if not isinstance(self.waveform, str) or self.waveform not in _WAVEFORMS:
             raise ValueError(f"waveform must be one of {_WAVEFORMS}, got {self.waveform!r}")
 

@@ -76,8 +76,11 @@ class CoulombViscousFriction:
             if np.any(value > MAX_FRICTION):
                 raise ValueError(f"{name} must be <= {MAX_FRICTION:g}, got {value}")
             object.__setattr__(self, name, value.copy() if value.ndim else float(value))
-        object.__setattr__(self, "velocity_tolerance", check_range(
-            "velocity_tolerance", self.velocity_tolerance, 0.0, 1e3))  # fmt: skip
+        object.__setattr__(
+            self,
+            "velocity_tolerance",
+            check_range("velocity_tolerance", self.velocity_tolerance, 0.0, 1e3),
+        )
 
     @property
     def num_joints(self) -> int | None:
@@ -320,8 +323,10 @@ def friction_from_dict(data: dict):
 
 def check_friction(friction):
     """ValueError unless ``friction`` is a friction model (torque, for_plant)."""
-    if not (callable(getattr(friction, "torque", None))
-            and callable(getattr(friction, "for_plant", None))):  # fmt: skip
+    if not (
+        callable(getattr(friction, "torque", None))
+        and callable(getattr(friction, "for_plant", None))
+    ):
         raise ValueError(
             "friction must be a friction model such as CoulombViscousFriction or "
             f"SigmoidFriction, got {type(friction).__name__}"

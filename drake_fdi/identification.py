@@ -100,11 +100,15 @@ class _Windows:
         power = np.sum(v * (u @ b_matrix.T - prior_friction - damping * v), axis=1)
         moving = np.flatnonzero(mask & (np.abs(v).max(axis=0) > 0))
         self.friction_joints = moving
-        integrands = np.column_stack([power, v[:, moving] * smooth_sign(v[:, moving], eps),
-                                      v[:, moving] ** 2])  # fmt: skip
-        cumulative = np.vstack([np.zeros(integrands.shape[1]),
-                                np.cumsum(0.5 * (integrands[1:] + integrands[:-1])
-                                          * np.diff(t)[:, None], axis=0)])  # fmt: skip
+        integrands = np.column_stack(
+            [power, v[:, moving] * smooth_sign(v[:, moving], eps), v[:, moving] ** 2]
+        )
+        cumulative = np.vstack(
+            [
+                np.zeros(integrands.shape[1]),
+                np.cumsum(0.5 * (integrands[1:] + integrands[:-1]) * np.diff(t)[:, None], axis=0),
+            ]
+        )
         y = regressor.rows(x)
         ends = np.flatnonzero(t - t[0] >= window - 1e-12)[::stride]
         if len(ends) < 10:
@@ -125,8 +129,9 @@ class _Windows:
         dc = cumulative[ends] - delayed(cumulative)
         self.a = np.hstack([dy, dc[:, 1:]])
         self.b = dc[:, 0]
-        self.theta0 = np.concatenate([regressor.parameters(prior_context),
-                                      np.zeros(2 * len(moving))])  # fmt: skip
+        self.theta0 = np.concatenate(
+            [regressor.parameters(prior_context), np.zeros(2 * len(moving))]
+        )
         scale = np.sqrt(np.mean(self.a**2, axis=0))
         self.excited = scale > 1e-9 * scale.max()  # (the condition number's columns)
 
@@ -151,9 +156,19 @@ def _stats(r) -> dict:
     return {"std": float(np.std(r)), "max": float(np.abs(r).max())}
 
 
-def identify_energy_model(plant, t, x, u, *, friction, prior=None, window: float = 1.0,
-                          block: float = 2.0, stride: int | None = None,
-                          regularization=DEFAULT_REGULARIZATION) -> EnergyModel:  # fmt: skip
+def identify_energy_model(
+    plant,
+    t,
+    x,
+    u,
+    *,
+    friction,
+    prior=None,
+    window: float = 1.0,
+    block: float = 2.0,
+    stride: int | None = None,
+    regularization=DEFAULT_REGULARIZATION,
+) -> EnergyModel:
     """Identifies the energy model of ``plant`` from a nominal (fault-free) log.
 
     Args:
@@ -187,18 +202,28 @@ def identify_energy_model(plant, t, x, u, *, friction, prior=None, window: float
         raise ValueError(f"stride must be an integer >= 1, got {stride!r}")
     lambdas = np.asarray(regularization, dtype=float).ravel()
     if len(lambdas) == 0 or not np.all(np.isfinite(lambdas)) or np.any(lambdas < 0):
-        raise ValueError(f"regularization must be a non-empty grid of finite values >= 0, "
-                         f"got {regularization!r}")  # fmt: skip
+        raise ValueError(
+            f"regularization must be a non-empty grid of finite values >= 0, got {regularization!r}"
+        )
     prior_context = plant.CreateDefaultContext() if prior is None else prior
     plant.ValidateContext(prior_context)
-    data = _Windows(plant, t, x, u, friction=friction, prior_context=prior_context,
-                    window=window, stride=int(stride))  # fmt: skip
+    data = _Windows(
+        plant,
+        t,
+        x,
+        u,
+        friction=friction,
+        prior_context=prior_context,
+        window=window,
+        stride=int(stride),
+    )
     regressor = data.regressor
     nb = regressor.num_parameters
     prior_problems = inconsistent_bodies(regressor, data.theta0[:nb])
     if prior_problems:
-        raise ValueError(f"prior: the prior inertias are not physically consistent: "
-                         f"{prior_problems}")  # fmt: skip
+        raise ValueError(
+            f"prior: the prior inertias are not physically consistent: {prior_problems}"
+        )
 
     # Blocked cross-validation: a window belongs to the block holding it whole.
     block_of_end = np.floor((data.t_end - t[0]) / block)
@@ -226,12 +251,16 @@ def identify_energy_model(plant, t, x, u, *, friction, prior=None, window: float
             return theta, {}
         mended = _mend_unexcited(regressor, theta, ~data.excited)
         if mended is not None:  # the energies the log saw are unchanged
-            return mended, {"inconsistent_in_ridge_fit": problems, "mended": "unexcited "
-                            "parameters moved (no change of the fit)"}  # fmt: skip
+            return mended, {
+                "inconsistent_in_ridge_fit": problems,
+                "mended": "unexcited parameters moved (no change of the fit)",
+            }
         refined = _consistent_refit(data, rows, lam, theta)
         cost = (data.cost(refined, rows, lam), data.cost(theta, rows, lam))
-        return refined, {"inconsistent_in_ridge_fit": problems,
-                         "cost_of_consistency": cost[0] / cost[1] - 1.0}  # fmt: skip
+        return refined, {
+            "inconsistent_in_ridge_fit": problems,
+            "cost_of_consistency": cost[0] / cost[1] - 1.0,
+        }
 
     report_folds, fold_thetas = [], []
     for train, test in splits:
@@ -239,27 +268,32 @@ def identify_energy_model(plant, t, x, u, *, friction, prior=None, window: float
         fold_thetas.append(th)
         tr, te = data.residual(th, train), data.residual(th, test)
         prior_te = data.residual(data.theta0, test)
-        report_folds.append({
-            "train_std": _stats(tr)["std"], "train_max": _stats(tr)["max"],
-            "heldout_std": _stats(te)["std"], "heldout_max": _stats(te)["max"],
-            "prior_heldout_std": _stats(prior_te)["std"],
-            "prior_heldout_max": _stats(prior_te)["max"],
-            "train_windows": len(train), "heldout_windows": len(test),
-        })  # fmt: skip
+        report_folds.append(
+            {
+                "train_std": _stats(tr)["std"],
+                "train_max": _stats(tr)["max"],
+                "heldout_std": _stats(te)["std"],
+                "heldout_max": _stats(te)["max"],
+                "prior_heldout_std": _stats(prior_te)["std"],
+                "prior_heldout_max": _stats(prior_te)["max"],
+                "train_windows": len(train),
+                "heldout_windows": len(test),
+            }
+        )
     theta, consistency = consistent_fit(np.arange(len(data.b)))
     columns = data.a[:, data.excited] / np.sqrt(np.mean(data.a[:, data.excited] ** 2, axis=0))
     singular = np.linalg.svd(columns, compute_uv=False)
     labels = regressor.labels + [
-        f"{plant.get_joint(j).name()}.{kind}" for kind in ("coulomb", "viscous")
+        f"{plant.get_joint(j).name()}.{kind}"
+        for kind in ("coulomb", "viscous")
         for j in _joints_of_velocities(plant, data.friction_joints)
-    ]  # fmt: skip
+    ]
     change = theta - data.theta0
     relative = np.abs(change) / np.maximum(np.abs(data.theta0), 1e-3)
     order = np.argsort(-relative)
     report = {
         "folds": report_folds,
-        "condition_number": float(singular[0] / singular[-1]) if singular[-1] > 0 else
-        float("inf"),
+        "condition_number": float(singular[0] / singular[-1]) if singular[-1] > 0 else float("inf"),
         "rank": int(np.sum(singular > singular[0] * 1e-10)),
         "parameters": len(theta),
         "regularization": lam,
@@ -269,25 +303,37 @@ def identify_energy_model(plant, t, x, u, *, friction, prior=None, window: float
         "stride": int(stride),
         "window": window,
         "block": block,
-        "moved": [{"parameter": labels[i], "prior": float(data.theta0[i]),
-                   "identified": float(theta[i]), "change": float(change[i])}
-                  for i in order[:12] if relative[i] > 1e-6],
+        "moved": [
+            {
+                "parameter": labels[i],
+                "prior": float(data.theta0[i]),
+                "identified": float(theta[i]),
+                "change": float(change[i]),
+            }
+            for i in order[:12]
+            if relative[i] > 1e-6
+        ],
         "consistency": consistency or "the ridge fit was physically consistent",
         "all_windows": _stats(data.residual(theta)),
         "prior_all_windows": _stats(data.residual(data.theta0)),
-    }  # fmt: skip
+    }
+
     def model_of(th, report):
         context = plant.CreateDefaultContext()
         regressor.set_parameters(context, th[:nb])
-        return EnergyModel(plant=plant, plant_context=context,
-                           friction=_corrected(plant, friction, data.friction_joints, th[nb:]),
-                           report=report)  # fmt: skip
+        return EnergyModel(
+            plant=plant,
+            plant_context=context,
+            friction=_corrected(plant, friction, data.friction_joints, th[nb:]),
+            report=report,
+        )
 
     model = model_of(theta, report)
     # The cross-validation's models: folds[f] was fitted on the blocks of parity f and
     # evaluated on the others (to look at held-out residuals; not saved with the model).
-    model.folds = [model_of(th, {"fold": f, "trained_on_block_parity": f})
-                   for f, th in enumerate(fold_thetas)]  # fmt: skip
+    model.folds = [
+        model_of(th, {"fold": f, "trained_on_block_parity": f}) for f, th in enumerate(fold_thetas)
+    ]
     return model
 
 
@@ -304,19 +350,31 @@ def _joints_of_velocities(plant, velocities) -> list:
 
 # θ_body = _J_TO_PI @ vec(J) for J = [[Σ, h], [hᵀ, m]], I = tr(Σ)·1 − Σ.
 _J_TO_PI = np.zeros((10, 16))
-for _row, _terms in enumerate([
-    {(3, 3): 1}, {(0, 3): 1}, {(1, 3): 1}, {(2, 3): 1},
-    {(1, 1): 1, (2, 2): 1}, {(0, 0): 1, (2, 2): 1}, {(0, 0): 1, (1, 1): 1},
-    {(0, 1): -1}, {(0, 2): -1}, {(1, 2): -1},
-]):  # fmt: skip
+for _row, _terms in enumerate(
+    [
+        {(3, 3): 1},
+        {(0, 3): 1},
+        {(1, 3): 1},
+        {(2, 3): 1},
+        {(1, 1): 1, (2, 2): 1},
+        {(0, 0): 1, (2, 2): 1},
+        {(0, 0): 1, (1, 1): 1},
+        {(0, 1): -1},
+        {(0, 2): -1},
+        {(1, 2): -1},
+    ]
+):
     for (i, j), c in _terms.items():
         _J_TO_PI[_row, 4 * i + j] = c
 _TRIL = np.tril_indices(4)
 
 
 def _pseudo_inertia(pi) -> np.ndarray:
-    m, h, i_o = pi[0], pi[1:4], np.array([[pi[4], pi[7], pi[8]], [pi[7], pi[5], pi[9]],
-                                          [pi[8], pi[9], pi[6]]])  # fmt: skip
+    m, h, i_o = (
+        pi[0],
+        pi[1:4],
+        np.array([[pi[4], pi[7], pi[8]], [pi[7], pi[5], pi[9]], [pi[8], pi[9], pi[6]]]),
+    )
     sigma = 0.5 * np.trace(i_o) * np.eye(3) - i_o
     return np.block([[sigma, h[:, None]], [h[None, :], np.array([[m]])]])
 
@@ -357,11 +415,16 @@ def _mend_unexcited(regressor, theta, free):
             return out
 
         floor = 1e-9 * scale
+
         def margins(z, full=full, floor=floor):
             return np.linalg.eigvalsh(_pseudo_inertia(full(z))) - floor
 
-        result = minimize(lambda z, scale=scale: float(z @ z) / scale**2, np.zeros(len(cols)),
-                          method="SLSQP", constraints=[{"type": "ineq", "fun": margins}])
+        result = minimize(
+            lambda z, scale=scale: float(z @ z) / scale**2,
+            np.zeros(len(cols)),
+            method="SLSQP",
+            constraints=[{"type": "ineq", "fun": margins}],
+        )
         candidate = full(result.x)
         if _inconsistency(candidate):
             return None
@@ -383,7 +446,7 @@ def _consistent_refit(data, rows, lam, theta):
 
     def unpack(z):
         th = theta0.copy()
-        th[nb:] = z[10 * len(bodies):]
+        th[nb:] = z[10 * len(bodies) :]
         for n, k in enumerate(bodies):
             th[10 * k : 10 * k + 10] = _pi_of_cholesky(z[10 * n : 10 * n + 10])
         return th
@@ -400,15 +463,23 @@ def _consistent_refit(data, rows, lam, theta):
                 step = np.zeros(10)
                 step[e] = 1e-4 * max(1.0, abs(base[e]))
                 columns[10 * k : 10 * k + 10, 10 * n + e] = (
-                    _pi_of_cholesky(base + step) - _pi_of_cholesky(base - step)) / (2 * step[e])
-        columns[nb:, 10 * len(bodies):] = np.eye(len(theta0) - nb)
+                    _pi_of_cholesky(base + step) - _pi_of_cholesky(base - step)
+                ) / (2 * step[e])
+        columns[nb:, 10 * len(bodies) :] = np.eye(len(theta0) - nb)
         return np.vstack([a @ columns, weight * columns])
 
-    z0 = np.concatenate([
-        *[_cholesky_of(theta[10 * k : 10 * k + 10], 1e-6 * max(theta0[10 * k], 1e-3))
-          for k in bodies], theta[nb:]])  # fmt: skip
-    result = least_squares(residuals, z0, jac=jacobian, method="trf", max_nfev=250, ftol=1e-7,
-                           x_scale="jac")  # fmt: skip
+    z0 = np.concatenate(
+        [
+            *[
+                _cholesky_of(theta[10 * k : 10 * k + 10], 1e-6 * max(theta0[10 * k], 1e-3))
+                for k in bodies
+            ],
+            theta[nb:],
+        ]
+    )
+    result = least_squares(
+        residuals, z0, jac=jacobian, method="trf", max_nfev=250, ftol=1e-7, x_scale="jac"
+    )
     return unpack(result.x)
 
 
@@ -416,7 +487,7 @@ def _corrected(plant, friction, joints, delta):
     """The prior friction with the fitted per-joint corrections (same type if possible)."""
     n = plant.num_velocities()
     coulomb, viscous = np.zeros(n), np.zeros(n)
-    coulomb[joints], viscous[joints] = delta[: len(joints)], delta[len(joints):]
+    coulomb[joints], viscous[joints] = delta[: len(joints)], delta[len(joints) :]
     prior = friction.for_plant(plant)
     if isinstance(prior, CoulombViscousFriction):
         new_c, new_v = prior.coulomb + coulomb, prior.viscous + viscous

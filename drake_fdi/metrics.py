@@ -187,8 +187,12 @@ def _combined(record) -> dict:
     th_e = np.asarray(record.get("threshold", [1.0] * len(r_e)), dtype=float)
     r_o = np.asarray(record["observer_residual"], dtype=float)
     margin = np.fmax(r_e / np.where(th_e > 0, th_e, 1.0), r_o)
-    return {**record, "diagnosis": diagnosis, "residual": margin.tolist(),
-            "threshold": [1.0] * len(margin)}  # fmt: skip
+    return {
+        **record,
+        "diagnosis": diagnosis,
+        "residual": margin.tolist(),
+        "threshold": [1.0] * len(margin),
+    }
 
 
 def compute_metrics(

@@ -89,11 +89,16 @@ class EnergyModel:
             bodies[body.name()] = {
                 "mass": m,
                 "com": (pi[1:4] / m).tolist(),
-                "inertia_about_origin": dict(zip(PARAMETER_NAMES[4:], map(float, pi[4:]),
-                                                 strict=True)),  # fmt: skip
+                "inertia_about_origin": dict(
+                    zip(PARAMETER_NAMES[4:], map(float, pi[4:]), strict=True)
+                ),
             }
-        return {"format": _FORMAT, "bodies": bodies, "friction": friction_to_dict(self.friction),
-                "report": self.report}  # fmt: skip
+        return {
+            "format": _FORMAT,
+            "bodies": bodies,
+            "friction": friction_to_dict(self.friction),
+            "report": self.report,
+        }
 
     def save(self, path) -> None:
         """Writes :meth:`to_dict` as JSON (atomically)."""
@@ -112,8 +117,10 @@ class EnergyModel:
         missing = sorted(set(names) - set(data["bodies"]))
         unknown = sorted(set(data["bodies"]) - set(names))
         if missing or unknown:
-            raise ValueError(f"model bodies do not match the plant's moving bodies: missing "
-                             f"{missing}, unknown {unknown}")  # fmt: skip
+            raise ValueError(
+                f"model bodies do not match the plant's moving bodies: missing "
+                f"{missing}, unknown {unknown}"
+            )
         pis = []
         for name in names:
             body = data["bodies"][name]
@@ -123,9 +130,12 @@ class EnergyModel:
             pis.append([m, *(m * com), *inertia])
         context = plant.CreateDefaultContext()
         regressor.set_parameters(context, np.concatenate(pis))
-        return cls(plant=plant, plant_context=context,
-                   friction=friction_from_dict(data["friction"]).for_plant(plant),
-                   report=data.get("report", {}))  # fmt: skip
+        return cls(
+            plant=plant,
+            plant_context=context,
+            friction=friction_from_dict(data["friction"]).for_plant(plant),
+            report=data.get("report", {}),
+        )
 
     @classmethod
     def load(cls, path, plant) -> EnergyModel:
@@ -137,8 +147,6 @@ class EnergyModel:
         return cls.from_dict(data, plant)
 
 
-
-
 def resolve_model(plant, friction, plant_context=None, *, who: str):
     """(friction, plant_context) from a friction model or an :class:`EnergyModel`.
 
@@ -147,24 +155,33 @@ def resolve_model(plant, friction, plant_context=None, *, who: str):
     """
     if isinstance(friction, EnergyModel):
         if plant_context is not None:
-            raise ValueError(f"{who}: pass either an EnergyModel or a friction model with "
-                             "plant_context, not both")  # fmt: skip
+            raise ValueError(
+                f"{who}: pass either an EnergyModel or a friction model with "
+                "plant_context, not both"
+            )
         model = friction
         if (model.plant.num_positions(), model.plant.num_velocities()) != (
-                plant.num_positions(), plant.num_velocities()):  # fmt: skip
+            plant.num_positions(),
+            plant.num_velocities(),
+        ):
             raise ValueError(f"{who}: the EnergyModel is of a plant of other sizes than plant")
         if model.plant is plant:
             return model.friction, model.plant_context
         context = plant.CreateDefaultContext()  # the same robot parsed again: copy by name
         regressor, source = EnergyRegressor(plant), EnergyRegressor(model.plant)
-        by_name = dict(zip([b.name() for b in source.bodies],
-                           source.parameters(model.plant_context).reshape(-1, 10), strict=True))
-        regressor.set_parameters(context, np.concatenate([by_name[b.name()]
-                                                          for b in regressor.bodies]))
+        by_name = dict(
+            zip(
+                [b.name() for b in source.bodies],
+                source.parameters(model.plant_context).reshape(-1, 10),
+                strict=True,
+            )
+        )
+        regressor.set_parameters(
+            context, np.concatenate([by_name[b.name()] for b in regressor.bodies])
+        )
         return model.friction, context
     check_friction(friction)
     return friction, plant_context
-
 
 
 class PlantBalance:

@@ -1,7 +1,6 @@
 """The energy monitor assembled on any MultibodyPlant: residual → threshold → detector →
 isolator, wired into a user's DiagramBuilder by :func:`add_energy_monitor`."""
 
-
 from dataclasses import dataclass, field, replace
 
 from drake_fdi._validation import check_finite_nonnegative, configured
@@ -126,8 +125,9 @@ class EnergyMonitor:
         of invalid measurements."""
         if self.observer is None:
             return None
-        return _with_health(self.observer_diagnoser.diagnose(root_context),
-                            self.observer.health(root_context))  # fmt: skip
+        return _with_health(
+            self.observer_diagnoser.diagnose(root_context), self.observer.health(root_context)
+        )
 
     def diagnose(self, root_context) -> Diagnosis:
         """The monitor's verdict in ``root_context`` (the whole diagram's context, e.g.
@@ -146,13 +146,24 @@ def _with_health(diagnosis: Diagnosis, health: dict) -> Diagnosis:
     if not health["interruptions"] and not health["invalid_time"]:
         return diagnosis
     resumed = health["restarted"] if health["live"] and health["interruptions"] else None
-    return replace(diagnosis, interruptions=max(health["interruptions"], 1),
-                   invalid_time=health["invalid_time"], resumed=resumed)  # fmt: skip
+    return replace(
+        diagnosis,
+        interruptions=max(health["interruptions"], 1),
+        invalid_time=health["invalid_time"],
+        resumed=resumed,
+    )
 
 
-def add_energy_monitor(builder, plant, friction, *, state, commanded_actuation,
-                       config: MonitorConfig | None = None,
-                       plant_context=None) -> EnergyMonitor:  # fmt: skip
+def add_energy_monitor(
+    builder,
+    plant,
+    friction,
+    *,
+    state,
+    commanded_actuation,
+    config: MonitorConfig | None = None,
+    plant_context=None,
+) -> EnergyMonitor:
     """Adds residual → threshold → detector (→ isolator) for ``plant`` to ``builder``.
 
     Args:
@@ -172,25 +183,39 @@ def add_energy_monitor(builder, plant, friction, *, state, commanded_actuation,
         simulation gives the verdict.
     """
     config = configured(MonitorConfig, config, {}, who="add_energy_monitor")
-    friction, plant_context = resolve_model(plant, friction, plant_context,
-                                            who="add_energy_monitor")  # fmt: skip
+    friction, plant_context = resolve_model(
+        plant, friction, plant_context, who="add_energy_monitor"
+    )
     residual = builder.AddNamedSystem(
         "energy_residual",
-        EnergyResidual(plant, friction, window=config.window,
-                       sample_period=config.window_sample_period, plant_context=plant_context,
-                       allow_discrete_plant=config.allow_discrete_plant),
-    )  # fmt: skip
+        EnergyResidual(
+            plant,
+            friction,
+            window=config.window,
+            sample_period=config.window_sample_period,
+            plant_context=plant_context,
+            allow_discrete_plant=config.allow_discrete_plant,
+        ),
+    )
     bounds = {}
     if config.mass_error_bound > 0 or config.friction_error_bound > 0:
         bounds = relative_uncertainty_bounds(
-            plant, friction, mass_error=config.mass_error_bound,
-            friction_error=config.friction_error_bound, plant_context=plant_context,
-        )  # fmt: skip
+            plant,
+            friction,
+            mass_error=config.mass_error_bound,
+            friction_error=config.friction_error_bound,
+            plant_context=plant_context,
+        )
     threshold = builder.AddNamedSystem(
         "energy_threshold",
-        EnergyThreshold(plant, window=config.window, floor=config.floor,
-                        sample_period=config.window_sample_period, **bounds),
-    )  # fmt: skip
+        EnergyThreshold(
+            plant,
+            window=config.window,
+            floor=config.floor,
+            sample_period=config.window_sample_period,
+            **bounds,
+        ),
+    )
     detector = builder.AddNamedSystem("fault_detector", FaultDetector(config.detector))
     builder.Connect(state, residual.GetInputPort("state"))
     builder.Connect(commanded_actuation, residual.GetInputPort("commanded_actuation"))
@@ -202,20 +227,28 @@ def add_energy_monitor(builder, plant, friction, *, state, commanded_actuation,
         tolerance = getattr(friction, "velocity_tolerance", DEFAULT_VELOCITY_TOLERANCE)
         isolator = builder.AddNamedSystem(
             "fault_isolator",
-            FaultIsolator(plant, FaultPatterns(plant, velocity_tolerance=tolerance),
-                          config.isolator),
-        )  # fmt: skip
+            FaultIsolator(
+                plant, FaultPatterns(plant, velocity_tolerance=tolerance), config.isolator
+            ),
+        )
         builder.Connect(state, isolator.GetInputPort("state"))
         builder.Connect(commanded_actuation, isolator.GetInputPort("commanded_actuation"))
-        builder.Connect(residual.GetOutputPort("fault_energy"),
-                        isolator.GetInputPort("fault_energy"))  # fmt: skip
-        builder.Connect(detector.GetOutputPort("detection_time"),
-                        isolator.GetInputPort("detection_time"))  # fmt: skip
+        builder.Connect(
+            residual.GetOutputPort("fault_energy"), isolator.GetInputPort("fault_energy")
+        )
+        builder.Connect(
+            detector.GetOutputPort("detection_time"), isolator.GetInputPort("detection_time")
+        )
         monitor.isolator = isolator
     if config.observe:
         monitor.observer, monitor.observer_diagnoser = add_momentum_observer(
-            builder, plant, friction, state=state, commanded_actuation=commanded_actuation,
-            config=config.observer, plant_context=plant_context,
+            builder,
+            plant,
+            friction,
+            state=state,
+            commanded_actuation=commanded_actuation,
+            config=config.observer,
+            plant_context=plant_context,
             allow_discrete_plant=config.allow_discrete_plant,
-        )  # fmt: skip
+        )
     return monitor

@@ -38,10 +38,20 @@ from drake_fdi.results import SimulationResult
 __all__ = ["analyze_log"]
 
 
-def analyze_log(plant, t, x, u, *, model, window: float = 1.0, threshold=0.02,
-                patterns: FaultPatterns | None = None, isolator: IsolatorConfig | None = None,
-                detection_period: float = DEFAULT_SAMPLE_PERIOD,
-                invalid: str = "raise") -> SimulationResult:  # fmt: skip
+def analyze_log(
+    plant,
+    t,
+    x,
+    u,
+    *,
+    model,
+    window: float = 1.0,
+    threshold=0.02,
+    patterns: FaultPatterns | None = None,
+    isolator: IsolatorConfig | None = None,
+    detection_period: float = DEFAULT_SAMPLE_PERIOD,
+    invalid: str = "raise",
+) -> SimulationResult:
     """Runs the monitor on a recorded log; returns what a simulation returns.
 
     Args:
@@ -90,18 +100,21 @@ def analyze_log(plant, t, x, u, *, model, window: float = 1.0, threshold=0.02,
     x0, u0 = np.where(valid[:, None], x, 0.0), np.where(valid[:, None], u, 0.0)
     e = patterns.energies(t, x0, u0)
     m = len(patterns)
-    outputs = {name: np.zeros((len(t), m)) for name in ("correlation", "isolated",
-                                                        "magnitude", "best_fit")}  # fmt: skip
+    outputs = {
+        name: np.zeros((len(t), m)) for name in ("correlation", "isolated", "magnitude", "best_fit")
+    }
     status = np.zeros((len(t), 1))
     fit_quality = np.zeros((len(t), 1))
-    diagnosis = Diagnosis(status=Status.NO_FAULT, horizon=config.horizon,
-                          labels=tuple(patterns.labels))  # fmt: skip
+    diagnosis = Diagnosis(
+        status=Status.NO_FAULT, horizon=config.horizon, labels=tuple(patterns.labels)
+    )
     if t_f is not None:
         diagnosis = _isolate(t, w, e, t_f, config, patterns, outputs, status, fit_quality)
     stretches = invalid_stretches(t, x, u)
     if stretches:
-        resumed = next((float(t[k]) for k in range(len(t)) if valid[k] and t[k] > stretches[-1][1]),
-                       None)  # fmt: skip
+        resumed = next(
+            (float(t[k]) for k in range(len(t)) if valid[k] and t[k] > stretches[-1][1]), None
+        )
         diagnosis = _with_stretches(diagnosis, stretches, resumed)
     detected = np.zeros((len(t), 1))
     detection = np.full((len(t), 1), math.nan)
@@ -109,18 +122,30 @@ def analyze_log(plant, t, x, u, *, model, window: float = 1.0, threshold=0.02,
         detected[t >= t_f] = 1.0
         detection[t >= t_f] = t_f
     data = {
-        "q": x[:, :nq], "v": x[:, nq:], "commanded_actuation": u,
-        "fault_energy": w[:, None], "residual": r[:, None], "threshold": th[:, None],
-        "valid": valid[:, None].astype(float), "detected": detected,
-        "detection_time": detection, **outputs, "status": status,
-        "fit_quality": fit_quality, "pattern_energy": e,
-    }  # fmt: skip
+        "q": x[:, :nq],
+        "v": x[:, nq:],
+        "commanded_actuation": u,
+        "fault_energy": w[:, None],
+        "residual": r[:, None],
+        "threshold": th[:, None],
+        "valid": valid[:, None].astype(float),
+        "detected": detected,
+        "detection_time": detection,
+        **outputs,
+        "status": status,
+        "fit_quality": fit_quality,
+        "pattern_energy": e,
+    }
     metadata = {
-        "source": "analyze_log", "window": window,
-        "pattern_labels": patterns.labels, "actuator_names": actuator_joint_names(plant),
-        "position_names": position_names(plant), "faults": [],
-        "invalid_stretches": stretches, "diagnosis": diagnosis.to_dict(),
-    }  # fmt: skip
+        "source": "analyze_log",
+        "window": window,
+        "pattern_labels": patterns.labels,
+        "actuator_names": actuator_joint_names(plant),
+        "position_names": position_names(plant),
+        "faults": [],
+        "invalid_stretches": stretches,
+        "diagnosis": diagnosis.to_dict(),
+    }
     return SimulationResult(time=t, data=data, metadata=metadata)
 
 
@@ -143,17 +168,27 @@ def _detection_time(t, r, th, period) -> float | None:
 def _isolate(t, w, e, t_f, config, patterns, outputs, status, fit_quality) -> Diagnosis:
     """The isolator's samples after t_F, its streaming sums as cumulative sums (the live
     outputs at every sample) and its final decision; fills the output arrays."""
-    r_k, e_k = sample_signals(t, w, e, t_f=t_f, horizon=config.horizon,
-                              sample_period=config.sample_period,
-                              comparison=config.comparison)  # fmt: skip
-    times = sample_times(t[-1], t_f=t_f, horizon=config.horizon,
-                         sample_period=config.sample_period)  # fmt: skip
+    r_k, e_k = sample_signals(
+        t,
+        w,
+        e,
+        t_f=t_f,
+        horizon=config.horizon,
+        sample_period=config.sample_period,
+        comparison=config.comparison,
+    )
+    times = sample_times(t[-1], t_f=t_f, horizon=config.horizon, sample_period=config.sample_period)
     keep = np.isfinite(r_k) & np.all(np.isfinite(e_k), axis=1)  # invalid intervals skipped
     r_k, e_k, times = r_k[keep], e_k[keep], times[keep]
     labels = tuple(patterns.labels)
     if len(r_k) == 0:
-        return Diagnosis(detection_time=t_f, status=Status.ISOLATING, partial=True,
-                         horizon=config.horizon, labels=labels)  # fmt: skip
+        return Diagnosis(
+            detection_time=t_f,
+            status=Status.ISOLATING,
+            partial=True,
+            horizon=config.horizon,
+            labels=labels,
+        )
     # The live rule (σ > th1) at every sample, from cumulative sums (vectorized).
     n = np.arange(1, len(r_k) + 1)
     s_r, s_rr = np.cumsum(r_k), np.cumsum(r_k * r_k)
@@ -166,15 +201,16 @@ def _isolate(t, w, e, t_f, config, patterns, outputs, status, fit_quality) -> Di
         h = config.sample_period
         before = np.arange(math.ceil(t[0] / h), math.floor(t_f / h) + 1) * h
         before = before[before < t_f]
-        noise = noise_level(np.diff(np.interp(before, t, w)), sample_period=h,
-                            window=config.noise_window)  # fmt: skip
+        noise = noise_level(
+            np.diff(np.interp(before, t, w)), sample_period=h, window=config.noise_window
+        )
     decision = isolate_from_sums(*sums_of(r_k, e_k), final=True, noise=noise, **config.rule())
     index = np.searchsorted(times, t, side="right") - 1  # the last sample at or before t
     live = (index >= 0) & (t >= t_f)
     after = t >= t_f + config.horizon - 1e-9
     status[live] = float(Status.ISOLATING)
     outputs["correlation"][live] = sigma[index[live]]
-    outputs["isolated"][live] = (sigma[index[live]] > config.correlation_threshold)
+    outputs["isolated"][live] = sigma[index[live]] > config.correlation_threshold
     if final_reached:
         status[after] = float(decision.status)
         outputs["correlation"][after] = decision.sigma
@@ -183,18 +219,24 @@ def _isolate(t, w, e, t_f, config, patterns, outputs, status, fit_quality) -> Di
         outputs["best_fit"][after] = decision.best_fit
         fit_quality[after] = decision.fit_quality
     return Diagnosis(
-        detection_time=float(t_f), status=Status(decision.status), partial=not final_reached,
-        seen=float(min(times[-1], t_f + config.horizon) - t_f), horizon=config.horizon,
-        labels=labels, correlation=tuple(map(float, decision.sigma)),
+        detection_time=float(t_f),
+        status=Status(decision.status),
+        partial=not final_reached,
+        seen=float(min(times[-1], t_f + config.horizon) - t_f),
+        horizon=config.horizon,
+        labels=labels,
+        correlation=tuple(map(float, decision.sigma)),
         isolated=tuple(map(bool, decision.isolated)),
         magnitude=tuple(map(float, decision.magnitude)),
-        best_fit=tuple(map(float, decision.best_fit)), fit_quality=float(decision.fit_quality),
-    )  # fmt: skip
+        best_fit=tuple(map(float, decision.best_fit)),
+        fit_quality=float(decision.fit_quality),
+    )
 
 
 def _with_stretches(diagnosis: Diagnosis, stretches, resumed) -> Diagnosis:
     from dataclasses import replace
 
     invalid_time = float(sum(b - a for a, b in stretches))
-    return replace(diagnosis, interruptions=len(stretches), invalid_time=invalid_time,
-                   resumed=resumed)  # fmt: skip
+    return replace(
+        diagnosis, interruptions=len(stretches), invalid_time=invalid_time, resumed=resumed
+    )

@@ -64,10 +64,15 @@ def fault_spec(label: str, max_torque) -> dict:
         raise ValueError(f"label must be one of {PAPER_LABELS}, got {label!r}")
     actuator = int(label[1]) - 1
     if label.endswith("f1"):
-        return dict(kind="resistance", actuator=actuator, start=PAPER_FAULT_START,
-                    magnitude=float(RESISTANCE_SHARE * max_torque[actuator]))  # fmt: skip
-    return dict(kind="efficiency", actuator=actuator, start=PAPER_FAULT_START,
-                fraction=EFFICIENCY_LOSS)  # fmt: skip
+        return dict(
+            kind="resistance",
+            actuator=actuator,
+            start=PAPER_FAULT_START,
+            magnitude=float(RESISTANCE_SHARE * max_torque[actuator]),
+        )
+    return dict(
+        kind="efficiency", actuator=actuator, start=PAPER_FAULT_START, fraction=EFFICIENCY_LOSS
+    )
 
 
 def summarize(result, labels_true, magnitudes_true) -> dict:
@@ -77,7 +82,7 @@ def summarize(result, labels_true, magnitudes_true) -> dict:
         "faults": [
             {"label": lab, "magnitude": float(k)}
             for lab, k in zip(labels_true, magnitudes_true, strict=True)
-        ],  # fmt: skip
+        ],
         "detection_time": d.detection_time,
         "correlation": dict(zip(d.labels, d.correlation, strict=True)),
         "isolated": list(d.isolated_faults),
@@ -97,8 +102,10 @@ def table_markdown(pairs: list[dict]) -> str:
     head += "\n"
 
     def row(name, values, active):
-        cells = [f"**{v:.4f}**" if lab in active else f"{v:.4f}"
-                 for lab, v in zip(PAPER_LABELS, values, strict=True)]  # fmt: skip
+        cells = [
+            f"**{v:.4f}**" if lab in active else f"{v:.4f}"
+            for lab, v in zip(PAPER_LABELS, values, strict=True)
+        ]
         return f"| {name} | " + " | ".join(cells) + " |\n"
 
     ours = paper = ""
@@ -117,15 +124,19 @@ def table_markdown(pairs: list[dict]) -> str:
     text += "| faults | isolated | identified magnitudes (true) | status |\n|---|---|---|---|\n"
     for entry in pairs:
         truth = {f["label"]: f["magnitude"] for f in entry["faults"]}
-        ks = ", ".join(f"{lab} {k:.4g} ({truth.get(lab, 0):.4g})"
-                       for lab, k in entry["magnitude"].items())  # fmt: skip
-        text += (f"| {' + '.join(truth)} | {', '.join(entry['isolated']) or '—'} | {ks} | "
-                 f"{entry['status']} |\n")  # fmt: skip
+        ks = ", ".join(
+            f"{lab} {k:.4g} ({truth.get(lab, 0):.4g})" for lab, k in entry["magnitude"].items()
+        )
+        text += (
+            f"| {' + '.join(truth)} | {', '.join(entry['isolated']) or '—'} | {ks} | "
+            f"{entry['status']} |\n"
+        )
     return text
 
 
-def reproduce(out: Path, *, processes: int = 2,
-              progress: Callable[[str], None] | None = None) -> dict:  # fmt: skip
+def reproduce(
+    out: Path, *, processes: int = 2, progress: Callable[[str], None] | None = None
+) -> dict:
     """Runs the paper's experiments and writes figures, table1.md and results.json.
 
     The files appear in ``out`` together when all runs are done, listed in
@@ -179,10 +190,16 @@ def _reproduce(folder, *, processes, progress) -> dict:
         "pairs": [summarize(results[c], c, magnitudes(c)) for c in PAIRS],
         "max_control_torque": max_torque.tolist(),
     }
-    plot_residual(results[("J1-f1",)], folder.file("fig2_resistance_j1.png"),
-                  title="Fig. 2 — increased motion resistance (f1) in joint 1")  # fmt: skip
-    plot_residual(results[("J2-f2",)], folder.file("fig3_efficiency_j2.png"),
-                  title="Fig. 3 — loss of efficiency (f2) in joint 2")  # fmt: skip
+    plot_residual(
+        results[("J1-f1",)],
+        folder.file("fig2_resistance_j1.png"),
+        title="Fig. 2 — increased motion resistance (f1) in joint 1",
+    )
+    plot_residual(
+        results[("J2-f2",)],
+        folder.file("fig3_efficiency_j2.png"),
+        title="Fig. 3 — loss of efficiency (f2) in joint 2",
+    )
     folder.file("table1.md").write_text(table_markdown(summary["pairs"]))
     summary["run_time_s"] = elapsed()
     folder.file("results.json").write_text(json.dumps(summary, indent=2) + "\n")

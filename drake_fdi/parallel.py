@@ -68,13 +68,17 @@ def _exit_with_parent(parent: int, period: float = 0.25) -> None:
 _GUARD_HINT = (
     "the worker processes died while starting. They are spawned and re-import the "
     "__main__ module: if you call simulate_many from a script, put the call under "
-    "`if __name__ == \"__main__\":` (or pass processes=1)"
+    '`if __name__ == "__main__":` (or pass processes=1)'
 )
 
 
-def simulate_many(cases: Sequence[dict], *, processes: int = 2,
-                  progress: Callable[[int, int, dict], None] | None = None,
-                  extra: Sequence[str] = ("labels",)) -> list:  # fmt: skip
+def simulate_many(
+    cases: Sequence[dict],
+    *,
+    processes: int = 2,
+    progress: Callable[[int, int, dict], None] | None = None,
+    extra: Sequence[str] = ("labels",),
+) -> list:
     """Runs every case (see :func:`run_case`); returns the results in the cases' order.
 
     Args:
@@ -96,10 +100,13 @@ def simulate_many(cases: Sequence[dict], *, processes: int = 2,
     for case in cases:  # plain-data errors here, not in a worker
         unknown = sorted(set(case) - set(CASE_KEYS) - set(extra))
         if unknown:
-            raise ValueError(f"case: unknown key(s) {unknown}; expected some of "
-                             f"{list(CASE_KEYS)}")  # fmt: skip
-    pool = ProcessPoolExecutor(max_workers=processes, mp_context=get_context("spawn"),
-                               initializer=_exit_with_parent, initargs=(os.getpid(),))  # fmt: skip
+            raise ValueError(f"case: unknown key(s) {unknown}; expected some of {list(CASE_KEYS)}")
+    pool = ProcessPoolExecutor(
+        max_workers=processes,
+        mp_context=get_context("spawn"),
+        initializer=_exit_with_parent,
+        initargs=(os.getpid(),),
+    )
     try:
         futures = {pool.submit(run_case, case, extra=extra): i for i, case in enumerate(cases)}
         for done, future in enumerate(as_completed(futures), 1):

@@ -48,14 +48,19 @@ class FaultPatterns:
             (for its ε).
     """
 
-    def __init__(self, plant, *, velocity_tolerance: float | None = None,
-                 kinds: Sequence[str] | str = ("resistance", "efficiency"),
-                 names: Sequence[str] | None = None, model=None):  # fmt: skip
+    def __init__(
+        self,
+        plant,
+        *,
+        velocity_tolerance: float | None = None,
+        kinds: Sequence[str] | str = ("resistance", "efficiency"),
+        names: Sequence[str] | None = None,
+        model=None,
+    ):
         check_plant_nq_equals_nv(plant)
         if velocity_tolerance is None:
             friction = getattr(model, "friction", model)
-            velocity_tolerance = getattr(friction, "velocity_tolerance",
-                                         DEFAULT_VELOCITY_TOLERANCE)  # fmt: skip
+            velocity_tolerance = getattr(friction, "velocity_tolerance", DEFAULT_VELOCITY_TOLERANCE)
         check_finite_positive("velocity_tolerance", velocity_tolerance)
         kinds = (kinds,) if isinstance(kinds, str) else tuple(kinds)
         unknown = sorted(set(kinds) - set(PATTERN_KINDS))
@@ -89,11 +94,17 @@ class FaultPatterns:
             b_row = self._actuation_t[a]
             if "resistance" in kinds:
                 vi = self.nq + int(v_index[a])
-                self._add(f"{names[a]}-f1", _resistance_power(b_row, vi, eps, self.nq),
-                          (a, _resistance_fault(vi, eps)))  # fmt: skip
+                self._add(
+                    f"{names[a]}-f1",
+                    _resistance_power(b_row, vi, eps, self.nq),
+                    (a, _resistance_fault(vi, eps)),
+                )
             if "efficiency" in kinds:
-                self._add(f"{names[a]}-f2", _efficiency_power(b_row, a, self.nq),
-                          (a, _efficiency_fault(a)))  # fmt: skip
+                self._add(
+                    f"{names[a]}-f2",
+                    _efficiency_power(b_row, a, self.nq),
+                    (a, _efficiency_fault(a)),
+                )
 
     def _add(self, label, power, unit=None):
         self._labels.append(label)
@@ -114,8 +125,9 @@ class FaultPatterns:
             raise ValueError(f"power must be a callable power(x, u), got {type(power).__name__}")
         try:
             with tracing():
-                traced = np.asarray(power(variables("x", self.nq + self.nv),
-                                          variables("u", self.nu)), dtype=object)  # fmt: skip
+                traced = np.asarray(
+                    power(variables("x", self.nq + self.nv), variables("u", self.nu)), dtype=object
+                )
         except Exception as e:  # noqa: BLE001 - report any failure to trace
             raise ValueError(
                 f"power of pattern {label!r} must accept numpy arrays of pydrake.symbolic "
@@ -134,7 +146,10 @@ class FaultPatterns:
     def matches_plant(self, plant) -> bool:
         """True if the patterns were made for a plant of ``plant``'s sizes."""
         return (self.nq, self.nv, self.nu) == (
-            plant.num_positions(), plant.num_velocities(), plant.num_actuators())  # fmt: skip
+            plant.num_positions(),
+            plant.num_velocities(),
+            plant.num_actuators(),
+        )
 
     def __len__(self) -> int:
         return len(self._labels)

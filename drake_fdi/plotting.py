@@ -26,8 +26,18 @@ __all__ = [
     "plot_roc",
 ]
 
-_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
-           "tab:pink", "tab:gray", "tab:olive", "tab:cyan")  # fmt: skip
+_COLORS = (
+    "tab:blue",
+    "tab:orange",
+    "tab:green",
+    "tab:red",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:gray",
+    "tab:olive",
+    "tab:cyan",
+)
 
 
 def _color(j):
@@ -53,12 +63,14 @@ def _detection_time(result):
 def _mark_events(ax, result, *, label: bool):
     """Fault onsets (ground truth, dotted grey) and the detection instant (red)."""
     for k, t in enumerate(_onsets(result)):
-        ax.axvline(t, color="0.35", ls=":", lw=1.2, label="fault onset" if label and k == 0
-                   else None)  # fmt: skip
+        ax.axvline(
+            t, color="0.35", ls=":", lw=1.2, label="fault onset" if label and k == 0 else None
+        )
     t_d = _detection_time(result)
     if t_d is not None:
-        ax.axvline(t_d, color="tab:red", lw=1.2, label=f"detected at {t_d:.3f} s" if label
-                   else None)  # fmt: skip
+        ax.axvline(
+            t_d, color="tab:red", lw=1.2, label=f"detected at {t_d:.3f} s" if label else None
+        )
 
 
 def _save(fig, path):
@@ -135,8 +147,14 @@ def plot_residual(result, path=None, *, title: str | None = None) -> Figure:
     inside = (t >= lo) & (t <= hi)
     for ax, span in ((axes[1], slice(None)), (axes[2], inside)):
         if th is not None:
-            ax.fill_between(t[span], -th[span], th[span], color="tab:green", alpha=0.25,
-                            label="band ±th (no alarm inside)")  # fmt: skip
+            ax.fill_between(
+                t[span],
+                -th[span],
+                th[span],
+                color="tab:green",
+                alpha=0.25,
+                label="band ±th (no alarm inside)",
+            )
         ax.plot(t[span], r[span], color="k", lw=1.2, label="residual $r_E$ (16)")
         ax.set_ylabel("energy (J)")
         ax.grid(alpha=0.3)
@@ -186,8 +204,14 @@ def plot_observer(result, path=None, *, title: str | None = None) -> Figure | No
         f = result["fault_actuation"]
         for j in range(f.shape[1]):
             if np.any(f[:, j]):
-                bottom.plot(t, f[:, j], color=_color(j), lw=0.8, ls=":",
-                            label=f"injected fault torque on {names[j]}")
+                bottom.plot(
+                    t,
+                    f[:, j],
+                    color=_color(j),
+                    lw=0.8,
+                    ls=":",
+                    label=f"injected fault torque on {names[j]}",
+                )
     bottom.set_ylabel("generalized torque (N m)")
     bottom.set_xlabel("time (s)")
     for ax, key in ((top, "detection_time"), (bottom, "observer_detection_time")):
@@ -221,8 +245,13 @@ def plot_isolation(result, path=None, *, title: str | None = None) -> Figure | N
     ax, bars = fig.subplots(1, 2, gridspec_kw={"width_ratios": [2, 1]})
     after = t >= t_f
     w = result["fault_energy"][:, 0]
-    ax.plot(t[after], w[after] - np.interp(t_f, t, w), color="k", lw=2,
-            label="residual since detection $W(t) - W(t_F)$")  # fmt: skip
+    ax.plot(
+        t[after],
+        w[after] - np.interp(t_f, t, w),
+        color="k",
+        lw=2,
+        label="residual since detection $W(t) - W(t_F)$",
+    )
     e = result["pattern_energy"]
     total = np.zeros(after.sum())
     for j, label in enumerate(labels):
@@ -240,8 +269,7 @@ def plot_isolation(result, path=None, *, title: str | None = None) -> Figure | N
     ax.legend(fontsize=8, loc="best")
     colors = ["tab:red" if i else "0.6" for i in isolated]
     bars.bar(range(len(labels)), sigma, color=colors)
-    bars.set_xticks(range(len(labels)), labels, rotation=30 if len(labels) > 4 else 0,
-                    fontsize=8)  # fmt: skip
+    bars.set_xticks(range(len(labels)), labels, rotation=30 if len(labels) > 4 else 0, fontsize=8)
     bars.axhline(0, color="k", lw=0.8)
     bars.set_ylim(-1, 1.05)
     bars.set_ylabel("correlation σ (eq. 23)")
@@ -252,8 +280,9 @@ def plot_isolation(result, path=None, *, title: str | None = None) -> Figure | N
     return _save(fig, path)
 
 
-def plot_identification(t, residuals: dict, *, block: float, path=None,
-                        title: str | None = None) -> Figure:  # fmt: skip
+def plot_identification(
+    t, residuals: dict, *, block: float, path=None, title: str | None = None
+) -> Figure:
     """The windowed residual r_E of a nominal log under several models (e.g. ``{"prior":
     ..., "identified": ...}``), with the cross-validation's alternating blocks shaded
     (white: fold 0, grey: fold 1). Returns the Figure; saves a PNG if ``path``."""
@@ -306,8 +335,11 @@ def plot_roc(metrics: dict, path=None, *, extra: dict | None = None) -> Figure:
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
-    ax.set_title(f"ROC over a constant threshold ({metrics['roc']['nominal_runs']} nominal, "
-                 f"{metrics['roc']['faulty_runs']} faulty runs)", fontsize=9)  # fmt: skip
+    ax.set_title(
+        f"ROC over a constant threshold ({metrics['roc']['nominal_runs']} nominal, "
+        f"{metrics['roc']['faulty_runs']} faulty runs)",
+        fontsize=9,
+    )
     return _save(fig, path)
 
 

@@ -145,8 +145,17 @@ class EnergyRegressor:
                 )
             if kind != "weld" or parent in moving:
                 moving.add(child)
-            self._steps.append(_Step(child, parent, x_pf, x_mc, kind, axis,
-                                     joint.position_start() if axis is not None else -1))
+            self._steps.append(
+                _Step(
+                    child,
+                    parent,
+                    x_pf,
+                    x_mc,
+                    kind,
+                    axis,
+                    joint.position_start() if axis is not None else -1,
+                )
+            )
         self.bodies = [plant.get_body(BodyIndex(b)) for b in order if b in moving]
         self._moving = [int(b.index()) for b in self.bodies]
         self.labels = [f"{b.name()}.{p}" for b in self.bodies for p in PARAMETER_NAMES]
@@ -175,8 +184,9 @@ class EnergyRegressor:
     def parameters(self, plant_context=None) -> np.ndarray:
         """π of every moving body in ``plant_context`` (default: the plant's defaults)."""
         context = plant_context or self.plant.CreateDefaultContext()
-        return np.concatenate([inertial_parameters(b.CalcSpatialInertiaInBodyFrame(context))
-                               for b in self.bodies])  # fmt: skip
+        return np.concatenate(
+            [inertial_parameters(b.CalcSpatialInertiaInBodyFrame(context)) for b in self.bodies]
+        )
 
     def set_parameters(self, plant_context, parameters) -> None:
         """Writes π into ``plant_context`` (each body's SpatialInertia about Bo)."""
@@ -204,8 +214,11 @@ class EnergyRegressor:
             if st.kind == "revolute":
                 angle = q[:, st.qi]
                 # R_FM = I + sin(θ) K + (1 − cos θ) K² (Rodrigues), K the axis' skew matrix.
-                r_wm = (r_wf + np.sin(angle)[:, None, None] * _right(r_wf, st.k)
-                        + (1.0 - np.cos(angle))[:, None, None] * _right(r_wf, st.k2))  # fmt: skip
+                r_wm = (
+                    r_wf
+                    + np.sin(angle)[:, None, None] * _right(r_wf, st.k)
+                    + (1.0 - np.cos(angle))[:, None, None] * _right(r_wf, st.k2)
+                )
                 p_wm = p_wf
                 spin = _apply(r_wf, st.axis) * qd[:, st.qi, None]  # ω_FM in W
                 w_wc = w_wp + spin
@@ -248,7 +261,8 @@ class EnergyRegressor:
             body = self.plant.get_body(BodyIndex(index))
             m = body.CalcSpatialInertiaInBodyFrame(context).get_mass()
             p = self.plant.EvalBodyPoseInWorld(context, body).multiply(
-                body.CalcCenterOfMassInBodyFrame(context))  # fmt: skip
+                body.CalcCenterOfMassInBodyFrame(context)
+            )
             total -= m * float(self.gravity @ p)
         return total
 

@@ -190,9 +190,10 @@ def write_replay(
             f"plant_builder must be a function of a DiagramBuilder, got {plant_builder!r}"
         )
     if port is not None and (
-        isinstance(port, bool) or not isinstance(port, (int, np.integer)) or not
-        1024 <= port <= 65535
-    ):  # fmt: skip
+        isinstance(port, bool)
+        or not isinstance(port, (int, np.integer))
+        or not 1024 <= port <= 65535
+    ):
         raise ValueError(f"port must be an integer in 1024-65535 or None, got {port!r}")
     if camera is not None:
         if len(camera) != 2:

@@ -106,7 +106,8 @@ class Scenario:
     q0_offset: list[float] = field(default_factory=lambda: [0.0, 0.0])
     gains: PidGains = field(default_factory=PidGains)
     faults: list[IncreasedResistance | LossOfEfficiency | LockedJoint | Vibration] = field(
-        default_factory=list)  # fmt: skip
+        default_factory=list
+    )
     friction: FrictionConfig = field(default_factory=FrictionConfig)
     sensing: SensingConfig | None = None
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -133,8 +134,11 @@ class Scenario:
                 raise ValueError(f"model.{name} must be in (-1, 1), got {e!r}")
         self.monitor.validate()
         check_range("log_period", self.log_period, 0.0, 1e3, low_open=False)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not (
-                0 <= self.seed < 2**32):  # fmt: skip
+        if (
+            isinstance(self.seed, bool)
+            or not isinstance(self.seed, int)
+            or not (0 <= self.seed < 2**32)
+        ):
             raise ValueError(f"seed must be an integer in [0, 2**32), got {self.seed!r}")
 
 
@@ -209,14 +213,15 @@ def scenario_diagram(scenario: Scenario):
         log_period=scenario.log_period or None,
         log_monitor=scenario.log_monitor,
         **options,
-    )  # fmt: skip
+    )
 
 
 def simulate_scenario(scenario: Scenario, *, progress=None):
     """Simulates ``scenario``; returns its :class:`~drake_fdi.results.SimulationResult`
     (the scenario's YAML in ``result.metadata["scenario"]``)."""
     handles = scenario_diagram(scenario)
-    result = handles.simulate(scenario.duration, simulator_config=scenario.simulator,
-                              progress=progress)  # fmt: skip
+    result = handles.simulate(
+        scenario.duration, simulator_config=scenario.simulator, progress=progress
+    )
     result.metadata["scenario"] = dump_scenario(scenario)
     return result

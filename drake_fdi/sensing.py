@@ -83,19 +83,34 @@ class SensingConfig:
         """ValueError naming the first bad field."""
         self.rate = check_range("rate", self.rate, 0.0, 1e5)
         ticks = self.ticks_per_revolution
-        if isinstance(ticks, bool) or not isinstance(ticks, int | np.integer) or not (
-                0 <= ticks <= 2**40):  # fmt: skip
-            raise ValueError(f"ticks_per_revolution must be an integer in [0, 2**40], got "
-                             f"{ticks!r}")  # fmt: skip
-        self.position_noise = check_range("position_noise", self.position_noise, 0.0, 1.0,
-                                          low_open=False)  # fmt: skip
+        if (
+            isinstance(ticks, bool)
+            or not isinstance(ticks, int | np.integer)
+            or not (0 <= ticks <= 2**40)
+        ):
+            raise ValueError(
+                f"ticks_per_revolution must be an integer in [0, 2**40], got {ticks!r}"
+            )
+        self.position_noise = check_range(
+            "position_noise", self.position_noise, 0.0, 1.0, low_open=False
+        )
         self.torque_noise = check_finite_nonnegative("torque_noise", self.torque_noise)
         nyquist = 0.5 * self.rate
-        self.controller_cutoff = check_range("controller_cutoff", self.controller_cutoff, 0.0,
-                                             nyquist, why="at most the Nyquist rate")  # fmt: skip
-        self.monitor_cutoff = check_range("monitor_cutoff", self.monitor_cutoff, 0.0,
-                                          nyquist, low_open=False,
-                                          why="at most the Nyquist rate")  # fmt: skip
+        self.controller_cutoff = check_range(
+            "controller_cutoff",
+            self.controller_cutoff,
+            0.0,
+            nyquist,
+            why="at most the Nyquist rate",
+        )
+        self.monitor_cutoff = check_range(
+            "monitor_cutoff",
+            self.monitor_cutoff,
+            0.0,
+            nyquist,
+            low_open=False,
+            why="at most the Nyquist rate",
+        )
 
 
 @dataclass
@@ -113,20 +128,25 @@ class Sensing:
         their zero initial states read as a jump that the monitor sees as energy)."""
         q0 = np.asarray(q0, dtype=float)
         s = self.systems
-        s["position_hold"].SetVectorState(s["position_hold"].GetMyMutableContextFromRoot(
-            root_context), q0)  # fmt: skip
-        s["velocity"].set_initial_position(s["velocity"].GetMyMutableContextFromRoot(
-            root_context), q0)  # fmt: skip
-        s["controller_filter"].GetMyMutableContextFromRoot(
-            root_context).SetDiscreteState(np.zeros(nv))  # fmt: skip
+        s["position_hold"].SetVectorState(
+            s["position_hold"].GetMyMutableContextFromRoot(root_context), q0
+        )
+        s["velocity"].set_initial_position(
+            s["velocity"].GetMyMutableContextFromRoot(root_context), q0
+        )
+        s["controller_filter"].GetMyMutableContextFromRoot(root_context).SetDiscreteState(
+            np.zeros(nv)
+        )
         if "monitor_filter" in s:
             nu = s["monitor_filter"].get_input_port().size() - len(q0) - nv
             s["monitor_filter"].GetMyMutableContextFromRoot(root_context).SetDiscreteState(
-                np.concatenate([q0, np.zeros(nv + nu)]))  # fmt: skip
+                np.concatenate([q0, np.zeros(nv + nu)])
+            )
 
 
-def add_sensing(builder, *, state, command, nq: int, nv: int, nu: int,
-                config: SensingConfig) -> Sensing:  # fmt: skip
+def add_sensing(
+    builder, *, state, command, nq: int, nv: int, nu: int, config: SensingConfig
+) -> Sensing:
     """Adds the sensing of ``config`` between the plant's ``state`` port and its readers.
 
     Args:
@@ -157,15 +177,17 @@ def add_sensing(builder, *, state, command, nq: int, nv: int, nu: int,
     hold = systems["position_hold"] = add("position_hold", ZeroOrderHold(h, nq))
     builder.Connect(q_port, hold.get_input_port())
     q_meas = hold.get_output_port()
-    velocity = systems["velocity"] = add("velocity_estimate",
-                                         StateInterpolatorWithDiscreteDerivative(
-                                             nq, h, suppress_initial_transient=True))  # fmt: skip
+    velocity = systems["velocity"] = add(
+        "velocity_estimate",
+        StateInterpolatorWithDiscreteDerivative(nq, h, suppress_initial_transient=True),
+    )
     builder.Connect(q_meas, velocity.get_input_port())
     split = add("estimated_state", Demultiplexer([nq, nv]))
     builder.Connect(velocity.get_output_port(), split.get_input_port())
     v_hat = split.get_output_port(1)
     controller_filter = systems["controller_filter"] = add(
-        "controller_velocity_filter", _low_pass(config.controller_cutoff, h, nv))
+        "controller_velocity_filter", _low_pass(config.controller_cutoff, h, nv)
+    )
     builder.Connect(v_hat, controller_filter.get_input_port())
     controller_state = add("controller_state", Multiplexer([nq, nv]))
     builder.Connect(q_meas, controller_state.get_input_port(0))
@@ -182,15 +204,19 @@ def add_sensing(builder, *, state, command, nq: int, nv: int, nu: int,
     monitored = measured.get_output_port()
     if config.monitor_cutoff > 0:
         monitor_filter = systems["monitor_filter"] = add(
-            "monitor_filter", _low_pass(config.monitor_cutoff, h, nq + nv + nu))
+            "monitor_filter", _low_pass(config.monitor_cutoff, h, nq + nv + nu)
+        )
         builder.Connect(monitored, monitor_filter.get_input_port())
         monitored = monitor_filter.get_output_port()
     to_monitor = add("monitor_signals", Demultiplexer([nq + nv, nu]))
     builder.Connect(monitored, to_monitor.get_input_port())
-    return Sensing(controller_state=controller_state.get_output_port(),
-                   monitor_state=to_monitor.get_output_port(0),
-                   monitor_actuation=to_monitor.get_output_port(1),
-                   commanded_actuation=command_hold.get_output_port(), systems=systems)  # fmt: skip
+    return Sensing(
+        controller_state=controller_state.get_output_port(),
+        monitor_state=to_monitor.get_output_port(0),
+        monitor_actuation=to_monitor.get_output_port(1),
+        commanded_actuation=command_hold.get_output_port(),
+        systems=systems,
+    )
 
 
 def _low_pass(cutoff: float, period: float, size: int) -> LinearSystem:
@@ -198,14 +224,14 @@ def _low_pass(cutoff: float, period: float, size: int) -> LinearSystem:
     state y_{k−1}: unit DC gain, its output includes the current sample."""
     a = float(np.exp(-2.0 * np.pi * cutoff * period))
     eye = np.eye(size)
-    return LinearSystem(A=a * eye, B=(1 - a) * eye, C=a * eye, D=(1 - a) * eye,
-                        time_period=period)  # fmt: skip
+    return LinearSystem(A=a * eye, B=(1 - a) * eye, C=a * eye, D=(1 - a) * eye, time_period=period)
 
 
 def _noisy(builder, name, port, size, sigma, period):
     """``port`` + σ·N(0, 1), the noise drawn every ``period`` by a RandomSource."""
-    source = builder.AddNamedSystem(f"{name}_source", RandomSource(
-        RandomDistribution.kGaussian, size, period))  # fmt: skip
+    source = builder.AddNamedSystem(
+        f"{name}_source", RandomSource(RandomDistribution.kGaussian, size, period)
+    )
     gain = builder.AddNamedSystem(f"{name}_gain", Gain(sigma, size))
     adder = builder.AddNamedSystem(name, Adder(2, size))
     builder.Connect(source.get_output_port(), gain.get_input_port())

@@ -67,8 +67,11 @@ def _check_bound_vector(name, value, n, arg):
 def _negative_time_rate(bound) -> Expression:
     """d/dt of the time during which a traced bound has a negative entry (constant
     bounds were checked >= 0 at construction)."""
-    terms = [if_then_else(b < 0, Expression(1.0), Expression(0.0))
-             for b in np.atleast_1d(bound) if isinstance(b, Expression)]  # fmt: skip
+    terms = [
+        if_then_else(b < 0, Expression(1.0), Expression(0.0))
+        for b in np.atleast_1d(bound)
+        if isinstance(b, Expression)
+    ]
     return sum(terms[1:], terms[0]) if terms else Expression(0.0)
 
 
@@ -101,13 +104,16 @@ class _ThresholdCore(WindowedCore):
         if callable(sigma):
             sigma = float(sigma(x[: self._nq]))
             if not 0.0 <= sigma < VALID_LIMIT:
-                raise ValueError(f"mass_bound(q) must be finite and >= 0 (eq. 18), got {sigma} "
-                                 f"at t = {context.get_time():.6g} s")  # fmt: skip
+                raise ValueError(
+                    f"mass_bound(q) must be finite and >= 0 (eq. 18), got {sigma} "
+                    f"at t = {context.get_time():.6g} s"
+                )
         return (integrals[0], sigma * float(v @ v))
 
     def _good_check(self, context, discrete_state, now):
-        for name, negative in zip(("gravity_bound", "friction_bound"),
-                                  self._integrals.Eval(context)[1:3], strict=True):  # fmt: skip
+        for name, negative in zip(
+            ("gravity_bound", "friction_bound"), self._integrals.Eval(context)[1:3], strict=True
+        ):
             if negative > 0.0:
                 raise ValueError(
                     f"{name} must be >= 0 (eq. 18), but it was negative for {negative:.3g} s "
@@ -194,9 +200,10 @@ class EnergyThreshold(Diagram):
         else:
             core = builder.AddNamedSystem(
                 "threshold_core",
-                _ThresholdCore(nq, nv, mass_bound, floor, window=window,
-                               sample_period=sample_period),
-            )  # fmt: skip
+                _ThresholdCore(
+                    nq, nv, mass_bound, floor, window=window, sample_period=sample_period
+                ),
+            )
             outputs = add_window(builder, core, ["threshold"])
             state = builder.ExportInput(core.GetInputPort("state"), "state")
             z = variables("bound_integral", 4)
@@ -209,8 +216,9 @@ class EnergyThreshold(Diagram):
                 inputs=[("state", x)],
                 outputs=[("bound_integral", z)],
                 state=z,
-                dynamics=np.concatenate([sanitized([integrand, *negative], x),
-                                         [invalid_time_rate(x)]]),  # fmt: skip
+                dynamics=np.concatenate(
+                    [sanitized([integrand, *negative], x), [invalid_time_rate(x)]]
+                ),
             )
             builder.ConnectInput(state, ins["state"])
             builder.Connect(outs["bound_integral"], core.GetInputPort("bound_integral"))
@@ -241,8 +249,9 @@ def relative_uncertainty_bounds(
     mass_error = check_finite_nonnegative("mass_error", mass_error)
     friction_error = check_finite_nonnegative("friction_error", friction_error)
     check_plant_nq_equals_nv(plant)
-    friction, plant_context = resolve_model(plant, friction, plant_context,
-                                            who="relative_uncertainty_bounds")  # fmt: skip
+    friction, plant_context = resolve_model(
+        plant, friction, plant_context, who="relative_uncertainty_bounds"
+    )
     friction = friction.for_plant(plant)
     context = plant.CreateDefaultContext() if plant_context is None else plant_context.Clone()
     symbolic = plant.ToSymbolic()

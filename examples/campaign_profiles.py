@@ -41,29 +41,39 @@ TORQUE_NOISE = 0.5  # N m
 
 
 def measured(result):
-    return (result.time, np.hstack([result["q_measured"], result["v_measured"]]),
-            result["actuation_measured"])  # fmt: skip
+    return (
+        result.time,
+        np.hstack([result["q_measured"], result["v_measured"]]),
+        result["actuation_measured"],
+    )
 
 
 def prepare(profile: str, folder: Path) -> dict:
     """Commission (identify) and calibrate the monitor of ``profile``; returns the
     calibration (energy floor, observer thresholds)."""
-    sensing = SensingConfig(position_noise=PROFILES[profile]["position_noise"],
-                            torque_noise=TORQUE_NOISE)  # fmt: skip
+    sensing = SensingConfig(
+        position_noise=PROFILES[profile]["position_noise"], torque_noise=TORQUE_NOISE
+    )
     plant = drake_fdi.build_arm_diagram(monitor=False).plant
     commissioning = drake_fdi.simulate_arm(monitor=False, sensing=sensing, seed=101)
     model = drake_fdi.identify_energy_model(
-        plant, *measured(commissioning), friction=PAPER_FRICTION.scaled(1.2),
-        prior=scaled_inertia_context(plant, 1.05))  # fmt: skip
+        plant,
+        *measured(commissioning),
+        friction=PAPER_FRICTION.scaled(1.2),
+        prior=scaled_inertia_context(plant, 1.05),
+    )
     model.save(folder / "model.json")
     second = drake_fdi.simulate_arm(monitor=False, sensing=sensing, seed=300)
-    calibration = drake_fdi.calibrate_threshold(plant, *measured(second), model=model,
-                                                margin=1.5)  # fmt: skip
-    thresholds = drake_fdi.calibrate_observer_thresholds(plant, *measured(second),
-                                                         model=model, margin=1.5)  # fmt: skip
-    record = {"identification_folds": model.report["folds"], "floor": calibration.floor,
-              "calibration_max": calibration.covered,
-              "observer_thresholds": thresholds}  # fmt: skip
+    calibration = drake_fdi.calibrate_threshold(plant, *measured(second), model=model, margin=1.5)
+    thresholds = drake_fdi.calibrate_observer_thresholds(
+        plant, *measured(second), model=model, margin=1.5
+    )
+    record = {
+        "identification_folds": model.report["folds"],
+        "floor": calibration.floor,
+        "calibration_max": calibration.covered,
+        "observer_thresholds": thresholds,
+    }
     (folder / "commissioning.json").write_text(json.dumps(record, indent=1) + "\n")
     return record
 
@@ -75,14 +85,14 @@ def config_text(profile: str, calibration: dict, runs: int) -> str:
     return f"""\
 runs: {runs}
 nominal_share: 0.5
-faults: {{{p['faults']}}}
+faults: {{{p["faults"]}}}
 actuators: [0, 1]
 onset: [5.0, 15.0]
 deadline: 1.0
 seed: 2026
 base:
   duration: 20.0
-  sensing: {{rate: 1000.0, ticks_per_revolution: 262144, position_noise: {p['position_noise']},
+  sensing: {{rate: 1000.0, ticks_per_revolution: 262144, position_noise: {p["position_noise"]},
             torque_noise: {TORQUE_NOISE}, controller_cutoff: 100.0, monitor_cutoff: 10.0}}
   model: {{identified: model.json}}
   monitor: {{floor: {floor:.6g}, detector: {{localization: sampled}}, isolator: {{horizon: 2.0}},
@@ -91,8 +101,14 @@ base:
 """
 
 
-def smallest_detected(records_dir: Path, *, method: str = "energy", far: float = 0.01,
-                      share: float = 0.95, deadline: float = 1.0) -> dict:  # fmt: skip
+def smallest_detected(
+    records_dir: Path,
+    *,
+    method: str = "energy",
+    far: float = 0.01,
+    share: float = 0.95,
+    deadline: float = 1.0,
+) -> dict:
     """The threshold with ≤ ``far`` false alarms and, at it, the detection rate per
     magnitude bin; the smallest magnitude bin detected in ≥ ``share`` of the runs."""
     from drake_fdi.metrics import method_view
@@ -114,11 +130,20 @@ def smallest_detected(records_dir: Path, *, method: str = "energy", far: float =
             before = res[t < f["start"]]
             within = res[(t >= f["start"]) & (t <= f["start"] + deadline)]
             hits.append(bool((before.max() if len(before) else 0) <= th < within.max()))
-        bins.append({"magnitude": [float(lo), float(hi)], "runs": len(hits),
-                     "detection_rate": float(np.mean(hits)) if hits else None})  # fmt: skip
+        bins.append(
+            {
+                "magnitude": [float(lo), float(hi)],
+                "runs": len(hits),
+                "detection_rate": float(np.mean(hits)) if hits else None,
+            }
+        )
     good = [b for b in bins if b["detection_rate"] is not None and b["detection_rate"] >= share]
-    return {"false_alarm_target": far, "threshold": th, "bins": bins,
-            "smallest_magnitude_bin": good[0]["magnitude"] if good else None}  # fmt: skip
+    return {
+        "false_alarm_target": far,
+        "threshold": th,
+        "bins": bins,
+        "smallest_magnitude_bin": good[0]["magnitude"] if good else None,
+    }
 
 
 def main():
@@ -135,20 +160,36 @@ def main():
         folder = args.out / profile
         folder.mkdir(parents=True, exist_ok=True)
         commissioning = folder / "commissioning.json"
-        calibration = (json.loads(commissioning.read_text()) if commissioning.is_file()
-                       else prepare(profile, folder))  # fmt: skip
+        calibration = (
+            json.loads(commissioning.read_text())
+            if commissioning.is_file()
+            else prepare(profile, folder)
+        )
         (folder / "campaign.yaml").write_text(config_text(profile, calibration, args.runs))
         config = load_campaign(folder / "campaign.yaml")
-        metrics = run_campaign(config, folder, workers=args.workers,
-                               config_text=(folder / "campaign.yaml").read_text())  # fmt: skip
-        keys = ("runs", "failed", "false_alarm_rate", "detection_rate", "delay_median",
-                "delay_p95", "isolation_accuracy", "identification_error")
-        summary = {"energy": {k: metrics.get(k) for k in keys},
-                   "observer": metrics.get("observer"), "calibration": calibration}  # fmt: skip
+        metrics = run_campaign(
+            config, folder, workers=args.workers, config_text=(folder / "campaign.yaml").read_text()
+        )
+        keys = (
+            "runs",
+            "failed",
+            "false_alarm_rate",
+            "detection_rate",
+            "delay_median",
+            "delay_p95",
+            "isolation_accuracy",
+            "identification_error",
+        )
+        summary = {
+            "energy": {k: metrics.get(k) for k in keys},
+            "observer": metrics.get("observer"),
+            "calibration": calibration,
+        }
         if profile == "noisy_encoders":
             summary["operating_point"] = {
                 method: smallest_detected(folder / "runs", method=method)
-                for method in ("energy", "observer")}  # fmt: skip
+                for method in ("energy", "observer")
+            }
         (folder / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
         print(profile, json.dumps(summary, indent=1))
 

@@ -63,8 +63,11 @@ def table_markdown(rows) -> str:
         for method in ("energy", "observer"):
             m = r[method]
             err = m["identification_error"]
-            cells += [f"{m['delay_ms']:.1f} ms", m["isolated"],
-                      "—" if err is None else f"{err:.1e}"]  # fmt: skip
+            cells += [
+                f"{m['delay_ms']:.1f} ms",
+                m["isolated"],
+                "—" if err is None else f"{err:.1e}",
+            ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -29,19 +29,22 @@ def identify(data: Path, *, window: float = 1.0, block: float = 2.0) -> dict:
     """The identified model, its report, the residuals before/after and the wall time."""
     plant, t, x, tau, friction = panda_log(data)
     start = time.perf_counter()
-    model = drake_fdi.identify_energy_model(plant, t, x, tau, friction=friction, window=window,
-                                            block=block)  # fmt: skip
+    model = drake_fdi.identify_energy_model(
+        plant, t, x, tau, friction=friction, window=window, block=block
+    )
     wall = time.perf_counter() - start
     # Held out: on each block, the residual of the fold model not fitted to it.
-    fold_residuals = [drake_fdi.EnergyBalance(plant, m).residual(t, x, tau, window=window)
-                      for m in model.folds]  # fmt: skip
+    fold_residuals = [
+        drake_fdi.EnergyBalance(plant, m).residual(t, x, tau, window=window) for m in model.folds
+    ]
     parity = (np.floor((t - t[0]) / block) % 2).astype(int)
     heldout = np.where(parity == 0, fold_residuals[1], fold_residuals[0])
     residuals = {
-        "URDF + Gaz friction": drake_fdi.EnergyBalance(plant, EnergyModel.of_plant(
-            plant, friction)).residual(t, x, tau, window=window),
+        "URDF + Gaz friction": drake_fdi.EnergyBalance(
+            plant, EnergyModel.of_plant(plant, friction)
+        ).residual(t, x, tau, window=window),
         "identified, held out": heldout,
-    }  # fmt: skip
+    }
     return dict(model=model, t=t, residuals=residuals, wall_time=wall, block=block)
 
 
@@ -60,16 +63,23 @@ def main():
     model = result["model"]
     model.save(args.out / "panda_model.json")
     (args.out / "panda_identification.json").write_text(
-        json.dumps({**model.report, "wall_time_s": result["wall_time"]}, indent=2,
-                   default=float) + "\n")  # fmt: skip
-    plot_identification(result["t"], result["residuals"], block=result["block"],
-                        path=args.out / "panda_identification.png",
-                        title="Panda, fault-free: 1 s residual of the URDF model and, on each "
-                        "2 s block, of the model fitted to the other blocks")  # fmt: skip
+        json.dumps({**model.report, "wall_time_s": result["wall_time"]}, indent=2, default=float)
+        + "\n"
+    )
+    plot_identification(
+        result["t"],
+        result["residuals"],
+        block=result["block"],
+        path=args.out / "panda_identification.png",
+        title="Panda, fault-free: 1 s residual of the URDF model and, on each "
+        "2 s block, of the model fitted to the other blocks",
+    )
     for k, fold in enumerate(model.report["folds"]):
-        print(f"fold {k}: held-out std {fold['heldout_std']:.3f} J, max {fold['heldout_max']:.3f} J"
-              f" (prior: std {fold['prior_heldout_std']:.3f} J, max "
-              f"{fold['prior_heldout_max']:.3f} J)")  # fmt: skip
+        print(
+            f"fold {k}: held-out std {fold['heldout_std']:.3f} J, max {fold['heldout_max']:.3f} J"
+            f" (prior: std {fold['prior_heldout_std']:.3f} J, max "
+            f"{fold['prior_heldout_max']:.3f} J)"
+        )
     print(f"identified in {result['wall_time']:.1f} s; wrote {args.out}")
 
 

@@ -61,8 +61,10 @@ def panda_plant(urdf: Path | None = None) -> MultibodyPlant:
 def load_run(data: Path):
     """(t, q, v, tau) of the recorded run, one row per sample, joints 1..7."""
     t = np.loadtxt(data / "time.txt")
-    q, v, tau = (np.loadtxt(data / f"{name}.txt").reshape(-1, 7)
-                 for name in ("positions", "velocity", "torques"))  # fmt: skip
+    q, v, tau = (
+        np.loadtxt(data / f"{name}.txt").reshape(-1, 7)
+        for name in ("positions", "velocity", "torques")
+    )
     return t - t[0], q, v, tau
 
 
@@ -86,19 +88,24 @@ def panda_log(data: Path, *, urdf: Path | None = None, friction: bool = True):
     return plant, t, x, tau, model
 
 
-def energy_balance(data: Path, *, urdf: Path | None = None, window: float = 1.0,
-                   friction: bool = True) -> dict:  # fmt: skip
+def energy_balance(
+    data: Path, *, urdf: Path | None = None, window: float = 1.0, friction: bool = True
+) -> dict:
     """W(t) (eq. 15) and the windowed residual (16) of the recorded run."""
     plant, t, x, tau, model = panda_log(data, urdf=urdf, friction=friction)
-    v = x[:, plant.num_positions():][:, :7]
+    v = x[:, plant.num_positions() :][:, :7]
     balance = drake_fdi.EnergyBalance(plant, model)
     w = balance.fault_energy(t, x, tau)
     residual = windowed_residual(t, w, window=window)
     power = np.sum(v * tau, axis=1)
     work = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(t))])
-    return dict(t=t, fault_energy=w, residual=residual,
-                absolute_work=float(np.sum(np.abs(0.5 * (power[1:] + power[:-1])) * np.diff(t))),
-                work=work)  # fmt: skip
+    return dict(
+        t=t,
+        fault_energy=w,
+        residual=residual,
+        absolute_work=float(np.sum(np.abs(0.5 * (power[1:] + power[:-1])) * np.diff(t))),
+        work=work,
+    )
 
 
 def main():

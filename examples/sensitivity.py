@@ -29,22 +29,34 @@ MONITOR = {"isolator": {"horizon": PAPER_HORIZON}}
 def study(*, fractions=FRACTIONS, joints=(0, 1), processes: int = 2, progress=None) -> list:
     """One row per (model, joint, fraction): detection delay, status, identified K."""
     cases = [
-        {"faults": [dict(kind="efficiency", actuator=j, fraction=k, start=10.0)],
-         "monitor": MONITOR, **errors, "model": name, "joint": j, "fraction": k}
-        for name, errors in MODELS.items() for j in joints for k in fractions
-    ]  # fmt: skip
+        {
+            "faults": [dict(kind="efficiency", actuator=j, fraction=k, start=10.0)],
+            "monitor": MONITOR,
+            **errors,
+            "model": name,
+            "joint": j,
+            "fraction": k,
+        }
+        for name, errors in MODELS.items()
+        for j in joints
+        for k in fractions
+    ]
     extra = ("model", "joint", "fraction")
     results = simulate_many(cases, processes=processes, progress=progress, extra=extra)
     rows = []
     for case, r in zip(cases, results, strict=True):
         d = r.diagnosis
         label = r.metadata["faults"][0]["label"]  # e.g. "J2-f2"
-        rows.append(dict(
-            model=case["model"], joint=case["joint"] + 1, fraction=case["fraction"],
-            detection_delay=d.detection_time - 10.0 if d.detected else None,
-            status=d.status.label,
-            identified=d.isolated_faults.get(label, 0.0),
-        ))  # fmt: skip
+        rows.append(
+            dict(
+                model=case["model"],
+                joint=case["joint"] + 1,
+                fraction=case["fraction"],
+                detection_delay=d.detection_time - 10.0 if d.detected else None,
+                status=d.status.label,
+                identified=d.isolated_faults.get(label, 0.0),
+            )
+        )
     return rows
 
 
@@ -53,8 +65,9 @@ def main():
     parser.add_argument("--out", type=Path, default=Path("out/sensitivity"))
     parser.add_argument("--processes", type=int, default=2)
     args = parser.parse_args()
-    rows = study(processes=args.processes,
-                 progress=lambda d, n, c: print(f"{d}/{n} runs", flush=True))  # fmt: skip
+    rows = study(
+        processes=args.processes, progress=lambda d, n, c: print(f"{d}/{n} runs", flush=True)
+    )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "sensitivity.json").write_text(json.dumps(rows, indent=2) + "\n")
     import matplotlib
@@ -84,8 +97,10 @@ def main():
             if r["detection_delay"] is None
             else f"{1e3 * r['detection_delay']:.1f} ms"
         )
-        print(f"{r['model']:>30}  J{r['joint']}  K={r['fraction']:<6} {delay:>14}  "
-              f"identified {r['identified']:.4f}")  # fmt: skip
+        print(
+            f"{r['model']:>30}  J{r['joint']}  K={r['fraction']:<6} {delay:>14}  "
+            f"identified {r['identified']:.4f}"
+        )
     print(f"wrote {args.out / 'sensitivity.png'}, {args.out / 'sensitivity.json'}")
 
 

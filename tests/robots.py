@@ -20,9 +20,10 @@ UR5_URDF = f"{_ERD}/ur_description/urdf/ur5_robot.urdf"
 
 #: PID gains for the UR5 (its wrist links are light: stiffer gains ring at 1 ms steps).
 UR5_GAINS = drake_fdi.PidGains(
-    kp=[2e3, 2e3, 2e3, 400, 400, 100], ki=[2e3, 2e3, 2e3, 400, 400, 100],
+    kp=[2e3, 2e3, 2e3, 400, 400, 100],
+    ki=[2e3, 2e3, 2e3, 400, 400, 100],
     kd=[100, 100, 60, 15, 15, 4],
-)  # fmt: skip
+)
 UR5_FRICTION = drake_fdi.CoulombViscousFriction(coulomb=1.0, viscous=0.5)
 
 
@@ -61,9 +62,14 @@ def simulate_ur5(faults=(), *, duration=6.0, time_step=0.0, **options):
     builder = DiagramBuilder()
     plant = add_ur5(builder, time_step=time_step)
     handles = build_tracking_diagram(
-        builder, plant, trajectory=ur5_trajectory(), gains=UR5_GAINS, friction=UR5_FRICTION,
-        faults=faults, **options,
-    )  # fmt: skip
+        builder,
+        plant,
+        trajectory=ur5_trajectory(),
+        gains=UR5_GAINS,
+        friction=UR5_FRICTION,
+        faults=faults,
+        **options,
+    )
     return handles.simulate(duration)
 
 

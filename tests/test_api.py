@@ -25,16 +25,24 @@ def test_package_exports_blocks_configs_and_entry_points_only():
     for name in drake_fdi.__all__:
         assert getattr(drake_fdi, name) is not None
         assert not name.startswith("_") and not name.isupper(), name  # no paper constants
-    for block in ("EnergyResidual", "FaultIsolator", "MonitorConfig", "simulate_arm",
-                  "build_tracking_diagram", "Diagnosis", "Status"):  # fmt: skip
+    for block in (
+        "EnergyResidual",
+        "FaultIsolator",
+        "MonitorConfig",
+        "simulate_arm",
+        "build_tracking_diagram",
+        "Diagnosis",
+        "Status",
+    ):
         assert block in drake_fdi.__all__
     assert "PAPER_FRICTION" not in dir(drake_fdi) or "PAPER_FRICTION" not in drake_fdi.__all__
 
 
 def test_import_is_light_and_lazy():
     code = "import sys, drake_fdi; print(any(m.startswith('pydrake') for m in sys.modules))"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
     assert out.strip() == "False"
 
 
@@ -57,6 +65,7 @@ def test_plotting_leaves_the_matplotlib_backend_alone(tmp_path):
         f"drake_fdi.plotting.plot_residual(r, r'{tmp_path / 'r.png'}')\n"
         "print(matplotlib.get_backend())"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
     assert out.strip() == "svg" and (tmp_path / "r.png").read_bytes()[:4] == b"\x89PNG"

@@ -42,12 +42,24 @@ def sense(q_of_t, *, duration=1.0, **config):
     builder = DiagramBuilder()
     source = builder.AddSystem(TrajectorySource(traj, 1))
     command = builder.AddSystem(ConstantVectorSource([0.0]))
-    sensing = add_sensing(builder, state=source.get_output_port(),
-                          command=command.get_output_port(), nq=1, nv=1, nu=1,
-                          config=SensingConfig(**config))  # fmt: skip
-    logs = {name: LogVectorOutput(port, builder, 1e-3) for name, port in (
-        ("truth", source.get_output_port()), ("controller", sensing.controller_state),
-        ("monitor", sensing.monitor_state), ("actuation", sensing.monitor_actuation))}  # fmt: skip
+    sensing = add_sensing(
+        builder,
+        state=source.get_output_port(),
+        command=command.get_output_port(),
+        nq=1,
+        nv=1,
+        nu=1,
+        config=SensingConfig(**config),
+    )
+    logs = {
+        name: LogVectorOutput(port, builder, 1e-3)
+        for name, port in (
+            ("truth", source.get_output_port()),
+            ("controller", sensing.controller_state),
+            ("monitor", sensing.monitor_state),
+            ("actuation", sensing.monitor_actuation),
+        )
+    }
     diagram = builder.Build()
     simulator = Simulator(diagram)
     diagram.SetRandomContext(simulator.get_mutable_context(), RandomGenerator(3))
@@ -69,8 +81,13 @@ def test_quantization_and_noise_statistics():
 
 
 def test_velocity_is_estimated_from_the_measured_positions():
-    out = sense(lambda t: 0.7 * np.sin(3 * t), ticks_per_revolution=2**18, position_noise=0.0,
-                controller_cutoff=100.0, monitor_cutoff=10.0)  # fmt: skip
+    out = sense(
+        lambda t: 0.7 * np.sin(3 * t),
+        ticks_per_revolution=2**18,
+        position_noise=0.0,
+        controller_cutoff=100.0,
+        monitor_cutoff=10.0,
+    )
     t = np.arange(len(out["truth"])) * 1e-3
     true_v = out["truth"][:, 1]
     # Bound: the lag (differencing h/2, the 100 Hz filter's time constant, the hold h)
@@ -86,16 +103,22 @@ def test_velocity_is_estimated_from_the_measured_positions():
 
 def test_same_seed_same_run_other_seed_other_run():
     sensing = SensingConfig(position_noise=1e-4, torque_noise=0.5)
-    runs = [drake_fdi.simulate_arm(duration=0.5, sensing=sensing, seed=s, monitor=False)
-            for s in (7, 7, 8)]  # fmt: skip
+    runs = [
+        drake_fdi.simulate_arm(duration=0.5, sensing=sensing, seed=s, monitor=False)
+        for s in (7, 7, 8)
+    ]
     assert np.array_equal(runs[0]["q_measured"], runs[1]["q_measured"])
     assert np.array_equal(runs[0]["actuation_measured"], runs[1]["actuation_measured"])
     assert not np.array_equal(runs[0]["q_measured"], runs[2]["q_measured"])
 
 
 def test_yaml_round_trip_gives_the_identical_run():
-    scenario = Scenario(duration=1.5, seed=11, sensing=SensingConfig(torque_noise=0.3),
-                        faults=[drake_fdi.LossOfEfficiency(1, 0.3, 0.8)])  # fmt: skip
+    scenario = Scenario(
+        duration=1.5,
+        seed=11,
+        sensing=SensingConfig(torque_noise=0.3),
+        faults=[drake_fdi.LossOfEfficiency(1, 0.3, 0.8)],
+    )
     text = dump_scenario(scenario)
     assert "!LossOfEfficiency" in text and "seed: 11" in text
     again = loads_scenario(text)
@@ -110,15 +133,24 @@ def test_yaml_round_trip_gives_the_identical_run():
 
 
 def test_runs_are_reproducible_across_processes():
-    config = loads_campaign(EXAMPLE_CONFIG.replace("duration: 20.0", "duration: 1.0")
-                            .replace("onset: [5.0, 15.0]", "onset: [0.2, 0.6]"))  # fmt: skip
+    config = loads_campaign(
+        EXAMPLE_CONFIG.replace("duration: 20.0", "duration: 1.0").replace(
+            "onset: [5.0, 15.0]", "onset: [0.2, 0.6]"
+        )
+    )
     text = EXAMPLE_CONFIG.replace("duration: 20.0", "duration: 1.0").replace(
-        "onset: [5.0, 15.0]", "onset: [0.2, 0.6]")  # fmt: skip
+        "onset: [5.0, 15.0]", "onset: [0.2, 0.6]"
+    )
     here = simulate_run(text, 3)
-    code = ("import json, sys\nfrom drake_fdi.campaign import simulate_run\n"
-            "print(json.dumps(simulate_run(sys.stdin.read(), 3)))")  # fmt: skip
-    there = json.loads(subprocess.run([sys.executable, "-c", code], input=text, text=True,
-                                      capture_output=True, check=True).stdout)  # fmt: skip
+    code = (
+        "import json, sys\nfrom drake_fdi.campaign import simulate_run\n"
+        "print(json.dumps(simulate_run(sys.stdin.read(), 3)))"
+    )
+    there = json.loads(
+        subprocess.run(
+            [sys.executable, "-c", code], input=text, text=True, capture_output=True, check=True
+        ).stdout
+    )
     assert here["status"] == there["status"] == "ok"
     assert here["residual"] == there["residual"] and here["seed"] == there["seed"]
     assert run_spec(config, 3).seed == here["seed"] != run_spec(config, 4).seed
@@ -127,8 +159,9 @@ def test_runs_are_reproducible_across_processes():
 # --- metrics on records with known answers --------------------------------------------
 
 
-def record(fault=None, detection=None, isolated=(), magnitude=None, residual_peak=0.0,
-           status="isolated"):  # fmt: skip
+def record(
+    fault=None, detection=None, isolated=(), magnitude=None, residual_peak=0.0, status="isolated"
+):
     labels = ["J1-f1", "J1-f2", "J2-f1", "J2-f2"]
     t = np.arange(0.0, 20.0, 0.25)
     r = np.zeros_like(t)
@@ -137,31 +170,44 @@ def record(fault=None, detection=None, isolated=(), magnitude=None, residual_pea
     else:
         r[t >= fault["start"]] = residual_peak
     return {
-        "status": "ok", "duration": 20.0, "fault": fault,
-        "diagnosis": {"detection_time": detection, "labels": labels,
-                      "isolated": [lab in isolated for lab in labels],
-                      "magnitude": [magnitude if lab in isolated else 0.0 for lab in labels],
-                      "status": status},
-        "residual_time": t.tolist(), "residual": r.tolist(), "threshold": [1.0] * len(t),
-    }  # fmt: skip
+        "status": "ok",
+        "duration": 20.0,
+        "fault": fault,
+        "diagnosis": {
+            "detection_time": detection,
+            "labels": labels,
+            "isolated": [lab in isolated for lab in labels],
+            "magnitude": [magnitude if lab in isolated else 0.0 for lab in labels],
+            "status": status,
+        },
+        "residual_time": t.tolist(),
+        "residual": r.tolist(),
+        "threshold": [1.0] * len(t),
+    }
 
 
 def fault(label, start, magnitude):
-    return {"kind": "efficiency", "actuator": int(label[1]) - 1, "start": start,
-            "magnitude": magnitude, "label": label}  # fmt: skip
+    return {
+        "kind": "efficiency",
+        "actuator": int(label[1]) - 1,
+        "start": start,
+        "magnitude": magnitude,
+        "label": label,
+    }
 
 
 def test_metrics_on_synthetic_records():
     records = [
         record(residual_peak=0.5),  # nominal, quiet
         record(residual_peak=2.0, detection=10.0, isolated=()),  # nominal false alarm
-        record(residual_peak=0.2), record(residual_peak=0.3),
+        record(residual_peak=0.2),
+        record(residual_peak=0.3),
         record(fault("J1-f2", 5.0, 0.05), 5.1, ("J1-f2",), 0.06, residual_peak=3.0),
         record(fault("J2-f2", 8.0, 0.05), 8.5, ("J1-f2",), 0.05, residual_peak=1.5),
         record(fault("J2-f2", 8.0, 0.05), 10.0, ("J2-f2",), 0.04, residual_peak=1.2),  # late
         record(fault("J2-f2", 8.0, 0.05), None, residual_peak=0.4),  # missed
         {"status": "failed", "error": "RuntimeError: boom", "index": 9},
-    ]  # fmt: skip
+    ]
     m = compute_metrics(records, deadline=1.0)
     assert (m["runs"], m["failed"], m["nominal_runs"], m["faulty_runs"]) == (9, 1, 4, 4)
     assert m["false_alarm_rate"] == 0.25
@@ -172,8 +218,10 @@ def test_metrics_on_synthetic_records():
     assert m["delay_median"] == pytest.approx(0.5)
     assert m["delay_p95"] == pytest.approx(np.quantile([0.1, 0.5, 2.0], 0.95))
     assert m["isolation_accuracy"] == pytest.approx(2 / 3)
-    assert m["confusion"] == {"J1-f2": {"J1-f2": 1},
-                              "J2-f2": {"J1-f2": 1, "J2-f2": 1, "not detected": 1}}  # fmt: skip
+    assert m["confusion"] == {
+        "J1-f2": {"J1-f2": 1},
+        "J2-f2": {"J1-f2": 1, "J2-f2": 1, "not detected": 1},
+    }
     assert m["identification_error"]["median"] == pytest.approx(0.2)  # |0.06 - 0.05|/0.05, 0.2
     by_actuator = m["detection_by"]["actuator"]
     assert by_actuator["0"] == {"runs": 1, "detection_rate": 1.0, "missed_detection_rate": 0.0}
@@ -188,11 +236,18 @@ def test_metrics_on_synthetic_records():
 
 def test_observer_metrics_read_the_observer_keys():
     energy = record(fault("J1-f2", 5.0, 0.05), 5.1, ("J1-f2",), 0.05, residual_peak=3.0)
-    observed = dict(energy, observer_diagnosis=dict(energy["diagnosis"], detection_time=5.02,
-                                                    isolated=[False, False, True, False]),
-                    observer_residual=[0.0] * 20 + [2.0] * 60)  # fmt: skip
-    nominal = dict(record(residual_peak=0.5), observer_diagnosis={"detection_time": None},
-                   observer_residual=[0.5] * 80)  # fmt: skip
+    observed = dict(
+        energy,
+        observer_diagnosis=dict(
+            energy["diagnosis"], detection_time=5.02, isolated=[False, False, True, False]
+        ),
+        observer_residual=[0.0] * 20 + [2.0] * 60,
+    )
+    nominal = dict(
+        record(residual_peak=0.5),
+        observer_diagnosis={"detection_time": None},
+        observer_residual=[0.5] * 80,
+    )
     m = compute_metrics([observed, nominal], method="observer")
     assert m["delays"] == pytest.approx([0.02])
     assert m["confusion"] == {"J1-f2": {"J2-f1": 1}} and m["isolation_accuracy"] == 0.0
@@ -206,9 +261,11 @@ def test_observer_metrics_read_the_observer_keys():
     assert both["false_alarm_rate"] == 0.0
     # only the observer alarms, without isolating: the run is detected, its fault unknown
     quiet = record(fault("J2-f2", 5.0, 0.05), None, (), status="no fault")
-    alone = dict(quiet, observer_diagnosis=dict(quiet["diagnosis"], detection_time=5.3,
-                                                status="unknown"),
-                 observer_residual=[0.0] * 20 + [2.0] * 60)  # fmt: skip
+    alone = dict(
+        quiet,
+        observer_diagnosis=dict(quiet["diagnosis"], detection_time=5.3, status="unknown"),
+        observer_residual=[0.0] * 20 + [2.0] * 60,
+    )
     lone = compute_metrics([alone, nominal], method="combined")
     assert lone["detection_rate"] == 1.0 and lone["delays"] == pytest.approx([0.3])
     assert lone["confusion"] == {"J2-f2": {"unknown": 1}}
@@ -240,35 +297,62 @@ def test_dask_campaign_of_short_runs_records_failures_and_metrics(tmp_path):
     assert m["runs"] == 4 and m["failed"] == 0
     for name in ("metrics.json", "metrics.md", "roc.png", "delays.png", "confusion.png"):
         assert (tmp_path / "camp" / name).stat().st_size > 100
-    faulty = [r for r in (json.loads(p.read_text()) for p in
-              sorted((tmp_path / "camp" / "runs").glob("run-*.json"))) if r["fault"]]  # fmt: skip
+    faulty = [
+        r
+        for r in (
+            json.loads(p.read_text())
+            for p in sorted((tmp_path / "camp" / "runs").glob("run-*.json"))
+        )
+        if r["fault"]
+    ]
     assert faulty and all(confusion_label(r) == r["fault"]["label"] for r in faulty)
     # Resuming into it: more runs extend the campaign, another campaign is refused whole.
     _check_same_campaign(tmp_path / "camp" / "campaign.yaml", loads_campaign(SHORT.format(runs=9)))
     other = SHORT.format(runs=4).replace("floor: 0.05", "floor: 0.07")
     before = (tmp_path / "camp" / "campaign.yaml").read_text()
-    with pytest.raises(ValueError, match=r"camp: its runs/ belong to another campaign \(its "
-                       r"campaign.yaml differs in more than runs\); use a new --out"):
+    with pytest.raises(
+        ValueError,
+        match=r"camp: its runs/ belong to another campaign \(its "
+        r"campaign.yaml differs in more than runs\); use a new --out",
+    ):
         run_campaign(loads_campaign(other), tmp_path / "camp", workers=1, progress=False)
     assert (tmp_path / "camp" / "campaign.yaml").read_text() == before
-    failing = SHORT.format(runs=2).replace("{efficiency: [0.3, 0.3]}", "{vibration: [1.0, 1.0]}"
-                                           ).replace("nominal_share: 0.5", "nominal_share: 0.0")
+    failing = (
+        SHORT.format(runs=2)
+        .replace("{efficiency: [0.3, 0.3]}", "{vibration: [1.0, 1.0]}")
+        .replace("nominal_share: 0.5", "nominal_share: 0.0")
+    )
     failing += "vibration_frequency: 1000.0\n"
-    m = run_campaign(loads_campaign(failing), tmp_path / "fail", workers=1, progress=False,
-                     config_text=failing)  # fmt: skip
+    m = run_campaign(
+        loads_campaign(failing), tmp_path / "fail", workers=1, progress=False, config_text=failing
+    )
     assert m["failed"] == 2 and "vibration frequency 1000 Hz" in m["errors"][0]["error"]
 
 
 def test_campaign_resumes_after_kill_9(tmp_path):
     pytest.importorskip("dask.distributed")
     config = tmp_path / "campaign.yaml"
-    config.write_text(SHORT.format(runs=20).replace("duration: 1.0", "duration: 0.6")
-                      .replace("onset: [0.3, 0.5]", "onset: [0.2, 0.3]"))  # fmt: skip
+    config.write_text(
+        SHORT.format(runs=20)
+        .replace("duration: 1.0", "duration: 0.6")
+        .replace("onset: [0.3, 0.5]", "onset: [0.2, 0.3]")
+    )
     out = tmp_path / "out"
-    argv = [sys.executable, "-m", "drake_fdi.cli", "campaign", str(config), "--out", str(out),
-            "--workers", "2", "--quiet"]  # fmt: skip
-    first = subprocess.Popen(argv, start_new_session=True, stderr=subprocess.DEVNULL,
-                             stdout=subprocess.DEVNULL)  # fmt: skip
+    argv = [
+        sys.executable,
+        "-m",
+        "drake_fdi.cli",
+        "campaign",
+        str(config),
+        "--out",
+        str(out),
+        "--workers",
+        "2",
+        "--quiet",
+    ]
+    first = subprocess.Popen(
+        argv, start_new_session=True, stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL
+    )
     deadline = time.time() + 120
     while time.time() < deadline and len(list((out / "runs").glob("run-*.json"))) < 4:
         time.sleep(0.2)

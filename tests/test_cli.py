@@ -31,8 +31,10 @@ def test_parse_fault_maps_magnitude_per_kind():
         ("locked:joint=0:colour=red", r"unknown field 'colour' for kind 'locked'"),
         ("resistance:joint=0:magnitude=3:magnitude=4", "magnitude= given twice"),
         ("resistance:joint=0:actuator=1:magnitude=3", r"actuator= given twice \(joint= and"),
-        ("resistance:joint=5:magnitude=3",
-         r"joint must be one of the arm's joints 0 \(J1\), 1 \(J2\), got 5"),
+        (
+            "resistance:joint=5:magnitude=3",
+            r"joint must be one of the arm's joints 0 \(J1\), 1 \(J2\), got 5",
+        ),
     ],
 )
 def test_parse_fault_errors_name_the_bad_part(spec, message):
@@ -81,8 +83,17 @@ def test_out_of_range_joint_is_one_line_error(capsys, tmp_path):
 
 
 def test_fault_onset_after_the_run_is_rejected_naming_both(capsys, tmp_path):
-    status = main(["simulate", "--fault", "resistance:joint=0:magnitude=3:start=30",
-                   "--duration", "20", "--out", str(tmp_path / "out")])  # fmt: skip
+    status = main(
+        [
+            "simulate",
+            "--fault",
+            "resistance:joint=0:magnitude=3:start=30",
+            "--duration",
+            "20",
+            "--out",
+            str(tmp_path / "out"),
+        ]
+    )
     err = capsys.readouterr().err
     assert status == 2 and err.count("\n") == 1
     assert "start=30 s is not before the end of the run (--duration 20 s)" in err
@@ -91,12 +102,15 @@ def test_fault_onset_after_the_run_is_rejected_naming_both(capsys, tmp_path):
 
 def test_parse_errors_do_not_import_drake():
     """A typo is reported before pydrake is imported (~1-2 s saved)."""
-    code = ("import sys\nfrom drake_fdi.cli import main\n"
-            "assert main(['simulate', '--fault', 'bogus', '--out', 'x']) == 2\n"
-            "assert main(['simulate', '--window', '-1', '--out', 'x']) == 2\n"
-            "print(sorted(m for m in sys.modules if m.startswith('pydrake')))")  # fmt: skip
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout  # fmt: skip
+    code = (
+        "import sys\nfrom drake_fdi.cli import main\n"
+        "assert main(['simulate', '--fault', 'bogus', '--out', 'x']) == 2\n"
+        "assert main(['simulate', '--window', '-1', '--out', 'x']) == 2\n"
+        "print(sorted(m for m in sys.modules if m.startswith('pydrake')))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
     assert out.strip() == "[]"
 
 
@@ -111,15 +125,30 @@ def test_fault_free_run_says_isolation_figure_is_not_written(tmp_path, capsys):
 
 def test_simulate_happy_path_writes_log_and_figure(tmp_path, capsys):
     status = main(
-        ["simulate", "--fault", "resistance:joint=0:magnitude=10:start=1",
-         "--duration", "2", "--out", str(tmp_path)]
-    )  # fmt: skip
+        [
+            "simulate",
+            "--fault",
+            "resistance:joint=0:magnitude=10:start=1",
+            "--duration",
+            "2",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     captured = capsys.readouterr()
     assert status == 0
     assert "simulate: 100%" in captured.err  # progress display
     log = np.load(tmp_path / "log.npz")
-    for name in ["time", "q", "v", "q_desired", "v_desired", "commanded_actuation", "actuation",
-                 "fault_actuation"]:  # fmt: skip
+    for name in [
+        "time",
+        "q",
+        "v",
+        "q_desired",
+        "v_desired",
+        "commanded_actuation",
+        "actuation",
+        "fault_actuation",
+    ]:
         assert name in log.files
     assert log["time"][-1] == pytest.approx(2.0)
     t, f = log["time"], log["fault_actuation"]
@@ -136,7 +165,8 @@ def test_simulate_happy_path_writes_log_and_figure(tmp_path, capsys):
     assert loaded.metadata["faults"][0]["label"] == "J1-f1"
     assert loaded.pattern_labels == ["J1-f1", "J1-f2", "J2-f1", "J2-f2"]
     assert loaded.diagnosis.partial and loaded.diagnosis.isolated_faults == pytest.approx(
-        {"J1-f1": 10.0}, rel=1e-3)  # fmt: skip
+        {"J1-f1": 10.0}, rel=1e-3
+    )
     np.testing.assert_array_equal(loaded["residual"], log["residual"])
     for name in ["residual.png", "isolation.png"]:
         assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
@@ -147,15 +177,28 @@ def test_simulate_happy_path_writes_log_and_figure(tmp_path, capsys):
 def test_console_script_help_documents_fault_syntax():
     out = subprocess.run(
         [sys.executable, "-m", "drake_fdi.cli", "simulate", "--help"],
-        capture_output=True, text=True, check=True,
-    ).stdout  # fmt: skip
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     assert "KIND:joint=J:magnitude=K" in out and "examples:" in out
     assert "f1 increased resistance, f2 loss of efficiency" in out
 
 
 def test_simulate_with_the_observer_plots_both_residuals(tmp_path, capsys):
-    status = main(["simulate", "--fault", "efficiency:joint=1:magnitude=0.3:start=1",
-                   "--duration", "1.6", "--observer", "--quiet", "--out", str(tmp_path)])
+    status = main(
+        [
+            "simulate",
+            "--fault",
+            "efficiency:joint=1:magnitude=0.3:start=1",
+            "--duration",
+            "1.6",
+            "--observer",
+            "--quiet",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     out = capsys.readouterr().out.splitlines()
     assert status == 0
     assert (tmp_path / "observer.png").is_file()

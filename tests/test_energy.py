@@ -54,11 +54,13 @@ def test_exact_model_residual_is_zero_without_faults(nominal_run):
         ([IncreasedResistance(1, 3.0, 10.0)], {}),
         ([Vibration(1, 2.0, 2.0, 10.0)], {}),
         # A softer lock, so that 4 kHz logs resolve its transient for the ground truth.
-        ([LockedJoint(1, 2.0, stiffness=2e4, damping=300.0)], dict(duration=4.0,
-                                                                    log_period=1 / 4096)),
+        (
+            [LockedJoint(1, 2.0, stiffness=2e4, damping=300.0)],
+            dict(duration=4.0, log_period=1 / 4096),
+        ),
     ],
     ids=["efficiency", "resistance", "vibration", "locked"],
-)  # fmt: skip
+)
 def test_fault_energy_equals_injected_energy(faults, options):
     r = drake_fdi.simulate_arm(faults, **options)
     truth = injected_energy(r, faults[0])
@@ -102,13 +104,18 @@ def test_offline_kernel_rejects_malformed_logs(arm_plant):
 def test_ports_and_bad_input(arm_plant):
     block = EnergyResidual(arm_plant, PAPER_FRICTION, window=1.0)
     assert [block.get_input_port(i).get_name() for i in range(2)] == [
-        "state", "commanded_actuation"]  # fmt: skip
+        "state",
+        "commanded_actuation",
+    ]
     assert [block.get_output_port(i).get_name() for i in range(2)] == ["fault_energy", "residual"]
     assert block.get_input_port(0).size() == 4 and block.get_input_port(1).size() == 2
-    for window, message in [(0.0, "window must be > 0"), (-1.0, "window must be > 0"),
-                            (float("nan"), "window must be a finite number"),
-                            (0.01, "window must be a positive integer multiple"),
-                            (1 / 64, "window must span at least 2 sample periods")]:  # fmt: skip
+    for window, message in [
+        (0.0, "window must be > 0"),
+        (-1.0, "window must be > 0"),
+        (float("nan"), "window must be a finite number"),
+        (0.01, "window must be a positive integer multiple"),
+        (1 / 64, "window must span at least 2 sample periods"),
+    ]:
         with pytest.raises(ValueError, match=message):
             EnergyResidual(arm_plant, PAPER_FRICTION, window=window)
     with pytest.raises(ValueError, match="friction has 3 per-joint values but the plant has 2"):

@@ -49,10 +49,8 @@ def window_values(t, f, start, end):
 
 def test_ports_are_named(arm_plant):
     inj = FaultInjector(arm_plant, [])
-    assert [inj.get_input_port(i).get_name() for i in range(2)] == [
-        "commanded_actuation", "state"]  # fmt: skip
-    assert [inj.get_output_port(i).get_name() for i in range(2)] == [
-        "actuation", "fault_actuation"]  # fmt: skip
+    assert [inj.get_input_port(i).get_name() for i in range(2)] == ["commanded_actuation", "state"]
+    assert [inj.get_output_port(i).get_name() for i in range(2)] == ["actuation", "fault_actuation"]
 
 
 @pytest.mark.parametrize(
@@ -62,10 +60,12 @@ def test_ports_are_named(arm_plant):
         (LossOfEfficiency(0, 0.25, start=1.0, end=2.0), [-0.25 * TAU[0], 0.0]),
         # Locked at its onset position: f = -tau - kd v (q = q_L for a constant state).
         (LockedJoint(0, start=1.0, end=2.0, damping=10.0), [-TAU[0] - 10.0 * X[2], 0.0]),
-        (LockedJoint(1, start=1.0, end=2.0, position=0.0, stiffness=100.0, damping=0.0),
-         [0.0, -TAU[1] - 100.0 * X[1]]),
+        (
+            LockedJoint(1, start=1.0, end=2.0, position=0.0, stiffness=100.0, damping=0.0),
+            [0.0, -TAU[1] - 100.0 * X[1]],
+        ),
     ],
-)  # fmt: skip
+)
 def test_fault_torque_before_during_after(arm_plant, fault, expected):
     t, f, u, _ = run_injector(arm_plant, [fault])
     before, during, after = window_values(t, f, 1.0, 2.0)
@@ -128,8 +128,12 @@ def test_labels_and_plain_data():
         1, 0.05, 10.0
     )
     assert LossOfEfficiency(1, 0.05, 10.0).to_dict() == {
-        "kind": "efficiency", "actuator": 1, "fraction": 0.05, "start": 10.0, "end": None,
-    }  # fmt: skip
+        "kind": "efficiency",
+        "actuator": 1,
+        "fraction": 0.05,
+        "start": 10.0,
+        "end": None,
+    }
 
 
 @pytest.mark.parametrize(
@@ -146,19 +150,23 @@ def test_labels_and_plain_data():
         (lambda: LossOfEfficiency(0, 0.5, 2.0, end=2.0), "end must be > start"),
         (lambda: LossOfEfficiency(0, 0.5, float("inf")), "start must be a finite number"),
         (lambda: LossOfEfficiency(0, 0.5, -1.0), "start must be >= 0"),
-        (lambda: LockedJoint(0, 1.0, stiffness=0.0),
-         r"stiffness must be in \(0, 1e\+09\], got 0.0$"),
+        (
+            lambda: LockedJoint(0, 1.0, stiffness=0.0),
+            r"stiffness must be in \(0, 1e\+09\], got 0.0$",
+        ),
         (lambda: LockedJoint(0, 1.0, damping=-1.0), r"damping must be in \[0, 1e\+09\], got -1.0$"),
         (lambda: LockedJoint(0, 1.0, position=float("nan")), "position must be a finite"),
         (lambda: Vibration(0, 1.0, 0.0, 1.0), r"frequency must be in \(0, 10000\], got 0.0$"),
         (lambda: Vibration(0, -1.0, 1.0, 1.0), r"amplitude must be in \(0, 1e\+06\], got -1.0$"),
         (lambda: Vibration(0, 1.0, 1.0, 1.0, waveform="saw"), "waveform must be one of"),
         (lambda: make_fault("jam", actuator=0, start=1.0), "kind must be one of"),
-        (lambda: make_fault("locked", actuator=0, start=1, size=2),
-         r"unknown field\(s\) \['size'\]"),
+        (
+            lambda: make_fault("locked", actuator=0, start=1, size=2),
+            r"unknown field\(s\) \['size'\]",
+        ),
         (lambda: make_fault("vibration", actuator=0, amplitude=1, start=1), r"needs field\(s\)"),
     ],
-)  # fmt: skip
+)
 def test_invalid_specs_raise_value_error_naming_the_field(make, message):
     with pytest.raises(ValueError, match=message):
         make()

@@ -105,5 +105,6 @@ def test_joint_friction_accepts_sigmoid_model(arm_plant):
     context = block.CreateDefaultContext()
     x = np.array([0.0, 0.0, 0.4, -1.1])
     block.get_input_port().FixValue(context, x)
-    np.testing.assert_allclose(block.get_output_port().Eval(context), -fr.for_size(2).torque(x[2:]),
-                               rtol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        block.get_output_port().Eval(context), -fr.for_size(2).torque(x[2:]), rtol=1e-12
+    )

@@ -26,8 +26,7 @@ def random_consistent_parameters(regressor, rng):
         rotation = Rotation.random(random_state=rng).as_matrix()
         i_c = rotation @ np.diag(moments) @ rotation.T
         i_o = i_c + m * (c @ c * np.eye(3) - np.outer(c, c))
-        out.append([m, *(m * c), i_o[0, 0], i_o[1, 1], i_o[2, 2], i_o[0, 1], i_o[0, 2],
-                    i_o[1, 2]])  # fmt: skip
+        out.append([m, *(m * c), i_o[0, 0], i_o[1, 1], i_o[2, 2], i_o[0, 1], i_o[0, 2], i_o[1, 2]])
     return np.concatenate(out)
 
 
@@ -50,8 +49,9 @@ def panda():
 def test_regressor_is_the_plants_energy_for_random_parameters(name, arm_plant):
     from pydrake.systems.framework import DiagramBuilder
 
-    plant = {"arm": lambda: arm_plant, "ur5": lambda: add_ur5(DiagramBuilder()),
-             "panda": panda}[name]()  # fmt: skip
+    plant = {"arm": lambda: arm_plant, "ur5": lambda: add_ur5(DiagramBuilder()), "panda": panda}[
+        name
+    ]()
     regressor = EnergyRegressor(plant)
     rng = np.random.default_rng(7)
     context = plant.CreateDefaultContext()
@@ -85,7 +85,7 @@ def test_inconsistent_parameters_are_named(arm_plant):
     pi = regressor.parameters()
     bad = pi.copy()
     bad[0] = -1.0  # link1's mass
-    bad[10 + 4:10 + 7] = [0.01, 0.01, 5.0]  # link2: Izz > Ixx + Iyy about its origin
+    bad[10 + 4 : 10 + 7] = [0.01, 0.01, 5.0]  # link2: Izz > Ixx + Iyy about its origin
     problems = inconsistent_bodies(regressor, bad)
     assert set(problems) == {"link1", "link2"} and "mass -1 <= 0" in problems["link1"]
     assert "triangle inequality" in problems["link2"] or "positive definite" in problems["link2"]
@@ -100,8 +100,9 @@ def arm_identification(arm_plant):
     """Masses 5 % and friction 20 % off; identified from one nominal 20 s run."""
     nominal = drake_fdi.simulate_arm(monitor=False)
     prior = scaled_inertia_context(arm_plant, 1.05)
-    model = identify_energy_model(arm_plant, *log_of(nominal),
-                                  friction=PAPER_FRICTION.scaled(1.2), prior=prior)  # fmt: skip
+    model = identify_energy_model(
+        arm_plant, *log_of(nominal), friction=PAPER_FRICTION.scaled(1.2), prior=prior
+    )
     return nominal, prior, model
 
 
@@ -120,8 +121,9 @@ def test_arm_identification_recovers_what_is_identifiable(arm_identification, ar
             assert error < limit  # measured 2e-7
     v = np.linspace(-2.0, 2.0, 401)[:, None] * np.ones((1, 2))
     true_friction = PAPER_FRICTION.for_size(2).torque(v)
-    assert np.abs(model.friction.torque(v) - true_friction).max() < 0.02 * np.abs(
-        true_friction).max()  # fmt: skip (measured 3e-5)
+    assert (
+        np.abs(model.friction.torque(v) - true_friction).max() < 0.02 * np.abs(true_friction).max()
+    )  # measured 3e-5
     assert not inconsistent_bodies(regressor, regressor.parameters(model.plant_context))
 
 
@@ -136,8 +138,7 @@ def test_cross_validation_picks_a_finite_regularization_that_beats_the_prior(arm
     assert report["consistency"]["mended"].startswith("unexcited parameters")
 
 
-def test_identified_model_detects_small_faults_without_false_alarms(arm_identification,
-                                                                      arm_plant):  # fmt: skip
+def test_identified_model_detects_small_faults_without_false_alarms(arm_identification, arm_plant):
     """Calibrated on the training run, the identified model sees a 5 % loss of efficiency
     on either joint within 1 s, online and offline, and raises no alarm on a second
     nominal run along another path."""
@@ -151,8 +152,9 @@ def test_identified_model_detects_small_faults_without_false_alarms(arm_identifi
     config = drake_fdi.MonitorConfig(floor=calibration.floor)
     for actuator in (0, 1):
         fault = drake_fdi.LossOfEfficiency(actuator, 0.05, 10.0)
-        online = drake_fdi.simulate_arm([fault], duration=12.0, monitor_model=model,
-                                        monitor_config=config)  # fmt: skip
+        online = drake_fdi.simulate_arm(
+            [fault], duration=12.0, monitor_model=model, monitor_config=config
+        )
         assert 10.0 < online.diagnosis.detection_time < 11.0
         offline = analyze_log(arm_plant, *log_of(online), model=model, threshold=calibration)
         assert 10.0 < offline.diagnosis.detection_time < 11.0

@@ -45,8 +45,11 @@ def test_user_pattern_and_bad_labels(arm_plant):
         patterns.add("bad", lambda x, u: x)
     with pytest.raises(ValueError, match="unknown pattern label 'J3-f1'"):
         patterns.subset(["J3-f1"])
-    with pytest.raises(ValueError, match=r"kinds must be a sequence of \['efficiency', "
-                       r"'resistance'\], got unknown \['jam'\]"):  # fmt: skip
+    with pytest.raises(
+        ValueError,
+        match=r"kinds must be a sequence of \['efficiency', "
+        r"'resistance'\], got unknown \['jam'\]",
+    ):
         FaultPatterns(arm_plant, kinds=["jam"])
     assert FaultPatterns(arm_plant, kinds="efficiency").labels == ["J1-f2", "J2-f2"]
 
@@ -74,8 +77,9 @@ def test_decision_rule_on_synthetic_sums():
     e = rng.normal(size=(400, 4))
     options = dict(correlation_threshold=0.5, significance=0.02, fit_threshold=0.9)
     # One pattern: isolated alone, magnitude by (24).
-    sigma, iso, k, status, _, _ = isolate_from_sums(*sums_of(3.0 * e[:, 1], e), final=True,
-                                                    **options)  # fmt: skip
+    sigma, iso, k, status, _, _ = isolate_from_sums(
+        *sums_of(3.0 * e[:, 1], e), final=True, **options
+    )
     assert status == Status.ISOLATED and list(iso) == [False, True, False, False]
     assert k[1] == pytest.approx(3.0) and sigma[1] == pytest.approx(1.0)
     # Two patterns of very different size: the small one's σ is below th1, the fit
@@ -85,8 +89,9 @@ def test_decision_rule_on_synthetic_sums():
     assert sigma[3] < 0.5 and list(iso) == [True, False, False, True]
     np.testing.assert_allclose(k, [10.0, 0.0, 0.0, 1.0], atol=1e-9)
     # Nothing like the patterns: unknown.
-    _, iso, _, status, _, _ = isolate_from_sums(*sums_of(rng.normal(size=400), e), final=True,
-                                                **options)  # fmt: skip
+    _, iso, _, status, _, _ = isolate_from_sums(
+        *sums_of(rng.normal(size=400), e), final=True, **options
+    )
     assert status == Status.UNKNOWN and not iso.any()
 
 
@@ -108,8 +113,10 @@ def run_synthetic_isolator(arm_plant, label, magnitude, t_f=1.0, horizon=2.0):
         builder.Connect(src.get_output_port(), iso.GetInputPort(port))
     tf_src = builder.AddSystem(ConstantVectorSource([t_f]))
     builder.Connect(tf_src.get_output_port(), iso.GetInputPort("detection_time"))
-    logs = {n: LogVectorOutput(iso.GetOutputPort(n), builder, 1 / 128)
-            for n in ["correlation", "isolated", "magnitude", "status"]}  # fmt: skip
+    logs = {
+        n: LogVectorOutput(iso.GetOutputPort(n), builder, 1 / 128)
+        for n in ["correlation", "isolated", "magnitude", "status"]
+    }
     simulator = Simulator(builder.Build())
     ApplySimulatorConfig(drake_fdi.default_simulator_config(), simulator)
     simulator.get_mutable_context().SetAccuracy(1e-6)
@@ -137,8 +144,9 @@ def test_isolator_matches_offline_statistics_on_a_run(arm_plant):
     patterns = FaultPatterns(arm_plant)
     t_f = r["detection_time"][-1, 0]
     e = patterns.energies(r.time, np.hstack([r["q"], r["v"]]), r["commanded_actuation"])
-    rs, es = sample_signals(r.time, r["fault_energy"][:, 0], e, t_f=t_f, horizon=PAPER_HORIZON,
-                            sample_period=1 / 128)  # fmt: skip
+    rs, es = sample_signals(
+        r.time, r["fault_energy"][:, 0], e, t_f=t_f, horizon=PAPER_HORIZON, sample_period=1 / 128
+    )
     offline = [np.corrcoef(rs, es[:, j])[0, 1] for j in range(4)]
     np.testing.assert_allclose(r["correlation"][-1], offline, atol=2e-3)
     k = np.linalg.lstsq(es[:, [3]], rs, rcond=None)[0][0]
@@ -168,8 +176,9 @@ def test_isolability_warns_on_proportional_motion(arm_plant):
 def test_paper_trajectory_is_isolable(nominal_run, arm_plant):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        matrix, truncated = isolability(nominal_run, FaultPatterns(arm_plant),
-                                        t_start=10.0, t_end=20.0)  # fmt: skip
+        matrix, truncated = isolability(
+            nominal_run, FaultPatterns(arm_plant), t_start=10.0, t_end=20.0
+        )
     assert truncated.labels == LABELS
     off_diagonal = np.abs(matrix[~np.eye(4, dtype=bool)])
     assert off_diagonal.max() < 0.6
@@ -196,10 +205,20 @@ def test_isolator_bad_input(arm_plant, kwargs, message):
 def test_isolator_ports(arm_plant):
     iso = FaultIsolator(arm_plant, FaultPatterns(arm_plant))
     assert [iso.get_input_port(i).get_name() for i in range(4)] == [
-        "state", "commanded_actuation", "fault_energy", "detection_time"]  # fmt: skip
+        "state",
+        "commanded_actuation",
+        "fault_energy",
+        "detection_time",
+    ]
     assert [iso.get_output_port(i).get_name() for i in range(iso.num_output_ports())] == [
-        "correlation", "isolated", "magnitude", "status", "best_fit", "fit_quality",
-        "pattern_energy"]  # fmt: skip
+        "correlation",
+        "isolated",
+        "magnitude",
+        "status",
+        "best_fit",
+        "fit_quality",
+        "pattern_energy",
+    ]
     with pytest.raises(ValueError, match="patterns must be a FaultPatterns"):
         FaultIsolator(arm_plant, ["J1-f1"])
 

@@ -332,12 +332,14 @@ def test_observer_thresholds_from_nominal_data(arm):
     assert min(thresholds) > 10 * max(exact)  # the mass error, seen by the observer
     config = MonitorConfig(observe=True, observer=ObserverConfig(joint_thresholds=thresholds))
     path = paper_trajectory(ARM_INITIAL_POSITION + np.array([0.4, -0.3]))
-    other = drake_fdi.simulate_arm(duration=8.0, trajectory=path, monitor_config=config,
-                                   monitor_model=model)  # fmt: skip
+    other = drake_fdi.simulate_arm(
+        duration=8.0, trajectory=path, monitor_config=config, monitor_model=model
+    )
     assert other.metadata["observer_diagnosis"]["status"] == "no fault"
     fault = drake_fdi.LossOfEfficiency(1, fraction=0.3, start=4.0)
-    faulty = drake_fdi.simulate_arm([fault], duration=8.0, monitor_config=config,
-                                    monitor_model=model)  # fmt: skip
+    faulty = drake_fdi.simulate_arm(
+        [fault], duration=8.0, monitor_config=config, monitor_model=model
+    )
     d = drake_fdi.Diagnosis.from_dict(faulty.metadata["observer_diagnosis"])
     assert 4.0 < d.detection_time < 5.0
     with pytest.raises(ValueError, match=r"gain must be in \(0, 10000\], got 1000000.0"):

@@ -18,9 +18,10 @@ def log_of(result):
 
 @pytest.fixture(scope="module")
 def faulty_run():
-    return drake_fdi.simulate_arm([drake_fdi.IncreasedResistance(0, 5.0, 4.0),
-                                   drake_fdi.LossOfEfficiency(1, 0.1, 4.0)],
-                                  duration=7.0)  # fmt: skip
+    return drake_fdi.simulate_arm(
+        [drake_fdi.IncreasedResistance(0, 5.0, 4.0), drake_fdi.LossOfEfficiency(1, 0.1, 4.0)],
+        duration=7.0,
+    )
 
 
 def test_offline_pipeline_matches_the_blocks(faulty_run, arm_plant):
@@ -34,8 +35,7 @@ def test_offline_pipeline_matches_the_blocks(faulty_run, arm_plant):
     # σ of the inactive patterns is sensitive to t_F (witness-exact online, interpolated
     # between 1/128 s decisions offline): measured within 6e-3.
     np.testing.assert_allclose(off.correlation, online.correlation, atol=1e-2)
-    np.testing.assert_allclose(offline["residual"][:, 0], faulty_run["residual"][:, 0],
-                               atol=2e-3)  # fmt: skip
+    np.testing.assert_allclose(offline["residual"][:, 0], faulty_run["residual"][:, 0], atol=2e-3)
     assert offline.pattern_labels == faulty_run.pattern_labels
     assert offline["status"][-1, 0] == Status.ISOLATED
     assert np.all(offline["detected"][offline.time < off.detection_time] == 0)
@@ -55,12 +55,13 @@ def test_irregular_sample_times_are_fine(faulty_run, arm_plant):
     [
         (lambda t, x, u: (t, x, u[:, :1]), r"u must have shape \(\d+, 2\), got \(\d+, 1\)"),
         (lambda t, x, u: (t[::-1], x, u), r"t must be increasing; sample 1"),
-        (lambda t, x, u: (t, np.where(np.arange(len(t))[:, None] == 5, np.inf, x), u),
-         r"x must be finite \(and not absurd\); sample 5 \(t = 0.0048828125\)"),
+        (
+            lambda t, x, u: (t, np.where(np.arange(len(t))[:, None] == 5, np.inf, x), u),
+            r"x must be finite \(and not absurd\); sample 5 \(t = 0.0048828125\)",
+        ),
     ],
-)  # fmt: skip
-def test_bad_logs_are_refused_naming_the_array_and_sample(faulty_run, arm_plant, change,
-                                                          message):  # fmt: skip
+)
+def test_bad_logs_are_refused_naming_the_array_and_sample(faulty_run, arm_plant, change, message):
     with pytest.raises(ValueError, match=message):
         analyze_log(arm_plant, *change(*log_of(faulty_run)), model=PAPER_FRICTION)
 
@@ -78,28 +79,71 @@ def test_csv_logs_by_joint_name(tmp_path, faulty_run):
     np.testing.assert_array_equal(u2, u)
     assert info["at_rest"] == []
     path.write_text("time,q:J1,q:elbow\n0,0,0\n")
-    with pytest.raises(ValueError, match=r"column 'q:elbow': no 1-dof joint 'elbow'; joints: "
-                       r"\['J1', 'J2'\]"):  # fmt: skip
+    with pytest.raises(
+        ValueError,
+        match=r"column 'q:elbow': no 1-dof joint 'elbow'; joints: "
+        r"\['J1', 'J2'\]",
+    ):
         load_log(path, plant)
 
 
 def test_identify_then_analyze_on_the_command_line(tmp_path, capsys):
     nominal, faulty = tmp_path / "nominal", tmp_path / "faulty"
-    assert main(["simulate", "--no-monitor", "--duration", "8", "--quiet",
-                 "--out", str(nominal)]) == 0  # fmt: skip
-    assert main(["simulate", "--no-monitor", "--duration", "8", "--quiet", "--fault",
-                 "efficiency:joint=1:magnitude=0.05:start=5", "--out", str(faulty)]) == 0
+    assert (
+        main(["simulate", "--no-monitor", "--duration", "8", "--quiet", "--out", str(nominal)]) == 0
+    )
+    assert (
+        main(
+            [
+                "simulate",
+                "--no-monitor",
+                "--duration",
+                "8",
+                "--quiet",
+                "--fault",
+                "efficiency:joint=1:magnitude=0.05:start=5",
+                "--out",
+                str(faulty),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
-    assert main(["identify", str(nominal / "log.npz"), "--prior-mass-error", "0.05",
-                 "--prior-friction-error", "0.2", "--out", str(tmp_path / "model")]) == 0
+    assert (
+        main(
+            [
+                "identify",
+                str(nominal / "log.npz"),
+                "--prior-mass-error",
+                "0.05",
+                "--prior-friction-error",
+                "0.2",
+                "--out",
+                str(tmp_path / "model"),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "fold 0: held-out residual std" in out
     report = json.loads((tmp_path / "model" / "identification.json").read_text())
     assert all(f["heldout_std"] < 1e-2 < f["prior_heldout_std"] for f in report["folds"])
     assert (tmp_path / "model" / "identification.png").read_bytes()[:4] == b"\x89PNG"
-    assert main(["analyze", str(faulty / "log.npz"), "--model",
-                 str(tmp_path / "model" / "model.json"), "--calibrate",
-                 str(nominal / "log.npz"), "--out", str(tmp_path / "analysis")]) == 0
+    assert (
+        main(
+            [
+                "analyze",
+                str(faulty / "log.npz"),
+                "--model",
+                str(tmp_path / "model" / "model.json"),
+                "--calibrate",
+                str(nominal / "log.npz"),
+                "--out",
+                str(tmp_path / "analysis"),
+            ]
+        )
+        == 0
+    )
     last = capsys.readouterr().out.splitlines()[-1]
     assert last.startswith("fault detected at 5.0") and "J2-f2" in last
     result = drake_fdi.SimulationResult.load(tmp_path / "analysis" / "analysis.npz")
@@ -110,18 +154,28 @@ def test_identify_then_analyze_on_the_command_line(tmp_path, capsys):
     "argv, message",
     [
         (["identify", "nowhere.npz", "--out", "o"], "LOG 'nowhere.npz' is not a file"),
-        (["analyze", "{log}", "--threshold", "1", "--calibrate", "{log}", "--out", "o"],
-         "--threshold and --calibrate: give one of them"),
+        (
+            ["analyze", "{log}", "--threshold", "1", "--calibrate", "{log}", "--out", "o"],
+            "--threshold and --calibrate: give one of them",
+        ),
         (["identify", "{log}", "--urdf", "no.urdf", "--out", "o"], "--urdf: cannot read"),
         (["identify", "{log}", "--window", "-1", "--out", "o"], r"--window must be in \(0"),
     ],
-)  # fmt: skip
+)
 def test_offline_command_errors_are_one_line(tmp_path, capsys, argv, message):
     log = tmp_path / "log.npz"
     drake_fdi.simulate_arm(duration=0.5, monitor=False).save(log)
-    argv = [a.replace("{log}", str(log)).replace("o", str(tmp_path / "o")) if a == "o"
-            else a.replace("{log}", str(log)) for a in argv]  # fmt: skip
+    argv = [
+        a.replace("{log}", str(log)).replace("o", str(tmp_path / "o"))
+        if a == "o"
+        else a.replace("{log}", str(log))
+        for a in argv
+    ]
     status = main(argv)
     err = capsys.readouterr().err
-    assert status == 2 and err.count("\n") == 1 and message.split("\\")[0][:20] in err or \
-        __import__("re").search(message, err), err
+    assert (
+        status == 2
+        and err.count("\n") == 1
+        and message.split("\\")[0][:20] in err
+        or __import__("re").search(message, err)
+    ), err

@@ -10,8 +10,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 # The data lives beside the checkout (../shared), never in it; DRAKE_FDI_PANDA_DATA overrides.
-DATA = Path(os.environ.get("DRAKE_FDI_PANDA_DATA",
-                           ROOT.parent / "shared" / "data" / "franka_panda_gaz2019"))  # fmt: skip
+DATA = Path(
+    os.environ.get("DRAKE_FDI_PANDA_DATA", ROOT.parent / "shared" / "data" / "franka_panda_gaz2019")
+)
 
 sys.path.insert(0, str(ROOT / "examples"))
 import panda_real_data  # noqa: E402
@@ -22,8 +23,11 @@ try:
 except FileNotFoundError:  # example-robot-data is in the test extra: pip install ".[test]"
     pytest.skip("needs example-robot-data's panda.urdf", allow_module_level=True)
 if not (DATA / "time.txt").is_file():
-    pytest.skip(f"no Panda data at {DATA} (the shared data folder beside the checkout, or "
-                "set DRAKE_FDI_PANDA_DATA)", allow_module_level=True)  # fmt: skip
+    pytest.skip(
+        f"no Panda data at {DATA} (the shared data folder beside the checkout, or "
+        "set DRAKE_FDI_PANDA_DATA)",
+        allow_module_level=True,
+    )
 
 
 @pytest.fixture(scope="module")

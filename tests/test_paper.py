@@ -49,8 +49,14 @@ def test_pairs_isolated_and_identified(paper_out):
 def test_results_schema(paper_out):
     _, results = paper_out
     entry = results["pairs"][0]
-    assert set(entry) >= {"faults", "detection_time", "correlation", "isolated", "magnitude",
-                          "status"}  # fmt: skip
+    assert set(entry) >= {
+        "faults",
+        "detection_time",
+        "correlation",
+        "isolated",
+        "magnitude",
+        "status",
+    }
     assert set(entry["correlation"]) == set(LABELS)
     assert len(results["max_control_torque"]) == 2
 

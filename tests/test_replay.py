@@ -155,8 +155,9 @@ def test_replay_of_a_log_analysed_offline(arm_run, tmp_path):
     plant = drake_fdi.build_arm_diagram(monitor=False).plant
     x = np.hstack([arm_run["q"], arm_run["v"]])
     u = arm_run["commanded_actuation"]
-    log = drake_fdi.analyze_log(plant, arm_run.time, x, u, model=PAPER_FRICTION,
-                                isolator=IsolatorConfig(horizon=0.5))  # fmt: skip
+    log = drake_fdi.analyze_log(
+        plant, arm_run.time, x, u, model=PAPER_FRICTION, isolator=IsolatorConfig(horizon=0.5)
+    )
     text = write_replay(log, tmp_path / "log.html", fps=4).read_text()
     assert "ground truth: not known (a recorded log, analysed offline)" in text
     assert "isolated: J1-f1" in text

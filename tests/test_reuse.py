@@ -19,9 +19,13 @@ def simulate_other_plant(name, faults, duration=6.0):
     plant, state, command = add_driven_plant(builder, name, faults)
     friction = OTHER_FRICTION
     monitor = add_energy_monitor(
-        builder, plant, friction, state=state, commanded_actuation=command,
+        builder,
+        plant,
+        friction,
+        state=state,
+        commanded_actuation=command,
         config=MonitorConfig(window=0.5, floor=0.01),
-    )  # fmt: skip
+    )
     logs = {
         "residual": LogVectorOutput(monitor.residual.GetOutputPort("residual"), builder, 1 / 256),
         "detection_time": LogVectorOutput(
@@ -36,8 +40,9 @@ def simulate_other_plant(name, faults, duration=6.0):
     config = default_simulator_config()
     ApplySimulatorConfig(config, simulator)
     simulator.get_mutable_context().SetAccuracy(config.accuracy)  # for the witness
-    plant.SetPositions(plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()),
-                       [0.3, 0.2])  # fmt: skip
+    plant.SetPositions(
+        plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()), [0.3, 0.2]
+    )
     simulator.AdvanceTo(duration)
     ctx = simulator.get_context()
     return plant, {k: log.FindLog(ctx).data().T for k, log in logs.items()}

@@ -45,9 +45,9 @@ class Corrupt(LeafSystem):
         super().__init__()
         self._in = self.DeclareVectorInputPort("in", size)
         self._window, self._value, self._index = (t1, t2), value, index
-        self.DeclareVectorOutputPort("out", size, self._calc,
-                                     prerequisites_of_calc={self._in.ticket(),
-                                                            self.time_ticket()})  # fmt: skip
+        self.DeclareVectorOutputPort(
+            "out", size, self._calc, prerequisites_of_calc={self._in.ticket(), self.time_ticket()}
+        )
 
     def _calc(self, context, output):
         x = self._in.Eval(context).copy()
@@ -56,8 +56,16 @@ class Corrupt(LeafSystem):
         output.SetFromVector(x)
 
 
-def run_corrupted(target, value, *, index=None, window=(1.0, 1.05), duration=3.0,
-                  localization="witness", fault_start=2.0):  # fmt: skip
+def run_corrupted(
+    target,
+    value,
+    *,
+    index=None,
+    window=(1.0, 1.05),
+    duration=3.0,
+    localization="witness",
+    fault_start=2.0,
+):
     """The paper's arm with a 10 N m resistance at ``fault_start``; the monitor's
     ``target`` input ("actuation" or "state") corrupted on ``window``."""
     builder = DiagramBuilder()
@@ -65,8 +73,9 @@ def run_corrupted(target, value, *, index=None, window=(1.0, 1.05), duration=3.0
     friction = builder.AddSystem(drake_fdi.JointFriction(plant, PAPER_FRICTION))
     pid = builder.AddSystem(PidController(kp=[1e4, 4e3], ki=[1e4, 4e3], kd=[600, 200]))
     source = builder.AddSystem(TrajectorySource(paper_trajectory(), 1))
-    injector = builder.AddSystem(drake_fdi.FaultInjector(
-        plant, [drake_fdi.IncreasedResistance(0, 10.0, fault_start)]))  # fmt: skip
+    injector = builder.AddSystem(
+        drake_fdi.FaultInjector(plant, [drake_fdi.IncreasedResistance(0, 10.0, fault_start)])
+    )
     state, command = plant.get_state_output_port(), pid.get_output_port_control()
     builder.Connect(state, friction.get_input_port())
     builder.Connect(friction.get_output_port(), plant.get_applied_generalized_force_input_port())
@@ -80,19 +89,24 @@ def run_corrupted(target, value, *, index=None, window=(1.0, 1.05), duration=3.0
     builder.Connect(command if target == "actuation" else state, corrupt.get_input_port())
     measured = corrupt.get_output_port()
     monitor = drake_fdi.add_energy_monitor(
-        builder, plant, PAPER_FRICTION,
+        builder,
+        plant,
+        PAPER_FRICTION,
         state=measured if target == "state" else state,
         commanded_actuation=measured if target == "actuation" else command,
         config=MonitorConfig(detector=DetectorConfig(localization=localization)),
-    )  # fmt: skip
-    logs = {name: LogVectorOutput(port, builder, 1 / 1024)
-            for name, port in monitor.output_ports().items()}  # fmt: skip
+    )
+    logs = {
+        name: LogVectorOutput(port, builder, 1 / 1024)
+        for name, port in monitor.output_ports().items()
+    }
     simulator = Simulator(builder.Build())
     config = drake_fdi.default_simulator_config()
     ApplySimulatorConfig(config, simulator)
     simulator.get_mutable_context().SetAccuracy(config.accuracy)
-    plant.SetPositions(plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()),
-                       [-np.pi / 2, 0.0])  # fmt: skip
+    plant.SetPositions(
+        plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()), [-np.pi / 2, 0.0]
+    )
     simulator.AdvanceTo(duration)
     context = simulator.get_context()
     out = {name: log.FindLog(context).data().T for name, log in logs.items()}
@@ -112,8 +126,9 @@ def run_corrupted(target, value, *, index=None, window=(1.0, 1.05), duration=3.0
         ("state", math.inf, None, "sampled"),
     ],
 )
-def test_invalid_burst_is_flagged_skipped_and_the_later_fault_detected(target, value, index,
-                                                                        localization):  # fmt: skip
+def test_invalid_burst_is_flagged_skipped_and_the_later_fault_detected(
+    target, value, index, localization
+):
     d, out = run_corrupted(target, value, index=index, localization=localization)
     t, valid, r = out["time"], out["valid"][:, 0], out["residual"][:, 0]
     # Flagged from the burst until the first check (every 1/64 s) after a clean interval.
@@ -147,8 +162,11 @@ def test_offline_pipeline_reports_the_stretch_and_analyses_the_rest(arm_plant):
     bad = (r.time >= 1.0) & (r.time < 1.05)
     u[bad] = np.nan
     balance = EnergyBalance(arm_plant, PAPER_FRICTION)
-    with pytest.raises(ValueError, match=r"u must be finite \(and not absurd\); sample 1024 "
-                       r"\(t = 1.0\) is \[nan nan\]"):  # fmt: skip
+    with pytest.raises(
+        ValueError,
+        match=r"u must be finite \(and not absurd\); sample 1024 "
+        r"\(t = 1.0\) is \[nan nan\]",
+    ):
         balance.fault_energy(r.time, x, u)
     assert invalid_stretches(r.time, x, u) == [(1.0, 1.0498046875)]
     w = balance.fault_energy(r.time, x, u, invalid="skip")
@@ -175,17 +193,26 @@ def test_bad_states_give_named_errors_not_a_process_exit(arm_plant):
 
 
 def test_runaway_fault_parameters_are_rejected_up_front():
-    with pytest.raises(ValueError, match=r"frequency must be in \(0, 10000\], got 1e\+300 "
-                       r"\(beyond a rigid-body model"):  # fmt: skip
+    with pytest.raises(
+        ValueError,
+        match=r"frequency must be in \(0, 10000\], got 1e\+300 "
+        r"\(beyond a rigid-body model",
+    ):
         drake_fdi.Vibration(0, 1.0, 1e300, 0.0, waveform="square")
-    with pytest.raises(ValueError, match=r"vibration frequency 1000 Hz needs integrator steps "
-                       r"<= 1/\(8 f\) = 0.125 ms, but the simulator's max_step_size is "
-                       r"0.977 ms"):  # fmt: skip
+    with pytest.raises(
+        ValueError,
+        match=r"vibration frequency 1000 Hz needs integrator steps "
+        r"<= 1/\(8 f\) = 0.125 ms, but the simulator's max_step_size is "
+        r"0.977 ms",
+    ):
         drake_fdi.simulate_arm([drake_fdi.Vibration(0, 1.0, 1e3, 0.0)], duration=0.05)
     with pytest.raises(ValueError, match=r"position must be in \[-1000, 1000\], got 1e\+300"):
         drake_fdi.LockedJoint(0, 0.0, position=1e300)
-    with pytest.raises(ValueError, match=r"magnitude must be in \(0, 1e\+06\], got 1e\+308 "
-                       r"\(larger values overflow"):  # fmt: skip
+    with pytest.raises(
+        ValueError,
+        match=r"magnitude must be in \(0, 1e\+06\], got 1e\+308 "
+        r"\(larger values overflow",
+    ):
         drake_fdi.IncreasedResistance(0, 1e308, 0.0)
     with pytest.raises(ValueError, match=r"window must span at most 65536 samples"):
         drake_fdi.simulate_arm(duration=0.05, monitor_config=MonitorConfig(window=1e5))
@@ -193,9 +220,12 @@ def test_runaway_fault_parameters_are_rejected_up_front():
 
 def test_stiff_run_stops_fast_with_the_time_and_the_likely_cause():
     start = time.perf_counter()
-    with pytest.raises(SimulationError, match=r"the simulation stopped at t = 1.8\d+e-05 s "
-                       r"\(Error control wants to select step smaller than minimum allowed "
-                       r"\(1e-07\)\); likely cause: the active faults \(J1-f1\)"):  # fmt: skip
+    with pytest.raises(
+        SimulationError,
+        match=r"the simulation stopped at t = 1.8\d+e-05 s "
+        r"\(Error control wants to select step smaller than minimum allowed "
+        r"\(1e-07\)\); likely cause: the active faults \(J1-f1\)",
+    ):
         drake_fdi.simulate_arm([drake_fdi.IncreasedResistance(0, 1e6, 0.0)], duration=0.05)
     assert time.perf_counter() - start < 10  # it took 92 s for 0.05 s before
 
@@ -203,14 +233,16 @@ def test_stiff_run_stops_fast_with_the_time_and_the_likely_cause():
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--fault", "vibration:joint=0:magnitude=1:frequency=1e9:waveform=square"],
-         r"frequency must be in \(0, 10000\]"),
+        (
+            ["--fault", "vibration:joint=0:magnitude=1:frequency=1e9:waveform=square"],
+            r"frequency must be in \(0, 10000\]",
+        ),
         (["--fault", "resistance:joint=0:magnitude=1e6:start=0"], "the simulation stopped at"),
         (["--fault", "locked:joint=0:position=1e300"], r"position must be in \[-1000, 1000\]"),
         (["--fault", "resistance:joint=0:magnitude=1e308"], r"magnitude must be in \(0, 1e\+06\]"),
         (["--window", "1e6"], "window must span at most 65536 samples"),
     ],
-)  # fmt: skip
+)
 def test_cli_runaways_are_one_line_errors(capsys, tmp_path, argv, message):
     out = tmp_path / "out"
     status = main(["simulate", *argv, "--duration", "0.05", "--out", str(out), "--quiet"])
@@ -224,13 +256,16 @@ def test_cli_runaways_are_one_line_errors(capsys, tmp_path, argv, message):
 
 
 def test_values_are_converted_and_nonsense_is_named():
-    fault = drake_fdi.IncreasedResistance(np.int64(1), np.float32(2.0), np.float64(1.0),
-                                          velocity_tolerance=np.float32(0.02))  # fmt: skip
+    fault = drake_fdi.IncreasedResistance(
+        np.int64(1), np.float32(2.0), np.float64(1.0), velocity_tolerance=np.float32(0.02)
+    )
     assert type(fault.actuator) is int and type(fault.magnitude) is float
     assert type(fault.velocity_tolerance) is float and type(fault.start) is float
     cases = [
-        (lambda: drake_fdi.IncreasedResistance(0, 1.0, 1.0, velocity_tolerance="0.01"),
-         "velocity_tolerance must be a finite number, got '0.01'"),
+        (
+            lambda: drake_fdi.IncreasedResistance(0, 1.0, 1.0, velocity_tolerance="0.01"),
+            "velocity_tolerance must be a finite number, got '0.01'",
+        ),
         (lambda: drake_fdi.IncreasedResistance(0, True, 1.0), "magnitude must be a finite number"),
         (lambda: drake_fdi.IncreasedResistance(True, 1.0, 1.0), "actuator must be a non-negative"),
         (lambda: drake_fdi.CoulombViscousFriction(coulomb="abc"), "coulomb must be numeric"),
@@ -238,9 +273,11 @@ def test_values_are_converted_and_nonsense_is_named():
         (lambda: paper_trajectory([np.nan, 0.0]), r"q0 must be finite"),
         (lambda: velocity_profile_trajectory([[(0, 0), (1, 1)]], [np.inf]), "q0 must be finite"),
         (lambda: crossing_time([], []), "times and margins must be 1-D arrays"),
-        (lambda: drake_fdi.simulate_arm(duration=0.1, monitor_config={"window": 1.0}),
-         "monitor_config: config must be a MonitorConfig, got dict"),
-    ]  # fmt: skip
+        (
+            lambda: drake_fdi.simulate_arm(duration=0.1, monitor_config={"window": 1.0}),
+            "monitor_config: config must be a MonitorConfig, got dict",
+        ),
+    ]
     for make, message in cases:
         with pytest.raises(ValueError, match=message):
             make()
@@ -261,11 +298,17 @@ def run_threshold(plant, duration=0.5, **bounds):
 
 
 def test_negative_bounds_are_caught_on_the_run(arm_plant):
-    with pytest.raises(ValueError, match=r"mass_bound\(q\) must be finite and >= 0 \(eq. 18\), "
-                       r"got -1.0 at t = 0 s"):  # fmt: skip
+    with pytest.raises(
+        ValueError,
+        match=r"mass_bound\(q\) must be finite and >= 0 \(eq. 18\), "
+        r"got -1.0 at t = 0 s",
+    ):
         run_threshold(arm_plant, mass_bound=lambda q: -1.0)
-    with pytest.raises(ValueError, match=r"gravity_bound must be >= 0 \(eq. 18\), but it was "
-                       r"negative for 0.0\d+ s of the run up to t = 0.0\d+ s"):  # fmt: skip
+    with pytest.raises(
+        ValueError,
+        match=r"gravity_bound must be >= 0 \(eq. 18\), but it was "
+        r"negative for 0.0\d+ s of the run up to t = 0.0\d+ s",
+    ):
         run_threshold(arm_plant, gravity_bound=lambda q: np.sin(q) - 0.5)
 
 
@@ -292,7 +335,7 @@ def test_joint_friction_spares_a_floating_base():
     block = drake_fdi.JointFriction(plant, drake_fdi.CoulombViscousFriction(2.0, 3.0))
     context = block.CreateDefaultContext()
     x = np.zeros(plant.num_positions() + 7)
-    x[plant.num_positions():] = 1.0  # every velocity 1
+    x[plant.num_positions() :] = 1.0  # every velocity 1
     block.get_input_port().FixValue(context, x)
     force = block.get_output_port().Eval(context)
     hinge = plant.GetJointByName("hinge").velocity_start()
@@ -308,8 +351,13 @@ def test_joint_friction_spares_a_floating_base():
 def test_bad_output_folders_are_one_line_errors_before_simulating(capsys, tmp_path, kind):
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
-    out = {"empty": "", "file": str(a_file), "under_file": str(a_file / "sub"),
-           "dev_null": "/dev/null", "unwritable": "/proc/drake_fdi_out"}[kind]  # fmt: skip
+    out = {
+        "empty": "",
+        "file": str(a_file),
+        "under_file": str(a_file / "sub"),
+        "dev_null": "/dev/null",
+        "unwritable": "/proc/drake_fdi_out",
+    }[kind]
     start = time.perf_counter()
     for command in (["simulate", "--duration", "5"], ["paper"]):
         status = main([*command, "--out", out, "--quiet"])
@@ -321,14 +369,40 @@ def test_bad_output_folders_are_one_line_errors_before_simulating(capsys, tmp_pa
 
 def test_outputs_of_a_run_appear_together_with_a_manifest(tmp_path, capsys):
     out = tmp_path / "out"
-    assert main(["simulate", "--fault", "resistance:joint=0:magnitude=10:start=0.5",
-                 "--duration", "1", "--out", str(out), "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "simulate",
+                "--fault",
+                "resistance:joint=0:magnitude=10:start=0.5",
+                "--duration",
+                "1",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     first = json.loads((out / "manifest.json").read_text())
     assert first["files"] == ["isolation.png", "joints.png", "log.npz", "residual.png"]
     # A failing run leaves the folder as it was ...
     before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
-    assert main(["simulate", "--fault", "resistance:joint=0:magnitude=1e6:start=0",
-                 "--duration", "0.05", "--out", str(out), "--quiet"]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "simulate",
+                "--fault",
+                "resistance:joint=0:magnitude=1e6:start=0",
+                "--duration",
+                "0.05",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 2
+    )
     assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
     # ... a complete one replaces the set: no stale isolation.png beside the new log.
     assert main(["simulate", "--duration", "0.5", "--out", str(out), "--quiet"]) == 0
@@ -362,8 +436,9 @@ def _session_members(sid):
 def test_workers_exit_when_their_parent_is_killed(tmp_path):
     script = tmp_path / "campaign.py"
     script.write_text(_LONG_CASES)
-    parent = subprocess.Popen([sys.executable, str(script)], start_new_session=True,
-                              stderr=subprocess.DEVNULL)  # fmt: skip
+    parent = subprocess.Popen(
+        [sys.executable, str(script)], start_new_session=True, stderr=subprocess.DEVNULL
+    )
     sid = os.getsid(parent.pid)
     deadline = time.time() + 60
     while len(_session_members(sid)) < 4 and time.time() < deadline:  # parent, 2 workers,
@@ -379,10 +454,13 @@ def test_workers_exit_when_their_parent_is_killed(tmp_path):
 
 def test_missing_main_guard_is_explained(tmp_path):
     script = tmp_path / "unguarded.py"
-    script.write_text("from drake_fdi.parallel import simulate_many\n"
-                      "simulate_many([{'duration': 0.1}] * 2, processes=2)\n")  # fmt: skip
-    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                            timeout=120)  # fmt: skip
+    script.write_text(
+        "from drake_fdi.parallel import simulate_many\n"
+        "simulate_many([{'duration': 0.1}] * 2, processes=2)\n"
+    )
+    result = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120
+    )
     assert result.returncode != 0
     # the traceback's last exception line (multiprocessing's resource tracker may warn after it)
     errors = [line for line in result.stderr.splitlines() if line.startswith("RuntimeError")]

@@ -79,13 +79,17 @@ def test_constant_threshold_without_uncertainty(arm_plant):
         (dict(window=1.0, mass_bound=-1.0), "mass_bound must be >= 0"),
         (dict(window=1.0, floor=-0.1), "floor must be >= 0"),
         (dict(window=1.0, gravity_bound=[1.0, -1.0]), "gravity_bound must be finite and >= 0"),
-        (dict(window=1.0, friction_bound=[1.0, 1.0, 1.0]), "friction_bound must be a scalar or "
-                                                          "have length 2"),
-        (dict(window=1.0, friction_bound=lambda v: float(v[0])), "friction_bound must be a "
-                                                                 "constant or a callable"),
+        (
+            dict(window=1.0, friction_bound=[1.0, 1.0, 1.0]),
+            "friction_bound must be a scalar or have length 2",
+        ),
+        (
+            dict(window=1.0, friction_bound=lambda v: float(v[0])),
+            "friction_bound must be a constant or a callable",
+        ),
         (dict(window=1.0, gravity_bound=lambda q: np.ones(3)), "gravity_bound must return 2"),
     ],
-)  # fmt: skip
+)
 def test_threshold_bad_input(arm_plant, kwargs, message):
     with pytest.raises(ValueError, match=message):
         EnergyThreshold(arm_plant, **kwargs)

@@ -19,16 +19,22 @@ from robots import UR5_FRICTION, add_ur5, simulate_ur5
 
 def test_discrete_plant_is_refused_with_the_measured_reason():
     plant = drake_fdi.add_two_link_arm(DiagramBuilder(), time_step=1e-3)
-    with pytest.raises(ValueError, match=r"EnergyResidual: plant is discrete \(time_step = "
-                       r"0.001 s\).*6.9 J on the paper's 2-link arm.*allow_discrete_plant=True"):
-        EnergyResidual(plant, PAPER_FRICTION, window=1.0)  # fmt: skip
+    with pytest.raises(
+        ValueError,
+        match=r"EnergyResidual: plant is discrete \(time_step = "
+        r"0.001 s\).*6.9 J on the paper's 2-link arm.*allow_discrete_plant=True",
+    ):
+        EnergyResidual(plant, PAPER_FRICTION, window=1.0)
     builder = DiagramBuilder()
     plant = add_ur5(builder, time_step=1e-3)
     with pytest.raises(ValueError, match="plant is discrete"):
         drake_fdi.add_energy_monitor(
-            builder, plant, UR5_FRICTION, state=plant.get_state_output_port(),
+            builder,
+            plant,
+            UR5_FRICTION,
+            state=plant.get_state_output_port(),
             commanded_actuation=plant.get_state_output_port(),
-        )  # fmt: skip
+        )
 
 
 def test_why_a_discrete_plant_is_refused():
@@ -49,9 +55,12 @@ def test_why_a_discrete_plant_is_refused():
 def test_witness_detector_without_accuracy_fails_at_initialization_saying_what_to_call():
     handles = drake_fdi.build_arm_diagram([drake_fdi.IncreasedResistance(0, 10.0, 0.5)])
     simulator = Simulator(handles.diagram)  # Drake's default: RK3 with error control
-    with pytest.raises(RuntimeError, match=r"call simulator.get_mutable_context\(\)."
-                       r"SetAccuracy\(1e-5\).*or build the detector with "
-                       r"localization='sampled'"):  # fmt: skip
+    with pytest.raises(
+        RuntimeError,
+        match=r"call simulator.get_mutable_context\(\)."
+        r"SetAccuracy\(1e-5\).*or build the detector with "
+        r"localization='sampled'",
+    ):
         simulator.Initialize()
 
 
@@ -65,8 +74,9 @@ def test_sampled_detector_works_with_drakes_default_simulator():
     handles.plant.SetPositions(plant_context, handles.trajectory.value(0.0).ravel())
     simulator.AdvanceTo(1.0)
     t_f = handles.monitor.diagnose(simulator.get_context()).detection_time
-    reference = drake_fdi.simulate_arm([drake_fdi.IncreasedResistance(0, 10.0, 0.5)],
-                                       duration=1.0, monitor_config=config)  # fmt: skip
+    reference = drake_fdi.simulate_arm(
+        [drake_fdi.IncreasedResistance(0, 10.0, 0.5)], duration=1.0, monitor_config=config
+    )
     assert 0.5 < t_f < 0.7  # the joint starts moving at 0.5 s
     assert t_f == pytest.approx(reference.diagnosis.detection_time, abs=2e-3)
 
@@ -117,7 +127,10 @@ def test_ur5_labels_use_the_plants_names(ur5_efficiency_runs):
     exact, _ = ur5_efficiency_runs
     assert exact.metadata["actuator_names"][:2] == ["shoulder_pan_joint", "shoulder_lift_joint"]
     assert exact.pattern_labels[:3] == [
-        "shoulder_pan_joint-f1", "shoulder_pan_joint-f2", "shoulder_lift_joint-f1"]  # fmt: skip
+        "shoulder_pan_joint-f1",
+        "shoulder_pan_joint-f2",
+        "shoulder_lift_joint-f1",
+    ]
     assert exact.metadata["faults"][0]["label"] == "shoulder_lift_joint-f2"
     d = exact.diagnosis
     assert d.status == Status.ISOLATED
@@ -132,8 +145,10 @@ def test_ur5_with_model_error_shows_what_the_monitor_thinks(ur5_efficiency_runs)
     _, wrong = ur5_efficiency_runs
     d = wrong.diagnosis
     sigma = dict(zip(d.labels, d.correlation, strict=True))
-    assert max(sigma, key=sigma.get) == "shoulder_lift_joint-f2" and sigma[
-        "shoulder_lift_joint-f2"] > 0.99  # fmt: skip
+    assert (
+        max(sigma, key=sigma.get) == "shoulder_lift_joint-f2"
+        and sigma["shoulder_lift_joint-f2"] > 0.99
+    )
     best = d.best_fit_faults
     assert max(best, key=best.get) == "shoulder_lift_joint-f2"
     assert d.isolated_faults["shoulder_lift_joint-f2"] < 0.5 * 0.3
@@ -165,8 +180,10 @@ def test_skipped_panda_test_prints_its_reason(tmp_path):
     env = {"DRAKE_FDI_PANDA_DATA": str(tmp_path / "nowhere"), "PATH": "/usr/bin:/bin"}
     out = subprocess.run(
         [sys.executable, "-m", "pytest", "tests/test_panda.py", "-p", "no:cacheprovider"],
-        capture_output=True, text=True, env=env, cwd=str(__import__("pathlib").Path(
-            __file__).resolve().parent.parent),
-    ).stdout  # fmt: skip
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=str(__import__("pathlib").Path(__file__).resolve().parent.parent),
+    ).stdout
     lines = [line for line in out.splitlines() if line.startswith("SKIPPED")]
     assert len(lines) == 1 and f"no Panda data at {tmp_path / 'nowhere'}" in lines[0], out
