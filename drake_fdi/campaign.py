@@ -37,7 +37,7 @@ import numpy as np
 from pydrake.common.yaml import yaml_dump_typed
 
 from drake_fdi._validation import check_range
-from drake_fdi.faults import make_fault
+from drake_fdi.faults import SIZE_FIELDS, make_fault
 from drake_fdi.scenario import Scenario, _loads_typed, _read_yaml_text
 
 __all__ = [
@@ -49,7 +49,6 @@ __all__ = [
     "simulate_run",
 ]
 
-_MAGNITUDE_FIELD = {"resistance": "magnitude", "efficiency": "fraction", "vibration": "amplitude"}
 #: Period (s) at which a run's residual and threshold are kept for the ROC.
 RESIDUAL_PERIOD = 1.0 / 64.0
 
@@ -97,10 +96,10 @@ class CampaignConfig:
         ):
             raise ValueError(f"runs must be an integer in [1, 1e6], got {self.runs!r}")
         check_range("nominal_share", self.nominal_share, 0.0, 1.0, low_open=False)
-        unknown = sorted(set(self.faults) - set(_MAGNITUDE_FIELD))
+        unknown = sorted(set(self.faults) - set(SIZE_FIELDS))
         if unknown or (not self.faults and self.nominal_share < 1):
             raise ValueError(
-                f"faults must map some of {sorted(_MAGNITUDE_FIELD)} to [min, max] "
+                f"faults must map some of {sorted(SIZE_FIELDS)} to [min, max] "
                 f"magnitudes, got {self.faults!r}"
             )
         for kind, span in self.faults.items():
@@ -169,7 +168,7 @@ def run_spec(config: CampaignConfig, index: int) -> Scenario:
             config.base.model, mass_error=mass_error, friction_error=friction_error
         )
     if not nominal and kind:
-        fields = {"actuator": actuator, "start": onset, _MAGNITUDE_FIELD[kind]: magnitude}
+        fields = {"actuator": actuator, "start": onset, SIZE_FIELDS[kind]: magnitude}
         if kind == "vibration":
             fields["frequency"] = config.vibration_frequency
         scenario.faults = [make_fault(kind, **fields)]
@@ -198,7 +197,7 @@ def simulate_run(config_text: str, index: int, base_directory: str = "") -> dict
                 if fault is None
                 else {
                     **fault.to_dict(),
-                    "magnitude": fault.magnitude_value,
+                    "magnitude": fault.size,
                     "label": result.metadata["faults"][0]["label"],
                 },
                 "diagnosis": result.metadata["diagnosis"],

@@ -1,4 +1,4 @@
-"""Actuator faults, paper eqs. (10)–(14): immutable value objects (pure numpy).
+"""Actuator faults, paper eqs. (10)–(14): plain dataclasses, validated (pure numpy).
 
 Each fault has ``actuator`` (the 0-based index of the plant's actuator it hits),
 ``start`` (s) and ``end`` (s, ``None`` = permanent); it is active on
@@ -19,6 +19,11 @@ The paper numbers the fault types j = 1..4 as above; a pattern or fault label
 most arms) the actuator index is the joint index; on others (Drake's Acrobot drives only
 its elbow) it is not. The block that injects faults is
 :class:`~drake_fdi.injector.FaultInjector`.
+
+Each kind's size K is one field, named by the class's ``size_field`` (``magnitude`` of
+a resistance, ``fraction`` of a loss of efficiency, ``amplitude`` of a vibration; a locked
+joint has none: its ``stiffness`` is how hard it is held, not how large the fault is) and
+read as :attr:`~_FaultBase.size`; the command line, campaigns and records use these.
 
 sgn_ε is the smoothed sign of :mod:`drake_fdi.friction`. The vibration's phase starts
 at the onset, so a sine fault switches on without a jump.
@@ -41,6 +46,7 @@ __all__ = [
     "LockedJoint",
     "LossOfEfficiency",
     "Vibration",
+    "SIZE_FIELDS",
     "describe_pattern",
     "make_fault",
 ]
@@ -98,6 +104,7 @@ class _FaultBase:
     kind: str = ""
     pattern_index: int = 0  # the paper's fault-type number j in f_ij (eqs. 11–14)
     required: tuple = ()  # the fields plain data (make_fault, the CLI) must give
+    size_field: str | None = None  # the field holding the fault's size K (None: no size)
 
     def active(self, t):
         """True where ``start <= t < end`` (``t`` scalar or array)."""
@@ -129,9 +136,18 @@ class _FaultBase:
         return f"{name}-f{self.pattern_index}"
 
     @property
+    def size(self) -> float | None:
+        """The fault's size K, the field named by ``size_field`` (torque, fraction or
+        amplitude); None for a locked joint."""
+        return None if self.size_field is None else float(getattr(self, self.size_field))
+
+    @property
     def magnitude_value(self) -> float | None:
-        """The fault's size K (torque, fraction or amplitude); None for a locked joint."""
-        return None
+        """Deprecated: :attr:`size`."""
+        from drake_fdi._deprecation import warn_renamed
+
+        warn_renamed("Fault.magnitude_value", "Fault.size")
+        return self.size
 
     def to_dict(self) -> dict:
         """Plain data (kind and fields), e.g. for JSON or a worker process."""
@@ -159,6 +175,7 @@ class IncreasedResistance(_FaultBase):
     velocity_tolerance: float = DEFAULT_VELOCITY_TOLERANCE
 
     required = ("actuator", "magnitude", "start")
+    size_field = "magnitude"
     kind = "resistance"
     pattern_index = 1
 
@@ -177,18 +194,15 @@ class IncreasedResistance(_FaultBase):
         tolerance = check_range("velocity_tolerance", self.velocity_tolerance, 0.0, 1e3)
         _set(self, "velocity_tolerance", tolerance)
 
-    @property
-    def magnitude_value(self) -> float:
-        return self.magnitude
-
-    def torque(self, t, q, v, tau, held=0.0):
-        """f while active, for the joint's position ``q``, velocity ``v``, command ``tau``."""
+    def torque(self, t, q, v, u, held=0.0):
+        """f while active, for the joint's position ``q``, velocity ``v`` and the
+        actuator's commanded actuation ``u``."""
         return -self.magnitude * smooth_sign(v, self.velocity_tolerance)
 
 
 @dataclass
 class LossOfEfficiency(_FaultBase):
-    """Loss of actuator efficiency, f = −K τ (paper eq. 12); K = 1 is a free joint.
+    """Loss of actuator efficiency, f = −K u (paper eq. 12); K = 1 is a free joint.
 
     Args:
         actuator: 0-based index of the plant's actuator (not of a joint).
@@ -203,6 +217,7 @@ class LossOfEfficiency(_FaultBase):
     end: float | None = None
 
     required = ("actuator", "fraction", "start")
+    size_field = "fraction"
     kind = "efficiency"
     pattern_index = 2
 
@@ -215,17 +230,13 @@ class LossOfEfficiency(_FaultBase):
         _check_window(self)
         _set(self, "fraction", check_range("fraction", self.fraction, 0.0, 1.0))
 
-    @property
-    def magnitude_value(self) -> float:
-        return self.fraction
-
-    def torque(self, t, q, v, tau, held=0.0):
-        return -self.fraction * as_array(tau)
+    def torque(self, t, q, v, u, held=0.0):
+        return -self.fraction * as_array(u)
 
 
 @dataclass
 class LockedJoint(_FaultBase):
-    """Locked joint, f = −τ + u(q, q_L), u = −k_p (q − q_L) − k_d q̇ (paper eq. 13).
+    """Locked joint, f = −u − k_p (q − q_L) − k_d q̇ (paper eq. 13).
 
     The actuator's command is cancelled and a stiff PD law holds the joint it drives
     at q_L.
@@ -280,10 +291,10 @@ class LockedJoint(_FaultBase):
             return previous
         return q if self.position is None else self.position
 
-    def torque(self, t, q, v, tau, held=0.0):
+    def torque(self, t, q, v, u, held=0.0):
         """f while active; ``held`` is the locked position q_L."""
         q_lock = held if self.position is None else self.position
-        return -as_array(tau) - self.stiffness * (as_array(q) - q_lock) - self.damping * as_array(v)
+        return -as_array(u) - self.stiffness * (as_array(q) - q_lock) - self.damping * as_array(v)
 
 
 _WAVEFORMS = ("sine", "square")
@@ -313,6 +324,7 @@ class Vibration(_FaultBase):
     waveform: str = "sine"
 
     required = ("actuator", "amplitude", "frequency", "start")
+    size_field = "amplitude"
     kind = "vibration"
     pattern_index = 4
 
@@ -342,10 +354,6 @@ class Vibration(_FaultBase):
         if not isinstance(self.waveform, str) or self.waveform not in _WAVEFORMS:
             raise ValueError(f"waveform must be one of {_WAVEFORMS}, got {self.waveform!r}")
 
-    @property
-    def magnitude_value(self) -> float:
-        return self.amplitude
-
     def event_periods(self):
         if self.waveform == "square":
             return ((0.5 / self.frequency, self.start),)
@@ -359,7 +367,7 @@ class Vibration(_FaultBase):
     def held_value(self, t, q, previous, switched_on):
         return float(self.square_level(t)) if self.waveform == "square" else 0.0
 
-    def torque(self, t, q, v, tau, held=None):
+    def torque(self, t, q, v, u, held=None):
         """f while active; for the square wave ``held`` is the current ±1 level."""
         if self.waveform == "sine":
             phase = 2.0 * math.pi * self.frequency * (as_array(t) - self.start)
@@ -373,6 +381,11 @@ Fault = IncreasedResistance | LossOfEfficiency | LockedJoint | Vibration
 #: Fault kinds by the names the CLI and plain-data configs use.
 FAULT_KINDS: dict[str, type] = {
     cls.kind: cls for cls in (IncreasedResistance, LossOfEfficiency, LockedJoint, Vibration)
+}
+
+#: The field holding each kind's size K (the kinds that have one).
+SIZE_FIELDS: dict[str, str] = {
+    kind: cls.size_field for kind, cls in FAULT_KINDS.items() if cls.size_field
 }
 
 

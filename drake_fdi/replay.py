@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import gc
 import html
+import logging
 import math
 from pathlib import Path
 
@@ -167,6 +168,7 @@ def write_replay(
     camera=None,
     port: int | None = None,
     fps: float = REPLAY_FPS,
+    quiet: bool = False,
 ) -> Path:
     """Writes the Meshcat replay of ``result`` to ``path`` (an .html file); returns it.
 
@@ -181,6 +183,8 @@ def write_replay(
             the paper arm's plane of motion from the front.
         port: Meshcat's local port (None: the first free one in 7000–7099).
         fps: frames per second of the replay.
+        quiet: silence Drake's INFO line about the Meshcat server it starts (and stops
+            before returning).
     """
     from drake_fdi._validation import as_finite_vector, check_range
 
@@ -210,7 +214,14 @@ def write_replay(
     for i, fault in enumerate(result.metadata.get("faults", [])):
         if not math.isfinite(fault.get("start", math.nan)):
             raise ValueError(f"result's faults[{i}] has no finite start: {fault!r}")
-    page = _record(result, q, plant_builder, camera, port, fps)
+    drake_log = logging.getLogger("drake")
+    level = drake_log.level
+    if quiet:
+        drake_log.setLevel(logging.WARNING)
+    try:
+        page = _record(result, q, plant_builder, camera, port, fps)
+    finally:
+        drake_log.setLevel(level)
     gc.collect()  # the recording's last references (a cycle): the server closes here
     caption = _caption(result, result.diagnosis)
     page = (

@@ -27,7 +27,8 @@ class SimulationResult:
     names the plant gives its parts: ``"pattern_labels"`` (the isolator's patterns, in
     the order of the ``correlation``/``magnitude`` columns), ``"actuator_names"`` and
     ``"position_names"``, ``"faults"`` (the injected faults as plain data, each with its
-    ``"label"``) and ``"diagnosis"`` (see :attr:`diagnosis`).
+    ``"label"``), ``"diagnosis"`` (see :attr:`diagnosis`) and, with the momentum observer,
+    ``"observer_diagnosis"`` (:attr:`observer_diagnosis`).
     """
 
     time: np.ndarray
@@ -48,6 +49,12 @@ class SimulationResult:
     def diagnosis(self) -> Diagnosis | None:
         """The monitor's verdict at the end of the run (None without a monitor)."""
         data = self.metadata.get("diagnosis")
+        return None if data is None else Diagnosis.from_dict(data)
+
+    @property
+    def observer_diagnosis(self) -> Diagnosis | None:
+        """The momentum observer's verdict (None when the run had no observer)."""
+        data = self.metadata.get("observer_diagnosis")
         return None if data is None else Diagnosis.from_dict(data)
 
     def __getitem__(self, name: str) -> np.ndarray:

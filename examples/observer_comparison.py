@@ -37,15 +37,14 @@ def single_fault_table(duration: float = 12.5) -> list[dict]:
         spec = fault_spec(label, max_torque)
         fault = drake_fdi.make_fault(**spec)
         result = drake_fdi.simulate_arm([fault], duration=duration, monitor_config=config)
-        row = {"fault": label, "magnitude": fault.magnitude_value}
+        row = {"fault": label, "magnitude": fault.size}
         for method, key in (("energy", "diagnosis"), ("observer", "observer_diagnosis")):
             d = Diagnosis.from_dict(result.metadata[key])
             found = d.isolated_faults
             row[method] = {
                 "delay_ms": 1e3 * (d.detection_time - PAPER_FAULT_START),
                 "isolated": "+".join(sorted(found)) or d.status.label,
-                "identification_error": abs(found[label] - fault.magnitude_value)
-                / fault.magnitude_value
+                "identification_error": abs(found[label] - fault.size) / fault.size
                 if label in found
                 else None,
             }

@@ -144,7 +144,7 @@ def test_residual_is_the_filtered_fault_torque_and_isolates(label):
     j = ["J1-f1", "J1-f2", "J2-f1", "J2-f2"].index(label)
     k0 = int(np.argmin(np.abs(t - 2.0)))
     decay = np.exp(-GAIN * PERIOD) ** np.maximum(np.arange(len(t)) - k0, 0)
-    expected = fault.magnitude_value * (y[:, j] - decay * y[k0, j])
+    expected = fault.size * (y[:, j] - decay * y[k0, j])
     after = np.arange(len(t)) >= k0
     scale = np.abs(expected[after]).max()
     assert scale > 0.3
@@ -154,7 +154,7 @@ def test_residual_is_the_filtered_fault_torque_and_isolates(label):
     assert 2.0 < d.detection_time < 2.01
     assert d.status == drake_fdi.Status.ISOLATED
     assert d.isolated_faults.keys() == {label}
-    assert d.isolated_faults[label] == pytest.approx(fault.magnitude_value, rel=1e-4)
+    assert d.isolated_faults[label] == pytest.approx(fault.size, rel=1e-4)
 
 
 def test_offline_observer_matches_the_injected_fault_impulse(arm):
