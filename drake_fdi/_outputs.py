@@ -39,16 +39,19 @@ class OutputFolder:
     Args:
         path: the folder DIR; created if missing.
         flag: how the caller names it in errors (e.g. ``"--out"``).
+        inputs: the files the run reads: never removed, even if an earlier run's
+            manifest lists them.
 
     Raises:
         ValueError: ``path`` is empty, is a file, lies under a file, or cannot be created
             or written — before the run spends any time.
     """
 
-    def __init__(self, path, *, flag: str = "out"):
+    def __init__(self, path, *, flag: str = "out", inputs=()):
         if str(path) == "":
             raise ValueError(f"{flag} must name a folder, got ''")
         self.path = Path(path)
+        self._inputs = {Path(p).resolve() for p in inputs}
         if self.path.exists() and not self.path.is_dir():
             raise ValueError(f"{flag} {str(self.path)!r} exists and is not a folder")
         try:
@@ -78,7 +81,8 @@ class OutputFolder:
                 previous = []
         manifest.unlink(missing_ok=True)
         for name in set(previous) - set(names):
-            (self.path / name).unlink(missing_ok=True)
+            if (self.path / name).resolve() not in self._inputs:
+                (self.path / name).unlink(missing_ok=True)
         for name in names:
             os.replace(self.stage / name, self.path / name)
         entry = {"files": names, "completed": time.strftime("%Y-%m-%dT%H:%M:%S"), **record}

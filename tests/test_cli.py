@@ -181,7 +181,7 @@ def test_console_script_help_documents_fault_syntax():
         text=True,
         check=True,
     ).stdout
-    assert "KIND:joint=J:magnitude=K" in out and "examples:" in out
+    assert "KIND:joint=J[:SIZE=K]" in out and "examples:" in out
     assert "f1 increased resistance, f2 loss of efficiency" in out
 
 

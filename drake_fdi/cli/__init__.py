@@ -1,0 +1,50 @@
+"""The ``drake-fdi`` command line: one module per subcommand.
+
+    drake-fdi simulate --fault efficiency:joint=1:fraction=0.05 --out out/
+    drake-fdi paper --out paper/
+    drake-fdi identify nominal/log.npz --out model/
+    drake-fdi analyze faulty/log.npz --model model/model.json --out analysis/
+    drake-fdi campaign campaign.yaml --out campaign/
+
+Arguments are parsed and checked before Drake is imported (~1–2 s), so a typo is
+reported at once: one line on stderr, exit status 2 (:mod:`drake_fdi.cli._common`).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from drake_fdi.cli import analyze, campaign, identify, paper, simulate
+from drake_fdi.cli._common import CliError, Parser
+from drake_fdi.cli.simulate import parse_fault
+
+__all__ = ["CliError", "main", "make_parser", "parse_fault"]
+
+_COMMANDS = {module.NAME: module for module in (simulate, paper, identify, analyze, campaign)}
+
+
+def make_parser() -> Parser:
+    """The ``drake-fdi`` argument parser (every subcommand)."""
+    from drake_fdi import __version__
+
+    parser = Parser(
+        prog="drake-fdi",
+        description="Energy-based actuator fault detection and isolation in Drake.",
+    )
+    parser.add_argument("--version", action="version", version=f"drake-fdi {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    for module in _COMMANDS.values():
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Entry point of ``drake-fdi``; returns the exit status."""
+    try:
+        args = make_parser().parse_args(argv)
+        _COMMANDS[args.command].run(args)
+        return 0
+    except (CliError, ValueError) as e:
+        message = " ".join(str(e).split())  # one line
+        print(f"drake-fdi: error: {message}", file=sys.stderr)
+        return 2

@@ -1,0 +1,140 @@
+"""``drake-fdi analyze``: the monitor on a recorded log."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from drake_fdi.cli._common import CliError, command_line, number, output_folder, use_file_backend
+from drake_fdi.cli._logs import LOG_HELP, add_log_arguments, friction_model, robot
+
+__all__ = ["add_parser", "run"]
+
+NAME = "analyze"
+
+
+def add_parser(sub) -> None:
+    analyze = sub.add_parser(
+        NAME,
+        help="run the monitor on a log: detection, isolation, magnitudes",
+        description="Runs residual -> threshold -> detection -> isolation -> "
+        "identification on a log with the blocks' kernels. Writes DIR/analysis.npz (every "
+        "signal, as drake_fdi.SimulationResult), DIR/residual.png and, once a fault was "
+        "detected, DIR/isolation.png; prints the diagnosis.",
+        epilog=LOG_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_log_arguments(analyze)
+    analyze.add_argument("--model", metavar="FILE", help="an identified model (model.json)")
+    analyze.add_argument(
+        "--friction",
+        default=None,
+        metavar="PRIOR",
+        help="without --model: the friction model (as for identify)",
+    )
+    analyze.add_argument(
+        "--threshold", default=None, metavar="TH", help="constant threshold (J), default 0.02"
+    )
+    analyze.add_argument(
+        "--calibrate",
+        default=None,
+        metavar="NOMINAL",
+        help="calibrate the threshold on this nominal log instead",
+    )
+    analyze.add_argument(
+        "--margin",
+        default="1.5",
+        metavar="M",
+        help="with --calibrate: th = M x max |r_E| on it, default 1.5",
+    )
+    analyze.add_argument(
+        "--horizon", default=None, metavar="T_F", help="isolation horizon (s), default 2"
+    )
+    analyze.add_argument(
+        "--skip-invalid",
+        action="store_true",
+        help="skip NaN/inf stretches (reported) instead of refusing the log",
+    )
+
+
+def run(args) -> None:
+    window = number("--window", args.window, low=0)
+    margin = number("--margin", args.margin, low=1, low_open=False)
+    threshold = None if args.threshold is None else number("--threshold", args.threshold, low=0)
+    horizon = None if args.horizon is None else number("--horizon", args.horizon, low=0)
+    if threshold is not None and args.calibrate is not None:
+        raise CliError("--threshold and --calibrate: give one of them")
+    if args.model is not None and args.friction is not None:
+        raise CliError("--model and --friction: give one of them (a model holds its friction)")
+    for flag, value in (
+        ("LOG", args.log),
+        ("--model", args.model),
+        ("--calibrate", args.calibrate),
+    ):
+        if value is not None and not Path(value).is_file():
+            raise CliError(f"{flag} {value!r} is not a file")
+    folder = output_folder(
+        args.out, inputs=[v for v in (args.log, args.model, args.calibrate) if v]
+    )
+    use_file_backend()
+    try:
+        _analyze(
+            args,
+            folder,
+            window=window,
+            margin=margin,
+            threshold=threshold,
+            horizon=horizon,
+        )
+    finally:
+        folder.discard()
+
+
+def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
+    from drake_fdi.calibration import calibrate_threshold
+    from drake_fdi.isolation import IsolatorConfig
+    from drake_fdi.logs import load_log
+    from drake_fdi.model import EnergyModel
+    from drake_fdi.offline import analyze_log
+    from drake_fdi.plotting import plot_isolation, plot_residual
+
+    plant, is_arm = robot(args)
+    try:
+        if args.model is not None:
+            model = EnergyModel.load(args.model, plant)
+        else:
+            model = EnergyModel.of_plant(plant, friction_model(args.friction, plant, is_arm=is_arm))
+        t, x, u, info = load_log(args.log, plant)
+        if args.calibrate is not None:
+            tc, xc, uc, _ = load_log(args.calibrate, plant)
+            threshold = calibrate_threshold(
+                plant, tc, xc, uc, model=model, window=window, margin=margin
+            )
+        isolator = IsolatorConfig() if horizon is None else IsolatorConfig(horizon=horizon)
+        result = analyze_log(
+            plant,
+            t,
+            x,
+            u,
+            model=model,
+            window=window,
+            threshold=0.02 if threshold is None else threshold,
+            isolator=isolator,
+            invalid="skip" if args.skip_invalid else "raise",
+        )
+    except ValueError as e:
+        raise CliError(str(e)) from None
+    result.save(folder.file("analysis.npz"))
+    plot_residual(result, folder.file("residual.png"), title=f"Energy residual of {args.log}")
+    skipped = []
+    if plot_isolation(result, folder.file("isolation.png")) is None:
+        skipped.append("isolation.png (no fault detected)")
+    written = folder.commit(command=command_line(NAME))
+    print(
+        f"analysed {len(t)} samples ({t[-1] - t[0]:.3g} s); wrote "
+        f"{', '.join(str(folder.path / w) for w in written)}"
+        + (f"; not written: {', '.join(skipped)}" if skipped else "")
+    )
+    if info["at_rest"]:
+        print(f"joints not in the log, taken at rest: {', '.join(info['at_rest'])}")
+    print(result.diagnosis.summary())

@@ -1,0 +1,114 @@
+"""``drake-fdi identify``: the monitor's model from a nominal log."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from drake_fdi.cli._common import CliError, command_line, number, output_folder, use_file_backend
+from drake_fdi.cli._logs import LOG_HELP, add_log_arguments, friction_model, robot
+
+__all__ = ["add_parser", "run"]
+
+NAME = "identify"
+
+
+def add_parser(sub) -> None:
+    ident = sub.add_parser(
+        NAME,
+        help="identify the monitor's model from a nominal log",
+        description="Fits the inertial parameters of every moving body and a Coulomb + "
+        "viscous correction of the prior friction to a nominal (fault-free) log, by least "
+        "squares on the windowed energy balance, ridge toward the prior chosen by blocked "
+        "cross-validation, physically consistent. Writes DIR/model.json, "
+        "DIR/identification.json (the report) and DIR/identification.png (the residual "
+        "before and after).",
+        epilog=LOG_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_log_arguments(ident)
+    ident.add_argument(
+        "--friction",
+        default=None,
+        metavar="PRIOR",
+        help="prior friction: paper (default for the arm), none, or FILE.json",
+    )
+    ident.add_argument(
+        "--block", default="2", metavar="B", help="cross-validation block length (s), default 2"
+    )
+    ident.add_argument(
+        "--prior-mass-error",
+        default="0",
+        metavar="E",
+        help="the prior's inertias are the URDF's x (1 + E), -1 < E < 1",
+    )
+    ident.add_argument(
+        "--prior-friction-error",
+        default="0",
+        metavar="E",
+        help="the prior friction is PRIOR x (1 + E), -1 < E < 1",
+    )
+
+
+def run(args) -> None:
+    window = number("--window", args.window, low=0)
+    block = number("--block", args.block, low=0)
+    mass_error = number("--prior-mass-error", args.prior_mass_error, low=-1, high=1)
+    friction_error = number("--prior-friction-error", args.prior_friction_error, low=-1, high=1)
+    if not Path(args.log).is_file():
+        raise CliError(f"LOG {args.log!r} is not a file")
+    folder = output_folder(args.out, inputs=[args.log])
+    use_file_backend()
+    try:
+        _identify(
+            args,
+            folder,
+            window=window,
+            block=block,
+            mass_error=mass_error,
+            friction_error=friction_error,
+        )
+    finally:
+        folder.discard()
+
+
+def _identify(args, folder, *, window, block, mass_error, friction_error) -> None:
+    from drake_fdi.energy import EnergyBalance
+    from drake_fdi.identification import identify_energy_model
+    from drake_fdi.logs import load_log
+    from drake_fdi.model import EnergyModel, scaled_inertia_context
+    from drake_fdi.plotting import plot_identification
+
+    plant, is_arm = robot(args)
+    friction = friction_model(args.friction, plant, is_arm=is_arm)
+    friction = friction.scaled(1.0 + friction_error)
+    prior = scaled_inertia_context(plant, 1.0 + mass_error)
+    try:
+        t, x, u, info = load_log(args.log, plant)
+        model = identify_energy_model(
+            plant, t, x, u, friction=friction, prior=prior, window=window, block=block
+        )
+    except ValueError as e:
+        raise CliError(str(e)) from None
+    model.save(folder.file("model.json"))
+    folder.file("identification.json").write_text(
+        json.dumps(model.report, indent=2, default=float) + "\n"
+    )
+    residuals = {
+        "prior": EnergyBalance(plant, EnergyModel.of_plant(plant, friction, prior)).residual(
+            t, x, u, window=window
+        ),
+        "identified": EnergyBalance(plant, model).residual(t, x, u, window=window),
+    }
+    plot_identification(t, residuals, block=block, path=folder.file("identification.png"))
+    written = folder.commit(command=command_line(NAME))
+    print(f"wrote {', '.join(str(folder.path / w) for w in written)}")
+    for k, fold in enumerate(model.report["folds"]):
+        print(
+            f"fold {k}: held-out residual std {fold['heldout_std']:.3g} J, max "
+            f"{fold['heldout_max']:.3g} J (prior model: std {fold['prior_heldout_std']:.3g} J, "
+            f"max {fold['prior_heldout_max']:.3g} J)"
+        )
+    if info["at_rest"]:
+        print(f"joints not in the log, taken at rest: {', '.join(info['at_rest'])}")
