@@ -81,7 +81,10 @@ class Diagnosis:
 
     @property
     def isolated_faults(self) -> dict[str, float]:
-        """{label: magnitude} of the isolated patterns."""
+        """{label: magnitude} of the isolated patterns (empty when nothing was isolated,
+        e.g. nothing detected)."""
+        if not self.isolated:
+            return {}
         return {
             lab: k
             for lab, k, i in zip(self.labels, self.magnitude, self.isolated, strict=True)
@@ -90,7 +93,10 @@ class Diagnosis:
 
     @property
     def best_fit_faults(self) -> dict[str, float]:
-        """{label: magnitude} of the patterns with a non-zero best-fit magnitude."""
+        """{label: magnitude} of the patterns with a non-zero best-fit magnitude (empty
+        when there was no fit)."""
+        if not self.best_fit:
+            return {}
         return {lab: k for lab, k in zip(self.labels, self.best_fit, strict=True) if k > 0}
 
     def summary(self) -> str:

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import drake_fdi
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -38,6 +40,7 @@ def test_package_exports_blocks_configs_and_entry_points_only():
     assert "PAPER_FRICTION" not in dir(drake_fdi) or "PAPER_FRICTION" not in drake_fdi.__all__
 
 
+@pytest.mark.sim
 def test_import_is_light_and_lazy():
     code = "import sys, drake_fdi; print(any(m.startswith('pydrake') for m in sys.modules))"
     out = subprocess.run(
@@ -57,6 +60,7 @@ def test_examples_and_benchmarks_import_no_private_module():
                 assert not any(n.startswith("_") for n in names), (path.name, names)
 
 
+@pytest.mark.sim
 def test_plotting_leaves_the_matplotlib_backend_alone(tmp_path):
     code = (
         "import matplotlib\nmatplotlib.use('svg')\nimport drake_fdi.plotting\n"

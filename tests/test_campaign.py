@@ -67,6 +67,7 @@ def sense(q_of_t, *, duration=1.0, **config):
     return {k: v.FindLog(simulator.get_context()).data().T for k, v in logs.items()}
 
 
+@pytest.mark.sim
 def test_quantization_and_noise_statistics():
     ticks = 2**10
     out = sense(lambda t: 0.7 * np.sin(3 * t), ticks_per_revolution=ticks, position_noise=0.0)
@@ -80,6 +81,7 @@ def test_quantization_and_noise_statistics():
     assert abs(samples.mean()) < 0.002 and samples.std() == pytest.approx(0.01, rel=0.08)
 
 
+@pytest.mark.sim
 def test_velocity_is_estimated_from_the_measured_positions():
     out = sense(
         lambda t: 0.7 * np.sin(3 * t),
@@ -101,6 +103,7 @@ def test_velocity_is_estimated_from_the_measured_positions():
     assert t[-1] == pytest.approx(1.0)
 
 
+@pytest.mark.sim
 def test_same_seed_same_run_other_seed_other_run():
     sensing = SensingConfig(position_noise=1e-4, torque_noise=0.5)
     runs = [
@@ -112,6 +115,7 @@ def test_same_seed_same_run_other_seed_other_run():
     assert not np.array_equal(runs[0]["q_measured"], runs[2]["q_measured"])
 
 
+@pytest.mark.sim
 def test_yaml_round_trip_gives_the_identical_run():
     scenario = Scenario(
         duration=1.5,
@@ -132,6 +136,7 @@ def test_yaml_round_trip_gives_the_identical_run():
         loads_scenario("sensing: {position_noise: 5.0}\n")
 
 
+@pytest.mark.sim
 def test_runs_are_reproducible_across_processes():
     config = loads_campaign(
         EXAMPLE_CONFIG.replace("duration: 20.0", "duration: 1.0").replace(
@@ -289,6 +294,7 @@ base:
 """
 
 
+@pytest.mark.sim
 def test_dask_campaign_of_short_runs_records_failures_and_metrics(tmp_path):
     pytest.importorskip("dask.distributed")
     text = SHORT.format(runs=4)
@@ -329,6 +335,7 @@ def test_dask_campaign_of_short_runs_records_failures_and_metrics(tmp_path):
     assert m["failed"] == 2 and "vibration frequency 1000 Hz" in m["errors"][0]["error"]
 
 
+@pytest.mark.sim
 def test_campaign_resumes_after_kill_9(tmp_path):
     pytest.importorskip("dask.distributed")
     config = tmp_path / "campaign.yaml"

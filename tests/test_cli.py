@@ -100,6 +100,7 @@ def test_fault_onset_after_the_run_is_rejected_naming_both(capsys, tmp_path):
     assert not (tmp_path / "out").exists()  # checked before anything was written
 
 
+@pytest.mark.sim
 def test_parse_errors_do_not_import_drake():
     """A typo is reported before pydrake is imported (~1-2 s saved)."""
     code = (
@@ -114,6 +115,7 @@ def test_parse_errors_do_not_import_drake():
     assert out.strip() == "[]"
 
 
+@pytest.mark.sim
 def test_fault_free_run_says_isolation_figure_is_not_written(tmp_path, capsys):
     status = main(["simulate", "--duration", "1", "--out", str(tmp_path), "--quiet"])
     captured = capsys.readouterr()
@@ -123,6 +125,7 @@ def test_fault_free_run_says_isolation_figure_is_not_written(tmp_path, capsys):
     assert "No artists" not in captured.err and not (tmp_path / "isolation.png").exists()
 
 
+@pytest.mark.sim
 def test_simulate_happy_path_writes_log_and_figure(tmp_path, capsys):
     status = main(
         [
@@ -174,6 +177,7 @@ def test_simulate_happy_path_writes_log_and_figure(tmp_path, capsys):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
 
 
+@pytest.mark.sim
 def test_console_script_help_documents_fault_syntax():
     out = subprocess.run(
         [sys.executable, "-m", "drake_fdi.cli", "simulate", "--help"],
@@ -185,6 +189,7 @@ def test_console_script_help_documents_fault_syntax():
     assert "f1 increased resistance, f2 loss of efficiency" in out
 
 
+@pytest.mark.sim
 def test_simulate_with_the_observer_plots_both_residuals(tmp_path, capsys):
     status = main(
         [

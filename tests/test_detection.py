@@ -38,6 +38,7 @@ def run_detector(residual_traj, threshold, duration=2.0, period=1 / 1024, locali
     return log_d.FindLog(ctx), log_t.FindLog(ctx)
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("localization, tolerance", [("witness", 1e-8), ("sampled", 1e-6)])
 def test_detection_time_is_located_between_samples_and_latched(localization, tolerance):
     # r(t) = 5 sin(2 t) - 1: crosses th = 2 at t* = asin(0.6) / 2, then falls back below.
@@ -55,6 +56,7 @@ def test_detection_time_is_located_between_samples_and_latched(localization, tol
     assert 5 * np.sin(2 * 2.5) - 1 < 2 and d[-1] == 1
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("localization", ["witness", "sampled"])
 def test_negative_residual_detected_by_magnitude(localization):
     t = np.linspace(0, 2, 201)
@@ -63,6 +65,7 @@ def test_negative_residual_detected_by_magnitude(localization):
     assert when.data()[0, -1] == pytest.approx(0.5, abs=1e-8)
 
 
+@pytest.mark.sim
 def test_witness_locates_a_kink_that_sampling_misses():
     """A residual that starts rising between two decisions (a fault onset): the
     witness finds the crossing exactly, sampled decisions err by a fraction of h."""
@@ -127,6 +130,7 @@ def test_paper_faults_detected_within_one_second(kind, joint, max_torque):
     [drake_fdi.LockedJoint(0, 10.0), drake_fdi.Vibration(1, 2.0, 3.0, 10.0, waveform="square")],
     ids=["locked", "vibration"],
 )
+@pytest.mark.sim
 def test_locked_and_vibration_detected(fault):
     r = drake_fdi.simulate_arm([fault], duration=12.0)
     assert 10.0 <= r["detection_time"][-1, 0] < 10.5
@@ -137,6 +141,7 @@ def test_nothing_detected_without_faults(nominal_run):
     assert np.all(nominal_run["threshold"] == pytest.approx(MonitorConfig().floor))
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_no_false_alarm_with_model_errors_and_matching_bounds(sign):
     """The monitor's masses off by 5% and friction by 20%: the residual stays below th."""

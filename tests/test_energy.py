@@ -61,6 +61,7 @@ def test_exact_model_residual_is_zero_without_faults(nominal_run):
     ],
     ids=["efficiency", "resistance", "vibration", "locked"],
 )
+@pytest.mark.sim
 def test_fault_energy_equals_injected_energy(faults, options):
     r = drake_fdi.simulate_arm(faults, **options)
     truth = injected_energy(r, faults[0])
@@ -69,6 +70,7 @@ def test_fault_energy_equals_injected_energy(faults, options):
     assert np.abs(w - truth).max() <= 1e-4 * abs(truth[-1])
 
 
+@pytest.mark.sim
 def test_residual_is_the_windowed_fault_energy():
     r = drake_fdi.simulate_arm([IncreasedResistance(0, 10.0, 10.0)], duration=13.0)
     w, res = r["fault_energy"][:, 0], r["residual"][:, 0]

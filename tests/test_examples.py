@@ -24,6 +24,7 @@ def run_readme_block(index: int) -> str:
     return out.getvalue().strip()
 
 
+@pytest.mark.sim
 def test_readme_diagram_snippet_runs_and_identifies_the_fault():
     first, second = run_readme_block(0).splitlines()
     magnitudes = np.array(first.strip("[]").split(), dtype=float)
@@ -31,12 +32,14 @@ def test_readme_diagram_snippet_runs_and_identifies_the_fault():
     assert second.startswith("fault detected at 3.5") and "isolated: J2-f2" in second
 
 
+@pytest.mark.sim
 def test_readme_any_plant_snippet_isolates_on_the_acrobot():
     line = run_readme_block(1)
     assert line.startswith("fault detected at 3.0"), line
     assert line.endswith("isolated: elbow-f1 (elbow: increased resistance, K = 0.5)"), line
 
 
+@pytest.mark.sim
 def test_own_diagram_example(tmp_path):
     sys.path.insert(0, str(ROOT / "examples"))
     try:

@@ -66,6 +66,7 @@ def test_ports_are_named(arm_plant):
         ),
     ],
 )
+@pytest.mark.sim
 def test_fault_torque_before_during_after(arm_plant, fault, expected):
     t, f, u, _ = run_injector(arm_plant, [fault])
     before, during, after = window_values(t, f, 1.0, 2.0)
@@ -74,6 +75,7 @@ def test_fault_torque_before_during_after(arm_plant, fault, expected):
     np.testing.assert_allclose(u, TAU + f, atol=1e-12)  # actuation = u + f
 
 
+@pytest.mark.sim
 def test_sine_vibration_follows_its_phase_from_onset(arm_plant):
     fault = Vibration(1, amplitude=3.0, frequency=2.0, start=1.0, end=2.0)
     t, f, _, _ = run_injector(arm_plant, [fault])
@@ -83,6 +85,7 @@ def test_sine_vibration_follows_its_phase_from_onset(arm_plant):
     assert np.all(during[:, 0] == 0) and np.all(after == 0)
 
 
+@pytest.mark.sim
 def test_square_vibration_switches_at_exact_edges(arm_plant):
     fault = Vibration(0, amplitude=2.0, frequency=1.5, start=0.7, end=2.5, waveform="square")
     t, f, _, steps = run_injector(arm_plant, [fault])
@@ -95,12 +98,14 @@ def test_square_vibration_switches_at_exact_edges(arm_plant):
         assert np.min(np.abs(steps - edge)) < 1e-12
 
 
+@pytest.mark.sim
 def test_switching_times_are_hit_exactly(arm_plant):
     fault = IncreasedResistance(0, 1.0, start=1.2345678, end=2.3456789)
     _, _, _, steps = run_injector(arm_plant, [fault])
     assert 1.2345678 in steps and 2.3456789 in steps
 
 
+@pytest.mark.sim
 def test_faults_superpose(arm_plant):
     faults = [
         IncreasedResistance(0, 4.0, start=0.5),
@@ -199,6 +204,7 @@ def test_locked_joint_holds_its_onset_position(locked_run):
     assert np.abs(r["commanded_actuation"][-1, 1]) > 10 * np.abs(r["commanded_actuation"][k, 1])
 
 
+@pytest.mark.sim
 def test_complete_power_loss_swings_freely():
     r = drake_fdi.simulate_arm([LossOfEfficiency(1, 1.0, start=10.0)], duration=12.0, monitor=False)
     after = r.time > 10.0 + 1e-9

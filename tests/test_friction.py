@@ -63,6 +63,7 @@ def test_joint_friction_rejects_bad_plants(arm_plant):
         JointFriction(arm_plant, 1.0)
 
 
+@pytest.mark.sim
 def test_joint_friction_in_a_diagram_dissipates_energy():
     """A swinging arm with friction and no actuation loses energy monotonically."""
     from pydrake.systems.analysis import Simulator

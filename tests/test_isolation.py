@@ -124,6 +124,7 @@ def run_synthetic_isolator(arm_plant, label, magnitude, t_f=1.0, horizon=2.0):
     return {n: log.FindLog(simulator.get_context()).data().T for n, log in logs.items()}
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("label, magnitude", [("J1-f1", 7.0), ("J2-f2", 0.08)])
 def test_isolator_on_synthetic_signals(arm_plant, label, magnitude):
     out = run_synthetic_isolator(arm_plant, label, magnitude)
@@ -136,6 +137,7 @@ def test_isolator_on_synthetic_signals(arm_plant, label, magnitude):
     assert 1 in out["status"][:, 0]  # isolating during the horizon
 
 
+@pytest.mark.sim
 def test_isolator_matches_offline_statistics_on_a_run(arm_plant):
     """The block's σ equals np.corrcoef of the same samples computed from the logs."""
     fault = drake_fdi.LossOfEfficiency(1, 0.05, 10.0)
@@ -153,6 +155,7 @@ def test_isolator_matches_offline_statistics_on_a_run(arm_plant):
     assert r["magnitude"][-1, 3] == pytest.approx(k, rel=1e-3)
 
 
+@pytest.mark.sim
 def test_unmodelled_fault_is_unknown():
     r = drake_fdi.simulate_arm([drake_fdi.Vibration(0, 3.0, 2.0, 10.0)])
     assert r["detected"][-1, 0] == 1

@@ -118,6 +118,7 @@ def observed(faults=(), *, duration=4.2, **config):
     return result, np.array(samples)
 
 
+@pytest.mark.sim
 def test_nominal_observer_residual_is_zero():
     result, samples = observed(duration=6.0)
     r = samples[:, 2:4]
@@ -128,6 +129,7 @@ def test_nominal_observer_residual_is_zero():
     assert np.all(samples[:, 1] == 1.0)
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("label", ["J1-f1", "J1-f2", "J2-f1", "J2-f2"])
 def test_residual_is_the_filtered_fault_torque_and_isolates(label):
     """r_a = K_O/(s + K_O) f through the sampled filter: K × the pattern's residual
@@ -157,6 +159,7 @@ def test_residual_is_the_filtered_fault_torque_and_isolates(label):
     assert d.isolated_faults[label] == pytest.approx(fault.size, rel=1e-4)
 
 
+@pytest.mark.sim
 def test_offline_observer_matches_the_injected_fault_impulse(arm):
     fault = drake_fdi.LossOfEfficiency(0, fraction=0.05, start=2.0)
     result = drake_fdi.simulate_arm([fault], duration=4.0, monitor=False)
@@ -173,6 +176,7 @@ def test_offline_observer_matches_the_injected_fault_impulse(arm):
     assert np.abs(r - filter_impulse(t, injected, GAIN)).max() < 0.02 * np.abs(r).max()
 
 
+@pytest.mark.sim
 def test_locked_joint_reads_as_a_total_loss_of_efficiency():
     """A lock holds the joint against the actuator: its torque −u_a − k_p(q − q_L) − k_d q̇
     cancels u_a, which the observer sees as the f2 pattern with K ≈ 1."""
@@ -211,6 +215,7 @@ def simulate_other_plant(name, faults, duration=4.0):
     return plant, np.array(samples), diagnoser.diagnose(context)
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("name", ["acrobot", "cart_pole"])
 def test_observer_on_other_plants(name):
     """Acrobot: B = [0; 1] and joint damping; cart-pole: a prismatic joint (N)."""
@@ -231,6 +236,7 @@ def test_observer_on_other_plants(name):
     assert d.isolated_faults[label] == pytest.approx(0.5, rel=0.02)
 
 
+@pytest.mark.sim
 def test_invalid_measurements_pause_and_restart_the_observer():
     from test_robustness import Corrupt
 
@@ -316,6 +322,7 @@ def test_bad_observer_options_are_rejected(arm):
         balance.observer_residual([0, 1], np.zeros((2, 4)), np.zeros((2, 2)), gain=0)
 
 
+@pytest.mark.sim
 def test_observer_thresholds_from_nominal_data(arm):
     """Calibrated on one nominal run of a monitor whose masses are 5 % off: no alarm on
     another nominal run along another path, a 5 % loss of efficiency on J2 detected."""

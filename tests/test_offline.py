@@ -87,6 +87,7 @@ def test_csv_logs_by_joint_name(tmp_path, faulty_run):
         load_log(path, plant)
 
 
+@pytest.mark.sim
 def test_identify_then_analyze_on_the_command_line(tmp_path, capsys):
     nominal, faulty = tmp_path / "nominal", tmp_path / "faulty"
     assert (
@@ -162,6 +163,7 @@ def test_identify_then_analyze_on_the_command_line(tmp_path, capsys):
         (["identify", "{log}", "--window", "-1", "--out", "o"], r"--window must be in \(0"),
     ],
 )
+@pytest.mark.sim
 def test_offline_command_errors_are_one_line(tmp_path, capsys, argv, message):
     log = tmp_path / "log.npz"
     drake_fdi.simulate_arm(duration=0.5, monitor=False).save(log)

@@ -4,6 +4,7 @@ import pytest
 from drake_fdi.parallel import simulate_many
 
 
+@pytest.mark.sim
 def test_simulate_many_in_process_keeps_order_and_options():
     cases = [
         {"faults": [dict(kind="efficiency", actuator=1, fraction=0.2, start=1.0)], "duration": 2.0},

@@ -173,6 +173,7 @@ def test_replay_closes_its_server(arm_run, tmp_path):
         again.bind(("localhost", port))
 
 
+@pytest.mark.sim
 def test_simulate_replay_flag(tmp_path, capsys):
     status = main(
         [

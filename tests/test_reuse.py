@@ -48,6 +48,7 @@ def simulate_other_plant(name, faults, duration=6.0):
     return plant, {k: log.FindLog(ctx).data().T for k, log in logs.items()}
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("name", sorted(MODELS))
 def test_nominal_residual_is_zero_on_other_plants(name):
     plant, logs = simulate_other_plant(name, [])
@@ -57,6 +58,7 @@ def test_nominal_residual_is_zero_on_other_plants(name):
     assert np.isnan(logs["detection_time"][-1, 0])
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("name", sorted(MODELS))
 def test_injected_fault_detected_on_other_plants(name):
     fault = drake_fdi.IncreasedResistance(0, 0.5, start=3.0)  # actuator 0

@@ -126,6 +126,7 @@ def run_corrupted(
         ("state", math.inf, None, "sampled"),
     ],
 )
+@pytest.mark.sim
 def test_invalid_burst_is_flagged_skipped_and_the_later_fault_detected(
     target, value, index, localization
 ):
@@ -147,6 +148,7 @@ def test_invalid_burst_is_flagged_skipped_and_the_later_fault_detected(
     assert "invalid measurements: 1 stretch, 0.05 s, monitoring resumed at 1.0781 s" in d.summary()
 
 
+@pytest.mark.sim
 def test_invalid_burst_during_isolation_is_skipped():
     d, _ = run_corrupted("actuation", math.nan, window=(2.5, 2.55), duration=4.5)
     assert d.status == Status.ISOLATED and not d.partial
@@ -156,6 +158,7 @@ def test_invalid_burst_during_isolation_is_skipped():
     assert d.interruptions == 1
 
 
+@pytest.mark.sim
 def test_offline_pipeline_reports_the_stretch_and_analyses_the_rest(arm_plant):
     r = drake_fdi.simulate_arm([drake_fdi.IncreasedResistance(0, 10.0, 2.0)], duration=3.0)
     x, u = np.hstack([r["q"], r["v"]]), r["commanded_actuation"].copy()
@@ -218,6 +221,7 @@ def test_runaway_fault_parameters_are_rejected_up_front():
         drake_fdi.simulate_arm(duration=0.05, monitor_config=MonitorConfig(window=1e5))
 
 
+@pytest.mark.sim
 def test_stiff_run_stops_fast_with_the_time_and_the_likely_cause():
     start = time.perf_counter()
     with pytest.raises(
@@ -243,6 +247,7 @@ def test_stiff_run_stops_fast_with_the_time_and_the_likely_cause():
         (["--window", "1e6"], "window must span at most 65536 samples"),
     ],
 )
+@pytest.mark.sim
 def test_cli_runaways_are_one_line_errors(capsys, tmp_path, argv, message):
     out = tmp_path / "out"
     status = main(["simulate", *argv, "--duration", "0.05", "--out", str(out), "--quiet"])
@@ -297,6 +302,7 @@ def run_threshold(plant, duration=0.5, **bounds):
     simulator.AdvanceTo(duration)
 
 
+@pytest.mark.sim
 def test_negative_bounds_are_caught_on_the_run(arm_plant):
     with pytest.raises(
         ValueError,
@@ -367,6 +373,7 @@ def test_bad_output_folders_are_one_line_errors_before_simulating(capsys, tmp_pa
     assert time.perf_counter() - start < 5  # refused before the runs
 
 
+@pytest.mark.sim
 def test_outputs_of_a_run_appear_together_with_a_manifest(tmp_path, capsys):
     out = tmp_path / "out"
     assert (
@@ -433,6 +440,7 @@ def _session_members(sid):
     return members
 
 
+@pytest.mark.sim
 def test_workers_exit_when_their_parent_is_killed(tmp_path):
     script = tmp_path / "campaign.py"
     script.write_text(_LONG_CASES)
@@ -452,6 +460,7 @@ def test_workers_exit_when_their_parent_is_killed(tmp_path):
     assert _session_members(sid) == []
 
 
+@pytest.mark.sim
 def test_missing_main_guard_is_explained(tmp_path):
     script = tmp_path / "unguarded.py"
     script.write_text(

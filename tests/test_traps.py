@@ -37,6 +37,7 @@ def test_discrete_plant_is_refused_with_the_measured_reason():
         )
 
 
+@pytest.mark.sim
 def test_why_a_discrete_plant_is_refused():
     """Opted in, the UR5's 1 ms time stepping alone raises a false alarm (measured at
     0.29 s, max |r_E| 0.94 J), where the continuous plant stays at ~4e-7 J."""
@@ -64,6 +65,7 @@ def test_witness_detector_without_accuracy_fails_at_initialization_saying_what_t
         simulator.Initialize()
 
 
+@pytest.mark.sim
 def test_sampled_detector_works_with_drakes_default_simulator():
     config = MonitorConfig(detector=DetectorConfig(localization="sampled"), isolate=False)
     handles = drake_fdi.build_arm_diagram(
@@ -84,6 +86,7 @@ def test_sampled_detector_works_with_drakes_default_simulator():
 # --- 3. defaults that suit a generic run; partial diagnoses ------------------------------
 
 
+@pytest.mark.sim
 def test_default_horizon_finishes_a_short_run_and_the_paper_passes_its_own():
     r = drake_fdi.simulate_arm([drake_fdi.LossOfEfficiency(0, 0.2, 5.0)], duration=10.0)
     d = r.diagnosis
@@ -93,6 +96,7 @@ def test_default_horizon_finishes_a_short_run_and_the_paper_passes_its_own():
     assert PAPER_HORIZON == 9.5 and drake_fdi.IsolatorConfig().horizon == 2.0
 
 
+@pytest.mark.sim
 def test_run_ending_inside_the_horizon_reports_a_partial_diagnosis():
     r = drake_fdi.simulate_arm([drake_fdi.LossOfEfficiency(0, 0.2, 5.0)], duration=6.0)
     d = r.diagnosis
@@ -105,6 +109,7 @@ def test_run_ending_inside_the_horizon_reports_a_partial_diagnosis():
 # --- 4. unknown faults come with the monitor's best fit --------------------------------
 
 
+@pytest.mark.sim
 def test_unknown_fault_reports_best_fit_and_fit_quality():
     r = drake_fdi.simulate_arm([drake_fdi.Vibration(0, 3.0, 2.0, 1.0)], duration=3.5)
     d = r.diagnosis
@@ -157,6 +162,7 @@ def test_ur5_with_model_error_shows_what_the_monitor_thinks(ur5_efficiency_runs)
 # --- 6. figures --------------------------------------------------------------------------
 
 
+@pytest.mark.sim
 def test_residual_figure_shows_the_band_and_labels_its_events():
     from drake_fdi.plotting import plot_joints, plot_residual
 
@@ -176,6 +182,7 @@ def test_residual_figure_shows_the_band_and_labels_its_events():
 # --- 7. a skipped test says why ----------------------------------------------------------
 
 
+@pytest.mark.sim
 def test_skipped_panda_test_prints_its_reason(tmp_path):
     env = {"DRAKE_FDI_PANDA_DATA": str(tmp_path / "nowhere"), "PATH": "/usr/bin:/bin"}
     out = subprocess.run(
