@@ -58,13 +58,14 @@ def number(
     return value
 
 
-def output_folder(path, *, inputs=()):
+def output_folder(path, *, inputs=(), outputs=()):
     """The run's :class:`~drake_fdi._outputs.OutputFolder`, checked before anything runs
-    (one-line errors). ``inputs``: the files the command reads (never removed)."""
+    (one-line errors). ``inputs``: the files the command reads (never removed or
+    overwritten); ``outputs``: the names of the files it writes (checked against them)."""
     from drake_fdi._outputs import OutputFolder
 
     try:
-        return OutputFolder(path, flag="--out", inputs=inputs)
+        return OutputFolder(path, flag="--out", inputs=inputs, outputs=outputs)
     except ValueError as e:
         raise CliError(str(e)) from None
 

@@ -11,6 +11,8 @@ from drake_fdi.cli._logs import LOG_HELP, add_log_arguments, friction_model, rob
 __all__ = ["add_parser", "run"]
 
 NAME = "analyze"
+#: The files it writes into --out.
+OUTPUTS = ("analysis.npz", "residual.png", "isolation.png")
 
 
 def add_parser(sub) -> None:
@@ -74,10 +76,12 @@ def run(args) -> None:
         if value is not None and not Path(value).is_file():
             raise CliError(f"{flag} {value!r} is not a file")
     folder = output_folder(
-        args.out, inputs=[v for v in (args.log, args.model, args.calibrate) if v]
+        args.out,
+        inputs=[v for v in (args.log, args.model, args.calibrate) if v],
+        outputs=OUTPUTS,
     )
     use_file_backend()
-    try:
+    with folder:  # a failed run leaves --out as it was
         _analyze(
             args,
             folder,
@@ -86,8 +90,6 @@ def run(args) -> None:
             threshold=threshold,
             horizon=horizon,
         )
-    finally:
-        folder.discard()
 
 
 def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:

@@ -12,6 +12,8 @@ from drake_fdi.cli._logs import LOG_HELP, add_log_arguments, friction_model, rob
 __all__ = ["add_parser", "run"]
 
 NAME = "identify"
+#: The files it writes into --out.
+OUTPUTS = ("model.json", "identification.json", "identification.png")
 
 
 def add_parser(sub) -> None:
@@ -58,9 +60,9 @@ def run(args) -> None:
     friction_error = number("--prior-friction-error", args.prior_friction_error, low=-1, high=1)
     if not Path(args.log).is_file():
         raise CliError(f"LOG {args.log!r} is not a file")
-    folder = output_folder(args.out, inputs=[args.log])
+    folder = output_folder(args.out, inputs=[args.log], outputs=OUTPUTS)
     use_file_backend()
-    try:
+    with folder:  # a failed run leaves --out as it was
         _identify(
             args,
             folder,
@@ -69,8 +71,6 @@ def run(args) -> None:
             mass_error=mass_error,
             friction_error=friction_error,
         )
-    finally:
-        folder.discard()
 
 
 def _identify(args, folder, *, window, block, mass_error, friction_error) -> None:
