@@ -181,3 +181,26 @@ def test_offline_command_errors_are_one_line(tmp_path, capsys, argv, message):
         and message.split("\\")[0][:20] in err
         or __import__("re").search(message, err)
     ), err
+
+
+@pytest.mark.sim
+def test_commands_read_the_measured_signals_of_a_sensed_log_by_default(tmp_path, capsys):
+    from drake_fdi.sensing import SensingConfig
+
+    log = tmp_path / "log.npz"
+    drake_fdi.simulate_arm(duration=6.0, monitor=False, sensing=SensingConfig()).save(log)
+    model = tmp_path / "model"
+    assert main(["identify", str(log), "--out", str(model)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith(
+        f"read {log}: the measured signals q_measured, v_measured, actuation_measured ("
+    )
+    argv = ["analyze", str(log), "--model", str(model / "model.json"), "--threshold", "1"]
+    assert main([*argv, "--true-state", "--out", str(tmp_path / "a")]) == 0
+    assert (
+        capsys.readouterr()
+        .out.splitlines()[0]
+        .startswith(
+            f"read {log}: the true state q, v and commanded_actuation (not the measured signals)"
+        )
+    )

@@ -7,13 +7,21 @@ from pathlib import Path
 
 from drake_fdi.cli._common import CliError
 
-__all__ = ["LOG_HELP", "add_log_arguments", "friction_model", "robot"]
+__all__ = ["LOG_HELP", "add_log_arguments", "describe_log", "friction_model", "read_log", "robot"]
 
 LOG_HELP = """\
-logs: DIR/log.npz as `drake-fdi simulate` writes it (time, q, v, commanded_actuation), or a
-CSV file whose header names the columns: time, q:<joint>, v:<joint>, u:<joint> (the plant's
-joint names; u:<joint> is the actuator driving that joint). Joints the CSV leaves out are
-taken at rest.
+logs: DIR/log.npz as `drake-fdi simulate` writes it, or a CSV file.
+  .npz: arrays time, q, v, commanded_actuation (the true state and the command) and, when
+  simulated with sensing, q_measured, v_measured, actuation_measured (what a robot
+  measures). The measured signals are read when the log has them; --true-state reads q, v,
+  commanded_actuation instead. The command says which it read.
+  .csv: UTF-8 text, a header naming the columns time, q:<joint>, v:<joint> (every 1-dof
+  joint of the robot) and u:<joint> (every actuator, by the joint it drives), each exactly
+  once, in any order; a number in every cell (nan for a lost sample). A joint without an
+  actuator that the CSV leaves out (a gripper's finger) is an error, unless --at-rest
+  JOINT takes it at rest at its default position.
+  time: seconds, increasing, a median sample period of 1e-5 s to 1 s and no gap over 1 s
+  (sample indices 0, 1, 2, ... are refused).
 robot: the paper's 2-link arm by default, or --urdf FILE (visuals ignored; the root link
 welded to the world, or --base LINK; one actuator per joint when the URDF has none).
 friction (the prior model): paper (F_C = F_V = 1), none (no friction), or a JSON file
@@ -28,6 +36,46 @@ def add_log_arguments(parser) -> None:
     parser.add_argument("--base", metavar="LINK", help="the link welded to the world")
     parser.add_argument(
         "--window", default="1", metavar="T", help="residual window T (s), default 1"
+    )
+    parser.add_argument(
+        "--true-state",
+        action="store_true",
+        help="read the true q, v, commanded_actuation of a simulate log, not its measured signals",
+    )
+    parser.add_argument(
+        "--at-rest",
+        action="append",
+        default=[],
+        metavar="JOINT",
+        help="a joint without an actuator that a CSV log leaves out: take it at rest "
+        "(repeat for more)",
+    )
+
+
+def read_log(path, plant, args):
+    """(t, x, u, info) of a log as --true-state and --at-rest say; CliError otherwise."""
+    from drake_fdi.logs import load_log
+
+    try:
+        return load_log(
+            path,
+            plant,
+            signals="true" if args.true_state else "auto",
+            at_rest=tuple(args.at_rest),
+        )
+    except ValueError as e:
+        message = str(e)
+        for name, flag in (("at_rest", "--at-rest"), ("signals='true'", "--true-state")):
+            if message.startswith(name):  # the Python keyword -> the flag the user typed
+                message = flag + message[len(name) :]
+        raise CliError(message) from None
+
+
+def describe_log(path, info) -> str:
+    """The line that says what a command read of a log."""
+    return (
+        f"read {path}: {info['description']} ({info['samples']} samples, "
+        f"{info['duration']:.4g} s, every {info['sample_period']:.3g} s)"
     )
 
 

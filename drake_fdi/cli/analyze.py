@@ -6,7 +6,14 @@ import argparse
 from pathlib import Path
 
 from drake_fdi.cli._common import CliError, command_line, number, output_folder, use_file_backend
-from drake_fdi.cli._logs import LOG_HELP, add_log_arguments, friction_model, robot
+from drake_fdi.cli._logs import (
+    LOG_HELP,
+    add_log_arguments,
+    describe_log,
+    friction_model,
+    read_log,
+    robot,
+)
 
 __all__ = ["add_parser", "run"]
 
@@ -95,7 +102,6 @@ def run(args) -> None:
 def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
     from drake_fdi.calibration import calibrate_threshold
     from drake_fdi.isolation import IsolatorConfig
-    from drake_fdi.logs import load_log
     from drake_fdi.model import EnergyModel
     from drake_fdi.offline import analyze_log
     from drake_fdi.plotting import plot_isolation, plot_residual
@@ -106,9 +112,11 @@ def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
             model = EnergyModel.load(args.model, plant)
         else:
             model = EnergyModel.of_plant(plant, friction_model(args.friction, plant, is_arm=is_arm))
-        t, x, u, info = load_log(args.log, plant)
+        t, x, u, info = read_log(args.log, plant, args)
+        read = [describe_log(args.log, info)]
         if args.calibrate is not None:
-            tc, xc, uc, _ = load_log(args.calibrate, plant)
+            tc, xc, uc, calibration_info = read_log(args.calibrate, plant, args)
+            read.append(describe_log(args.calibrate, calibration_info))
             threshold = calibrate_threshold(
                 plant, tc, xc, uc, model=model, window=window, margin=margin
             )
@@ -132,11 +140,10 @@ def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
     if plot_isolation(result, folder.file("isolation.png")) is None:
         skipped.append("isolation.png (no fault detected)")
     written = folder.commit(command=command_line(NAME))
+    print("\n".join(read))
     print(
         f"analysed {len(t)} samples ({t[-1] - t[0]:.3g} s); wrote "
         f"{', '.join(str(folder.path / w) for w in written)}"
         + (f"; not written: {', '.join(skipped)}" if skipped else "")
     )
-    if info["at_rest"]:
-        print(f"joints not in the log, taken at rest: {', '.join(info['at_rest'])}")
     print(result.diagnosis.summary())

@@ -7,7 +7,14 @@ import json
 from pathlib import Path
 
 from drake_fdi.cli._common import CliError, command_line, number, output_folder, use_file_backend
-from drake_fdi.cli._logs import LOG_HELP, add_log_arguments, friction_model, robot
+from drake_fdi.cli._logs import (
+    LOG_HELP,
+    add_log_arguments,
+    describe_log,
+    friction_model,
+    read_log,
+    robot,
+)
 
 __all__ = ["add_parser", "run"]
 
@@ -76,7 +83,6 @@ def run(args) -> None:
 def _identify(args, folder, *, window, block, mass_error, friction_error) -> None:
     from drake_fdi.energy import EnergyBalance
     from drake_fdi.identification import identify_energy_model
-    from drake_fdi.logs import load_log
     from drake_fdi.model import EnergyModel, scaled_inertia_context
     from drake_fdi.plotting import plot_identification
 
@@ -84,8 +90,8 @@ def _identify(args, folder, *, window, block, mass_error, friction_error) -> Non
     friction = friction_model(args.friction, plant, is_arm=is_arm)
     friction = friction.scaled(1.0 + friction_error)
     prior = scaled_inertia_context(plant, 1.0 + mass_error)
+    t, x, u, info = read_log(args.log, plant, args)
     try:
-        t, x, u, info = load_log(args.log, plant)
         model = identify_energy_model(
             plant, t, x, u, friction=friction, prior=prior, window=window, block=block
         )
@@ -103,6 +109,7 @@ def _identify(args, folder, *, window, block, mass_error, friction_error) -> Non
     }
     plot_identification(t, residuals, block=block, path=folder.file("identification.png"))
     written = folder.commit(command=command_line(NAME))
+    print(describe_log(args.log, info))
     print(f"wrote {', '.join(str(folder.path / w) for w in written)}")
     for k, fold in enumerate(model.report["folds"]):
         print(
@@ -110,5 +117,3 @@ def _identify(args, folder, *, window, block, mass_error, friction_error) -> Non
             f"{fold['heldout_max']:.3g} J (prior model: std {fold['prior_heldout_std']:.3g} J, "
             f"max {fold['prior_heldout_max']:.3g} J)"
         )
-    if info["at_rest"]:
-        print(f"joints not in the log, taken at rest: {', '.join(info['at_rest'])}")
