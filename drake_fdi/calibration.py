@@ -4,6 +4,10 @@ The model-based threshold (18)–(19) of :class:`~drake_fdi.threshold.EnergyThre
 needs bounds on the model's error. With an identified model (or on a real robot) the
 error is better measured than bounded: run the model on nominal data it was not fitted
 to, and put the band just above what it leaves there.
+
+The robot must move in a calibration log: at rest the energy balance holds exactly
+whatever the model's error, the band would be 0 and the first motion a "fault". A log
+whose RMS joint speed is below :data:`MIN_RMS_SPEED` is refused (:func:`require_motion`).
 """
 
 from __future__ import annotations
@@ -13,12 +17,45 @@ from dataclasses import dataclass
 import numpy as np
 
 from drake_fdi._signals import windowed_difference
-from drake_fdi._validation import check_range
+from drake_fdi._validation import as_log, check_range
 
 #: The most samples the observer's calibration resamples a log to (10 h at 256 Hz).
 MAX_RESAMPLED = 10_000_000
+#: The least RMS joint speed (rad/s; m/s for prismatic joints) of a log to calibrate or
+#: identify from: √(time average of |v|²) over the log.
+MIN_RMS_SPEED = 0.01
 
-__all__ = ["ThresholdCalibration", "calibrate_observer_thresholds", "calibrate_threshold"]
+__all__ = [
+    "MIN_RMS_SPEED",
+    "ThresholdCalibration",
+    "calibrate_observer_thresholds",
+    "calibrate_threshold",
+    "require_motion",
+]
+
+
+def require_motion(t, x, nq: int, *, who: str, what: str = "a calibration log") -> float:
+    """The RMS joint speed of a log (see :data:`MIN_RMS_SPEED`); ValueError if below it.
+
+    Args:
+        t: sample times (N,), increasing.
+        x: the states [q, v] (N, nq + nv).
+        nq: the number of positions (v is ``x[:, nq:]``).
+        who: what the error message starts with (the function or the file).
+        what: what the log is for, in the message.
+    """
+    t = np.asarray(t, dtype=float)
+    speed2 = np.sum(np.asarray(x, dtype=float)[:, nq:] ** 2, axis=1)
+    span = t[-1] - t[0]
+    mean = np.sum(0.5 * (speed2[1:] + speed2[:-1]) * np.diff(t)) / span if span > 0 else 0.0
+    rms = float(np.sqrt(mean))
+    if not rms >= MIN_RMS_SPEED:
+        raise ValueError(
+            f"{who}: the robot must move in {what}: its RMS joint speed is {rms:.3g} rad/s, "
+            f"at least {MIN_RMS_SPEED:g} rad/s is needed (at rest the energy balance holds "
+            "whatever the model's error, so the log tells nothing about it)"
+        )
+    return rms
 
 
 @dataclass(frozen=True)
@@ -95,14 +132,21 @@ def calibrate_threshold(
         quantile: in (0, 1], of |r_E| over the log.
         margin: ≥ 1, the factor on it.
         grow_with_speed: fit the speed-proportional part too.
+
+    Raises:
+        ValueError: a bad log (naming the array and sample), the robot does not move in
+            it (RMS joint speed below :data:`MIN_RMS_SPEED`, with the measured value), or
+            the residual is 0 on the whole log (a band of 0 calibrates nothing).
     """
     from drake_fdi.energy import EnergyBalance
 
     quantile = check_range("quantile", quantile, 0.0, 1.0)
     margin = check_range("margin", margin, 1.0, 1e3, low_open=False)
     balance = EnergyBalance(plant, model)
-    r = np.abs(balance.residual(t, x, u, window=window))
     nq = plant.num_positions()
+    t, x, u = as_log(t, x, u, nx=nq + plant.num_velocities(), nu=plant.num_actuators())
+    require_motion(t, x, nq, who="calibrate_threshold")
+    r = np.abs(balance.residual(t, x, u, window=window))
     gain = np.zeros(plant.num_velocities())
     if grow_with_speed:
         speed = np.abs(np.asarray(x)[:, nq:]).sum(axis=1)
@@ -115,6 +159,11 @@ def calibrate_threshold(
         gain[:] = 0.5 * k
         r = np.maximum(r - 0.5 * k * motion, 0.0)
     covered = float(np.quantile(r, quantile))
+    if not (covered > 0.0 or gain.any()):
+        raise ValueError(
+            "calibrate_threshold: the energy residual is 0 on the whole log: a band of 0 "
+            "would call any model error a fault (is the log the model's own simulation?)"
+        )
     return ThresholdCalibration(
         floor=margin * covered,
         speed_gain=tuple(margin * gain),
@@ -143,8 +192,10 @@ def calibrate_observer_thresholds(
     ``sample_period``, for :class:`~drake_fdi.observer.ObserverConfig`'s
     ``joint_thresholds``. As for :func:`calibrate_threshold`, calibrate on data the model
     was not fitted to. ``gain`` and ``sample_period``: the observer's (default
-    :class:`~drake_fdi.observer.ObserverConfig`'s)."""
-    from drake_fdi._validation import as_log
+    :class:`~drake_fdi.observer.ObserverConfig`'s).
+
+    Raises ValueError for a bad log, a log in which the robot does not move (RMS joint
+    speed below :data:`MIN_RMS_SPEED`), or a residual that is 0 on the whole log."""
     from drake_fdi.momentum import MomentumBalance
     from drake_fdi.observer import ObserverConfig
 
@@ -157,6 +208,7 @@ def calibrate_observer_thresholds(
     gain, sample_period = observer.gain, observer.sample_period
     balance = MomentumBalance(plant, model)
     t, x, u = as_log(t, x, u, nx=balance.nq + balance.nv, nu=balance.nu)
+    require_motion(t, x, balance.nq, who="calibrate_observer_thresholds")
     count = int((t[-1] - t[0]) / sample_period) + 1
     if count < 3:
         raise ValueError(

@@ -117,9 +117,13 @@ def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
         if args.calibrate is not None:
             tc, xc, uc, calibration_info = read_log(args.calibrate, plant, args)
             read.append(describe_log(args.calibrate, calibration_info))
-            threshold = calibrate_threshold(
-                plant, tc, xc, uc, model=model, window=window, margin=margin
-            )
+            try:
+                threshold = calibrate_threshold(
+                    plant, tc, xc, uc, model=model, window=window, margin=margin
+                )
+            except ValueError as e:  # name the file, not the function
+                message = str(e).removeprefix("calibrate_threshold: ")
+                raise CliError(f"--calibrate {args.calibrate!r}: {message}") from None
         isolator = IsolatorConfig() if horizon is None else IsolatorConfig(horizon=horizon)
         result = analyze_log(
             plant,

@@ -81,6 +81,7 @@ def run(args) -> None:
 
 
 def _identify(args, folder, *, window, block, mass_error, friction_error) -> None:
+    from drake_fdi.calibration import require_motion
     from drake_fdi.energy import EnergyBalance
     from drake_fdi.identification import identify_energy_model
     from drake_fdi.model import EnergyModel, scaled_inertia_context
@@ -92,6 +93,8 @@ def _identify(args, folder, *, window, block, mass_error, friction_error) -> Non
     prior = scaled_inertia_context(plant, 1.0 + mass_error)
     t, x, u, info = read_log(args.log, plant, args)
     try:
+        # identify_energy_model itself fails obscurely on a log at rest: check it here
+        require_motion(t, x, plant.num_positions(), who=f"LOG {args.log!r}", what="the log")
         model = identify_energy_model(
             plant, t, x, u, friction=friction, prior=prior, window=window, block=block
         )

@@ -1,0 +1,106 @@
+"""Calibration on bad data (issue 21, item 3): a log at rest calibrates nothing, and says so."""
+
+import numpy as np
+import pytest
+from synthetic_logs import arm_log, arm_plant_from_urdf, write_npz
+
+from drake_fdi.arm import PAPER_FRICTION
+from drake_fdi.calibration import (
+    MIN_RMS_SPEED,
+    calibrate_observer_thresholds,
+    calibrate_threshold,
+    require_motion,
+)
+from drake_fdi.cli import main
+
+AT_REST = (
+    r"the robot must move in a calibration log: its RMS joint speed is 0 rad/s, at least "
+    r"0.01 rad/s is needed \(at rest the energy balance holds whatever the model's error, so "
+    r"the log tells nothing about it\)$"
+)
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return arm_plant_from_urdf()
+
+
+@pytest.fixture(scope="module")
+def friction(plant):
+    return PAPER_FRICTION.for_plant(plant)
+
+
+@pytest.fixture(scope="module")
+def at_rest(plant):
+    return arm_log(plant, duration=3.0, amplitude=(0.0, 0.0))
+
+
+@pytest.fixture(scope="module")
+def moving(plant):
+    return arm_log(plant, duration=3.0)
+
+
+def test_a_log_at_rest_is_refused_not_calibrated_to_zero(plant, friction, at_rest):
+    with pytest.raises(ValueError, match="^calibrate_threshold: " + AT_REST):
+        calibrate_threshold(plant, *at_rest, model=friction)
+    with pytest.raises(ValueError, match="^calibrate_observer_thresholds: " + AT_REST):
+        calibrate_observer_thresholds(plant, *at_rest, model=friction)
+
+
+def test_a_log_that_barely_moves_is_refused_with_its_speed(plant, friction):
+    slow = arm_log(plant, duration=3.0, amplitude=(0.004, 0.0))
+    with pytest.raises(ValueError, match=r"its RMS joint speed is 0.00\d+ rad/s, at least 0.01"):
+        calibrate_threshold(plant, *slow, model=friction)
+
+
+def test_a_moving_log_calibrates_a_band_above_zero(plant, friction, moving):
+    assert MIN_RMS_SPEED == 0.01
+    t, x, _ = moving
+    rms = require_motion(t, x, 2, who="test")
+    v = x[:, 2:]
+    assert rms == pytest.approx(np.sqrt(np.mean(np.sum(v**2, axis=1))), rel=1e-3)
+    calibration = calibrate_threshold(plant, *moving, model=friction)
+    assert 0.0 < calibration.floor < 1e-3  # an exact model: the discretization's error
+    assert calibration.floor == pytest.approx(1.5 * calibration.covered)
+
+
+def test_a_residual_of_zero_on_a_moving_log_is_refused(plant, friction, moving, monkeypatch):
+    from drake_fdi.energy import EnergyBalance
+
+    monkeypatch.setattr(EnergyBalance, "residual", lambda self, t, x, u, window: 0.0 * t)
+    with pytest.raises(
+        ValueError, match=r"calibrate_threshold: the energy residual is 0 on the whole log"
+    ):
+        calibrate_threshold(plant, *moving, model=friction)
+
+
+def test_a_bad_calibration_log_names_the_array(plant, friction, moving):
+    t, x, u = moving
+    x = x.copy()
+    x[7, 3] = np.nan
+    with pytest.raises(ValueError, match=r"x must be finite \(and not absurd\); sample 7"):
+        calibrate_threshold(plant, t, x, u, model=friction)
+
+
+def test_identify_on_a_log_at_rest_is_a_clear_error(tmp_path, at_rest, capsys):
+    log = write_npz(tmp_path / "log.npz", *arm_log(duration=6.0, amplitude=(0.0, 0.0)))
+    assert main(["identify", str(log), "--out", str(tmp_path / "model")]) == 2
+    assert capsys.readouterr().err == (
+        f"drake-fdi: error: LOG {str(log)!r}: the robot must move in the log: its RMS joint "
+        "speed is 0 rad/s, at least 0.01 rad/s is needed (at rest the energy balance holds "
+        "whatever the model's error, so the log tells nothing about it)\n"
+    )
+    assert list((tmp_path / "model").iterdir()) == []
+
+
+def test_analyze_calibrated_on_a_log_at_rest_is_a_clear_error(tmp_path, at_rest, moving, capsys):
+    nominal = write_npz(tmp_path / "nominal.npz", *at_rest)
+    log = write_npz(tmp_path / "log.npz", *moving)
+    argv = ["analyze", str(log), "--calibrate", str(nominal), "--out", str(tmp_path / "a")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(
+        f"drake-fdi: error: --calibrate {str(nominal)!r}: the robot must move in a "
+        "calibration log: its RMS joint speed is 0 rad/s"
+    )
+    assert err.count("\n") == 1
