@@ -28,6 +28,8 @@ import gc
 import html
 import logging
 import math
+import os
+import secrets
 from pathlib import Path
 
 import numpy as np
@@ -173,9 +175,10 @@ def write_replay(
     """Writes the Meshcat replay of ``result`` to ``path`` (an .html file); returns it.
 
     Args:
-        result: a SimulationResult with ``q`` logged (faults and diagnosis from its
-            metadata).
-        path: the HTML file to write (written whole: to a temporary name, then renamed).
+        result: a SimulationResult with ``q`` logged, finite at every sample (faults and
+            diagnosis from its metadata).
+        path: the HTML file to write (written whole: to a temporary name, then renamed;
+            on a failure the temporary file is removed).
         plant_builder: ``plant_builder(builder)`` adds the same plant with a SceneGraph
             (AddMultibodyPlantSceneGraph) to ``builder`` and returns it, finalized;
             default the paper's arm (:func:`~drake_fdi.arm.add_two_link_arm`).
@@ -185,6 +188,12 @@ def write_replay(
         fps: frames per second of the replay.
         quiet: silence Drake's INFO line about the Meshcat server it starts (and stops
             before returning).
+
+    Raises:
+        ValueError: a bad argument, naming it — among them ``path`` a folder or in a
+            missing one, ``result`` without ``q`` or with NaN/inf in it — before any
+            server starts or any file is written.
+        RuntimeError: Meshcat could not open its port.
     """
     from drake_fdi._validation import as_finite_vector, check_range
 
@@ -204,6 +213,8 @@ def write_replay(
             raise ValueError(f"camera must be (position, target), got {camera!r}")
         camera = tuple(as_finite_vector(f"camera[{i}]", c, 3) for i, c in enumerate(camera))
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"path {str(path)!r} is a folder: give the .html file to write")
     if not path.parent.is_dir():
         raise ValueError(f"path: the folder {str(path.parent)!r} does not exist")
     if "q" not in result:
@@ -211,6 +222,13 @@ def write_replay(
     q = np.asarray(result["q"], dtype=float)
     if q.ndim != 2 or len(q) != len(result.time):
         raise ValueError(f"result's q must be (samples, positions), got shape {q.shape}")
+    bad = np.flatnonzero(~np.all(np.isfinite(q), axis=1))
+    if len(bad):
+        k = int(bad[0])
+        raise ValueError(
+            f"result's q must be finite: sample {k} (t = {float(result.time[k]):.9g} s) is "
+            f"{q[k]} ({len(bad)} such samples); a replay draws the robot at every frame"
+        )
     for i, fault in enumerate(result.metadata.get("faults", [])):
         if not math.isfinite(fault.get("start", math.nan)):
             raise ValueError(f"result's faults[{i}] has no finite start: {fault!r}")
@@ -227,9 +245,15 @@ def write_replay(
     page = (
         page.replace("</body>", caption + "\n</body>", 1) if "</body>" in page else page + caption
     )
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_text(page)
-    temporary.replace(path)
+    temporary = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # umask applies
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(page)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)  # a full disk leaves no partial file
+        raise
     return path
 
 

@@ -191,3 +191,60 @@ def test_simulate_replay_flag(tmp_path, capsys):
     assert status == 0
     assert (tmp_path / "replay.html").is_file()
     assert "replay.html" in capsys.readouterr().out
+
+
+def small_result(q):
+    t = np.arange(len(q)) / 256.0
+    return SimulationResult(time=t, data={"q": np.asarray(q, dtype=float)}, metadata={})
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_replay_refuses_non_finite_positions_up_front(tmp_path, bad):
+    q = np.zeros((64, 2))
+    q[5, 1] = bad
+    q[9, 0] = bad
+    with pytest.raises(
+        ValueError,
+        match=r"^result's q must be finite: sample 5 \(t = 0.01953125 s\) is \[ *0\. +-?(nan|inf)"
+        r"\] \(2 such samples\); a replay draws the robot at every frame$",
+    ):
+        write_replay(small_result(q), tmp_path / "replay.html")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_replay_to_a_folder_fails_before_writing_anything(tmp_path):
+    folder = tmp_path / "replay.html"
+    folder.mkdir()
+    with pytest.raises(
+        ValueError, match=r"^path '.*replay.html' is a folder: give the .html file to write$"
+    ):
+        write_replay(small_result(np.zeros((64, 2))), folder)
+    assert list(tmp_path.iterdir()) == [folder] and list(folder.iterdir()) == []
+
+
+def test_replay_that_fails_while_writing_leaves_no_temporary_file(arm_run, tmp_path, monkeypatch):
+    import errno
+    import os
+
+    import drake_fdi.replay as replay
+
+    real_fdopen = os.fdopen
+
+    class Full:
+        def __init__(self, fd):
+            self.f = real_fdopen(fd, "w")
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.f.close()
+
+        def write(self, text):
+            self.f.write(text[:1000])
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(replay.os, "fdopen", lambda fd, mode: Full(fd))
+    with pytest.raises(OSError, match="No space left on device"):
+        write_replay(arm_run, tmp_path / "replay.html", fps=4)
+    assert list(tmp_path.iterdir()) == []
