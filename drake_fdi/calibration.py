@@ -37,6 +37,8 @@ __all__ = [
 def require_motion(t, x, nq: int, *, who: str, what: str = "a calibration log") -> float:
     """The RMS joint speed of a log (see :data:`MIN_RMS_SPEED`); ValueError if below it.
 
+    Samples with NaN or inf (lost measurements) do not count.
+
     Args:
         t: sample times (N,), increasing.
         x: the states [q, v] (N, nq + nv).
@@ -46,9 +48,11 @@ def require_motion(t, x, nq: int, *, who: str, what: str = "a calibration log") 
     """
     t = np.asarray(t, dtype=float)
     speed2 = np.sum(np.asarray(x, dtype=float)[:, nq:] ** 2, axis=1)
-    span = t[-1] - t[0]
-    mean = np.sum(0.5 * (speed2[1:] + speed2[:-1]) * np.diff(t)) / span if span > 0 else 0.0
-    rms = float(np.sqrt(mean))
+    dt = np.diff(t)
+    both = np.isfinite(speed2[1:]) & np.isfinite(speed2[:-1]) & np.isfinite(dt)  # NaN: lost
+    span = float(np.sum(dt[both]))
+    area = np.sum((0.5 * (speed2[1:] + speed2[:-1]) * dt)[both])
+    rms = float(np.sqrt(area / span)) if span > 0 else 0.0
     if not rms >= MIN_RMS_SPEED:
         raise ValueError(
             f"{who}: the robot must move in {what}: its RMS joint speed is {rms:.3g} rad/s, "

@@ -104,3 +104,16 @@ def test_analyze_calibrated_on_a_log_at_rest_is_a_clear_error(tmp_path, at_rest,
         "calibration log: its RMS joint speed is 0 rad/s"
     )
     assert err.count("\n") == 1
+
+
+def test_lost_samples_do_not_count_toward_the_motion(moving):
+    t, x, _ = moving
+    rms = require_motion(t, x, 2, who="test")
+    lost = x.copy()
+    lost[100:200] = np.nan
+    assert require_motion(t, lost, 2, who="test") == pytest.approx(rms, rel=0.05)
+    lost[:] = np.nan
+    with pytest.raises(
+        ValueError, match=r"^test: the robot must move in .*: its RMS joint speed is 0"
+    ):
+        require_motion(t, lost, 2, who="test", what="the log")
