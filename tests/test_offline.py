@@ -204,3 +204,121 @@ def test_commands_read_the_measured_signals_of_a_sensed_log_by_default(tmp_path,
             f"read {log}: the true state q, v and commanded_actuation (not the measured signals)"
         )
     )
+
+
+# --- issue 21, item 5: every command error is one line naming the file and what -------
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    """A 6 s log of the arm (no simulation) and the arm's own model file."""
+    from synthetic_logs import arm_log, arm_plant_from_urdf, write_npz
+
+    from drake_fdi.model import EnergyModel
+
+    folder = tmp_path_factory.mktemp("synthetic")
+    plant = arm_plant_from_urdf()
+    log = write_npz(folder / "log.npz", *arm_log(plant, duration=6.0))
+    EnergyModel.of_plant(plant, PAPER_FRICTION.for_plant(plant)).save(folder / "model.json")
+    return log, json.loads((folder / "model.json").read_text())
+
+
+def one_line_error(capsys, argv):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err.removeprefix("drake-fdi: error: ").rstrip("\n")
+
+
+def without(data, *keys):
+    data = json.loads(json.dumps(data))
+    inner = data
+    for key in keys[:-1]:
+        inner = inner[key]
+    del inner[keys[-1]]
+    return data
+
+
+@pytest.mark.parametrize(
+    "keys, missing",
+    [(("friction",), "friction"), (("bodies",), "bodies"), (("bodies", "link1", "mass"), "mass")],
+)
+def test_a_model_file_without_a_key_is_named(tmp_path, capsys, synthetic, keys, missing):
+    log, data = synthetic
+    model = tmp_path / "model.json"
+    model.write_text(json.dumps(without(data, *keys)))
+    argv = ["analyze", str(log), "--model", str(model), "--out", str(tmp_path / "o")]
+    assert one_line_error(capsys, argv) == (
+        f"--model {str(model)!r}: no key {missing!r} where the model's data needs one (a model "
+        "file is what drake-fdi identify writes: format, bodies, friction)"
+    )
+
+
+def test_a_model_file_of_another_robot_is_named(tmp_path, capsys, synthetic):
+    log, data = synthetic
+    model = tmp_path / "model.json"
+    model.write_text(json.dumps(data))
+    urdf = tmp_path / "other.urdf"
+    urdf.write_text(
+        two_link_arm_urdf().read_text().replace('"link1"', '"upper"').replace('"link2"', '"fore"')
+    )
+    argv = [
+        "analyze",
+        str(log),
+        "--model",
+        str(model),
+        "--urdf",
+        str(urdf),
+        "--out",
+        str(tmp_path / "o"),
+    ]
+    assert one_line_error(capsys, argv) == (
+        f"--model {str(model)!r}: its bodies do not match the robot's (--urdf {str(urdf)!r}): "
+        "missing ['fore', 'upper'], unknown ['link1', 'link2']"
+    )
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (
+            "[1]",
+            "must hold a JSON object (a friction model, or a model file with one under "
+            "'friction'), got list",
+        ),
+        (
+            "{",
+            "not JSON: Expecting property name enclosed in double quotes: line 1 column 2 (char 1)",
+        ),
+        (
+            '{"kind": "bogus"}',
+            "friction kind must be coulomb_viscous, sigmoid or corrected, got 'bogus'",
+        ),
+    ],
+)
+def test_a_bad_friction_file_is_named(tmp_path, capsys, synthetic, content, message):
+    friction = tmp_path / "friction.json"
+    friction.write_text(content)
+    for command in ("identify", "analyze"):
+        argv = [
+            command,
+            str(synthetic[0]),
+            "--friction",
+            str(friction),
+            "--out",
+            str(tmp_path / "o"),
+        ]
+        assert one_line_error(capsys, argv) == f"--friction {str(friction)!r}: {message}"
+
+
+def test_a_log_with_lost_samples_is_named_by_identify(tmp_path, capsys, synthetic):
+    log = tmp_path / "log.npz"
+    with np.load(synthetic[0]) as f:
+        arrays = dict(f)
+    arrays["v"][7, 1] = np.nan
+    np.savez(log, **arrays)
+    err = one_line_error(capsys, ["identify", str(log), "--out", str(tmp_path / "o")])
+    assert err.startswith(
+        f"LOG {str(log)!r}: x must be finite (and not absurd); sample 7 (t = 0.007) is ["
+    )
+    assert err.endswith(" nan]")

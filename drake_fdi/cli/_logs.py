@@ -7,7 +7,17 @@ from pathlib import Path
 
 from drake_fdi.cli._common import CliError
 
-__all__ = ["LOG_HELP", "add_log_arguments", "describe_log", "friction_model", "read_log", "robot"]
+__all__ = [
+    "LOG_HELP",
+    "add_log_arguments",
+    "describe_log",
+    "friction_model",
+    "load_model",
+    "log_error",
+    "read_log",
+    "robot",
+    "robot_name",
+]
 
 LOG_HELP = """\
 logs: DIR/log.npz as `drake-fdi simulate` writes it, or a CSV file.
@@ -79,6 +89,39 @@ def describe_log(path, info) -> str:
     )
 
 
+def log_error(flag: str, path, error: ValueError) -> CliError:
+    """A ValueError of an analysis of a log, naming the file when it is about its arrays."""
+    message = str(error)
+    if message.startswith(("t must", "x must", "u must", "t, x and u")):
+        message = f"{flag} {str(path)!r}: {message}"
+    return CliError(message)
+
+
+def robot_name(args) -> str:
+    return "the paper's arm" if args.urdf is None else f"--urdf {args.urdf!r}"
+
+
+def load_model(path, plant, args):
+    """The EnergyModel of a model file for the robot; CliError naming the file and what is
+    wrong with it (a missing key, bodies of another robot, ...)."""
+    from drake_fdi.model import EnergyModel
+
+    where = f"--model {str(path)!r}"
+    try:
+        return EnergyModel.load(path, plant)
+    except KeyError as e:
+        raise CliError(
+            f"{where}: no key {e.args[0]!r} where the model's data needs one (a model file "
+            "is what drake-fdi identify writes: format, bodies, friction)"
+        ) from None
+    except (ValueError, TypeError, AttributeError) as e:
+        message = " ".join(str(e).split()).replace(f"the model file {str(path)!r}", "it")
+        if message.startswith("model bodies do not match"):
+            _, _, listing = message.partition(": ")
+            message = f"its bodies do not match the robot's ({robot_name(args)}): {listing}"
+        raise CliError(f"{where}: {message}") from None
+
+
 def robot(args):
     from drake_fdi.logs import plant_from_urdf
 
@@ -108,6 +151,18 @@ def friction_model(text, plant, *, is_arm: bool):
         return CoulombViscousFriction(0.0, 0.0).for_plant(plant)
     try:
         data = json.loads(Path(text).read_text())
+    except OSError as e:
+        raise CliError(f"--friction {text!r}: cannot read it: {e.strerror or e}") from None
+    except ValueError as e:
+        raise CliError(f"--friction {text!r}: not JSON: {e}") from None
+    if not isinstance(data, dict):
+        raise CliError(
+            f"--friction {text!r}: must hold a JSON object (a friction model, or a model "
+            f"file with one under 'friction'), got {type(data).__name__}"
+        )
+    try:
         return friction_from_dict(data.get("friction", data)).for_plant(plant)
-    except (OSError, ValueError) as e:
-        raise CliError(f"--friction {text!r}: {e}") from None
+    except KeyError as e:
+        raise CliError(f"--friction {text!r}: no key {e.args[0]!r}") from None
+    except (ValueError, TypeError, AttributeError) as e:
+        raise CliError(f"--friction {text!r}: {' '.join(str(e).split())}") from None

@@ -11,6 +11,8 @@ from drake_fdi.cli._logs import (
     add_log_arguments,
     describe_log,
     friction_model,
+    load_model,
+    log_error,
     read_log,
     robot,
 )
@@ -107,24 +109,29 @@ def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
     from drake_fdi.plotting import plot_isolation, plot_residual
 
     plant, is_arm = robot(args)
+    if args.model is not None:
+        model = load_model(args.model, plant, args)
+    else:
+        model = EnergyModel.of_plant(plant, friction_model(args.friction, plant, is_arm=is_arm))
+    t, x, u, info = read_log(args.log, plant, args)
+    read = [describe_log(args.log, info)]
+    if args.calibrate is not None:
+        tc, xc, uc, calibration_info = read_log(args.calibrate, plant, args)
+        read.append(describe_log(args.calibrate, calibration_info))
+        try:
+            threshold = calibrate_threshold(
+                plant, tc, xc, uc, model=model, window=window, margin=margin
+            )
+        except ValueError as e:  # name the file, not the function
+            message = str(e).removeprefix("calibrate_threshold: ")
+            raise CliError(f"--calibrate {args.calibrate!r}: {message}") from None
     try:
-        if args.model is not None:
-            model = EnergyModel.load(args.model, plant)
-        else:
-            model = EnergyModel.of_plant(plant, friction_model(args.friction, plant, is_arm=is_arm))
-        t, x, u, info = read_log(args.log, plant, args)
-        read = [describe_log(args.log, info)]
-        if args.calibrate is not None:
-            tc, xc, uc, calibration_info = read_log(args.calibrate, plant, args)
-            read.append(describe_log(args.calibrate, calibration_info))
-            try:
-                threshold = calibrate_threshold(
-                    plant, tc, xc, uc, model=model, window=window, margin=margin
-                )
-            except ValueError as e:  # name the file, not the function
-                message = str(e).removeprefix("calibrate_threshold: ")
-                raise CliError(f"--calibrate {args.calibrate!r}: {message}") from None
         isolator = IsolatorConfig() if horizon is None else IsolatorConfig(horizon=horizon)
+        isolator.validate()
+    except ValueError as e:
+        message = str(e)
+        raise CliError("--" + message if message.startswith("horizon") else message) from None
+    try:
         result = analyze_log(
             plant,
             t,
@@ -137,7 +144,7 @@ def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
             invalid="skip" if args.skip_invalid else "raise",
         )
     except ValueError as e:
-        raise CliError(str(e)) from None
+        raise log_error("LOG", args.log, e) from None
     result.save(folder.file("analysis.npz"))
     plot_residual(result, folder.file("residual.png"), title=f"Energy residual of {args.log}")
     skipped = []

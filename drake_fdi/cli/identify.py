@@ -12,6 +12,7 @@ from drake_fdi.cli._logs import (
     add_log_arguments,
     describe_log,
     friction_model,
+    log_error,
     read_log,
     robot,
 )
@@ -81,6 +82,7 @@ def run(args) -> None:
 
 
 def _identify(args, folder, *, window, block, mass_error, friction_error) -> None:
+    from drake_fdi._validation import as_log
     from drake_fdi.calibration import require_motion
     from drake_fdi.energy import EnergyBalance
     from drake_fdi.identification import identify_energy_model
@@ -93,13 +95,14 @@ def _identify(args, folder, *, window, block, mass_error, friction_error) -> Non
     prior = scaled_inertia_context(plant, 1.0 + mass_error)
     t, x, u, info = read_log(args.log, plant, args)
     try:
+        t, x, u = as_log(t, x, u, nx=x.shape[1], nu=u.shape[1])
         # identify_energy_model itself fails obscurely on a log at rest: check it here
         require_motion(t, x, plant.num_positions(), who=f"LOG {args.log!r}", what="the log")
         model = identify_energy_model(
             plant, t, x, u, friction=friction, prior=prior, window=window, block=block
         )
     except ValueError as e:
-        raise CliError(str(e)) from None
+        raise log_error("LOG", args.log, e) from None
     model.save(folder.file("model.json"))
     folder.file("identification.json").write_text(
         json.dumps(model.report, indent=2, default=float) + "\n"
