@@ -85,9 +85,10 @@ class FaultPatterns:
         self._actuation_t = np.asarray(plant.MakeActuationMatrix(), dtype=float).T
         self._labels: list[str] = []
         self._powers: list[Callable] = []
-        # (actuator, unit actuator fault f(x, u)) of the default patterns, None for
-        # user patterns (given by their power only).
-        self._units: list[tuple[int, Callable] | None] = []
+        # (actuator, unit actuator fault f(x, u), column of x or -1, ε) of the default
+        # patterns (the column: f1's velocity, f = −sgn_ε(x[col]); -1: f2, f = −u_a),
+        # None for user patterns (given by their power only).
+        self._units: list[tuple | None] = []
         _, v_index = actuated_joint_indices(plant)
         eps = float(velocity_tolerance)
         for a in range(self.nu):
@@ -97,13 +98,13 @@ class FaultPatterns:
                 self._add(
                     f"{names[a]}-f1",
                     _resistance_power(b_row, vi, eps, self.nq),
-                    (a, _resistance_fault(vi, eps)),
+                    (a, _resistance_fault(vi, eps), vi, eps),
                 )
             if "efficiency" in kinds:
                 self._add(
                     f"{names[a]}-f2",
                     _efficiency_power(b_row, a, self.nq),
-                    (a, _efficiency_fault(a)),
+                    (a, _efficiency_fault(a), -1, 1.0),
                 )
 
     def _add(self, label, power, unit=None):
@@ -176,7 +177,29 @@ class FaultPatterns:
         Numeric or pydrake.symbolic: the kernel of FaultIsolator and of offline analysis.
         """
         x, u = as_array(x), as_array(u)
+        if x.dtype != object and u.dtype != object and None not in self._units:
+            b_v = x[..., self.nq :] @ self._actuation_t.T  # (Bᵀq̇)_a per actuator
+            return b_v[..., self._unit_actuators()] * self._unit_values(x, u)
         return np.stack([np.asarray(p(x, u)) for p in self._powers], axis=-1)
+
+    def _unit_actuators(self) -> np.ndarray:
+        return np.array([unit[0] for unit in self._units], dtype=int)
+
+    def _unit_values(self, x, u) -> np.ndarray:
+        """The default patterns' unit faults on numeric arrays, all at once (the same
+        formulas as their per-pattern functions: −sgn_ε(q̇_j) for f1, −u_a for f2)."""
+        plan = getattr(self, "_plan", None)
+        if plan is None or plan[0] != len(self._units):
+            columns = np.array([unit[2] for unit in self._units], dtype=int)
+            plan = self._plan = (
+                len(self._units),
+                columns >= 0,
+                np.maximum(columns, 0),
+                self._unit_actuators(),
+                np.array([unit[3] for unit in self._units], dtype=float),
+            )
+        _, resistance, columns, actuators, eps = plan
+        return np.where(resistance, -np.tanh(x[..., columns] / eps), -u[..., actuators])
 
     def unit_faults(self, x, u) -> np.ndarray:
         """The actuator fault f_a of each pattern at unit magnitude, shape (..., m): the
@@ -190,6 +213,8 @@ class FaultPatterns:
                 "needs the default patterns' actuator faults"
             )
         x, u = as_array(x), as_array(u)
+        if x.dtype != object and u.dtype != object:
+            return self._unit_values(x, u)
         return np.stack([np.asarray(unit[1](x, u)) for unit in self._units], axis=-1)
 
     @property
