@@ -198,8 +198,13 @@ class EnergyRegressor:
             body.SetSpatialInertiaInBodyFrame(plant_context, spatial_inertia(pi))
 
     def rows(self, x) -> np.ndarray:
-        """Y(x) of shape (N, 10·bodies) for states ``x`` (N, nq + nv) (or (nx,) → (10·b,))."""
-        x = np.asarray(x, dtype=float)
+        """Y(x) of shape (N, 10·bodies) for states ``x`` (N, nq + nv) (or (nx,) → (10·b,)).
+
+        Complex states give complex rows (every operation is analytic in x): the
+        complex-step derivatives of :mod:`drake_fdi._lagrangian` use this.
+        """
+        x = np.asarray(x)
+        x = x.astype(complex if np.iscomplexobj(x) else float, copy=False)
         single = x.ndim == 1
         x = np.atleast_2d(x)
         n, nq = len(x), self.nq
@@ -236,7 +241,7 @@ class EnergyRegressor:
             if st.kind == "prismatic":
                 v_wc = v_wc + axis_w * qd[:, st.qi, None]
             pose[st.child] = (r_wc, p_wc, w_wc, v_wc)
-        y = np.empty((n, 10 * len(self._moving)))
+        y = np.empty((n, 10 * len(self._moving)), dtype=x.dtype)
         g = self.gravity
         for k, b in enumerate(self._moving):
             r, p, w_w, v_w = pose[b]
