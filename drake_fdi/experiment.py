@@ -7,6 +7,7 @@ MultibodyPlant already in a builder; :func:`build_arm_diagram` does it for the p
 diagnosis. :func:`simulate_arm` is both in one call.
 """
 
+import math
 import time as _time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -34,6 +35,7 @@ from drake_fdi.model import scaled_inertia_context
 from drake_fdi.monitor import EnergyMonitor, MonitorConfig, add_energy_monitor
 from drake_fdi.paper import PAPER_DURATION
 from drake_fdi.results import SimulationError, SimulationResult
+from drake_fdi.sampled import MonitorFeed
 from drake_fdi.sensing import Sensing, SensingConfig, add_sensing
 
 __all__ = [
@@ -147,6 +149,8 @@ class ExperimentDiagram:
                 )
         simulator = Simulator(self.diagram)
         ApplySimulatorConfig(config, simulator)
+        if self.monitor is not None and self.monitor.feed is not None:
+            self.monitor.feed.reset()  # the monitor follows this simulator
         # Every random source from the run's own seed (Drake's defaults repeat across
         # processes): same seed, bitwise the same run.
         self.diagram.SetRandomContext(simulator.get_mutable_context(), RandomGenerator(self.seed))
@@ -170,10 +174,13 @@ class ExperimentDiagram:
             if time is None:
                 time = log.sample_times().copy()
             data[name] = log.data()[index].T.copy()
+        feed = None if self.monitor is None else self.monitor.feed
+        if feed is not None and feed._record and time is not None:
+            data.update(feed.logged_signals(context, time))
         meta = {**self.metadata, **metadata}
         if self.monitor is not None:
             meta["diagnosis"] = self.monitor.diagnose(context).to_dict()
-            if self.monitor.observer is not None:
+            if self.monitor.observes:
                 meta["observer_diagnosis"] = self.monitor.diagnose_observer(context).to_dict()
         return SimulationResult(time=time, data=data, metadata=meta)
 
@@ -192,14 +199,21 @@ class ExperimentDiagram:
         duration = check_range("duration", duration, 0.0, 1e7)
         simulator = self.create_simulator(simulator_config)
         start = _time.perf_counter()
-        chunk = max(duration / 100.0, 0.05) if progress else duration
-        t = 0.0
+        report = max(duration / 100.0, 0.05) if progress else math.inf
+        feed = None if self.monitor is None else self.monitor.feed
+        # the monitor reads its samples every batch period (its decisions' latency)
+        chunk = min(report, duration) if feed is None else feed.config.batch_period
+        t, reported = 0.0, 0.0
+        context = simulator.get_context()
         try:
             simulator.Initialize()
             while t < duration:
                 t = min(t + chunk, duration)
                 simulator.AdvanceTo(t)
-                if progress:
+                if feed is not None:
+                    feed.advance(context)
+                if progress and (t - reported >= report or t >= duration):
+                    reported = t
                     progress(t, duration)
         except RuntimeError as e:
             raise self._failure(simulator, e) from e
@@ -388,25 +402,45 @@ def build_tracking_diagram(
         )
         config.mass_error_bound = max(config.mass_error_bound, mass_cover)
         config.friction_error_bound = max(config.friction_error_bound, friction_cover)
+        if sensed is not None and config.implementation == "sampled":
+            # the monitor samples what the sensors give, at their instants
+            h = 1.0 / sensing.rate
+            config.sample_period = h
+            config.batch_period = max(1, round(config.batch_period / h)) * h
         if monitor_model is not None:
             model, context = monitor_model, None
         else:
             model = friction.scaled(1.0 + model_friction_error)
             context = scaled_inertia_context(plant, 1.0 + model_mass_error)
-        blocks = add_energy_monitor(
-            builder,
-            plant,
-            model,
-            state=state if sensed is None else sensed.monitor_state,
-            commanded_actuation=command if sensed is None else sensed.monitor_actuation,
-            config=config,
-            plant_context=context,
-        )
+        monitor_state = state if sensed is None else sensed.monitor_state
+        monitor_actuation = command if sensed is None else sensed.monitor_actuation
+        if config.implementation == "sampled":
+            feed = MonitorFeed(
+                builder,
+                plant,
+                model,
+                state=monitor_state,
+                commanded_actuation=monitor_actuation,
+                config=config,
+                plant_context=context,
+                record=log_monitor,
+            )
+            blocks = EnergyMonitor(feed=feed)
+        else:
+            blocks = add_energy_monitor(
+                builder,
+                plant,
+                model,
+                state=monitor_state,
+                commanded_actuation=monitor_actuation,
+                config=config,
+                plant_context=context,
+            )
         metadata["pattern_labels"] = blocks.labels
         if config.observe:
             nv = plant.num_velocities()
             metadata["observer_thresholds"] = config.observer.thresholds(nv).tolist()
-        if log_monitor:
+        if log_monitor and blocks.feed is None:
             for name, port in blocks.output_ports().items():
                 _log(builder, signals, port, log_period, [(name, slice(None))])
 

@@ -3,7 +3,7 @@ isolator, wired into a user's DiagramBuilder by :func:`add_energy_monitor`."""
 
 from dataclasses import dataclass, field, replace
 
-from drake_fdi._validation import check_finite_nonnegative, configured
+from drake_fdi._validation import check_choice, check_finite_nonnegative, check_range, configured
 from drake_fdi._window import DEFAULT_WINDOW_SAMPLE_PERIOD, check_window_samples
 from drake_fdi.detection import DetectorConfig, FaultDetector
 from drake_fdi.diagnosis import Diagnosis
@@ -21,6 +21,13 @@ from drake_fdi.patterns import FaultPatterns
 from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds
 
 __all__ = ["EnergyMonitor", "MonitorConfig", "add_energy_monitor"]
+
+#: The monitor's implementations (see MonitorConfig.implementation).
+IMPLEMENTATIONS = ("sampled", "continuous")
+#: The sampled monitor's default sample and batch periods (s): binary-exact, so that
+#: the decision instants (1/128 s) and the window's (1/64 s) fall on samples.
+DEFAULT_MONITOR_SAMPLE_PERIOD = 1.0 / 1024.0
+DEFAULT_BATCH_PERIOD = 1.0 / 16.0
 
 
 @dataclass
@@ -47,6 +54,24 @@ class MonitorConfig:
             (:class:`~drake_fdi.observer.MomentumObserver` and its
             :class:`~drake_fdi.observer.ObserverDiagnoser`), on the same signals.
         observer: the :class:`~drake_fdi.observer.ObserverConfig`.
+        implementation: ``"sampled"`` (default): the whole monitor runs on samples of
+            ``state`` and ``commanded_actuation`` taken every ``sample_period``, in batches
+            every ``batch_period`` (:class:`~drake_fdi.sampled.SampledMonitor`, the
+            computation of logs and of the live monitor); ``"continuous"``: the chain of
+            continuous-time blocks (EnergyResidual, EnergyThreshold, FaultDetector,
+            FaultIsolator; the observer samples at its own period), with the detector's
+            ``localization``.
+        sample_period: h (s) of the sampled monitor's samples (the sensors' period when
+            the robot has sensing; 1/1024 s by default).
+        batch_period: how often the sampled monitor runs (s), a multiple of
+            ``sample_period``: its decisions lag the samples by up to this much (the
+            detection instant itself is located between the decision instants).
+        supplied_energy: the sampled monitor's ∫q̇ᵀ(Bu − τ_F − Dq̇) in a simulation:
+            ``"continuous"`` (default: a continuous state integrated by the simulator,
+            exact to its accuracy, at one C++ evaluation per derivative evaluation) or
+            ``"samples"`` (the trapezoid of the samples, as logs and a live robot give
+            it: no cost in derivative evaluations, ~1e-4 J of quadrature error on the
+            paper's run at 1/1024 s).
     """
 
     window: float = 1.0
@@ -60,9 +85,24 @@ class MonitorConfig:
     allow_discrete_plant: bool = False
     observe: bool = False
     observer: ObserverConfig = field(default_factory=ObserverConfig)
+    implementation: str = "sampled"
+    sample_period: float = DEFAULT_MONITOR_SAMPLE_PERIOD
+    batch_period: float = DEFAULT_BATCH_PERIOD
+    supplied_energy: str = "continuous"
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
+        check_choice("implementation", self.implementation, IMPLEMENTATIONS)
+        check_choice("supplied_energy", self.supplied_energy, ("samples", "continuous"))
+        self.sample_period = check_range(
+            "sample_period",
+            self.sample_period,
+            1e-5,
+            1.0,
+            low_open=False,
+            why="at most 1 s; at least 1e-5 s (100 kHz)",
+        )
+        self.batch_period = check_range("batch_period", self.batch_period, 0.0, 10.0)
         check_window_samples(self.window, self.window_sample_period)
         for name in ("floor", "mass_error_bound", "friction_error_bound"):
             setattr(self, name, check_finite_nonnegative(name, getattr(self, name)))
@@ -76,17 +116,23 @@ class EnergyMonitor:
     """The blocks :func:`add_energy_monitor` added, and what they concluded.
 
     Attributes:
-        residual: the :class:`~drake_fdi.energy.EnergyResidual`.
-        threshold: the :class:`~drake_fdi.threshold.EnergyThreshold`.
-        detector: the :class:`~drake_fdi.detection.FaultDetector`.
+        sampled: the :class:`~drake_fdi.sampled.SampledMonitor` block (the default
+            implementation in a user's diagram), or None.
+        feed: the :class:`~drake_fdi.sampled.MonitorFeed` (the default implementation of
+            :func:`~drake_fdi.experiment.build_tracking_diagram`), or None.
+        residual: the :class:`~drake_fdi.energy.EnergyResidual` (continuous), or None.
+        threshold: the :class:`~drake_fdi.threshold.EnergyThreshold`, or None.
+        detector: the :class:`~drake_fdi.detection.FaultDetector`, or None.
         isolator: the :class:`~drake_fdi.isolation.FaultIsolator`, or None.
         observer: the :class:`~drake_fdi.observer.MomentumObserver`, or None.
         observer_diagnoser: its :class:`~drake_fdi.observer.ObserverDiagnoser`, or None.
     """
 
-    residual: EnergyResidual
-    threshold: EnergyThreshold
-    detector: FaultDetector
+    sampled: object | None = None
+    feed: object | None = None
+    residual: EnergyResidual | None = None
+    threshold: EnergyThreshold | None = None
+    detector: FaultDetector | None = None
     isolator: FaultIsolator | None = None
     observer: MomentumObserver | None = None
     observer_diagnoser: ObserverDiagnoser | None = None
@@ -94,13 +140,26 @@ class EnergyMonitor:
     @property
     def labels(self) -> list[str]:
         """The isolator's pattern labels (empty without an isolator)."""
+        sampled = self.sampled or self.feed
+        if sampled is not None:
+            return list(sampled.labels)
         return [] if self.isolator is None else list(self.isolator.labels)
+
+    @property
+    def observes(self) -> bool:
+        """True when the momentum observer runs beside the energy residual."""
+        sampled = self.sampled or self.feed
+        if sampled is not None:
+            return sampled.kernel.observe
+        return self.observer is not None
 
     def output_ports(self) -> dict:
         """Every monitor signal by name: ``fault_energy``, ``residual``, ``valid``,
         ``threshold``, ``detected``, ``detection_time``, the isolator's outputs and, with
         the observer, ``observer_residual``, ``observer_valid``, ``observer_detected``,
         ``observer_detection_time`` and ``observer_status`` (for loggers)."""
+        if self.sampled is not None:
+            return {name: self.sampled.GetOutputPort(name) for name in self.sampled.output_sizes}
         ports = {
             "fault_energy": self.residual.GetOutputPort("fault_energy"),
             "residual": self.residual.GetOutputPort("residual"),
@@ -120,9 +179,22 @@ class EnergyMonitor:
                 ports[f"observer_{name}"] = self.observer_diagnoser.GetOutputPort(name)
         return ports
 
+    def port(self, name: str):
+        """The output port of the monitor signal ``name`` (see :meth:`output_ports`);
+        ValueError naming the signals there are."""
+        ports = self.output_ports()
+        if name not in ports:
+            raise ValueError(
+                f"name must be one of the monitor's signals {sorted(ports)}, got {name!r}"
+            )
+        return ports[name]
+
     def diagnose_observer(self, root_context) -> Diagnosis | None:
         """The momentum observer's verdict (None without the observer), with its record
         of invalid measurements."""
+        sampled = self.sampled or self.feed
+        if sampled is not None:
+            return sampled.diagnose_observer(root_context)
         if self.observer is None:
             return None
         return _with_health(
@@ -133,6 +205,9 @@ class EnergyMonitor:
         """The monitor's verdict in ``root_context`` (the whole diagram's context, e.g.
         ``simulator.get_context()``), partial if the isolation horizon has not ended, with
         the record of invalid measurements."""
+        sampled = self.sampled or self.feed
+        if sampled is not None:
+            return sampled.diagnose(root_context)
         if self.isolator is not None:
             diagnosis = self.isolator.diagnose(root_context)
         else:
@@ -163,6 +238,7 @@ def add_energy_monitor(
     commanded_actuation,
     config: MonitorConfig | None = None,
     plant_context=None,
+    threshold=None,
 ) -> EnergyMonitor:
     """Adds residual → threshold → detector (→ isolator) for ``plant`` to ``builder``.
 
@@ -177,6 +253,8 @@ def add_energy_monitor(
         config: a :class:`MonitorConfig` (default: its defaults).
         plant_context: a context of ``plant`` holding the monitor's inertial model
             (default: the plant's own parameters).
+        threshold: a :class:`~drake_fdi.kernel.ThresholdModel` (the sampled monitor's
+            band, e.g. calibrated) instead of the config's floor and bounds.
 
     Returns:
         An :class:`EnergyMonitor` with the blocks; ``monitor.diagnose(context)`` after a
@@ -186,6 +264,23 @@ def add_energy_monitor(
     friction, plant_context = resolve_model(
         plant, friction, plant_context, who="add_energy_monitor"
     )
+    if config.implementation == "sampled":
+        from drake_fdi.sampled import SampledMonitor
+
+        sampled = builder.AddNamedSystem(
+            "energy_monitor",
+            SampledMonitor(
+                plant, friction, config=config, threshold=threshold, plant_context=plant_context
+            ),
+        )
+        builder.Connect(state, sampled.GetInputPort("state"))
+        builder.Connect(commanded_actuation, sampled.GetInputPort("commanded_actuation"))
+        return EnergyMonitor(sampled=sampled)
+    if threshold is not None:
+        raise ValueError(
+            "threshold: a ThresholdModel is for the sampled monitor; the continuous chain "
+            "takes the config's floor and bounds"
+        )
     residual = builder.AddNamedSystem(
         "energy_residual",
         EnergyResidual(

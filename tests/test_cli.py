@@ -160,7 +160,7 @@ def test_simulate_happy_path_writes_log_and_figure(tmp_path, capsys):
     )
     last = captured.out.splitlines()[-1]
     assert last.startswith("fault detected at 1.00") and "isolated: J1-f1" in last
-    assert "[partial: the run ended 0.98" in last and "2 s isolation horizon]" in last
+    assert "[partial: the run ended 0.99" in last and "2 s isolation horizon]" in last
     from drake_fdi import SimulationResult
 
     loaded = SimulationResult.load(tmp_path / "log.npz")

@@ -53,10 +53,15 @@ def test_exact_model_residual_is_zero_without_faults(nominal_run):
         ([LossOfEfficiency(0, 0.05, 10.0)], {}),
         ([IncreasedResistance(1, 3.0, 10.0)], {}),
         ([Vibration(1, 2.0, 2.0, 10.0)], {}),
-        # A softer lock, so that 4 kHz logs resolve its transient for the ground truth.
+        # A softer lock, so that 4 kHz logs (and the monitor's samples) resolve its
+        # transient for the ground truth.
         (
             [LockedJoint(1, 2.0, stiffness=2e4, damping=300.0)],
-            dict(duration=4.0, log_period=1 / 4096),
+            dict(
+                duration=4.0,
+                log_period=1 / 4096,
+                monitor_config=drake_fdi.MonitorConfig(sample_period=1 / 4096),
+            ),
         ),
     ],
     ids=["efficiency", "resistance", "vibration", "locked"],

@@ -98,10 +98,14 @@ def test_coriolis_transpose_on_a_ur5_matches_autodiff():
 
 
 def observed(faults=(), *, duration=4.2, **config):
-    """The arm (noise-free, exact model) with the observer; returns (result, samples) with
-    the observer's ``sample`` [t_k, valid, r, y] read after every update."""
+    """The arm (noise-free, exact model) with the continuous chain's observer block;
+    returns (result, samples) with its ``sample`` [t_k, valid, r, y] read after every
+    update."""
     handles = drake_fdi.build_arm_diagram(
-        list(faults), monitor_config=MonitorConfig(observe=True, observer=ObserverConfig(**config))
+        list(faults),
+        monitor_config=MonitorConfig(
+            implementation="continuous", observe=True, observer=ObserverConfig(**config)
+        ),
     )
     simulator = handles.create_simulator(None)
     simulator.Initialize()

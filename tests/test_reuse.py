@@ -27,10 +27,8 @@ def simulate_other_plant(name, faults, duration=6.0):
         config=MonitorConfig(window=0.5, floor=0.01),
     )
     logs = {
-        "residual": LogVectorOutput(monitor.residual.GetOutputPort("residual"), builder, 1 / 256),
-        "detection_time": LogVectorOutput(
-            monitor.detector.GetOutputPort("detection_time"), builder, 1 / 256
-        ),
+        "residual": LogVectorOutput(monitor.port("residual"), builder, 1 / 256),
+        "detection_time": LogVectorOutput(monitor.port("detection_time"), builder, 1 / 256),
         "state": LogVectorOutput(state, builder, 1 / 256),
     }
     diagram = builder.Build()

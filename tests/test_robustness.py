@@ -65,6 +65,7 @@ def run_corrupted(
     duration=3.0,
     localization="witness",
     fault_start=2.0,
+    implementation="continuous",
 ):
     """The paper's arm with a 10 N m resistance at ``fault_start``; the monitor's
     ``target`` input ("actuation" or "state") corrupted on ``window``."""
@@ -94,7 +95,9 @@ def run_corrupted(
         PAPER_FRICTION,
         state=measured if target == "state" else state,
         commanded_actuation=measured if target == "actuation" else command,
-        config=MonitorConfig(detector=DetectorConfig(localization=localization)),
+        config=MonitorConfig(
+            implementation=implementation, detector=DetectorConfig(localization=localization)
+        ),
     )
     logs = {
         name: LogVectorOutput(port, builder, 1 / 1024)
@@ -148,9 +151,33 @@ def test_invalid_burst_is_flagged_skipped_and_the_later_fault_detected(
     assert "invalid measurements: 1 stretch, 0.05 s, monitoring resumed at 1.0781 s" in d.summary()
 
 
+@pytest.mark.parametrize(
+    "target, value, index",
+    [("actuation", math.nan, None), ("state", math.nan, 0), ("state", math.inf, 2)],
+)
+@pytest.mark.sim
+def test_sampled_monitor_skips_an_invalid_burst_and_detects_the_later_fault(target, value, index):
+    """The sampled monitor: the samples in [1, 1.05) s are invalid; nothing is integrated
+    over an interval that touches one, monitoring restarts at the first valid sample
+    (1.05 s) with W continued from its last good value, and the fault at 2 s is found as
+    without the burst."""
+    d, out = run_corrupted(target, value, index=index, implementation="sampled")
+    t, r = out["time"], out["residual"][:, 0]
+    assert np.abs(r[(t >= 1.2) & (t < 2.0)]).max() < 1e-6  # nothing entered W
+    assert 2.0 < d.detection_time < 2.005
+    assert d.isolated_faults == pytest.approx({"J1-f1": 10.0}, rel=1e-3)
+    assert d.interruptions == 1 and d.invalid_time == pytest.approx(0.05, abs=2e-3)
+    assert d.resumed == pytest.approx(1.05, abs=1e-3)
+
+
 @pytest.mark.sim
 def test_invalid_burst_during_isolation_is_skipped():
     d, _ = run_corrupted("actuation", math.nan, window=(2.5, 2.55), duration=4.5)
+    sampled, _ = run_corrupted(
+        "actuation", math.nan, window=(2.5, 2.55), duration=4.5, implementation="sampled"
+    )
+    assert sampled.status == Status.ISOLATED and not sampled.partial
+    assert sampled.isolated_faults == pytest.approx({"J1-f1": 10.0}, rel=1e-3)
     assert d.status == Status.ISOLATED and not d.partial
     assert d.isolated_faults == pytest.approx({"J1-f1": 10.0}, rel=1e-3)
     sigma = dict(zip(d.labels, d.correlation, strict=True))

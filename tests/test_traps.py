@@ -54,7 +54,10 @@ def test_why_a_discrete_plant_is_refused():
 
 
 def test_witness_detector_without_accuracy_fails_at_initialization_saying_what_to_call():
-    handles = drake_fdi.build_arm_diagram([drake_fdi.IncreasedResistance(0, 10.0, 0.5)])
+    handles = drake_fdi.build_arm_diagram(
+        [drake_fdi.IncreasedResistance(0, 10.0, 0.5)],
+        monitor_config=MonitorConfig(implementation="continuous"),
+    )
     simulator = Simulator(handles.diagram)  # Drake's default: RK3 with error control
     with pytest.raises(
         RuntimeError,
@@ -103,7 +106,9 @@ def test_run_ending_inside_the_horizon_reports_a_partial_diagnosis():
     assert r["status"][-1, 0] == Status.ISOLATING  # the block is still isolating ...
     assert d.partial and d.status == Status.ISOLATED  # ... the diagnosis says what it saw
     assert 0.9 < d.seen < 1.0 and d.isolated_faults == pytest.approx({"J1-f2": 0.2}, rel=1e-3)
-    assert d.summary().endswith("[partial: the run ended 0.988 s into the 2 s isolation horizon]")
+    # seen: from t_F to the last sample (the run's end)
+    assert d.seen == pytest.approx(6.0 - d.detection_time, abs=1e-9)
+    assert d.summary().endswith("[partial: the run ended 0.996 s into the 2 s isolation horizon]")
 
 
 # --- 4. unknown faults come with the monitor's best fit --------------------------------
