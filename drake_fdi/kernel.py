@@ -57,7 +57,7 @@ from drake_fdi.model import PlantBalance
 from drake_fdi.momentum import _ADAMS_MOULTON, filter_coefficients
 from drake_fdi.patterns import FaultPatterns
 
-__all__ = ["Batch", "MonitorKernel", "ThresholdModel"]
+__all__ = ["Batch", "KernelRun", "MonitorKernel", "ThresholdModel"]
 
 #: Up to this many states per call, E comes from plant calls (~5 µs each on the arm);
 #: beyond, from the batched regressor (~150 µs per call on the arm, nearly whatever the
@@ -133,6 +133,42 @@ class _Layout:
             self._view = SimpleNamespace(**{n: buffer[s] for n, s in self.slices.items()})
             self._key = key
         return self._view
+
+
+class KernelRun(SimpleNamespace):
+    """A whole log through the kernel (:meth:`MonitorKernel.run`).
+
+    Attributes:
+        time: the sample times (N,).
+        fault_energy, residual, threshold, valid: W, r_E, th and validity at every sample.
+        decision_time: the end of each batch (B,); ``decisions``: the monitor's outputs
+            after each batch (B, k), in ``sizes``'s order.
+        sizes: {signal name: size} of the outputs (:meth:`MonitorKernel.output_sizes`).
+        initial: the outputs before the first batch.
+        state: the kernel's state at the end.
+    """
+
+    def signals(self, time=None) -> dict:
+        """Every monitor signal on ``time`` (default the samples' times), as (len, k)
+        arrays: W, r_E, th and valid interpolated from the samples; the decisions held at
+        their values after each batch (what the monitor outputs)."""
+        time = self.time if time is None else np.asarray(time, dtype=float)
+        out = {
+            "fault_energy": np.interp(time, self.time, self.fault_energy, left=np.nan),
+            "residual": np.interp(time, self.time, self.residual, left=np.nan),
+            "threshold": np.interp(time, self.time, self.threshold, left=np.nan),
+            "valid": np.interp(time, self.time, self.valid.astype(float), left=0.0),
+        }
+        out = {name: values[:, None] for name, values in out.items()}
+        index = np.searchsorted(self.decision_time, time + 1e-12, side="right") - 1
+        at = 0
+        for name, size in self.sizes.items():
+            if name not in out:
+                values = self.decisions[np.maximum(index, 0), at : at + size].copy()
+                values[index < 0] = self.initial[at : at + size]
+                out[name] = values
+            at += size
+        return out
 
 
 class Batch(SimpleNamespace):
@@ -271,6 +307,50 @@ class MonitorKernel:
         if self.observe:
             self._observer_initial_state(s)
         return state
+
+    def run(self, t, x, u, *, supplied_energy=None, batch_period=None) -> KernelRun:
+        """A whole log through the kernel from its initial state, in batches of
+        ``batch_period`` (default the config's) — the decisions a monitor with that
+        batch period would have held — with W, r_E and th at every sample."""
+        t = np.asarray(t, dtype=float).ravel()
+        period = self.config.batch_period if batch_period is None else batch_period
+        period = check_finite_positive("batch_period", period)
+        state = self.initial_state()
+        first = math.floor(t[0] / period + 1e-9) + 1 if len(t) else 0
+        last = math.floor(t[-1] / period + 1e-9) if len(t) else -1
+        cuts = np.searchsorted(t, period * np.arange(first, last + 1) + 1e-12, side="right")
+        cuts = np.unique(np.concatenate([cuts, [len(t)]]))
+        parts = {"fault_energy": [], "residual": [], "threshold": [], "valid": []}
+        decision_time, decisions, start = [], [], 0
+        for stop in cuts.tolist():
+            if stop <= start:
+                continue
+            piece = slice(start, stop)
+            batch = self.update(
+                state,
+                t[piece],
+                x[piece],
+                u[piece],
+                supplied_energy=None if supplied_energy is None else supplied_energy[piece],
+                detail=True,
+            )
+            parts["fault_energy"].append(batch.sample_fault_energy)
+            parts["residual"].append(batch.sample_residual)
+            parts["threshold"].append(batch.sample_threshold)
+            parts["valid"].append(batch.sample_valid)
+            decision_time.append(t[stop - 1])
+            decisions.append(self.outputs(state))
+            start = stop
+        empty = np.empty(0)
+        return KernelRun(
+            time=t,
+            **{k: np.concatenate(v) if v else empty for k, v in parts.items()},
+            decision_time=np.array(decision_time),
+            decisions=np.array(decisions).reshape(len(decisions), -1),
+            sizes=self.output_sizes(),
+            initial=self.outputs(self.initial_state()),
+            state=state,
+        )
 
     def last_time(self, state) -> float:
         """The time of the last sample fed (-inf before any)."""

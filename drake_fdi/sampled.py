@@ -311,7 +311,6 @@ class MonitorFeed:
         """Forgets what was fed (a new simulation starts)."""
         self._state = self.kernel.initial_state()
         self._kept: list = []
-        self._outputs: list = []
 
     def advance(self, root_context) -> None:
         """Feeds the samples logged since the last call (and clears them from the log)."""
@@ -332,7 +331,6 @@ class MonitorFeed:
         )
         if self._record:
             self._kept.append((t, data))
-            self._outputs.append((t[-1], self.kernel.outputs(self._state)))
 
     def state(self, root_context) -> np.ndarray:
         """The kernel's state after feeding everything logged so far."""
@@ -359,43 +357,15 @@ class MonitorFeed:
         return t, data[:, :nx], data[:, nx : nx + nu], supplied
 
     def logged_signals(self, root_context, time) -> dict:
-        """The monitor's signals on the times ``time`` (the result's): W, r_E, th and
-        valid at every sample fed (the kernel's own computation, ``detail=True``, on the
-        same samples), interpolated onto ``time``; the decisions (detection, isolation,
-        the observer) as they stood after each sample."""
+        """The monitor's signals on the times ``time`` (the result's): the kernel's
+        :meth:`~drake_fdi.kernel.MonitorKernel.run` on every sample fed, with this
+        monitor's batch period — the same decisions as online, W, r_E and th at every
+        sample (:meth:`~drake_fdi.kernel.KernelRun.signals`)."""
         self.advance(root_context)
         t, x, u, supplied = self.samples()
         if not len(t):
             return {}
-        state = self.kernel.initial_state()
-        batch = self.kernel.update(state, t, x, u, supplied_energy=supplied, detail=True)
-        out = {
-            "fault_energy": np.interp(time, t, batch.sample_fault_energy, left=np.nan),
-            "residual": np.interp(time, t, batch.sample_residual, left=np.nan),
-            "threshold": np.interp(time, t, batch.sample_threshold, left=np.nan),
-            "valid": np.interp(time, t, batch.sample_valid.astype(float), left=0.0),
-        }
-        out = {name: values[:, None] for name, values in out.items()}
-        out.update(self._decisions(time))
-        return out
-
-    def _decisions(self, time) -> dict:
-        """The decision outputs (detection, isolation, the observer) on ``time``, held
-        at their values after each :meth:`advance` (what a SampledMonitor block with
-        the same batch period outputs)."""
-        kernel = self.kernel
-        times = np.array([row[0] for row in self._outputs])
-        rows = np.array([row[1] for row in self._outputs])
-        index = np.searchsorted(times, time + 1e-12, side="right") - 1
-        initial = kernel.outputs(kernel.initial_state())
-        out, at = {}, 0
-        for name, size in kernel.output_sizes().items():
-            if name not in ("fault_energy", "residual", "threshold", "valid"):
-                values = rows[np.maximum(index, 0), at : at + size].copy()
-                values[index < 0] = initial[at : at + size]
-                out[name] = values
-            at += size
-        return out
+        return self.kernel.run(t, x, u, supplied_energy=supplied).signals(time)
 
 
 def _add_supplied_energy(builder, kernel):
