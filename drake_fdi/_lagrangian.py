@@ -58,7 +58,10 @@ class Lagrangian:
         return self._regressor is not None
 
     def _energy(self, x) -> np.ndarray:
-        return self._regressor.rows(x) @ self._parameters
+        rows = self._regressor.rows(x)
+        if np.iscomplexobj(rows):  # two real products: numpy's complex @ real is slow
+            return rows.real @ self._parameters + 1j * (rows.imag @ self._parameters)
+        return rows @ self._parameters
 
     def energy(self, x) -> np.ndarray:
         """E = K + P for valid states (N, nq + nv) → (N,)."""

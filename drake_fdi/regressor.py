@@ -61,14 +61,22 @@ def _skew(axis: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
 
 
+def _real_matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ b for a complex ``a`` and a real ``b``: two real BLAS products (numpy's
+    complex-by-real product takes a slow path)."""
+    if np.iscomplexobj(a):
+        return (a.real @ b) + 1j * (a.imag @ b)
+    return a @ b
+
+
 def _right(r: np.ndarray, c: np.ndarray) -> np.ndarray:
     """r (N, 3, 3) @ c (3, 3) as one matrix product (stacks of 3×3 matmuls are slow)."""
-    return (r.reshape(-1, 3) @ c).reshape(r.shape)
+    return _real_matmul(r.reshape(-1, 3), c).reshape(r.shape)
 
 
 def _apply(r: np.ndarray, p: np.ndarray) -> np.ndarray:
     """r (N, 3, 3) @ p (3,) → (N, 3)."""
-    return (r.reshape(-1, 3) @ p).reshape(-1, 3)
+    return _real_matmul(r.reshape(-1, 3), p).reshape(-1, 3)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -247,8 +255,9 @@ class EnergyRegressor:
             r, p, w_w, v_w = pose[b]
             w, v = _in_body(r, w_w), _in_body(r, v_w)
             cols = y[:, 10 * k : 10 * k + 10]
-            cols[:, 0] = 0.5 * np.einsum("ni,ni->n", v, v) - p @ g
-            cols[:, 1:4] = _cross(v, w) - (np.swapaxes(r, 1, 2).reshape(-1, 3) @ g).reshape(-1, 3)
+            cols[:, 0] = 0.5 * np.einsum("ni,ni->n", v, v) - _real_matmul(p, g)
+            gravity_in_body = _real_matmul(np.swapaxes(r, 1, 2).reshape(-1, 3), g)
+            cols[:, 1:4] = _cross(v, w) - gravity_in_body.reshape(-1, 3)
             cols[:, 4:7] = 0.5 * w * w
             cols[:, 7] = w[:, 0] * w[:, 1]
             cols[:, 8] = w[:, 0] * w[:, 2]
