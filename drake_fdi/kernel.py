@@ -919,6 +919,9 @@ class MonitorKernel:
         if ok.any():
             p_all, part_all = self._momentum_terms(states[ok])
         flags, hist, h = s.obs_flags, s.obs_hist.reshape(3, nv), self.observer_period
+        if ok.all() and flags[0] > 0.5 and flags[1] >= 3 and s.dia_flags[0] != s.dia_flags[0]:
+            self._observe_steady(s, times, p_all, part_all, ints)
+            return
         k = 0
         for j, t_j in enumerate(times.tolist()):
             flags[2] = t_j
@@ -957,6 +960,63 @@ class MonitorKernel:
             hist[:2] = hist[1:].copy()
             hist[2] = part
             self._diagnose_instant(s, t_j)
+
+    def _observe_steady(self, s, times, p, part, ints):
+        """The usual batch of observer instants, at once: live, no invalid data, no
+        detection yet (the same arithmetic as the per-instant path)."""
+        from scipy.signal import lfilter
+
+        nv, m, h = self.nv, self._om, self.observer_period
+        hist = s.obs_hist.reshape(3, nv)
+        parts = np.vstack([hist, part])
+        w = h * _ADAMS_MOULTON[4]
+        k = len(times)
+        increments = (
+            w[0] * parts[0:k] + w[1] * parts[1 : k + 1] + w[2] * parts[2 : k + 2] + w[3] * parts[3:]
+        )
+        integral = s.obs_id + np.cumsum(increments, axis=0)
+        ref = s.obs_ref
+        e = p - ref[:nv] - (ints[:, :nv] - ref[nv : 2 * nv]) - integral
+        phi = ints[:, nv:] - ref[2 * nv :]
+        a, b = self._alpha, self._beta
+        de = np.diff(np.vstack([s.obs_e, e]), axis=0)
+        dphi = np.diff(np.vstack([s.obs_phi, phi]), axis=0)
+        r = lfilter([b], [1.0, -a], de, axis=0, zi=(a * s.obs_r)[None, :])[0]
+        y = lfilter([b], [1.0, -a], dphi, axis=0, zi=(a * s.obs_y)[None, :])[0]
+        s.obs_id[:], s.obs_e[:], s.obs_phi[:] = integral[-1], e[-1], phi[-1]
+        s.obs_r[:], s.obs_y[:] = r[-1], y[-1]
+        hist[:] = parts[-3:]
+        s.obs_flags[1] += k
+        s.obs_flags[2] = times[-1]
+        # the diagnoser before a detection: margins, the noise, the reference
+        normalized = r / self._obs_th
+        margins = np.max(np.abs(normalized), axis=1) - 1.0
+        above = np.flatnonzero(margins > 0.0)
+        stop = int(above[0]) if len(above) else k
+        quiet = slice(0, stop)
+        if stop and self._obs_decay is not None:
+            lam = self._obs_decay
+            values = np.einsum("ij,ij->i", normalized[quiet], normalized[quiet]) / nv
+            weights = lam ** np.arange(stop - 1, -1, -1.0)
+            decay = lam**stop
+            s.dia_noise[0] = decay * s.dia_noise[0] + (1.0 - lam) * float(weights @ values)
+            s.dia_noise[1] = decay * s.dia_noise[1] + (1.0 - lam) * float(weights.sum())
+        if stop:
+            s.dia_ref[:m], s.dia_ref[m:] = y[stop - 1], normalized[stop - 1]
+        hist_d = s.dia_hist
+        rows = np.concatenate([hist_d.reshape(3, 2), np.column_stack([times, margins])[:stop]])
+        hist_d[:] = rows[-3:].ravel()
+        if stop == k:
+            return
+        # a crossing: the per-instant path from there (its first step locates t_F)
+        s.obs_r[:], s.obs_y[:] = r[stop], y[stop]
+        s.obs_flags[2] = times[stop]
+        self._diagnose_instant(s, float(times[stop]))
+        for j in range(stop + 1, k):
+            s.obs_r[:], s.obs_y[:] = r[j], y[j]
+            s.obs_flags[2] = times[j]
+            self._diagnose_instant(s, float(times[j]))
+        s.obs_r[:], s.obs_y[:] = r[-1], y[-1]
 
     def _momentum_terms(self, states):
         """(p, ∂L/∂q) at valid states: the batched regressor for many, plant calls for few."""
