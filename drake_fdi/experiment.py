@@ -41,7 +41,9 @@ from drake_fdi.sensing import Sensing, SensingConfig, add_sensing
 __all__ = [
     "DEFAULT_LOG_PERIOD",
     "ExperimentDiagram",
+    "InverseDynamicsGains",
     "PidGains",
+    "add_controller",
     "SimulationError",
     "build_arm_diagram",
     "build_tracking_diagram",
@@ -77,6 +79,79 @@ class PidGains:
     kd: list[float] = field(default_factory=lambda: [600.0, 200.0])
 
 
+@dataclass
+class InverseDynamicsGains:
+    """Gains of Drake's InverseDynamicsController, per joint (one value: every joint).
+
+    The controller commands the generalized force M(q)(q̈_d + k_p e + k_i ∫e + k_d ė) +
+    C(q, q̇)q̇ − τ_g(q) with e = q_d − q, the reference's acceleration fed forward — the
+    gains are in acceleration units, so one set suits a robot whatever its inertias. It
+    models the plant without friction: friction is a disturbance the gains reject.
+
+    Args:
+        kp: position gains (1/s²).
+        ki: integral gains (1/s³).
+        kd: velocity gains (1/s).
+    """
+
+    kp: list[float] = field(default_factory=lambda: [400.0])
+    ki: list[float] = field(default_factory=lambda: [0.0])
+    kd: list[float] = field(default_factory=lambda: [40.0])
+
+
+def _gains(name: str, values, n: int) -> np.ndarray:
+    """Per-joint gains: one value for every joint, or n values."""
+    values = np.asarray(values, dtype=float).ravel() if not np.isscalar(values) else values
+    if np.ndim(values) == 1 and len(values) == 1:
+        values = values[0]
+    return as_finite_vector(name, values, n)
+
+
+def add_controller(builder, plant, gains, *, trajectory):
+    """The tracking controller of ``gains`` (PidGains: Drake's PidController;
+    InverseDynamicsGains: its InverseDynamicsController with the reference's
+    acceleration) and the reference source; returns (controller, source, the
+    generalized-force port, the estimated-state input port)."""
+    from pydrake.systems.controllers import InverseDynamicsController
+    from pydrake.systems.primitives import Demultiplexer
+
+    n = plant.num_velocities()
+    if isinstance(gains, InverseDynamicsGains):
+        source = builder.AddNamedSystem("reference", TrajectorySource(trajectory, 2))
+        controller = builder.AddNamedSystem(
+            "inverse_dynamics",
+            InverseDynamicsController(
+                plant,
+                kp=_gains("gains.kp", gains.kp, n),
+                ki=_gains("gains.ki", gains.ki, n),
+                kd=_gains("gains.kd", gains.kd, n),
+                has_reference_acceleration=True,
+            ),
+        )
+        split = builder.AddNamedSystem("reference_split", Demultiplexer([2 * n, n]))
+        builder.Connect(source.get_output_port(), split.get_input_port())
+        builder.Connect(split.get_output_port(0), controller.get_input_port_desired_state())
+        builder.Connect(split.get_output_port(1), controller.get_input_port_desired_acceleration())
+        force = controller.get_output_port_generalized_force()
+    elif isinstance(gains, PidGains):
+        source = builder.AddNamedSystem("reference", TrajectorySource(trajectory, 1))
+        controller = builder.AddNamedSystem(
+            "pid",
+            PidController(
+                kp=_gains("gains.kp", gains.kp, n),
+                ki=_gains("gains.ki", gains.ki, n),
+                kd=_gains("gains.kd", gains.kd, n),
+            ),
+        )
+        builder.Connect(source.get_output_port(), controller.get_input_port_desired_state())
+        force = controller.get_output_port_control()
+    else:
+        raise ValueError(
+            f"gains must be a PidGains or an InverseDynamicsGains, got {type(gains).__name__}"
+        )
+    return controller, source, force, controller.get_input_port_estimated_state()
+
+
 def default_simulator_config() -> SimulatorConfig:
     """RK3, error control at accuracy 1e-5, steps ≤ 1/1024 s: max |r_E| ≈ 7e-8 J (paper run)."""
     return SimulatorConfig(
@@ -102,7 +177,7 @@ class ExperimentDiagram:
     Attributes:
         diagram: the built Diagram.
         plant: the MultibodyPlant (owned by ``diagram``).
-        controller: the PidController (output ``control``).
+        controller: the PidController or InverseDynamicsController.
         injector: the FaultInjector (outputs ``actuation`` and ``fault_actuation``).
         friction: the JointFriction block applying eq. (2) to the plant.
         trajectory: the reference q_d(t); the TrajectorySource outputs [q_d; q̇_d].
@@ -201,18 +276,22 @@ class ExperimentDiagram:
         start = _time.perf_counter()
         report = max(duration / 100.0, 0.05) if progress else math.inf
         feed = None if self.monitor is None else self.monitor.feed
-        # the monitor reads its samples every batch period (its decisions' latency)
-        chunk = min(report, duration) if feed is None else feed.config.batch_period
-        t, reported = 0.0, 0.0
+        # The monitor reads its samples every read period: its verdict does not depend
+        # on it (the kernel's result is the same however the samples are cut), only
+        # when it is known during the run.
+        read = math.inf if feed is None else feed.read_period
+        chunk = min(report, read, duration)
+        t, reported, was_read = 0.0, 0.0, 0.0
         context = simulator.get_context()
         try:
             simulator.Initialize()
             while t < duration:
                 t = min(t + chunk, duration)
                 simulator.AdvanceTo(t)
-                if feed is not None:
+                if feed is not None and (t - was_read >= read - 1e-12 or t >= duration):
+                    was_read = t
                     feed.advance(context)
-                if progress and (t - reported >= report or t >= duration):
+                if progress and (t - reported >= report - 1e-12 or t >= duration):
                     reported = t
                     progress(t, duration)
         except RuntimeError as e:
@@ -224,6 +303,8 @@ class ExperimentDiagram:
         """A SimulationError saying when the run stopped and the likely cause."""
         t = simulator.get_context().get_time()
         first = str(error).strip().split(". ")[0].splitlines()[0]
+        if simulator.get_num_steps_taken() == 0:  # not the dynamics: the setup
+            return SimulationError(f"the simulation could not start: {first}")
         active = [
             f.label(self.metadata["actuator_names"]) for f in self.injector.faults if f.active(t)
         ]
@@ -251,7 +332,7 @@ def build_tracking_diagram(
     plant,
     *,
     trajectory,
-    gains: PidGains,
+    gains: PidGains | InverseDynamicsGains,
     friction,
     faults: Sequence = (),
     monitor: bool = True,
@@ -263,6 +344,7 @@ def build_tracking_diagram(
     seed: int = 0,
     log_period: float | None = None,
     log_monitor: bool = True,
+    monitor_block: bool = False,
 ) -> ExperimentDiagram:
     """Wires a fault experiment around ``plant``: friction, PID tracking, faults, monitor.
 
@@ -271,7 +353,8 @@ def build_tracking_diagram(
         plant: a finalized, continuous MultibodyPlant with one actuator per velocity
             (nq = nv = nu; the PID's generalized torques are mapped through B⁻¹).
         trajectory: reference q_d(t), a PiecewisePolynomial column of nq positions.
-        gains: the PID gains, one per joint (or scalars).
+        gains: the controller: :class:`PidGains` (Drake's PidController) or
+            :class:`InverseDynamicsGains` (its InverseDynamicsController), per joint.
         friction: the plant's true joint friction (eq. 2).
         faults: fault objects (see :mod:`drake_fdi.faults`) injected at the actuators.
         monitor: add the energy monitor (see :func:`~drake_fdi.monitor.add_energy_monitor`).
@@ -292,6 +375,10 @@ def build_tracking_diagram(
             samples: sharing the sensors' instants halves the steps).
         log_monitor: log the monitor's signals too (False: only the plant's, the
             reference's and the injector's, e.g. to time the monitor alone).
+        monitor_block: with the sampled monitor, wire it as a
+            :class:`~drake_fdi.sampled.SampledMonitor` block (its outputs are ports of the
+            diagram, its decisions taken by Drake events) instead of the default log feed
+            (:class:`~drake_fdi.sampled.MonitorFeed`: the same verdict, cheaper).
 
     Logged signals: ``q``, ``v``, ``q_desired``, ``v_desired``, ``commanded_actuation``
     (u, the PID's), ``actuation`` (delivered, u + f) and ``fault_actuation`` (f); with
@@ -310,7 +397,7 @@ def build_tracking_diagram(
     n, nu = plant.num_velocities(), plant.num_actuators()
     if plant.num_positions() != n or nu != n:
         raise ValueError(
-            f"plant must have one actuator per velocity and nq = nv for PID tracking; got "
+            f"plant must have one actuator per velocity and nq = nv for tracking; got "
             f"nq = {plant.num_positions()}, nv = {n}, nu = {nu}"
         )
     if trajectory.rows() != n or trajectory.cols() != 1:
@@ -319,18 +406,11 @@ def build_tracking_diagram(
             f"{trajectory.rows()}x{trajectory.cols()}"
         )
     joint_friction = builder.AddNamedSystem("joint_friction", JointFriction(plant, friction))
-    source = builder.AddNamedSystem("reference", TrajectorySource(trajectory, 1))
-    controller = builder.AddNamedSystem(
-        "pid",
-        PidController(
-            kp=as_finite_vector("gains.kp", gains.kp, n),
-            ki=as_finite_vector("gains.ki", gains.ki, n),
-            kd=as_finite_vector("gains.kd", gains.kd, n),
-        ),
+    controller, source, command, estimated = add_controller(
+        builder, plant, gains, trajectory=trajectory
     )
     injector = builder.AddNamedSystem("fault_injector", FaultInjector(plant, faults))
     state = plant.get_state_output_port()
-    command = controller.get_output_port_control()
     b = np.asarray(plant.MakeActuationMatrix(), dtype=float)
     if not np.array_equal(b, np.eye(n)):  # generalized torques -> actuator commands
         to_actuators = builder.AddNamedSystem("to_actuators", MatrixGain(np.linalg.inv(b)))
@@ -346,8 +426,7 @@ def build_tracking_diagram(
             builder, state=state, command=command, nq=n, nv=n, nu=nu, config=sensing
         )
         measured_state, command = sensed.controller_state, sensed.commanded_actuation
-    builder.Connect(measured_state, controller.get_input_port_estimated_state())
-    builder.Connect(source.get_output_port(), controller.get_input_port_desired_state())
+    builder.Connect(measured_state, estimated)
     builder.Connect(command, injector.GetInputPort("commanded_actuation"))
     builder.Connect(state, injector.GetInputPort("state"))
     builder.Connect(injector.GetOutputPort("actuation"), plant.get_actuation_input_port())
@@ -359,7 +438,7 @@ def build_tracking_diagram(
         signals,
         source.get_output_port(),
         log_period,
-        [("q_desired", slice(0, n)), ("v_desired", slice(n, None))],
+        [("q_desired", slice(0, n)), ("v_desired", slice(n, 2 * n))],
     )
     for name, port in [
         ("commanded_actuation", command),
@@ -414,7 +493,7 @@ def build_tracking_diagram(
             context = scaled_inertia_context(plant, 1.0 + model_mass_error)
         monitor_state = state if sensed is None else sensed.monitor_state
         monitor_actuation = command if sensed is None else sensed.monitor_actuation
-        if config.implementation == "sampled":
+        if config.implementation == "sampled" and not monitor_block:
             feed = MonitorFeed(
                 builder,
                 plant,

@@ -78,6 +78,9 @@ def plant_from_urdf(path, *, base: str | None = None):
         raise ValueError(f"cannot read the URDF {str(path)!r}: {e.strerror or e}") from None
     text = re.sub(r"<(visual|collision)\b.*?</\1>", "", text, flags=re.S)
     text = re.sub(r"<safety_controller\b[^>]*/>", "", text)  # not supported by Drake
+    # A continuous plant cannot hold constraints (a gripper's mimic fingers): the monitor
+    # treats each joint on its own.
+    text = re.sub(r"<mimic\b[^>]*/>", "", text)
     plant = MultibodyPlant(0.0)
     try:
         instances = Parser(plant).AddModelsFromString(text, "urdf")

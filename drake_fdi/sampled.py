@@ -36,9 +36,14 @@ from drake_fdi._validation import check_choice, check_finite_positive
 from drake_fdi.diagnosis import Diagnosis
 from drake_fdi.kernel import MonitorKernel, ThresholdModel
 
-__all__ = ["MonitorFeed", "SampledMonitor"]
+__all__ = ["READ_PERIOD", "MonitorFeed", "SampledMonitor"]
 
 _SUPPLIED = ("samples", "continuous")
+
+#: How often (s of simulated time) a simulation reads the log feeding its monitor, at
+#: least: larger batches amortize numpy's per-call cost (measured on the paper's arm:
+#: the kernel costs ~27 µs per sample in batches of 16, ~3 in batches of 256).
+READ_PERIOD = 0.25
 
 
 class _Core(LeafSystem):
@@ -247,7 +252,9 @@ class MonitorFeed:
 
     What :class:`~drake_fdi.experiment.ExperimentDiagram` uses (``simulate_arm``,
     scenarios, campaigns, the CLI): its ``simulate`` calls :meth:`advance` every
-    ``batch_period`` of simulated time, and :meth:`diagnose` feeds what is left. The
+    ``read_period`` of simulated time (``batch_period``, at least :data:`READ_PERIOD`),
+    and :meth:`diagnose` feeds what is left. The decisions held in the result are those
+    of a monitor deciding every ``batch_period``. The
     verdict does not depend on how often :meth:`advance` runs (the kernel's result is the
     same however its samples are cut into batches); only its latency does. The kernel's
     state lives here, for the simulator created last (:meth:`reset` at its creation):
@@ -289,6 +296,7 @@ class MonitorFeed:
             sample_period=h,
         )
         self.config, self.sample_period = config, h
+        self.read_period = max(config.batch_period, READ_PERIOD)
         self.labels = list(kernel.labels) if kernel.m else []
         self.observes = kernel.observe
         nx, nu = kernel.nx, kernel.nu
