@@ -17,7 +17,27 @@ so the row of body B is [½|v|² − g·p_WBo, v × ω − R_WBᵀg, ½ω_x², �
 ω_xω_z, ω_yω_z] (the ½ on the squares, not on the products, since ωᵀIω counts each
 product twice).
 
-Choice (measured, see benchmarks/energy_regressor.py): the poses and velocities are
+Rigid groups. Bodies welded to a moving body (a URDF's ``fixed`` joints: tool frames such
+as the UR5's ``ee_link`` and ``tool0``, the Panda's ``panda_link8`` and hand) move with
+it: their energy is the parent's row times their inertia expressed about the parent's
+origin in the parent's frame. So the columns are per :class:`RigidGroup` — a moving body
+(its joint is revolute or prismatic) and everything welded to it — and the group's π is
+the composite spatial inertia of its bodies about the root's origin, in the root's frame.
+Fitting a massless tool frame as a free body would give it columns that are exact linear
+combinations of its parent's (the fit then splits the parent's mass between them and
+returns negative masses). Bodies welded to the world do not move: their potential energy
+is the constant :meth:`EnergyRegressor.static_energy`.
+
+Writing π back (:meth:`EnergyRegressor.set_parameters`) puts each group's composite on
+its root body and zeroes the welded ones: the plant's M(q), C(q, q̇), g(q) and energy
+depend on the bodies of a group only through their composite, so this plant is the same
+dynamical system as one that keeps the welded bodies' own inertias (measured: the same
+energy to round-off), and every body it writes is physically consistent when the group
+is (keeping the welded bodies' URDF inertias and writing the root as composite − welded
+could leave an inconsistent root when the fit lowers the group's mass below a welded
+body's).
+
+Choice (measured, ``tests/test_regressor.py`` times it): the poses and velocities are
 computed by forward kinematics in numpy, one rotation/translation per joint for all
 samples at once, from the joint data of the MultibodyPlant (revolute, prismatic and weld
 joints; others raise). Alternatives measured by earlier sessions: one plant call per
@@ -29,12 +49,23 @@ with ``CalcKineticEnergy + CalcPotentialEnergy`` for random π) and needs no bui
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from pydrake.multibody.tree import BodyIndex, SpatialInertia, UnitInertia
 
 from drake_fdi._plant import check_plant_nq_equals_nv
 
-__all__ = ["PARAMETER_NAMES", "EnergyRegressor", "inertial_parameters", "spatial_inertia"]
+__all__ = [
+    "PARAMETER_NAMES",
+    "EnergyRegressor",
+    "RigidGroup",
+    "inconsistency",
+    "inertial_parameters",
+    "pseudo_inertia",
+    "spatial_inertia",
+    "transform_parameters",
+]
 
 #: The ten inertial parameters of a body, in the order of its columns of Y.
 PARAMETER_NAMES = ("m", "mcx", "mcy", "mcz", "Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz")
@@ -49,12 +80,112 @@ def inertial_parameters(spatial_inertia) -> np.ndarray:
 
 
 def spatial_inertia(parameters) -> SpatialInertia:
-    """The Drake SpatialInertia about Bo of π (mass > 0)."""
+    """The Drake SpatialInertia about Bo of π (mass > 0, or π = 0: a massless body)."""
     m, hx, hy, hz, ixx, iyy, izz, ixy, ixz, iyz = (float(p) for p in parameters)
+    if m == 0.0 and not np.any(np.asarray(parameters, dtype=float)):
+        return SpatialInertia.Zero()
     if not m > 0:
         raise ValueError(f"mass must be > 0, got {m}")
     unit = UnitInertia(ixx / m, iyy / m, izz / m, ixy / m, ixz / m, iyz / m)
     return SpatialInertia(m, np.array([hx, hy, hz]) / m, unit, skip_validity_check=True)
+
+
+def _rotational(pi) -> np.ndarray:
+    """The rotational inertia about the origin of π, as a 3×3 matrix."""
+    return np.array([[pi[4], pi[7], pi[8]], [pi[7], pi[5], pi[9]], [pi[8], pi[9], pi[6]]])
+
+
+def pseudo_inertia(parameters) -> np.ndarray:
+    """J = [[Σ, h], [hᵀ, m]] of π (Σ = ½ tr(I)·1 − I, h = m c; Wensing et al. 2017): π is
+    realizable by a mass distribution iff J ⪰ 0."""
+    pi = np.asarray(parameters, dtype=float)
+    i_o = _rotational(pi)
+    sigma = 0.5 * np.trace(i_o) * np.eye(3) - i_o
+    return np.block([[sigma, pi[1:4, None]], [pi[None, 1:4], np.array([[pi[0]]])]])
+
+
+#: Relative tolerance of :func:`inconsistency` (round-off of a file's decimal digits).
+CONSISTENCY_TOLERANCE = 1e-9
+
+
+def inconsistency(parameters) -> str:
+    """What makes π physically inconsistent (J ⪰ 0 fails), or "" if nothing: a mass ≤ 0
+    (unless all ten parameters are 0: a massless frame), a central rotational inertia
+    with a negative principal moment, or one principal moment larger than the sum of the
+    other two (the triangle inequality). Tolerance: :data:`CONSISTENCY_TOLERANCE` of the
+    trace of the rotational inertia about the origin (a point mass, J singular, passes)."""
+    pi = np.asarray(parameters, dtype=float)
+    if not np.all(np.isfinite(pi)):
+        return f"parameters are not finite: {pi}"
+    if not pi.any():
+        return ""
+    m = pi[0]
+    if not m > 0:
+        return f"mass {m:.4g} <= 0"
+    c = pi[1:4] / m
+    i_o = _rotational(pi)
+    i_c = i_o - m * (c @ c * np.eye(3) - np.outer(c, c))  # parallel-axis theorem
+    moments = np.linalg.eigvalsh(i_c)
+    # Relative to the inertia about the origin: the round-off of the subtraction above.
+    tolerance = CONSISTENCY_TOLERANCE * max(np.trace(i_o), abs(moments).max(), 1e-300)
+    if moments[0] < -tolerance:
+        return f"central inertia not positive semi-definite (principal moments {moments})"
+    if moments[2] > moments[0] + moments[1] + tolerance:
+        return f"principal moments {moments} violate the triangle inequality"
+    return ""
+
+
+def transform_parameters(parameters, rotation, translation) -> np.ndarray:
+    """π of a body about Ro in R from its π about Bo in B, for X_RB = (R_RB, p_RoBo_R).
+
+    The mass stays; m c moves to R_RB·h + m p; the rotational inertia is re-expressed
+    and shifted from Bo to Ro: R I Rᵀ + m(|p|²1 − p pᵀ) + 2(p·h')1 − p h'ᵀ − h' pᵀ
+    (h' = R_RB·h, the first moment about Bo in R). Linear in π.
+    """
+    pi = np.asarray(parameters, dtype=float)
+    r, p = np.asarray(rotation, dtype=float), np.asarray(translation, dtype=float)
+    m, h = pi[0], r @ pi[1:4]
+    i = r @ _rotational(pi) @ r.T
+    i = i + m * (p @ p * np.eye(3) - np.outer(p, p))
+    i = i + 2.0 * (p @ h) * np.eye(3) - np.outer(p, h) - np.outer(h, p)
+    first = h + m * p
+    return np.array([m, *first, i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]])
+
+
+@dataclass(frozen=True)
+class RigidGroup:
+    """A moving body and every body welded to it (directly or through other welds): one
+    rigid body for the energy, with one set of ten parameters.
+
+    Attributes:
+        root: the moving body (its joint is revolute or prismatic); the group's
+            parameters are about its origin, in its frame.
+        welded: the bodies welded to it, parents first.
+        poses: X_RB (rotation matrix, translation) of each welded body B in the root R.
+    """
+
+    root: object
+    welded: tuple = ()
+    poses: tuple = ()
+
+    @property
+    def name(self) -> str:
+        """The root body's name (the group's name in labels and model files)."""
+        return self.root.name()
+
+    @property
+    def welded_names(self) -> list[str]:
+        return [b.name() for b in self.welded]
+
+    def composite(self, plant_context) -> np.ndarray:
+        """π of the group in ``plant_context``: its bodies' spatial inertias about the
+        root's origin, in the root's frame, summed."""
+        total = inertial_parameters(self.root.CalcSpatialInertiaInBodyFrame(plant_context))
+        for body, (rotation, translation) in zip(self.welded, self.poses, strict=True):
+            pi = inertial_parameters(body.CalcSpatialInertiaInBodyFrame(plant_context))
+            if pi.any():
+                total = total + transform_parameters(pi, rotation, translation)
+        return total
 
 
 def _skew(axis: np.ndarray) -> np.ndarray:
@@ -103,14 +234,18 @@ class _Step:
 class EnergyRegressor:
     """Y(q, q̇) of a plant's energy, batched, and the plant's π in its parameterization.
 
+    The columns are per :class:`RigidGroup` (a moving body and the bodies welded to it),
+    ten each, in the order of ``groups``; bodies welded to the world have none (their
+    potential energy is :meth:`static_energy`).
+
     Args:
         plant: a finalized MultibodyPlant with nq = nv whose joints are revolute,
-            prismatic or weld joints (a tree; bodies without a joint are welded to the
-            world by Drake only if they are... not supported: ValueError).
+            prismatic or weld joints, every body connected to the world through them.
 
     Attributes:
-        bodies: the moving bodies, in column order (10 columns each).
-        labels: ``"{body}.{parameter}"`` per column, e.g. ``"link1.m"``.
+        groups: the rigid groups, in column order (parents first).
+        bodies: the groups' root bodies, in column order.
+        labels: ``"{root body}.{parameter}"`` per column, e.g. ``"link1.m"``.
     """
 
     def __init__(self, plant):
@@ -123,7 +258,8 @@ class EnergyRegressor:
             joint = plant.get_joint(index)
             joints[int(joint.child_body().index())] = joint
         self._steps = []  # (child, parent, X_PF, X_MC, kind, axis, q index), parents first
-        moving = set()
+        group_of: dict[int, int] = {}  # moving body index -> its group's root index
+        members: dict[int, list[int]] = {}  # root index -> welded body indices
         order = self._order(plant, joints)
         for child in order:
             joint = joints[child]
@@ -131,34 +267,58 @@ class EnergyRegressor:
             parent = int(joint.parent_body().index())
             x_pf = joint.frame_on_parent().GetFixedPoseInBodyFrame()
             x_cm = joint.frame_on_child().GetFixedPoseInBodyFrame()
-            x_mc = x_cm.inverse()
             if kind == "revolute":
                 axis = np.asarray(joint.revolute_axis(), dtype=float)
             elif kind == "prismatic":
                 axis = np.asarray(joint.translation_axis(), dtype=float)
             elif kind == "weld":
                 axis = None
+                x_pf = x_pf.multiply(joint.X_FM())  # a weld's fixed X_FM
             else:
                 raise ValueError(
                     f"EnergyRegressor: joint {joint.name()!r} is a {kind} joint; expected "
                     "revolute, prismatic or weld joints"
                 )
-            if kind != "weld" or parent in moving:
-                moving.add(child)
+            if axis is not None:
+                group_of[child] = child
+                members[child] = []
+            elif parent in group_of:  # welded to a moving body: part of its group
+                group_of[child] = group_of[parent]
+                members[group_of[parent]].append(child)
             self._steps.append(
                 _Step(
                     child,
                     parent,
                     x_pf,
-                    x_mc,
+                    x_cm.inverse(),
                     kind,
                     axis,
                     joint.position_start() if axis is not None else -1,
                 )
             )
-        self.bodies = [plant.get_body(BodyIndex(b)) for b in order if b in moving]
-        self._moving = [int(b.index()) for b in self.bodies]
-        self.labels = [f"{b.name()}.{p}" for b in self.bodies for p in PARAMETER_NAMES]
+        context = plant.CreateDefaultContext()
+        self.groups = []
+        for root in (b for b in order if b in members):
+            root_body = plant.get_body(BodyIndex(root))
+            welded = tuple(plant.get_body(BodyIndex(b)) for b in members[root])
+            poses = []
+            for body in welded:
+                x_rb = plant.CalcRelativeTransform(
+                    context, root_body.body_frame(), body.body_frame()
+                )
+                poses.append((x_rb.rotation().matrix(), np.asarray(x_rb.translation())))
+            self.groups.append(RigidGroup(root_body, welded, tuple(poses)))
+        self.bodies = [g.root for g in self.groups]
+        self._roots = [int(b.index()) for b in self.bodies]
+        # Only the joints on the way to a group's root need kinematics (not the welded
+        # tool frames at the tips).
+        needed = set(self._roots)
+        for st in reversed(self._steps):
+            if st.child in needed:
+                needed.add(st.parent)
+        self._steps = [st for st in self._steps if st.child in needed]
+        self._moving = set(group_of)
+        self.labels = [f"{g.name}.{p}" for g in self.groups for p in PARAMETER_NAMES]
 
     @staticmethod
     def _order(plant, joints) -> list[int]:
@@ -179,26 +339,35 @@ class EnergyRegressor:
 
     @property
     def num_parameters(self) -> int:
-        return 10 * len(self.bodies)
+        return 10 * len(self.groups)
+
+    def group_named(self, name: str) -> RigidGroup:
+        """The group whose root body is ``name``; ValueError naming the groups otherwise."""
+        for group in self.groups:
+            if group.name == name:
+                return group
+        raise ValueError(f"no rigid group {name!r}; groups: {[g.name for g in self.groups]}")
 
     def parameters(self, plant_context=None) -> np.ndarray:
-        """π of every moving body in ``plant_context`` (default: the plant's defaults)."""
+        """π of every group in ``plant_context`` (default: the plant's defaults): the
+        composite of its bodies about the root's origin, in the root's frame."""
         context = plant_context or self.plant.CreateDefaultContext()
-        return np.concatenate(
-            [inertial_parameters(b.CalcSpatialInertiaInBodyFrame(context)) for b in self.bodies]
-        )
+        if not self.groups:
+            return np.zeros(0)
+        return np.concatenate([g.composite(context) for g in self.groups])
 
     def set_parameters(self, plant_context, parameters) -> None:
-        """Writes π into ``plant_context`` (each body's SpatialInertia about Bo)."""
-        parameters = np.asarray(parameters, dtype=float).reshape(len(self.bodies), 10)
-        for body, pi in zip(self.bodies, parameters, strict=True):
-            if not pi.any():  # a massless body (a frame such as a tool point) stays so
+        """Writes π into ``plant_context``: each group's composite on its root body, the
+        welded bodies' inertias zeroed (the same energy and dynamics; see the module
+        docstring). A group with π = 0 is massless."""
+        parameters = np.asarray(parameters, dtype=float).reshape(len(self.groups), 10)
+        for group, pi in zip(self.groups, parameters, strict=True):
+            group.root.SetSpatialInertiaInBodyFrame(plant_context, spatial_inertia(pi))
+            for body in group.welded:
                 body.SetSpatialInertiaInBodyFrame(plant_context, SpatialInertia.Zero())
-                continue
-            body.SetSpatialInertiaInBodyFrame(plant_context, spatial_inertia(pi))
 
     def rows(self, x) -> np.ndarray:
-        """Y(x) of shape (N, 10·bodies) for states ``x`` (N, nq + nv) (or (nx,) → (10·b,))."""
+        """Y(x) of shape (N, 10·groups) for states ``x`` (N, nq + nv) (or (nx,) → (10·g,))."""
         x = np.asarray(x, dtype=float)
         single = x.ndim == 1
         x = np.atleast_2d(x)
@@ -236,9 +405,9 @@ class EnergyRegressor:
             if st.kind == "prismatic":
                 v_wc = v_wc + axis_w * qd[:, st.qi, None]
             pose[st.child] = (r_wc, p_wc, w_wc, v_wc)
-        y = np.empty((n, 10 * len(self._moving)))
+        y = np.empty((n, 10 * len(self._roots)))
         g = self.gravity
-        for k, b in enumerate(self._moving):
+        for k, b in enumerate(self._roots):
             r, p, w_w, v_w = pose[b]
             w, v = _in_body(r, w_w), _in_body(r, v_w)
             cols = y[:, 10 * k : 10 * k + 10]
@@ -260,6 +429,8 @@ class EnergyRegressor:
                 continue
             body = self.plant.get_body(BodyIndex(index))
             m = body.CalcSpatialInertiaInBodyFrame(context).get_mass()
+            if m == 0.0:
+                continue
             p = self.plant.EvalBodyPoseInWorld(context, body).multiply(
                 body.CalcCenterOfMassInBodyFrame(context)
             )
