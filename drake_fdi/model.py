@@ -2,7 +2,15 @@
 
 Every monitor block takes the model either as a friction model plus a context of the
 monitored plant (``plant_context=``), or as one :class:`EnergyModel` in the friction's
-place (what :func:`~drake_fdi.identification.identify_energy_model` returns).
+place (what :func:`~drake_fdi.identification.identify_energy_model` returns, or
+:meth:`EnergyModel.prior`: the plant's own inertias and a friction model, with errors).
+
+A model file (:meth:`EnergyModel.save`, format ``drake_fdi.EnergyModel/2``) holds one
+entry per rigid group (:class:`~drake_fdi.regressor.RigidGroup`: a moving body and the
+bodies welded to it) under its root body's name: the group's composite mass, centre of
+mass and rotational inertia about the root's origin, in the root's frame, and the names
+of the welded bodies; then the friction model and the identification report. Loading
+refuses a file whose inertias are not physically consistent (J ⪰ 0), naming the body.
 """
 
 from __future__ import annotations
@@ -12,33 +20,53 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydrake.multibody.tree import BodyIndex, SpatialInertia
 
-from drake_fdi._validation import check_finite_positive
+from drake_fdi._validation import check_finite, check_finite_positive
 from drake_fdi.friction import check_friction, friction_from_dict, friction_to_dict
-from drake_fdi.regressor import PARAMETER_NAMES, EnergyRegressor
+from drake_fdi.regressor import (
+    PARAMETER_NAMES,
+    EnergyRegressor,
+    inconsistency,
+    inertial_parameters,
+    spatial_inertia,
+    transform_parameters,
+)
 
 __all__ = ["EnergyModel", "resolve_model", "scaled_inertia_context"]
 
-_FORMAT = "drake_fdi.EnergyModel/1"
+_FORMAT = "drake_fdi.EnergyModel/2"
+#: Files of drake_fdi 0.3 (one entry per moving body, welded ones included).
+_FORMAT_1 = "drake_fdi.EnergyModel/1"
 
 
 def scaled_inertia_context(plant, factor: float):
     """A context of ``plant`` with every body's mass and rotational inertia × factor.
 
-    The centres of mass stay where they are. Use it as the ``plant_context`` of a
-    monitor whose model is off by ``factor − 1`` (a model-error study).
+    The centres of mass stay where they are (π × factor). The inertias of
+    :meth:`EnergyModel.prior` (``factor = 1 + mass_error``).
     """
     factor = check_finite_positive("factor", factor)
     context = plant.CreateDefaultContext()
     for index in range(1, plant.num_bodies()):  # body 0 is the world
-        body = plant.get_body(BodyIndex(index))
-        m = body.default_spatial_inertia()
-        body.SetSpatialInertiaInBodyFrame(
-            context,
-            SpatialInertia(m.get_mass() * factor, m.get_com(), m.get_unit_inertia()),
-        )
+        body = plant.get_body(_body_index(index))
+        pi = inertial_parameters(body.default_spatial_inertia())
+        if not np.all(np.isfinite(pi)):  # a massless URDF link may carry NaN
+            continue
+        body.SetSpatialInertiaInBodyFrame(context, spatial_inertia(factor * pi))
     return context
+
+
+def _body_index(index):
+    from pydrake.multibody.tree import BodyIndex
+
+    return BodyIndex(index)
+
+
+def _check_error(name: str, value) -> float:
+    e = check_finite(name, value)
+    if not -1.0 < e < 1.0:
+        raise ValueError(f"{name} must be in (-1, 1), got {value!r}")
+    return e
 
 
 @dataclass
@@ -51,12 +79,12 @@ class EnergyModel:
 
     Attributes:
         plant: the MultibodyPlant the model is of.
-        plant_context: a context of ``plant`` holding the identified inertias.
+        plant_context: a context of ``plant`` holding the model's inertias.
         friction: the friction model (the prior passed in, corrected).
-        report: plain data: ``"folds"`` (per fold ``train_std``, ``train_max``,
-            ``heldout_std``, ``heldout_max`` in J, and the same for the prior model),
-            ``"condition_number"``, ``"regularization"``, ``"moved"`` (the parameters that
-            changed most), ``"inconsistent"`` (bodies pulled back), ``"windows"``...
+        report: plain data; for an identified model see
+            :func:`~drake_fdi.identification.identify_energy_model` (``"heldout"``,
+            ``"fit"``, ``"folds"``, ``"excitation"``, ``"regularization"``, ``"moved"``,
+            ``"consistency"``...); for a prior, ``"prior"`` (its errors).
     """
 
     plant: object
@@ -69,29 +97,58 @@ class EnergyModel:
 
     @classmethod
     def of_plant(cls, plant, friction, plant_context=None) -> EnergyModel:
-        """The model a plant's own parameters make (e.g. a prior)."""
+        """The model a plant's own parameters make (those of ``plant_context``, default
+        the plant's defaults) with ``friction``."""
         check_friction(friction)
         context = plant.CreateDefaultContext() if plant_context is None else plant_context
         return cls(plant=plant, plant_context=context, friction=friction)
 
+    @classmethod
+    def prior(
+        cls, plant, friction, *, mass_error: float = 0.0, friction_error: float = 0.0
+    ) -> EnergyModel:
+        """A prior model: the plant's inertias × (1 + mass_error), ``friction`` × (1 +
+        friction_error) — what :func:`~drake_fdi.identification.identify_energy_model`
+        starts from (``prior=``), or a monitor's model with known errors.
+
+        Args:
+            plant: a finalized MultibodyPlant (its default inertias, e.g. the URDF's).
+            friction: a friction model (e.g. :class:`~drake_fdi.friction.
+                CoulombViscousFriction`), sized for ``plant``.
+            mass_error: every body's mass and rotational inertia × (1 + this), centres
+                of mass kept; in (−1, 1).
+            friction_error: the friction torque × (1 + this); in (−1, 1).
+        """
+        check_friction(friction)
+        mass_error = _check_error("mass_error", mass_error)
+        friction_error = _check_error("friction_error", friction_error)
+        return cls(
+            plant=plant,
+            plant_context=scaled_inertia_context(plant, 1.0 + mass_error),
+            friction=friction.for_plant(plant).scaled(1.0 + friction_error),
+            report={"prior": {"mass_error": mass_error, "friction_error": friction_error}},
+        )
+
     def parameters(self) -> np.ndarray:
-        """π of every moving body (see :class:`~drake_fdi.regressor.EnergyRegressor`)."""
+        """π of every rigid group (see :class:`~drake_fdi.regressor.EnergyRegressor`)."""
         return EnergyRegressor(self.plant).parameters(self.plant_context)
 
     def to_dict(self) -> dict:
-        """Plain data: bodies by name with mass, centre of mass and rotational inertia
-        about the body origin (in the body frame), the friction model, the report."""
+        """Plain data: per rigid group (by its root body's name) the mass, centre of mass
+        and rotational inertia about the root's origin (in its frame) and the welded
+        bodies, the friction model, the report."""
         regressor = EnergyRegressor(self.plant)
         pis = regressor.parameters(self.plant_context).reshape(-1, 10)
         bodies = {}
-        for body, pi in zip(regressor.bodies, pis, strict=True):
+        for group, pi in zip(regressor.groups, pis, strict=True):
             m = float(pi[0])
-            bodies[body.name()] = {
+            bodies[group.name] = {
                 "mass": m,
-                "com": (pi[1:4] / m).tolist(),
+                "com": (pi[1:4] / m).tolist() if m > 0 else [0.0, 0.0, 0.0],
                 "inertia_about_origin": dict(
                     zip(PARAMETER_NAMES[4:], map(float, pi[4:]), strict=True)
                 ),
+                "welded": group.welded_names,
             }
         return {
             "format": _FORMAT,
@@ -109,49 +166,126 @@ class EnergyModel:
 
     @classmethod
     def from_dict(cls, data: dict, plant) -> EnergyModel:
-        """The model of :meth:`to_dict`'s data for ``plant`` (bodies matched by name)."""
-        if not isinstance(data, dict) or data.get("format") != _FORMAT:
+        """The model of :meth:`to_dict`'s data for ``plant`` (groups matched by name).
+
+        Also reads the format of drake_fdi 0.3 (one entry per moving body: the welded
+        ones are composed into their group). ValueError naming the key for missing or
+        malformed entries, and naming the body for inertias that are not physically
+        consistent.
+        """
+        if not isinstance(data, dict) or data.get("format") not in (_FORMAT, _FORMAT_1):
             raise ValueError(f"model data must be a dict with format {_FORMAT!r}")
+        for key in ("bodies", "friction"):
+            if key not in data:
+                raise ValueError(f"model data has no {key!r}")
+        if not isinstance(data["bodies"], dict):
+            raise ValueError(f"'bodies' must map body names to inertias, got {data['bodies']!r}")
         regressor = EnergyRegressor(plant)
-        names = [b.name() for b in regressor.bodies]
-        missing = sorted(set(names) - set(data["bodies"]))
-        unknown = sorted(set(data["bodies"]) - set(names))
-        if missing or unknown:
-            raise ValueError(
-                f"model bodies do not match the plant's moving bodies: missing "
-                f"{missing}, unknown {unknown}"
-            )
-        pis = []
-        for name in names:
-            body = data["bodies"][name]
-            m = check_finite_positive(f"bodies[{name!r}].mass", body["mass"])
-            com = np.asarray(body["com"], dtype=float)
-            inertia = [float(body["inertia_about_origin"][k]) for k in PARAMETER_NAMES[4:]]
-            pis.append([m, *(m * com), *inertia])
+        if data["format"] == _FORMAT:
+            pis = _groups_of(regressor, data["bodies"])
+        else:
+            pis = _groups_of_bodies(regressor, data["bodies"])
+        for group, pi in zip(regressor.groups, pis, strict=True):
+            problem = inconsistency(pi)
+            if problem:
+                raise ValueError(f"bodies[{group.name!r}] is not physically consistent: {problem}")
+        try:
+            friction = friction_from_dict(data["friction"]).for_plant(plant)
+        except ValueError as e:
+            raise ValueError(f"'friction': {e}") from None
         context = plant.CreateDefaultContext()
-        regressor.set_parameters(context, np.concatenate(pis))
-        return cls(
-            plant=plant,
-            plant_context=context,
-            friction=friction_from_dict(data["friction"]).for_plant(plant),
-            report=data.get("report", {}),
-        )
+        regressor.set_parameters(context, np.concatenate(pis) if pis else np.zeros(0))
+        report = data.get("report", {})
+        return cls(plant=plant, plant_context=context, friction=friction, report=report)
 
     @classmethod
     def load(cls, path, plant) -> EnergyModel:
-        """Reads a file written by :meth:`save`."""
+        """Reads a file written by :meth:`save`; ValueError naming the file and what is
+        wrong in it (see :meth:`from_dict`)."""
         try:
             data = json.loads(Path(path).read_text())
         except (OSError, ValueError) as e:
             raise ValueError(f"cannot read the model file {str(path)!r}: {e}") from None
-        return cls.from_dict(data, plant)
+        try:
+            return cls.from_dict(data, plant)
+        except ValueError as e:
+            raise ValueError(f"model file {str(path)!r}: {e}") from None
+
+
+def _inertia(name: str, body) -> np.ndarray:
+    """π of one entry of a model file's ``bodies`` (checked: keys, sizes, finiteness)."""
+    if not isinstance(body, dict):
+        raise ValueError(f"bodies[{name!r}] must be a dict, got {body!r}")
+    for key in ("mass", "com", "inertia_about_origin"):
+        if key not in body:
+            raise ValueError(f"bodies[{name!r}] has no {key!r}")
+    m = check_finite(f"bodies[{name!r}].mass", body["mass"])
+    inertia = body["inertia_about_origin"]
+    missing = [k for k in PARAMETER_NAMES[4:] if not isinstance(inertia, dict) or k not in inertia]
+    if missing:
+        raise ValueError(
+            f"bodies[{name!r}].inertia_about_origin must give {list(PARAMETER_NAMES[4:])}; "
+            f"missing {missing}"
+        )
+    moments = [
+        check_finite(f"bodies[{name!r}].inertia_about_origin.{k}", inertia[k])
+        for k in PARAMETER_NAMES[4:]
+    ]
+    if m == 0.0 and not any(moments):
+        return np.zeros(10)  # a massless group (0.3 wrote its com as NaN)
+    try:
+        com = np.asarray(body["com"], dtype=float)
+    except (TypeError, ValueError):
+        com = None
+    if com is None or com.shape != (3,) or not np.all(np.isfinite(com)):
+        raise ValueError(f"bodies[{name!r}].com must be 3 finite numbers, got {body['com']!r}")
+    return np.array([m, *(m * com), *moments])
+
+
+def _check_names(expected: list[str], given) -> None:
+    missing = sorted(set(expected) - set(given))
+    unknown = sorted(set(given) - set(expected))
+    if missing or unknown:
+        raise ValueError(
+            f"model bodies do not match the plant's rigid groups: missing {missing}, "
+            f"unknown {unknown}"
+        )
+
+
+def _groups_of(regressor, bodies: dict) -> list[np.ndarray]:
+    """Per group, π of a format-2 file (entries by root name), checking the welded."""
+    _check_names([g.name for g in regressor.groups], bodies)
+    pis = []
+    for group in regressor.groups:
+        entry = bodies[group.name]
+        pis.append(_inertia(group.name, entry))
+        welded = entry.get("welded", group.welded_names) if isinstance(entry, dict) else None
+        if sorted(welded) != sorted(group.welded_names):
+            raise ValueError(
+                f"bodies[{group.name!r}].welded is {welded}, but the plant welds "
+                f"{group.welded_names} to {group.name!r}: the model is of another robot"
+            )
+    return pis
+
+
+def _groups_of_bodies(regressor, bodies: dict) -> list[np.ndarray]:
+    """Per group, π composed from a format-1 file (one entry per moving body)."""
+    _check_names([n for g in regressor.groups for n in [g.name, *g.welded_names]], bodies)
+    pis = []
+    for group in regressor.groups:
+        pi = _inertia(group.name, bodies[group.name])
+        for body, (rotation, translation) in zip(group.welded, group.poses, strict=True):
+            member = _inertia(body.name(), bodies[body.name()])
+            pi = pi + transform_parameters(member, rotation, translation)
+        pis.append(pi)
+    return pis
 
 
 def resolve_model(plant, friction, plant_context=None, *, who: str):
     """(friction, plant_context) from a friction model or an :class:`EnergyModel`.
 
     ValueError when an EnergyModel comes with a separate ``plant_context`` (which would
-    it be?) or is of another plant's sizes.
+    it be?) or is of another plant's sizes or bodies.
     """
     if isinstance(friction, EnergyModel):
         if plant_context is not None:
@@ -167,21 +301,28 @@ def resolve_model(plant, friction, plant_context=None, *, who: str):
             raise ValueError(f"{who}: the EnergyModel is of a plant of other sizes than plant")
         if model.plant is plant:
             return model.friction, model.plant_context
-        context = plant.CreateDefaultContext()  # the same robot parsed again: copy by name
-        regressor, source = EnergyRegressor(plant), EnergyRegressor(model.plant)
-        by_name = dict(
-            zip(
-                [b.name() for b in source.bodies],
-                source.parameters(model.plant_context).reshape(-1, 10),
-                strict=True,
-            )
-        )
-        regressor.set_parameters(
-            context, np.concatenate([by_name[b.name()] for b in regressor.bodies])
-        )
-        return model.friction, context
+        return model.friction, _copied_context(model, plant, who=who)
     check_friction(friction)
     return friction, plant_context
+
+
+def _copied_context(model: EnergyModel, plant, *, who: str):
+    """A context of ``plant`` with ``model``'s inertias: the same robot parsed again,
+    matched by rigid-group name."""
+    regressor, source = EnergyRegressor(plant), EnergyRegressor(model.plant)
+    names = [g.name for g in source.groups]
+    if sorted(names) != sorted(g.name for g in regressor.groups):
+        raise ValueError(
+            f"{who}: the EnergyModel's rigid groups {names} are not plant's "
+            f"{[g.name for g in regressor.groups]}"
+        )
+    by_name = dict(zip(names, source.parameters(model.plant_context).reshape(-1, 10), strict=True))
+    context = plant.CreateDefaultContext()
+    if regressor.groups:
+        regressor.set_parameters(
+            context, np.concatenate([by_name[g.name] for g in regressor.groups])
+        )
+    return context
 
 
 class PlantBalance:
