@@ -1,41 +1,63 @@
 r"""Identification of the monitor's energy model from a nominal log.
 
-The windowed energy balance of a fault-free run,
+The windowed energy balance of a fault-free run (:class:`~drake_fdi.energy.EnergyBalance`,
+eqs. 15–16),
 
     r(t) = E(t) − E(t − T) − ∫_{t−T}^t q̇ᵀ(Bu − τ_F − Dq̇) dξ = 0,
 
-is linear in each moving body's ten inertial parameters π (E = Y(q, q̇)·π,
-:mod:`drake_fdi.regressor`) and in a per-joint Coulomb + viscous correction
-δ = (δF_C, δF_V) of the prior friction τ_F⁰:
+is linear in each rigid group's ten inertial parameters π (E = Y(q, q̇)·π,
+:mod:`drake_fdi.regressor`; a group is a moving body and the bodies welded to it) and in
+a per-joint Coulomb + viscous correction δ = (δF_C, δF_V) of the prior friction τ_F⁰:
 
-    r(t) = ΔY(t)·π + Σᵢ δF_C,ᵢ ∫ q̇ᵢ sgn_ε(q̇ᵢ) + δF_V,ᵢ ∫ q̇ᵢ²  −  ∫ q̇ᵀ(Bu − τ_F⁰ − Dq̇)
-         = A(t)·θ − b(t),   θ = [π; δ].
+    r(t) = ΔY(t)·π + Σᵢ δF_C,ᵢ Δ∫ q̇ᵢ sgn_ε(q̇ᵢ) + δF_V,ᵢ Δ∫ q̇ᵢ²  −  Δ∫ q̇ᵀ(Bu − τ_F⁰ − Dq̇)
+         = A(t)·θ − b(t),   θ = [π; δ]
 
-So θ is fitted by least squares over windows ending at every ``stride``-th sample,
-regularized toward the prior θ₀ = [π⁰; 0]: ridge λ‖θ − θ₀‖² in SI units (kg, kg m,
-kg m², N m; λ in J² per unit²), so that directions the data does not excite —
-base-parameter combinations, a planar arm's out-of-plane inertias — stay at the prior.
-(Measured on the shared Panda run: ridge in SI units left a held-out residual std of
-0.30–0.32 J, the same ridge on columns scaled to unit RMS 0.46–0.48 J.) λ is chosen by
-blocked cross-validation: the log is cut into contiguous blocks of ``block`` s
-(adjacent samples are correlated; random splits would leak), alternating blocks form two
-folds, each fold is fitted and evaluated on the other, and the λ with the smallest
-held-out RMS wins; the final fit uses all windows.
+(Δ the windowed difference c(t) − c(t − T) of :func:`~drake_fdi._signals.
+windowed_difference`, the same kernel as the residual's; the supplied power is
+:meth:`EnergyBalance.supplied_power` of the prior). Groups that are massless in the prior
+(a tool frame alone on a joint) stay massless and have no columns.
 
-Physical consistency. A body's parameters are realizable by a mass distribution iff its
-pseudo-inertia J = [[Σ, h], [hᵀ, m]] ⪰ 0 (Σ = ½ tr(I)·1 − I, h = m c; Wensing et al.
-2017): this holds the mass > 0, the central inertia positive definite and the triangle
-inequality together. When the ridge solution has inconsistent bodies, the fit is redone
-with every body parameterized as J = L Lᵀ (scipy's least_squares on the same objective,
-started from the ridge solution projected onto J ⪰ 0), so the result is consistent by
-construction; the report names the bodies that were not and the cost of the constraint.
+The steps of :func:`identify_energy_model`:
+
+1. :class:`_Windows`: A and b for windows ending at every ``stride``-th sample.
+2. :func:`_cross_validate`: θ is fitted by ridge least squares toward the prior θ₀ =
+   [π⁰; 0], λ‖θ − θ₀‖² in SI units (kg, kg m, kg m², N m; λ in J² per unit²), so that
+   directions the data does not excite — base-parameter combinations, a planar arm's
+   out-of-plane inertias — stay at the prior. (Measured on the shared Panda run: ridge in
+   SI units left a held-out residual std of 0.30–0.32 J, the same ridge on columns scaled
+   to unit RMS 0.46–0.48 J.) λ is chosen by blocked cross-validation: the log is cut
+   into contiguous blocks of ``block`` s (adjacent samples are correlated; random splits
+   would leak), alternating blocks form two folds, each fold is fitted and evaluated on
+   the windows wholly inside the other's blocks, and the λ with the smallest held-out
+   RMS wins.
+3. :func:`_consistent_fit`: the fit at that λ, physically consistent (below), on each
+   fold (for the held-out figures) and on all windows (the returned model) alike.
+4. :func:`_excitation`: which parameter directions the log excited (singular values,
+   rank, and per group the data weight of each parameter).
+5. :func:`_model_of` writes θ into a plant context; :func:`_report` evaluates the
+   returned model and the prior on the log through :class:`EnergyBalance` itself.
+
+Physical consistency. A group's parameters are realizable by a mass distribution iff
+its pseudo-inertia J = [[Σ, h], [hᵀ, m]] ⪰ 0 (Σ = ½ tr(I)·1 − I, h = m c; Wensing et al.
+2017): this holds the mass > 0, the central inertia positive semi-definite and the
+triangle inequality together. J is linear in π, so the ridge objective under J_g ⪰ 0
+for every group is a convex problem (a semidefinite program). When the ridge solution
+has inconsistent groups, :func:`_barrier_fit` solves it to its global optimum by the
+log-det barrier method (Newton steps from the prior, which is consistent); the report
+names the groups that were inconsistent and what the constraint cost. (Measured on the
+shared Panda run: 0.2 s per fit; the earlier Cholesky-factored least squares stopped at
+its 250 evaluations after 4–10 s with a 2–3 % higher objective, and similar held-out
+figures.)
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from drake_fdi._plant import check_plant_nq_equals_nv, joint_damping, one_dof_joint_mask
+from drake_fdi._plant import check_plant_nq_equals_nv, one_dof_joint_mask
+from drake_fdi._signals import windowed_difference
 from drake_fdi._validation import as_log, check_finite_positive, check_range
 from drake_fdi.friction import (
     DEFAULT_VELOCITY_TOLERANCE,
@@ -44,96 +66,180 @@ from drake_fdi.friction import (
     check_friction,
     smooth_sign,
 )
-from drake_fdi.model import EnergyModel
-from drake_fdi.regressor import EnergyRegressor
+from drake_fdi.model import EnergyModel, resolve_model
+from drake_fdi.regressor import PARAMETER_NAMES, EnergyRegressor, inconsistency, pseudo_inertia
 
-__all__ = ["identify_energy_model", "inconsistent_bodies"]
+__all__ = [
+    "DEFAULT_MAX_WINDOWS",
+    "DEFAULT_REGULARIZATION",
+    "energy_window_matrix",
+    "identify_energy_model",
+    "inconsistent_bodies",
+]
 #: The λ grid of the ridge (J² per SI unit² of the parameters).
 DEFAULT_REGULARIZATION = tuple(np.logspace(-6, 5, 23))
 #: Windows to fit at most by default (the stride is chosen to stay below): overlapping
 #: 1 s windows every few ms carry the same information as every 1 ms.
 DEFAULT_MAX_WINDOWS = 4000
+#: A parameter whose data weight (the diagonal of the ridge's (AᵀA + λ)⁻¹AᵀA) is at
+#: least this is "identified"; at most :data:`PRIOR_WEIGHT`, "left at the prior"; in
+#: between, it is known only in combinations with others (base parameters).
+IDENTIFIED_WEIGHT = 0.99
+PRIOR_WEIGHT = 0.01
+#: Singular values of the column-scaled window matrix below this × the largest count
+#: as not excited (the rank of the report).
+RANK_TOLERANCE = 1e-8
 
 
 def inconsistent_bodies(regressor: EnergyRegressor, parameters) -> dict[str, str]:
-    """{body name: what is wrong} for the bodies whose π is not physically consistent:
-    mass ≤ 0, or a central rotational inertia that is not positive definite or violates
-    the triangle inequality (each principal moment ≤ the sum of the other two). Massless
-    bodies (all ten parameters 0, e.g. a tool frame) are fine."""
+    """{group name: what is wrong} for the rigid groups whose π is not physically
+    consistent (:func:`~drake_fdi.regressor.inconsistency`: mass ≤ 0, or a central
+    rotational inertia that is not positive semi-definite or violates the triangle
+    inequality). Massless groups (all ten parameters 0, e.g. a tool frame) are fine."""
     problems = {}
-    for body, pi in zip(regressor.bodies, np.asarray(parameters).reshape(-1, 10), strict=True):
-        if not pi.any():
-            continue  # a massless frame body (a tool point): nothing to realize
-        reason = _inconsistency(pi)
+    for group, pi in zip(regressor.groups, np.asarray(parameters).reshape(-1, 10), strict=True):
+        reason = inconsistency(pi)
         if reason:
-            problems[body.name()] = reason
+            problems[group.name] = reason
     return problems
 
 
-def _inconsistency(pi) -> str:
-    m = pi[0]
-    if not m > 0:
-        return f"mass {m:.4g} <= 0"
-    c = pi[1:4] / m
-    i_o = np.array([[pi[4], pi[7], pi[8]], [pi[7], pi[5], pi[9]], [pi[8], pi[9], pi[6]]])
-    i_c = i_o - m * (c @ c * np.eye(3) - np.outer(c, c))  # parallel-axis theorem
-    moments = np.linalg.eigvalsh(i_c)
-    if moments[0] <= 0:
-        return f"central inertia not positive definite (principal moments {moments})"
-    if moments[2] > moments[0] + moments[1] * (1 + 1e-9):
-        return f"principal moments {moments} violate the triangle inequality"
-    return ""
+def _cumulative(t, f) -> np.ndarray:
+    """∫_{t0}^t f dξ by the trapezoidal rule (as EnergyBalance.fault_energy), f (N, k)."""
+    steps = 0.5 * (f[1:] + f[:-1]) * np.diff(t)[:, None]
+    return np.vstack([np.zeros((1, f.shape[1])), np.cumsum(steps, axis=0)])
+
+
+def energy_window_matrix(
+    regressor: EnergyRegressor,
+    t,
+    x,
+    *,
+    window: float,
+    joints,
+    velocity_tolerance: float = DEFAULT_VELOCITY_TOLERANCE,
+    columns=None,
+    ends=None,
+    extra=None,
+):
+    """A of the windowed energy balance (module docstring) on a log: rows are windows.
+
+    Args:
+        regressor: the plant's :class:`~drake_fdi.regressor.EnergyRegressor`.
+        t: sample times (N,), increasing.
+        x: states (N, nq + nv).
+        window: T (s).
+        joints: the velocity indices whose friction is corrected (two columns each:
+            Δ∫ q̇ sgn_ε(q̇) and Δ∫ q̇²).
+        velocity_tolerance: ε of the smoothed sign.
+        columns: the regressor's columns to keep (default all).
+        ends: the sample indices where the windows end (default every sample at least
+            T after the first).
+        extra: more integrands (N, k) whose windowed integrals are returned too.
+
+    Returns:
+        (A, ends) or, with ``extra``, (A, ends, Δ∫ extra).
+    """
+    t, x = np.asarray(t, dtype=float), np.asarray(x, dtype=float)
+    v = x[:, regressor.nq :][:, joints]
+    integrands = [v * smooth_sign(v, velocity_tolerance), v * v]
+    if extra is not None:
+        integrands.append(np.asarray(extra, dtype=float).reshape(len(t), -1))
+    cumulative = _cumulative(t, np.hstack(integrands))
+    y = regressor.rows(x)
+    if columns is not None:
+        y = y[:, columns]
+    if ends is None:
+        ends = np.flatnonzero(t - t[0] >= window - 1e-12)
+    n_friction = 2 * len(joints)
+    delta = windowed_difference(t, np.hstack([y, cumulative]), window)[ends]
+    a = delta[:, : y.shape[1] + n_friction]
+    if extra is None:
+        return a, ends
+    return a, ends, delta[:, y.shape[1] + n_friction :]
 
 
 class _Windows:
-    """A(t) and b(t) of every window (see the module docstring), column-scaled."""
+    """Step 1: A(t) and b(t) of every window (see the module docstring), in SI units.
 
-    def __init__(self, plant, t, x, u, *, friction, prior_context, window, stride):
+    Attributes:
+        regressor: the plant's EnergyRegressor.
+        columns: the regressor columns that are fitted (the groups massive in the prior).
+        groups: the fitted groups, in θ's order (10 entries each).
+        friction_joints: the velocity indices of the 1-dof joints that move.
+        a, b: the windows' A and b; t_end, t_start their end and start times.
+        theta0: the prior θ₀; prior_parameters: the prior's π of every group.
+        excited: per column of A, whether any window excites it.
+    """
+
+    def __init__(self, plant, t, x, u, *, prior: EnergyModel, window, stride):
+        from drake_fdi.energy import EnergyBalance
+
         self.regressor = regressor = EnergyRegressor(plant)
-        nq = plant.num_positions()
-        v = x[:, nq:]
-        mask = one_dof_joint_mask(plant)
-        eps = getattr(friction, "velocity_tolerance", DEFAULT_VELOCITY_TOLERANCE)
-        b_matrix = np.asarray(plant.MakeActuationMatrix(), dtype=float)
-        damping = joint_damping(plant)
-        prior_friction = np.where(mask, friction.for_plant(plant).torque(v), 0.0)
-        power = np.sum(v * (u @ b_matrix.T - prior_friction - damping * v), axis=1)
-        moving = np.flatnonzero(mask & (np.abs(v).max(axis=0) > 0))
-        self.friction_joints = moving
-        integrands = np.column_stack(
-            [power, v[:, moving] * smooth_sign(v[:, moving], eps), v[:, moving] ** 2]
+        self.prior_parameters = regressor.parameters(prior.plant_context)
+        masses = self.prior_parameters[0::10]
+        self.groups = [g for g, m in zip(regressor.groups, masses, strict=True) if m > 0]
+        self.massless = [g.name for g, m in zip(regressor.groups, masses, strict=True) if m <= 0]
+        self.columns = np.concatenate(
+            [np.arange(10 * k, 10 * k + 10) for k, m in enumerate(masses) if m > 0]
+            or [np.zeros(0, dtype=int)]
         )
-        cumulative = np.vstack(
-            [
-                np.zeros(integrands.shape[1]),
-                np.cumsum(0.5 * (integrands[1:] + integrands[:-1]) * np.diff(t)[:, None], axis=0),
-            ]
-        )
-        y = regressor.rows(x)
         ends = np.flatnonzero(t - t[0] >= window - 1e-12)[::stride]
         if len(ends) < 10:
             raise ValueError(
                 f"the log must span well over one window: it lasts {t[-1] - t[0]:g} s and "
                 f"holds {len(ends)} windows of {window:g} s"
             )
-        starts_t = t[ends] - window
-        k = np.searchsorted(t, starts_t, side="right") - 1
-        k = np.clip(k, 0, len(t) - 2)
-        w = ((starts_t - t[k]) / (t[k + 1] - t[k]))[:, None]
-
-        def delayed(a):
-            return a[k] + w * (a[k + 1] - a[k])
-
-        self.t_end, self.t_start = t[ends], starts_t
-        dy = y[ends] - delayed(y)
-        dc = cumulative[ends] - delayed(cumulative)
-        self.a = np.hstack([dy, dc[:, 1:]])
-        self.b = dc[:, 0]
+        nq = plant.num_positions()
+        v = x[:, nq:]
+        if not np.any(v):
+            raise ValueError(
+                "x: the robot does not move in the log (every velocity is 0): "
+                "identification needs a log in which the robot moves (e.g. along "
+                "drake_fdi.excitation.design_excitation's trajectory)"
+            )
+        self.friction_joints = np.flatnonzero(one_dof_joint_mask(plant) & np.any(v, axis=0))
+        eps = getattr(prior.friction, "velocity_tolerance", DEFAULT_VELOCITY_TOLERANCE)
+        power = EnergyBalance(plant, prior).supplied_power(x, u)
+        self.a, self.ends, supplied = energy_window_matrix(
+            regressor,
+            t,
+            x,
+            window=window,
+            joints=self.friction_joints,
+            velocity_tolerance=eps,
+            columns=self.columns,
+            ends=ends,
+            extra=power,
+        )
+        self.b = supplied[:, 0]
+        self.t_end = t[self.ends]
+        self.t_start = self.t_end - window
         self.theta0 = np.concatenate(
-            [regressor.parameters(prior_context), np.zeros(2 * len(moving))]
+            [self.prior_parameters[self.columns], np.zeros(2 * len(self.friction_joints))]
         )
         scale = np.sqrt(np.mean(self.a**2, axis=0))
-        self.excited = scale > 1e-9 * scale.max()  # (the condition number's columns)
+        self.excited = scale > 1e-9 * scale.max() if scale.max() > 0 else scale > 0
+        if not self.excited.any():
+            raise ValueError(
+                "x: the robot's energy does not change in the log: identification needs "
+                "a log in which the robot moves"
+            )
+        joint_names = _joint_names_of_velocities(plant, self.friction_joints)
+        self.labels = [regressor.labels[c] for c in self.columns] + [
+            f"{name}.{kind}" for kind in ("coulomb", "viscous") for name in joint_names
+        ]
+        self.joint_names = joint_names
+
+    @property
+    def num_inertial(self) -> int:
+        return len(self.columns)
+
+    def full_parameters(self, theta) -> np.ndarray:
+        """π of every group of the regressor from θ (massless groups stay 0)."""
+        pi = self.prior_parameters.copy()
+        pi[self.columns] = theta[: self.num_inertial]
+        return pi
 
     def residual(self, theta, rows=slice(None)):
         return self.a[rows] @ theta - self.b[rows]
@@ -153,7 +259,237 @@ class _Windows:
 
 
 def _stats(r) -> dict:
-    return {"std": float(np.std(r)), "max": float(np.abs(r).max())}
+    r = np.asarray(r, dtype=float)
+    return {
+        "std": float(np.std(r)),
+        "max": float(np.abs(r).max()),
+        "rms": float(np.sqrt(np.mean(r * r))),
+        "windows": len(r),
+    }
+
+
+def _folds(data: _Windows, t0: float, *, block: float, window: float):
+    """The two (train, test) splits: a window belongs to the block holding it whole."""
+    block_of_end = np.floor((data.t_end - t0) / block)
+    inside = np.floor((data.t_start - t0) / block) == block_of_end
+    fold = (block_of_end % 2).astype(int)
+    folds = [np.flatnonzero(inside & (fold == f)) for f in (0, 1)]
+    if min(len(f) for f in folds) < 10:
+        raise ValueError(
+            f"cross-validation needs both folds of alternating {block:g} s blocks to hold "
+            f"windows of {window:g} s; the log lasts {data.t_end[-1] - t0:g} s: use a longer "
+            "log or a longer block"
+        )
+    return [(folds[0], folds[1]), (folds[1], folds[0])]
+
+
+def _cross_validate(data: _Windows, splits, lambdas):
+    """Step 2: (λ with the smallest mean held-out RMS, that RMS per λ)."""
+    heldout = np.zeros((len(splits), len(lambdas)))
+    for f, (train, test) in enumerate(splits):
+        for k, theta in enumerate(data.fit(train, lambdas)):
+            heldout[f, k] = np.sqrt(np.mean(data.residual(theta, test) ** 2))
+    rms = heldout.mean(axis=0)
+    return float(lambdas[int(np.argmin(rms))]), rms
+
+
+@dataclass
+class _Fit:
+    theta: np.ndarray
+    consistency: dict
+
+
+def _consistent_fit(data: _Windows, rows, lam) -> _Fit:
+    """Step 3: the ridge fit on ``rows`` at λ, made physically consistent."""
+    theta = data.fit(rows, [lam])[0]
+    problems = _problems(data, theta)
+    if not problems:
+        return _Fit(theta, {})
+    constrained, steps = _barrier_fit(data, rows, lam)
+    cost = (data.cost(constrained, rows, lam), data.cost(theta, rows, lam))
+    rms = [np.sqrt(np.mean(data.residual(th, rows) ** 2)) for th in (constrained, theta)]
+    return _Fit(
+        constrained,
+        {
+            "inconsistent_in_ridge_fit": problems,
+            "cost_of_consistency": cost[0] / cost[1] - 1.0,
+            "residual_rms_increase": float(rms[0] / rms[1] - 1.0),
+            "newton_steps": steps,
+        },
+    )
+
+
+def _problems(data: _Windows, theta) -> dict[str, str]:
+    problems = {}
+    for k, group in enumerate(data.groups):
+        reason = inconsistency(theta[10 * k : 10 * k + 10])
+        if reason:
+            problems[group.name] = reason
+    return problems
+
+
+def _excitation(data: _Windows, lam: float) -> dict:
+    """Step 4: which parameter directions the windows excite.
+
+    ``singular_values`` of A with its columns scaled to unit RMS, divided by √windows
+    (dimensionless; unexcited columns are left out and count as rank 0), ``rank`` the
+    number above :data:`RANK_TOLERANCE` × the largest, ``condition_number`` the ratio of
+    the largest to the smallest of those. Per parameter, the data weight w =
+    diag((AᵀA + λ)⁻¹AᵀA) in SI units: how much of its estimate comes from the data (1)
+    rather than the prior (0). Per group (and per friction joint) the parameters are
+    sorted into ``identified`` (w ≥ 0.99), ``combinations`` (known only together with
+    others: base parameters) and ``prior`` (w ≤ 0.01).
+    """
+    a = data.a
+    scale = np.sqrt(np.mean(a**2, axis=0))
+    excited = data.excited
+    singular = np.linalg.svd(a[:, excited] / scale[excited], compute_uv=False) / np.sqrt(len(a))
+    rank = int(np.sum(singular > RANK_TOLERANCE * singular[0]))
+    eigenvalues, vectors = np.linalg.eigh(a.T @ a)
+    eigenvalues = np.maximum(eigenvalues, 0.0)
+    shrink = eigenvalues / (eigenvalues + lam) if lam > 0 else (eigenvalues > 0).astype(float)
+    weight = (vectors**2) @ shrink
+
+    def sort(names, weights):
+        out = {"identified": [], "combinations": [], "prior": []}
+        for name, w in zip(names, weights, strict=True):
+            kind = (
+                "identified"
+                if w >= IDENTIFIED_WEIGHT
+                else ("prior" if w <= PRIOR_WEIGHT else "combinations")
+            )
+            out[kind].append(name)
+        out["data_weight"] = {n: float(w) for n, w in zip(names, weights, strict=True)}
+        return out
+
+    groups = {
+        group.name: sort(PARAMETER_NAMES, weight[10 * k : 10 * k + 10])
+        for k, group in enumerate(data.groups)
+    }
+    nj = len(data.friction_joints)
+    friction = {
+        name: sort(("coulomb", "viscous"), weight[data.num_inertial + np.array([j, nj + j])])
+        for j, name in enumerate(data.joint_names)
+    }
+    return {
+        "singular_values": singular.tolist(),
+        "rank": rank,
+        "parameters": len(data.theta0),
+        "condition_number": float(singular[0] / singular[rank - 1]),
+        "effective_parameters": float(shrink.sum()),
+        "groups": groups,
+        "friction": friction,
+        "massless_groups": data.massless,
+    }
+
+
+def _model_of(plant, data: _Windows, theta, prior_friction, report: dict) -> EnergyModel:
+    """Step 5: the EnergyModel of θ (the inertias written into a plant context)."""
+    context = plant.CreateDefaultContext()
+    data.regressor.set_parameters(context, data.full_parameters(theta))
+    return EnergyModel(
+        plant=plant,
+        plant_context=context,
+        friction=_corrected(
+            plant, prior_friction, data.friction_joints, theta[data.num_inertial :]
+        ),
+        report=report,
+    )
+
+
+def _report(
+    data: _Windows, log, *, model, prior, splits, fold_fits, fit, lam, lambdas, heldout_rms, options
+) -> dict:
+    """Step 5: the report; ``fit`` and ``prior`` evaluate the returned and the prior
+    model through EnergyBalance on the windows (what a monitor with them computes)."""
+    from drake_fdi.energy import EnergyBalance
+
+    t, x, u = log
+    window = options["window"]
+    folds, heldout = [], []
+    for (train, test), fold in zip(splits, fold_fits, strict=True):
+        tr, te = data.residual(fold.theta, train), data.residual(fold.theta, test)
+        prior_te = data.residual(data.theta0, test)
+        heldout.append(te)
+        folds.append(
+            {
+                "train_std": _stats(tr)["std"],
+                "train_max": _stats(tr)["max"],
+                "heldout_std": _stats(te)["std"],
+                "heldout_max": _stats(te)["max"],
+                "prior_heldout_std": _stats(prior_te)["std"],
+                "prior_heldout_max": _stats(prior_te)["max"],
+                "train_windows": len(train),
+                "heldout_windows": len(test),
+            }
+        )
+    theta = fit.theta
+    change = theta - data.theta0
+    relative = np.abs(change) / np.maximum(np.abs(data.theta0), 1e-3)
+    order = np.argsort(-relative)
+    returned = EnergyBalance(plant=data.regressor.plant, friction=model).residual(
+        t, x, u, window=window
+    )[data.ends]
+    before = EnergyBalance(plant=data.regressor.plant, friction=prior).residual(
+        t, x, u, window=window
+    )[data.ends]
+    return {
+        "heldout": _stats(np.concatenate(heldout)),
+        "fit": _stats(returned),
+        "prior": _stats(before),
+        "folds": folds,
+        "excitation": _excitation(data, lam),
+        "parameters": len(theta),
+        "regularization": lam,
+        "regularization_grid": list(map(float, lambdas)),
+        "heldout_rms_by_regularization": heldout_rms.tolist(),
+        "windows": len(data.b),
+        **options,
+        "moved": [
+            {
+                "parameter": data.labels[i],
+                "prior": float(data.theta0[i]),
+                "identified": float(theta[i]),
+                "change": float(change[i]),
+            }
+            for i in order[:12]
+            if relative[i] > 1e-6
+        ],
+        "consistency": fit.consistency or "the ridge fit was physically consistent",
+    }
+
+
+def _prior_model(plant, friction, prior) -> EnergyModel:
+    """The prior as an EnergyModel of ``plant`` from identify_energy_model's arguments."""
+    if isinstance(prior, EnergyModel):
+        if friction is not None:
+            raise ValueError(
+                "friction: the prior EnergyModel carries the prior friction; pass "
+                "friction= only with a plant context (or no) prior"
+            )
+        check_friction(prior.friction)
+        _, context = resolve_model(plant, prior, None, who="identify_energy_model: prior")
+        return EnergyModel(plant=plant, plant_context=context, friction=prior.friction)
+    if friction is None:
+        raise ValueError(
+            "friction: give the prior friction model (or an EnergyModel as prior=, e.g. "
+            "EnergyModel.prior(plant, friction))"
+        )
+    check_friction(friction)
+    if prior is None:
+        return EnergyModel.of_plant(plant, friction)
+    from pydrake.systems.framework import Context
+
+    if not isinstance(prior, Context):
+        raise ValueError(
+            "prior must be an EnergyModel (e.g. EnergyModel.prior(plant, friction, "
+            f"mass_error=...)) or a context of plant, got {type(prior).__name__}"
+        )
+    try:
+        plant.ValidateContext(prior)
+    except RuntimeError:
+        raise ValueError("prior: the context is not one of plant") from None
+    return EnergyModel.of_plant(plant, friction, prior)
 
 
 def identify_energy_model(
@@ -162,7 +498,7 @@ def identify_energy_model(
     x,
     u,
     *,
-    friction,
+    friction=None,
     prior=None,
     window: float = 1.0,
     block: float = 2.0,
@@ -177,8 +513,12 @@ def identify_energy_model(
         t: sample times (N,), increasing (irregular sampling is fine).
         x: the plant's state [q; v] (N, nq + nv).
         u: its actuation (N, nu).
-        friction: the prior friction model; the result corrects it per joint.
-        prior: a context of ``plant`` with the prior inertias (default: the plant's own).
+        friction: the prior friction model (the result corrects it per joint); not with
+            an EnergyModel ``prior``, which carries its own.
+        prior: the prior: an :class:`~drake_fdi.model.EnergyModel` (e.g.
+            ``EnergyModel.prior(plant, friction, mass_error=0.05)``: inertias and
+            friction), or a context of ``plant`` with the prior inertias; default the
+            plant's own inertias.
         window: T (s) of the energy balance windows (the monitor's residual window).
         block: length (s) of the contiguous blocks of the cross-validation (alternating
             blocks form two folds).
@@ -187,11 +527,31 @@ def identify_energy_model(
         regularization: the grid of ridge weights λ (J² per SI unit²) to choose from.
 
     Returns:
-        An :class:`EnergyModel` with the identified, physically consistent inertias, the
-        corrected friction and the report (see :class:`EnergyModel`).
+        An :class:`~drake_fdi.model.EnergyModel` with the identified, physically
+        consistent inertias, the corrected friction, ``folds`` (the cross-validation's
+        two fold models) and the report (plain data):
+
+        - ``"fit"``: std, max, rms (J) and count of the returned model's residual over
+          every window of the log (:meth:`~drake_fdi.energy.EnergyBalance.residual` at
+          the window ends); ``"prior"`` the same for the prior model.
+        - ``"heldout"``: the same for the held-out windows of both folds, each fitted
+          like the returned model on the other fold's blocks: what to expect on new
+          data of the same motion (calibrate thresholds on held-out data, not on the
+          training residual). ``"folds"``: per fold.
+        - ``"excitation"``: which parameter directions the log excited (see
+          :func:`_excitation`): ``singular_values``, ``rank``, ``condition_number``, and
+          per group ``identified`` / ``combinations`` / ``prior`` parameters with their
+          ``data_weight``.
+        - ``"regularization"`` (λ), its grid and held-out RMS, ``"moved"`` (the
+          parameters that changed most), ``"consistency"``, ``"windows"``, ``"stride"``,
+          ``"window"``, ``"block"``.
+
+    Raises:
+        ValueError: for a bad argument (naming it), a log too short for the folds, or a
+            log in which the robot does not move.
     """
     check_plant_nq_equals_nv(plant)
-    check_friction(friction)
+    prior_model = _prior_model(plant, friction, prior)
     nx = plant.num_positions() + plant.num_velocities()
     t, x, u = as_log(t, x, u, nx=nx, nu=plant.num_actuators())
     window = check_finite_positive("window", window)
@@ -205,282 +565,120 @@ def identify_energy_model(
         raise ValueError(
             f"regularization must be a non-empty grid of finite values >= 0, got {regularization!r}"
         )
-    prior_context = plant.CreateDefaultContext() if prior is None else prior
-    plant.ValidateContext(prior_context)
-    data = _Windows(
-        plant,
-        t,
-        x,
-        u,
-        friction=friction,
-        prior_context=prior_context,
-        window=window,
-        stride=int(stride),
+    regressor = EnergyRegressor(plant)
+    problems = inconsistent_bodies(regressor, regressor.parameters(prior_model.plant_context))
+    if problems:
+        raise ValueError(f"prior: the prior inertias are not physically consistent: {problems}")
+
+    data = _Windows(plant, t, x, u, prior=prior_model, window=window, stride=int(stride))
+    splits = _folds(data, t[0], block=block, window=window)
+    lam, heldout_rms = _cross_validate(data, splits, lambdas)
+    fold_fits = [_consistent_fit(data, train, lam) for train, _ in splits]
+    fit = _consistent_fit(data, np.arange(len(data.b)), lam)
+    model = _model_of(plant, data, fit.theta, prior_model.friction, {})
+    model.report = _report(
+        data,
+        (t, x, u),
+        model=model,
+        prior=prior_model,
+        splits=splits,
+        fold_fits=fold_fits,
+        fit=fit,
+        lam=lam,
+        lambdas=lambdas,
+        heldout_rms=heldout_rms,
+        options={"stride": int(stride), "window": window, "block": block},
     )
-    regressor = data.regressor
-    nb = regressor.num_parameters
-    prior_problems = inconsistent_bodies(regressor, data.theta0[:nb])
-    if prior_problems:
-        raise ValueError(
-            f"prior: the prior inertias are not physically consistent: {prior_problems}"
-        )
-
-    # Blocked cross-validation: a window belongs to the block holding it whole.
-    block_of_end = np.floor((data.t_end - t[0]) / block)
-    inside = np.floor((data.t_start - t[0]) / block) == block_of_end
-    fold = (block_of_end % 2).astype(int)
-    folds = [np.flatnonzero(inside & (fold == f)) for f in (0, 1)]
-    if min(len(f) for f in folds) < 10:
-        raise ValueError(
-            f"cross-validation needs both folds of alternating {block:g} s blocks to hold "
-            f"windows of {window:g} s; the log lasts {t[-1] - t[0]:g} s: use a longer log or "
-            "a longer block"
-        )
-    splits = [(folds[0], folds[1]), (folds[1], folds[0])]
-    heldout = np.zeros((2, len(lambdas)))
-    for f, (train, test) in enumerate(splits):
-        for k, th in enumerate(data.fit(train, lambdas)):
-            heldout[f, k] = np.sqrt(np.mean(data.residual(th, test) ** 2))
-    best = int(np.argmin(heldout.mean(axis=0)))
-    lam = float(lambdas[best])
-
-    def consistent_fit(rows):
-        theta = data.fit(rows, [lam])[0]
-        problems = inconsistent_bodies(regressor, theta[:nb])
-        if not problems:
-            return theta, {}
-        mended = _mend_unexcited(regressor, theta, ~data.excited)
-        if mended is not None:  # the energies the log saw are unchanged
-            return mended, {
-                "inconsistent_in_ridge_fit": problems,
-                "mended": "unexcited parameters moved (no change of the fit)",
-            }
-        refined = _consistent_refit(data, rows, lam, theta)
-        cost = (data.cost(refined, rows, lam), data.cost(theta, rows, lam))
-        return refined, {
-            "inconsistent_in_ridge_fit": problems,
-            "cost_of_consistency": cost[0] / cost[1] - 1.0,
-        }
-
-    report_folds, fold_thetas = [], []
-    for train, test in splits:
-        th, _ = consistent_fit(train)
-        fold_thetas.append(th)
-        tr, te = data.residual(th, train), data.residual(th, test)
-        prior_te = data.residual(data.theta0, test)
-        report_folds.append(
-            {
-                "train_std": _stats(tr)["std"],
-                "train_max": _stats(tr)["max"],
-                "heldout_std": _stats(te)["std"],
-                "heldout_max": _stats(te)["max"],
-                "prior_heldout_std": _stats(prior_te)["std"],
-                "prior_heldout_max": _stats(prior_te)["max"],
-                "train_windows": len(train),
-                "heldout_windows": len(test),
-            }
-        )
-    theta, consistency = consistent_fit(np.arange(len(data.b)))
-    columns = data.a[:, data.excited] / np.sqrt(np.mean(data.a[:, data.excited] ** 2, axis=0))
-    singular = np.linalg.svd(columns, compute_uv=False)
-    labels = regressor.labels + [
-        f"{plant.get_joint(j).name()}.{kind}"
-        for kind in ("coulomb", "viscous")
-        for j in _joints_of_velocities(plant, data.friction_joints)
-    ]
-    change = theta - data.theta0
-    relative = np.abs(change) / np.maximum(np.abs(data.theta0), 1e-3)
-    order = np.argsort(-relative)
-    report = {
-        "folds": report_folds,
-        "condition_number": float(singular[0] / singular[-1]) if singular[-1] > 0 else float("inf"),
-        "rank": int(np.sum(singular > singular[0] * 1e-10)),
-        "parameters": len(theta),
-        "regularization": lam,
-        "regularization_grid": lambdas.tolist(),
-        "heldout_rms_by_regularization": heldout.mean(axis=0).tolist(),
-        "windows": len(data.b),
-        "stride": int(stride),
-        "window": window,
-        "block": block,
-        "moved": [
-            {
-                "parameter": labels[i],
-                "prior": float(data.theta0[i]),
-                "identified": float(theta[i]),
-                "change": float(change[i]),
-            }
-            for i in order[:12]
-            if relative[i] > 1e-6
-        ],
-        "consistency": consistency or "the ridge fit was physically consistent",
-        "all_windows": _stats(data.residual(theta)),
-        "prior_all_windows": _stats(data.residual(data.theta0)),
-    }
-
-    def model_of(th, report):
-        context = plant.CreateDefaultContext()
-        regressor.set_parameters(context, th[:nb])
-        return EnergyModel(
-            plant=plant,
-            plant_context=context,
-            friction=_corrected(plant, friction, data.friction_joints, th[nb:]),
-            report=report,
-        )
-
-    model = model_of(theta, report)
     # The cross-validation's models: folds[f] was fitted on the blocks of parity f and
     # evaluated on the others (to look at held-out residuals; not saved with the model).
     model.folds = [
-        model_of(th, {"fold": f, "trained_on_block_parity": f}) for f, th in enumerate(fold_thetas)
+        _model_of(
+            plant, data, f.theta, prior_model.friction, {"fold": k, "trained_on_block_parity": k}
+        )
+        for k, f in enumerate(fold_fits)
     ]
     return model
 
 
-def _joints_of_velocities(plant, velocities) -> list:
+def _joint_names_of_velocities(plant, velocities) -> list[str]:
     by_velocity = {}
     for index in plant.GetJointIndices():
         joint = plant.get_joint(index)
         if joint.num_velocities() == 1:
-            by_velocity[joint.velocity_start()] = index
+            by_velocity[joint.velocity_start()] = joint.name()
     return [by_velocity[int(v)] for v in velocities]
 
 
-# --- physical consistency: the pseudo-inertia J = L Lᵀ ---------------------------------
+# --- physical consistency: the constrained fit, a convex problem -----------------------
 
-# θ_body = _J_TO_PI @ vec(J) for J = [[Σ, h], [hᵀ, m]], I = tr(Σ)·1 − Σ.
-_J_TO_PI = np.zeros((10, 16))
-for _row, _terms in enumerate(
-    [
-        {(3, 3): 1},
-        {(0, 3): 1},
-        {(1, 3): 1},
-        {(2, 3): 1},
-        {(1, 1): 1, (2, 2): 1},
-        {(0, 0): 1, (2, 2): 1},
-        {(0, 0): 1, (1, 1): 1},
-        {(0, 1): -1},
-        {(0, 2): -1},
-        {(1, 2): -1},
-    ]
-):
-    for (i, j), c in _terms.items():
-        _J_TO_PI[_row, 4 * i + j] = c
-_TRIL = np.tril_indices(4)
+#: ∂J/∂π_i: the pseudo-inertia is linear in π (J = Σᵢ πᵢ Eᵢ).
+_DJ = np.stack([pseudo_inertia(e) for e in np.eye(10)])
+#: π of J = 1 (m = 1, h = 0, Σ = 1, I = 2·1): the direction of the interior shift.
+_PI_OF_IDENTITY = np.array([1.0, 0, 0, 0, 2.0, 2.0, 2.0, 0, 0, 0])
 
 
-def _pseudo_inertia(pi) -> np.ndarray:
-    m, h, i_o = (
-        pi[0],
-        pi[1:4],
-        np.array([[pi[4], pi[7], pi[8]], [pi[7], pi[5], pi[9]], [pi[8], pi[9], pi[6]]]),
-    )
-    sigma = 0.5 * np.trace(i_o) * np.eye(3) - i_o
-    return np.block([[sigma, h[:, None]], [h[None, :], np.array([[m]])]])
+def _pseudo_inertias(theta, groups: int) -> np.ndarray:
+    """J of every fitted group of θ, (groups, 4, 4)."""
+    return np.einsum("gi,iab->gab", theta[: 10 * groups].reshape(groups, 10), _DJ)
 
 
-def _pi_of_cholesky(l_entries) -> np.ndarray:
-    lower = np.zeros((4, 4))
-    lower[_TRIL] = l_entries
-    return _J_TO_PI @ (lower @ lower.T).ravel()
+def _barrier_fit(data: _Windows, rows, lam, *, gap: float = 1e-9, max_newton: int = 2000):
+    """(θ, Newton steps): min ‖Aθ − b‖² + λ‖θ − θ₀‖² subject to J_g(θ) ⪰ 0 for every
+    fitted group — convex (linear matrix inequalities; Wensing et al. 2017) — by the
+    log-det barrier method (Boyd & Vandenberghe, ch. 11): Newton steps on
+    t·f(θ) − Σ_g log det J_g(θ) from the prior (shifted inside the cone), t × 20 until
+    the duality gap 4·groups / t is below ``gap`` × f. The result is strictly inside
+    the cone (every group consistent) and within the gap of the global optimum."""
+    ng, n = len(data.groups), len(data.theta0)
+    # ‖Aθ − b‖² = ‖Rθ − Qᵀb‖² + const (A = QR): the same objective on n rows, no
+    # cancellation in f when the fit is nearly exact.
+    q, r = np.linalg.qr(data.a[rows])
+    c, theta0 = q.T @ data.b[rows], data.theta0
 
+    def f(th):
+        e, d = r @ th - c, th - theta0
+        return float(e @ e + lam * d @ d)
 
-def _cholesky_of(pi, floor) -> np.ndarray:
-    """L entries of a J ⪰ 0 near π's pseudo-inertia (eigenvalues clipped to ``floor``)."""
-    w, v = np.linalg.eigh(_pseudo_inertia(pi))
-    j = (v * np.maximum(w, floor)) @ v.T
-    return np.linalg.cholesky(j)[_TRIL]
-
-
-def _mend_unexcited(regressor, theta, free):
-    """θ made consistent by moving only parameters no column of the data excites (a
-    planar arm's out-of-plane inertias): the smallest such move per body, by SLSQP on
-    the pseudo-inertia's eigenvalues; None if some body cannot be mended so."""
-    from scipy.optimize import minimize
-
-    theta = theta.copy()
-    for k in range(len(regressor.bodies)):
-        part = slice(10 * k, 10 * k + 10)
-        pi = theta[part]
-        if not pi.any() or not _inconsistency(pi):
-            continue
-        cols = np.flatnonzero(free[part])
-        if not len(cols):
-            return None
-        scale = max(1e-6, float(np.abs(pi[4:7]).max()))
-
-        def full(z, pi=pi, cols=cols):
-            out = pi.copy()
-            out[cols] += z
-            return out
-
-        floor = 1e-9 * scale
-
-        def margins(z, full=full, floor=floor):
-            return np.linalg.eigvalsh(_pseudo_inertia(full(z))) - floor
-
-        result = minimize(
-            lambda z, scale=scale: float(z @ z) / scale**2,
-            np.zeros(len(cols)),
-            method="SLSQP",
-            constraints=[{"type": "ineq", "fun": margins}],
-        )
-        candidate = full(result.x)
-        if _inconsistency(candidate):
-            return None
-        theta[part] = candidate
-    return theta
-
-
-def _consistent_refit(data, rows, lam, theta):
-    """min ‖Aθ − b‖² + λ‖θ − θ₀‖² with every massive body's θ = π(L Lᵀ) (consistent by
-    construction), from ``theta`` projected; friction corrections stay free."""
-    from scipy.optimize import least_squares
-
-    nb = data.regressor.num_parameters
-    bodies = [k for k in range(nb // 10) if data.theta0[10 * k] > 0]  # massless frames stay
-    # ‖Aθ − b‖² = ‖Rθ − Qᵀb‖² + const (A = QR): the same objective on a few hundred rows.
-    q, a = np.linalg.qr(data.a[rows])
-    b, theta0 = q.T @ data.b[rows], data.theta0
-    weight = np.sqrt(lam) if lam > 0 else 0.0
-
-    def unpack(z):
-        th = theta0.copy()
-        th[nb:] = z[10 * len(bodies) :]
-        for n, k in enumerate(bodies):
-            th[10 * k : 10 * k + 10] = _pi_of_cholesky(z[10 * n : 10 * n + 10])
-        return th
-
-    def residuals(z):
-        th = unpack(z)
-        return np.concatenate([a @ th - b, weight * (th - theta0)])
-
-    def jacobian(z):  # θ is quadratic in L: central differences are exact
-        columns = np.zeros((len(theta0), len(z)))
-        for n, k in enumerate(bodies):
-            base = z[10 * n : 10 * n + 10]
-            for e in range(10):
-                step = np.zeros(10)
-                step[e] = 1e-4 * max(1.0, abs(base[e]))
-                columns[10 * k : 10 * k + 10, 10 * n + e] = (
-                    _pi_of_cholesky(base + step) - _pi_of_cholesky(base - step)
-                ) / (2 * step[e])
-        columns[nb:, 10 * len(bodies) :] = np.eye(len(theta0) - nb)
-        return np.vstack([a @ columns, weight * columns])
-
-    z0 = np.concatenate(
-        [
-            *[
-                _cholesky_of(theta[10 * k : 10 * k + 10], 1e-6 * max(theta0[10 * k], 1e-3))
-                for k in bodies
-            ],
-            theta[nb:],
-        ]
-    )
-    result = least_squares(
-        residuals, z0, jac=jacobian, method="trf", max_nfev=250, ftol=1e-7, x_scale="jac"
-    )
-    return unpack(result.x)
+    hessian_f = 2.0 * (r.T @ r + lam * np.eye(n))
+    theta = theta0.copy()
+    for k in range(ng):  # strictly inside: J + 1e-6 tr(J)/4 · 1
+        trace = np.trace(pseudo_inertia(theta0[10 * k : 10 * k + 10]))
+        theta[10 * k : 10 * k + 10] += 0.25e-6 * trace * _PI_OF_IDENTITY
+    t = 4 * ng / max(f(theta), 1e-300)
+    steps = 0
+    while steps < max_newton:
+        for _ in range(100):
+            j = _pseudo_inertias(theta, ng)
+            k = np.einsum("gab,ibc->giac", np.linalg.inv(j), _DJ)  # J⁻¹ ∂J/∂πᵢ
+            gradient = 2.0 * t * (r.T @ (r @ theta - c) + lam * (theta - theta0))
+            gradient[: 10 * ng] -= np.einsum("giaa->gi", k).ravel()
+            hessian = t * hessian_f
+            blocks = np.einsum("giab,gjba->gij", k, k)
+            for g in range(ng):
+                hessian[10 * g : 10 * g + 10, 10 * g : 10 * g + 10] += blocks[g]
+            scale = 1.0 / np.sqrt(np.diag(hessian))
+            step = -scale * np.linalg.solve(hessian * np.outer(scale, scale), gradient * scale)
+            decrement = -float(gradient @ step)
+            steps += 1
+            if decrement <= 2e-10:
+                break
+            phi = t * f(theta) - np.sum(np.log(np.linalg.eigvalsh(j)))
+            size = 1.0
+            while size > 1e-20:  # backtracking: stay inside the cone, sufficient decrease
+                candidate = theta + size * step
+                eigenvalues = np.linalg.eigvalsh(_pseudo_inertias(candidate, ng))
+                if np.all(eigenvalues > 0) and (
+                    t * f(candidate) - np.sum(np.log(eigenvalues)) <= phi - 0.25 * size * decrement
+                ):
+                    break
+                size *= 0.5
+            else:
+                break
+            theta = candidate
+        if 4 * ng / t < gap * max(f(theta), 1e-300):
+            break
+        t *= 20.0
+    return theta, steps
 
 
 def _corrected(plant, friction, joints, delta):

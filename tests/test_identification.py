@@ -1,94 +1,17 @@
-"""The energy regressor and identify_energy_model (issue 9)."""
+"""identify_energy_model: the fit, its report, priors, bad logs; the arm, the UR5, the Panda."""
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
+from pydrake.systems.framework import DiagramBuilder
 
 import drake_fdi
-from drake_fdi import EnergyRegressor, identify_energy_model
+from drake_fdi import EnergyBalance, EnergyModel, EnergyRegressor, identify_energy_model
 from drake_fdi.arm import ARM_INITIAL_POSITION, PAPER_FRICTION, paper_trajectory
 from drake_fdi.calibration import calibrate_threshold
 from drake_fdi.identification import inconsistent_bodies
-from drake_fdi.model import EnergyModel, scaled_inertia_context
+from drake_fdi.model import scaled_inertia_context
 from drake_fdi.offline import analyze_log
-from robots import add_ur5
-
-
-def random_consistent_parameters(regressor, rng):
-    """π of every body from a random mass, centre of mass and central inertia that
-    satisfies the triangle inequality, rotated at random (a realizable body)."""
-    out = []
-    for _ in regressor.bodies:
-        m = rng.uniform(0.5, 5.0)
-        c = rng.normal(scale=0.2, size=3)
-        a, b = rng.uniform(0.01, 0.5, size=2)
-        moments = np.array([a, b, rng.uniform(abs(a - b) + 1e-3, a + b)])
-        rotation = Rotation.random(random_state=rng).as_matrix()
-        i_c = rotation @ np.diag(moments) @ rotation.T
-        i_o = i_c + m * (c @ c * np.eye(3) - np.outer(c, c))
-        out.append([m, *(m * c), i_o[0, 0], i_o[1, 1], i_o[2, 2], i_o[0, 1], i_o[0, 2], i_o[1, 2]])
-    return np.concatenate(out)
-
-
-def panda():
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "examples"))
-    try:
-        import panda_real_data
-    finally:
-        sys.path.pop(0)
-    try:
-        return panda_real_data.panda_plant()
-    except FileNotFoundError:
-        pytest.skip("needs example-robot-data's panda.urdf: pip install '.[test]'")
-
-
-@pytest.mark.parametrize("name", ["arm", "ur5", "panda"])
-def test_regressor_is_the_plants_energy_for_random_parameters(name, arm_plant):
-    from pydrake.systems.framework import DiagramBuilder
-
-    plant = {"arm": lambda: arm_plant, "ur5": lambda: add_ur5(DiagramBuilder()), "panda": panda}[
-        name
-    ]()
-    regressor = EnergyRegressor(plant)
-    rng = np.random.default_rng(7)
-    context = plant.CreateDefaultContext()
-    pi = random_consistent_parameters(regressor, rng)
-    assert not inconsistent_bodies(regressor, pi)
-    regressor.set_parameters(context, pi)
-    np.testing.assert_allclose(regressor.parameters(context), pi, rtol=1e-12, atol=1e-12)
-    x = rng.normal(size=(50, plant.num_positions() + plant.num_velocities()))
-    expected = []
-    for row in x:
-        plant.SetPositionsAndVelocities(context, row)
-        expected.append(plant.CalcKineticEnergy(context) + plant.CalcPotentialEnergy(context))
-    energy = regressor.energy(x, pi) + regressor.static_energy(context)
-    np.testing.assert_allclose(energy, expected, rtol=0, atol=1e-10 * np.abs(expected).max())
-
-
-def test_regressor_refuses_joints_it_does_not_know():
-    from pydrake.multibody.plant import MultibodyPlant
-    from pydrake.multibody.tree import BallRpyJoint, SpatialInertia
-
-    plant = MultibodyPlant(0.0)
-    body = plant.AddRigidBody("b", SpatialInertia.SolidSphereWithMass(1.0, 0.1))
-    plant.AddJoint(BallRpyJoint("ball", plant.world_frame(), body.body_frame()))
-    plant.Finalize()
-    with pytest.raises(ValueError, match="joint 'ball' is a ball_rpy joint; expected revolute"):
-        EnergyRegressor(plant)
-
-
-def test_inconsistent_parameters_are_named(arm_plant):
-    regressor = EnergyRegressor(arm_plant)
-    pi = regressor.parameters()
-    bad = pi.copy()
-    bad[0] = -1.0  # link1's mass
-    bad[10 + 4 : 10 + 7] = [0.01, 0.01, 5.0]  # link2: Izz > Ixx + Iyy about its origin
-    problems = inconsistent_bodies(regressor, bad)
-    assert set(problems) == {"link1", "link2"} and "mass -1 <= 0" in problems["link1"]
-    assert "triangle inequality" in problems["link2"] or "positive definite" in problems["link2"]
+from robots import UR5_FRICTION, UR5_GAINS, add_ur5, ur5_trajectory
 
 
 def log_of(result):
@@ -99,11 +22,14 @@ def log_of(result):
 def arm_identification(arm_plant):
     """Masses 5 % and friction 20 % off; identified from one nominal 20 s run."""
     nominal = drake_fdi.simulate_arm(monitor=False)
-    prior = scaled_inertia_context(arm_plant, 1.05)
-    model = identify_energy_model(
-        arm_plant, *log_of(nominal), friction=PAPER_FRICTION.scaled(1.2), prior=prior
-    )
+    prior = EnergyModel.prior(arm_plant, PAPER_FRICTION, mass_error=0.05, friction_error=0.2)
+    model = identify_energy_model(arm_plant, *log_of(nominal), prior=prior)
     return nominal, prior, model
+
+
+def window_ends(t, report):
+    """The samples where the report's windows end (every stride-th after one window)."""
+    return np.flatnonzero(t - t[0] >= report["window"] - 1e-12)[:: report["stride"]]
 
 
 def test_arm_identification_recovers_what_is_identifiable(arm_identification, arm_plant):
@@ -112,19 +38,52 @@ def test_arm_identification_recovers_what_is_identifiable(arm_identification, ar
     _, x, _ = log_of(nominal)
     true = regressor.energy(x, regressor.parameters())
     span = true.max() - true.min()
-    for context, limit in ((model.plant_context, 1e-3), (prior, None)):
+    for context, limit in ((model.plant_context, 1e-3), (prior.plant_context, None)):
         error = regressor.energy(x, regressor.parameters(context)) - true
         error = np.abs(error - error.mean()).max() / span  # up to a constant
         if limit is None:
             assert error > 0.01  # the prior was off
         else:
-            assert error < limit  # measured 2e-7
+            assert error < limit  # measured 2.2e-7
     v = np.linspace(-2.0, 2.0, 401)[:, None] * np.ones((1, 2))
     true_friction = PAPER_FRICTION.for_size(2).torque(v)
     assert (
         np.abs(model.friction.torque(v) - true_friction).max() < 0.02 * np.abs(true_friction).max()
-    )  # measured 3e-5
+    )  # measured 3.1e-5
     assert not inconsistent_bodies(regressor, regressor.parameters(model.plant_context))
+
+
+def test_the_report_describes_the_returned_model(arm_identification, arm_plant):
+    """report["fit"] is the returned model's residual through EnergyBalance on the log's
+    windows; each fold's held-out figures are its fold model's residual, through
+    EnergyBalance too (the identification's A θ − b is the same kernel), on the windows
+    wholly inside the other fold's blocks; "heldout" pools them; "prior" is the prior's."""
+    nominal, prior, model = arm_identification
+    t, x, u = log_of(nominal)
+    report = model.report
+    ends = window_ends(t, report)
+    assert len(ends) == report["windows"] == report["fit"]["windows"]
+    for key, which in (("fit", model), ("prior", prior)):
+        r = EnergyBalance(arm_plant, which).residual(t, x, u, window=1.0)[ends]
+        np.testing.assert_allclose(report[key]["std"], np.std(r), rtol=1e-12)
+        np.testing.assert_allclose(report[key]["max"], np.abs(r).max(), rtol=1e-12)
+    start = t[ends] - 1.0
+    block = np.floor((t[ends] - t[0]) / report["block"])
+    inside = np.floor((start - t[0]) / report["block"]) == block
+    pooled = []
+    for f, fold_model in enumerate(model.folds):
+        test = inside & (block % 2 == 1 - f)  # fold f was fitted on blocks of parity f
+        r = EnergyBalance(arm_plant, fold_model).residual(t, x, u, window=1.0)[ends][test]
+        pooled.append(r)
+        fold = report["folds"][f]
+        assert fold["heldout_windows"] == test.sum()
+        np.testing.assert_allclose(fold["heldout_std"], np.std(r), rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(fold["heldout_max"], np.abs(r).max(), rtol=1e-6, atol=1e-9)
+    pooled = np.concatenate(pooled)
+    np.testing.assert_allclose(report["heldout"]["std"], np.std(pooled), rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(report["heldout"]["max"], np.abs(pooled).max(), rtol=1e-6)
+    # Measured: fit std 2.6e-5 J, held out 9.7e-5 J, prior 2.1 J.
+    assert report["fit"]["std"] < report["heldout"]["std"] < 1e-3 < 1.0 < report["prior"]["std"]
 
 
 def test_cross_validation_picks_a_finite_regularization_that_beats_the_prior(arm_identification):
@@ -135,7 +94,48 @@ def test_cross_validation_picks_a_finite_regularization_that_beats_the_prior(arm
     for fold in report["folds"]:
         assert fold["heldout_std"] < 0.01 * fold["prior_heldout_std"]
         assert fold["heldout_max"] < 0.01 * fold["prior_heldout_max"]
-    assert report["consistency"]["mended"].startswith("unexcited parameters")
+    # The ridge fit left the planar arm's out-of-plane inertias inconsistent; the
+    # constrained optimum moves them (no column of the log excites them): the residual
+    # stays what it was (measured +0.02 %).
+    consistency = report["consistency"]
+    assert set(consistency["inconsistent_in_ridge_fit"]) == {"link1", "link2"}
+    assert abs(consistency["residual_rms_increase"]) < 0.01
+
+
+def test_the_report_says_which_directions_the_paper_trajectory_excites(arm_identification):
+    """A planar 2R arm in a vertical plane has 6 base inertial parameters (MX1 + m2 l1,
+    MY1, ZZ1 + m2 l1², MX2, MY2, ZZ2) and here 4 friction ones: rank 10 of 24; link1's
+    mass and every out-of-plane parameter stay at the prior; m2, MX1 and ZZ1 are known
+    only together."""
+    _, _, model = arm_identification
+    excitation = model.report["excitation"]
+    assert excitation["rank"] == 10 and excitation["parameters"] == 24
+    singular = np.array(excitation["singular_values"])
+    assert singular[9] > 1e-2 * singular[0] and singular[10] < 1e-12 * singular[0]
+    assert 10 < excitation["condition_number"] < 100  # measured 35
+    link1, link2 = excitation["groups"]["link1"], excitation["groups"]["link2"]
+    out_of_plane = {"mcz", "Ixx", "Iyy", "Ixy", "Ixz", "Iyz"}
+    assert set(link1["prior"]) == out_of_plane | {"m"} and link1["identified"] == ["mcy"]
+    assert set(link1["combinations"]) == {"mcx", "Izz"}
+    assert set(link2["prior"]) == out_of_plane
+    assert set(link2["identified"]) == {"mcx", "mcy", "Izz"} and link2["combinations"] == ["m"]
+    for name in ("mcx", "Izz"):  # MX1 + m2 l1 and ZZ1 + m2 l1²: two thirds each
+        assert abs(link1["data_weight"][name] - 2 / 3) < 1e-3
+    for joint in ("J1", "J2"):
+        assert excitation["friction"][joint]["identified"] == ["coulomb", "viscous"]
+    assert abs(excitation["effective_parameters"] - 10) < 0.01
+
+
+def test_a_prior_context_gives_the_same_model_as_the_prior_model(arm_identification, arm_plant):
+    nominal, prior, model = arm_identification
+    again = identify_energy_model(
+        arm_plant,
+        *log_of(nominal),
+        friction=PAPER_FRICTION.scaled(1.2),
+        prior=scaled_inertia_context(arm_plant, 1.05),
+    )
+    np.testing.assert_allclose(again.parameters(), model.parameters(), rtol=1e-12)
+    assert again.report["fit"] == model.report["fit"]
 
 
 def test_identified_model_detects_small_faults_without_false_alarms(arm_identification, arm_plant):
@@ -160,16 +160,17 @@ def test_identified_model_detects_small_faults_without_false_alarms(arm_identifi
         assert 10.0 < offline.diagnosis.detection_time < 11.0
 
 
-def test_model_file_round_trip(arm_identification, arm_plant, tmp_path):
-    _, _, model = arm_identification
+def test_identified_model_file_round_trip(arm_identification, arm_plant, tmp_path):
+    nominal, _, model = arm_identification
     model.save(tmp_path / "model.json")
     loaded = EnergyModel.load(tmp_path / "model.json", arm_plant)
-    np.testing.assert_allclose(loaded.parameters(), model.parameters(), rtol=1e-12)
+    t, x, u = log_of(nominal)
+    r = [EnergyBalance(arm_plant, m).residual(t, x, u, window=1.0) for m in (model, loaded)]
+    assert np.abs(r[1] - r[0]).max() < 1e-12
     v = np.array([[0.3, -1.1]])
     np.testing.assert_allclose(loaded.friction.torque(v), model.friction.torque(v), rtol=1e-12)
     assert loaded.report["folds"] == model.report["folds"]
-    with pytest.raises(ValueError, match="model bodies do not match"):
-        EnergyModel.from_dict({**model.to_dict(), "bodies": {}}, arm_plant)
+    assert loaded.report["excitation"]["rank"] == 10
 
 
 def test_identification_rejects_bad_arguments(arm_plant):
@@ -185,12 +186,77 @@ def test_identification_rejects_bad_arguments(arm_plant):
         bad = x.copy()
         bad[3, 0] = np.nan
         identify_energy_model(arm_plant, t, bad, u, friction=PAPER_FRICTION)
+    with pytest.raises(ValueError, match=r"^friction: give the prior friction model"):
+        identify_energy_model(arm_plant, t, x, u)
+    prior = EnergyModel.prior(arm_plant, PAPER_FRICTION)
+    with pytest.raises(ValueError, match=r"^friction: the prior EnergyModel carries"):
+        identify_energy_model(arm_plant, t, x, u, friction=PAPER_FRICTION, prior=prior)
+    with pytest.raises(ValueError, match=r"^prior must be an EnergyModel .* got str"):
+        identify_energy_model(arm_plant, t, x, u, friction=PAPER_FRICTION, prior="urdf")
+    inconsistent = arm_plant.CreateDefaultContext()
+    EnergyRegressor(arm_plant).set_parameters(
+        inconsistent, np.tile([1.0, 0, 0, 0, 0.1, 0.1, 5.0, 0, 0, 0], 2)
+    )
+    with pytest.raises(ValueError, match=r"^prior: the prior inertias are not physically"):
+        identify_energy_model(arm_plant, t, x, u, friction=PAPER_FRICTION, prior=inconsistent)
+
+
+def test_a_log_at_rest_says_the_robot_must_move(arm_plant):
+    t = np.arange(0.0, 10.0, 1e-2)
+    x = np.tile(np.r_[ARM_INITIAL_POSITION, 0.0, 0.0], (len(t), 1))
+    u = np.zeros((len(t), 2))
+    with pytest.raises(ValueError, match=r"^x: the robot does not move in the log"):
+        identify_energy_model(arm_plant, t, x, u, friction=PAPER_FRICTION)
+
+
+def simulate_ur5_log(trajectory, duration, faults=()):
+    builder = DiagramBuilder()
+    plant = add_ur5(builder)
+    handles = drake_fdi.build_tracking_diagram(
+        builder,
+        plant,
+        trajectory=trajectory,
+        gains=UR5_GAINS,
+        friction=UR5_FRICTION,
+        faults=faults,
+        monitor=False,
+    )
+    return log_of(handles.simulate(duration))
+
+
+@pytest.mark.sim
+def test_ur5_as_it_ships_identify_save_load_detect(tmp_path):
+    """Issue 16: the UR5 of example-robot-data with its massless ee_link and tool0:
+    identified (no negative mass), saved and loaded (same residual), calibrated on a
+    second run and then seeing a 10 % loss of efficiency within 20 ms, K within 1 %."""
+    plant = add_ur5(DiagramBuilder())
+    nominal = simulate_ur5_log(ur5_trajectory(), 10.0)
+    prior = EnergyModel.prior(plant, UR5_FRICTION, mass_error=0.05, friction_error=0.2)
+    model = identify_energy_model(plant, *nominal, prior=prior)
+    regressor = EnergyRegressor(plant)
+    assert len(regressor.groups) == 6
+    assert not inconsistent_bodies(regressor, model.parameters())
+    assert model.report["fit"]["std"] < 1e-4 < 0.5 < model.report["prior"]["std"]  # 1e-5, 0.67
+    model.save(tmp_path / "model.json")
+    loaded = EnergyModel.load(tmp_path / "model.json", plant)
+    r = [EnergyBalance(plant, m).residual(*nominal, window=1.0) for m in (model, loaded)]
+    assert np.abs(r[1] - r[0]).max() < 1e-12
+    calibration = calibrate_threshold(plant, *nominal, model=loaded, margin=1.5)
+    assert calibration.floor < 0.01  # measured 0.7 mJ (the prior's band: joules)
+    fault = drake_fdi.LossOfEfficiency(1, 0.10, 5.0)
+    faulty = simulate_ur5_log(ur5_trajectory(), 6.0, faults=[fault])
+    diagnosis = analyze_log(plant, *faulty, model=loaded, threshold=calibration).diagnosis
+    assert 5.0 < diagnosis.detection_time < 5.02  # measured 2 ms
+    label = "shoulder_lift_joint-f2"
+    k = dict(zip(diagnosis.labels, diagnosis.magnitude, strict=True))[label]
+    assert abs(k - 0.10) < 0.001
 
 
 @pytest.mark.slow
 def test_real_panda_run_identification():
-    """The shared Panda run (slow: ~15 s): measured held-out std 0.21 J, max 0.70-0.74 J
-    per fold, against 1.7-2.3 J and 3.9-4.8 J with the URDF and Gaz friction."""
+    """The shared Panda run (slow: ~15 s): measured held-out std 0.18-0.23 J, max
+    0.64-0.75 J per fold (0.21 J / 0.75 J pooled), against 1.7-2.3 J and 3.9-4.8 J with
+    the URDF and Gaz friction."""
     import sys
     from pathlib import Path
 
@@ -203,6 +269,9 @@ def test_real_panda_run_identification():
 
     sys.path.pop(0)
     result = panda_identification.identify(data)
-    for fold in result["model"].report["folds"]:
+    report = result["model"].report
+    for fold in report["folds"]:
         assert fold["heldout_std"] < 0.3 and fold["heldout_max"] < 1.0
         assert fold["heldout_std"] < 0.2 * fold["prior_heldout_std"]
+    assert report["heldout"]["std"] < 0.25 and report["fit"]["std"] < 0.06
+    assert report["excitation"]["rank"] == 57
