@@ -42,8 +42,10 @@ CONSTRAINT_SAMPLES_PER_PERIOD = 20
 #: log-sum-exp over the grid of this sharpness (per band width), which keeps the motion
 #: within log(samples)/sharpness ≈ 2 % of the band inside its bounds.
 LIMIT_SHARPNESS = 300.0
-#: The design evaluates A on the reference sampled at this rate (Hz).
+#: The design evaluates A on the reference sampled at this rate (Hz), with windows
+#: ending every WINDOW_STRIDE samples.
 DESIGN_RATE = 25.0
+WINDOW_STRIDE = 2
 
 
 @dataclass
@@ -72,7 +74,7 @@ class ExcitationConfig:
     amplitude: float = 0.8
     max_excursion: float = 1.0
     window: float = 1.0
-    iterations: int = 60
+    iterations: int = 100
     seed: int = 0
 
     def validate(self) -> None:
@@ -255,6 +257,10 @@ class _Design:
                 "the motion starts and ends at rest; use more"
             )
         self.t = np.arange(0.0, config.duration + 1e-12, 1.0 / DESIGN_RATE)
+        # Windows end at every other sample: consecutive 1 s windows 40 ms apart overlap
+        # by 96 %, and a matrix of half the rows stays below the size at which LAPACK's
+        # SVD starts threads (measured 30× slower on a loaded 2-core machine).
+        self.ends = np.flatnonzero(self.t >= config.window - 1e-12)[::WINDOW_STRIDE]
         self.basis = [_fourier(self.t, config, d) @ self.null for d in (0, 1)]
         highest = config.harmonics * config.base_frequency
         count = int(np.ceil(config.duration * highest * CONSTRAINT_SAMPLES_PER_PERIOD)) + 1
@@ -298,6 +304,7 @@ class _Design:
             joints=self.joints,
             velocity_tolerance=DEFAULT_VELOCITY_TOLERANCE,
             columns=self.columns,
+            ends=self.ends,
         )
         return a
 
