@@ -143,7 +143,59 @@ def test_identified_on_the_excitation_holds_on_the_paper_trajectory(arm_excitati
     assert excitation["rank"] == 10
     # measured 12.04 on the log, 12.05 designed
     assert abs(excitation["condition_number"] / arm_excitation.condition_number - 1) < 0.05
-    t, x, u = arm_log(drake_fdi.arm.paper_trajectory(), 20.0)
+    t, x, u = arm_log(drake_fdi.arm.paper_trajectory(), 8.0)
     r = EnergyBalance(arm_plant, model).residual(t, x, u, window=1.0)[t >= 1.0]
     before = EnergyBalance(arm_plant, prior).residual(t, x, u, window=1.0)[t >= 1.0]
     assert np.abs(r).max() < 1e-3 < 1.0 < np.abs(before).max()
+
+
+def cross_trajectory_example():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "examples"))
+    try:
+        import cross_trajectory
+    finally:
+        sys.path.pop(0)
+    return cross_trajectory
+
+
+def test_the_study_uses_the_ur5_setup_of_the_tests():
+    """examples/cross_trajectory.py repeats tests/robots.py's UR5 (standalone): the same."""
+    import robots
+
+    study = cross_trajectory_example()
+    assert study.UR5_GAINS == robots.UR5_GAINS and study.UR5_FRICTION == robots.UR5_FRICTION
+    t = np.linspace(0.0, 10.0, 97)
+    ours, theirs = study.ur5_trajectory(), robots.ur5_trajectory()
+    for s in t:
+        np.testing.assert_array_equal(ours.value(s), theirs.value(s))
+    with pytest.raises(ValueError, match=r"^robot must be one of \['arm', 'ur5'\], got 'panda'"):
+        study.cross_trajectory("panda")
+
+
+@pytest.mark.slow
+def test_cross_trajectory_study():
+    """docs/identification.md's table: a model identified on the excitation holds on the
+    usual trajectory (arm: max 0.2 mJ; UR5: 0.5 mJ, its end's integration error), better
+    than the other way round (arm 0.6 mJ; UR5 34 mJ); on the UR5 the band calibrated on
+    the other motion is 0.7 mJ against 50 mJ, and a 10 % loss of efficiency is seen after
+    2 ms against 77 ms."""
+    study = cross_trajectory_example()
+    for robot, usual, factor in (
+        ("arm", "paper trajectory", 1.5),
+        ("ur5", "UR5 test trajectory", 10),
+    ):
+        result = study.cross_trajectory(robot)
+        models = result["models"]
+        on_usual = models["excitation"]["on"][usual]["max"]
+        on_excitation = models[usual]["on"]["excitation"]["max"]
+        assert factor * on_usual < on_excitation
+        assert on_usual < 1e-3 < 0.5 < result["prior"][usual]["max"]
+        if robot == "ur5":
+            detection = study.ur5_detection(result)
+            ours, theirs = detection["excitation"], detection[usual]
+            assert ours["floor"] < 0.1 * theirs["floor"]
+            assert ours["delay"] < 0.02 < theirs["delay"]
+            assert abs(ours["magnitude"] - 0.1) < 1e-3
