@@ -305,7 +305,7 @@ def _consistent_fit(data: _Windows, rows, lam) -> _Fit:
     problems = _problems(data, theta)
     if not problems:
         return _Fit(theta, {})
-    constrained, steps = _barrier_fit(data, rows, lam)
+    constrained, steps = _barrier_fit(data, rows, lam, theta)
     cost = (data.cost(constrained, rows, lam), data.cost(theta, rows, lam))
     rms = [np.sqrt(np.mean(data.residual(th, rows) ** 2)) for th in (constrained, theta)]
     return _Fit(
@@ -611,6 +611,10 @@ def _joint_names_of_velocities(plant, velocities) -> list[str]:
 
 # --- physical consistency: the constrained fit, a convex problem -----------------------
 
+#: The barrier method's centering stops at Newton decrement²/2 below this; t grows by
+#: BARRIER_GROWTH per centering.
+NEWTON_TOLERANCE = 1e-8
+BARRIER_GROWTH = 50.0
 #: ∂J/∂π_i: the pseudo-inertia is linear in π (J = Σᵢ πᵢ Eᵢ).
 _DJ = np.stack([pseudo_inertia(e) for e in np.eye(10)])
 #: π of J = 1 (m = 1, h = 0, Σ = 1, I = 2·1): the direction of the interior shift.
@@ -622,24 +626,26 @@ def _pseudo_inertias(theta, groups: int) -> np.ndarray:
     return np.einsum("gi,iab->gab", theta[: 10 * groups].reshape(groups, 10), _DJ)
 
 
-def _barrier_fit(data: _Windows, rows, lam, *, gap: float = 1e-9, max_newton: int = 2000):
-    """(θ, Newton steps): min ‖Aθ − b‖² + λ‖θ − θ₀‖² subject to J_g(θ) ⪰ 0 for every
-    fitted group — convex (linear matrix inequalities; Wensing et al. 2017) — by the
-    log-det barrier method (Boyd & Vandenberghe, ch. 11): Newton steps on
-    t·f(θ) − Σ_g log det J_g(θ) from the prior (shifted inside the cone), t × 20 until
-    the duality gap 4·groups / t is below ``gap`` × f. The result is strictly inside
-    the cone (every group consistent) and within the gap of the global optimum."""
-    ng, n = len(data.groups), len(data.theta0)
-    # ‖Aθ − b‖² = ‖Rθ − Qᵀb‖² + const (A = QR): the same objective on n rows, no
-    # cancellation in f when the fit is nearly exact.
-    q, r = np.linalg.qr(data.a[rows])
-    c, theta0 = q.T @ data.b[rows], data.theta0
+def _barrier_fit(data: _Windows, rows, lam, ridge, *, gap=1e-9, max_newton: int = 2000):
+    """(θ, Newton steps): min ‖Aθ − b‖² + λ‖θ − θ₀‖² (its unconstrained minimum is
+    ``ridge``) subject to J_g(θ) ⪰ 0 for every fitted group — convex (linear matrix
+    inequalities; Wensing et al. 2017) — by the log-det barrier method (Boyd &
+    Vandenberghe, ch. 11): Newton steps on t·f(θ) − Σ_g log det J_g(θ) from the prior
+    (shifted inside the cone), t × 50 until the duality gap 4·groups / t is below
+    ``gap`` × f. The result is strictly inside the cone (every group consistent) and
+    within the gap of the global optimum."""
+    ng, theta0 = len(data.groups), data.theta0
+    # The objective is quadratic: f(θ) = f(θ_r) + (θ − θ_r)ᵀ H (θ − θ_r) about the ridge
+    # solution θ_r, H = AᵀA + λ1 — no cancellation when the fit is nearly exact, and no
+    # QR of the tall A (LAPACK threads: 0.18 s each on a loaded 2-core machine).
+    a = data.a[rows]
+    hessian_f = a.T @ a + lam * np.eye(len(theta0))
+    f_ridge = data.cost(ridge, rows, lam)
 
     def f(th):
-        e, d = r @ th - c, th - theta0
-        return float(e @ e + lam * d @ d)
+        d = th - ridge
+        return f_ridge + float(d @ hessian_f @ d)
 
-    hessian_f = 2.0 * (r.T @ r + lam * np.eye(n))
     theta = theta0.copy()
     for k in range(ng):  # strictly inside: J + 1e-6 tr(J)/4 · 1
         trace = np.trace(pseudo_inertia(theta0[10 * k : 10 * k + 10]))
@@ -650,17 +656,17 @@ def _barrier_fit(data: _Windows, rows, lam, *, gap: float = 1e-9, max_newton: in
         for _ in range(100):
             j = _pseudo_inertias(theta, ng)
             k = np.einsum("gab,ibc->giac", np.linalg.inv(j), _DJ)  # J⁻¹ ∂J/∂πᵢ
-            gradient = 2.0 * t * (r.T @ (r @ theta - c) + lam * (theta - theta0))
+            gradient = 2.0 * t * (hessian_f @ (theta - ridge))
             gradient[: 10 * ng] -= np.einsum("giaa->gi", k).ravel()
-            hessian = t * hessian_f
+            hessian = 2.0 * t * hessian_f
             blocks = np.einsum("giab,gjba->gij", k, k)
             for g in range(ng):
                 hessian[10 * g : 10 * g + 10, 10 * g : 10 * g + 10] += blocks[g]
             scale = 1.0 / np.sqrt(np.diag(hessian))
-            step = -scale * np.linalg.solve(hessian * np.outer(scale, scale), gradient * scale)
+            step = -scale * _solve_positive(hessian * np.outer(scale, scale), gradient * scale)
             decrement = -float(gradient @ step)
             steps += 1
-            if decrement <= 2e-10:
+            if decrement <= 2 * NEWTON_TOLERANCE:
                 break
             phi = t * f(theta) - np.sum(np.log(np.linalg.eigvalsh(j)))
             size = 1.0
@@ -677,8 +683,20 @@ def _barrier_fit(data: _Windows, rows, lam, *, gap: float = 1e-9, max_newton: in
             theta = candidate
         if 4 * ng / t < gap * max(f(theta), 1e-300):
             break
-        t *= 20.0
+        t *= BARRIER_GROWTH
     return theta, steps
+
+
+def _solve_positive(matrix, rhs):
+    """matrix⁻¹ rhs for a symmetric positive definite matrix, by Cholesky (LAPACK's LU
+    was 40× slower on a loaded 2-core machine: its threads); least squares if it is not
+    numerically positive definite."""
+    from scipy.linalg import LinAlgError, cho_factor, cho_solve
+
+    try:
+        return cho_solve(cho_factor(matrix), rhs)
+    except LinAlgError:
+        return np.linalg.lstsq(matrix, rhs, rcond=None)[0]
 
 
 def _corrected(plant, friction, joints, delta):
