@@ -272,7 +272,7 @@ class _Design:
         """(columns any motion excites, structural rank of the scaled A): from energy
         differences between random states (inertial) plus two friction columns per joint."""
         rng = np.random.default_rng(12345)
-        n = 40 * len(self.columns) + 200
+        n = 4 * len(self.columns) + 100  # pairs of states: several per column
         span = np.where(np.isfinite(self.upper - self.lower), self.upper - self.lower, 2.0)
         q = self.lower + rng.uniform(size=(2 * n, self.nq)) * span
         v = rng.uniform(-1.0, 1.0, size=(2 * n, self.nq))

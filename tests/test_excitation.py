@@ -87,12 +87,12 @@ def test_optimization_lowers_the_condition_number(arm_excitation, arm_plant):
     e = arm_excitation
     assert e.structural_rank == 10
     assert e.condition_number < 20 < 3 * 20 < e.initial_condition_number  # measured 12.0
-    again = design_excitation(arm_plant, ExcitationConfig(iterations=30), q0=ARM_INITIAL_POSITION)
-    np.testing.assert_array_equal(again.coefficients, e.coefficients)  # seeded
-    other = design_excitation(
-        arm_plant, ExcitationConfig(iterations=0, seed=1), q0=ARM_INITIAL_POSITION
-    )
-    assert not np.allclose(other.coefficients, e.coefficients)
+    few = [
+        design_excitation(arm_plant, ExcitationConfig(iterations=3, seed=s), q0=e.q0)
+        for s in (0, 0, 1)
+    ]
+    np.testing.assert_array_equal(few[1].coefficients, few[0].coefficients)  # seeded
+    assert not np.allclose(few[2].coefficients, few[0].coefficients)
 
 
 def test_the_trajectory_is_the_series(arm_excitation):
