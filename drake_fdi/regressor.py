@@ -34,17 +34,20 @@ depend on the bodies of a group only through their composite, so this plant is t
 dynamical system as one that keeps the welded bodies' own inertias (measured: the same
 energy to round-off), and every body it writes is physically consistent when the group
 is (keeping the welded bodies' URDF inertias and writing the root as composite − welded
-could leave an inconsistent root when the fit lowers the group's mass below a welded
-body's).
+can leave a root that is no body: measured on the shared Panda run, panda_link7 would get
+a central principal moment of −0.014 kg m²).
 
-Choice (measured, ``tests/test_regressor.py`` times it): the poses and velocities are
-computed by forward kinematics in numpy, one rotation/translation per joint for all
-samples at once, from the joint data of the MultibodyPlant (revolute, prismatic and weld
-joints; others raise). Alternatives measured by earlier sessions: one plant call per
+Choice: the poses and velocities are computed by forward kinematics in numpy, one
+rotation/translation per joint for all samples at once (in blocks of 1024 samples), from
+the joint data of the MultibodyPlant (revolute, prismatic and weld joints; others raise).
+Measured on 20 000 random states (this project's 2-core machine, best of 5): 1.8e6
+samples/s on the paper's arm, 6.2e5 on the UR5, 4.0e5 on the Panda (without the blocks:
+1.6e6, 1.2e5, 9.4e4). Alternatives measured by earlier sessions: one plant call per
 sample (5.9e4 samples/s on the paper's arm, 1.8e4 on the Panda), and a symbolic trace
 through ``plant.ToSymbolic()`` + ``to_sympy`` + ``lambdify`` (fast to run, but 47 s to
 build for the 9-dof Panda). The batched kinematics is exact to round-off (tests compare it
-with ``CalcKineticEnergy + CalcPotentialEnergy`` for random π) and needs no build step.
+with ``CalcKineticEnergy + CalcPotentialEnergy`` for random inertias on every body) and
+needs no build step.
 """
 
 from __future__ import annotations
@@ -66,6 +69,9 @@ __all__ = [
     "spatial_inertia",
     "transform_parameters",
 ]
+
+#: Samples per block of :meth:`EnergyRegressor.rows` (arrays of a block stay in cache).
+ROWS_BLOCK = 1024
 
 #: The ten inertial parameters of a body, in the order of its columns of Y.
 PARAMETER_NAMES = ("m", "mcx", "mcy", "mcz", "Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz")
@@ -367,10 +373,22 @@ class EnergyRegressor:
                 body.SetSpatialInertiaInBodyFrame(plant_context, SpatialInertia.Zero())
 
     def rows(self, x) -> np.ndarray:
-        """Y(x) of shape (N, 10·groups) for states ``x`` (N, nq + nv) (or (nx,) → (10·g,))."""
+        """Y(x) of shape (N, 10·groups) for states ``x`` (N, nq + nv) (or (nx,) → (10·g,)).
+
+        Long logs are computed in blocks of :data:`ROWS_BLOCK` samples, whose arrays stay
+        in cache (measured on the UR5: 7.9e5 samples/s in blocks of 1000, 1.2e5 for
+        20 000 samples at once)."""
         x = np.asarray(x, dtype=float)
         single = x.ndim == 1
         x = np.atleast_2d(x)
+        if len(x) > ROWS_BLOCK:
+            return np.vstack(
+                [self._rows(x[k : k + ROWS_BLOCK]) for k in range(0, len(x), ROWS_BLOCK)]
+            )
+        y = self._rows(x)
+        return y[0] if single else y
+
+    def _rows(self, x) -> np.ndarray:
         n, nq = len(x), self.nq
         q, qd = x[:, :nq], x[:, nq:]
         zero = np.zeros((n, 3))
@@ -417,7 +435,7 @@ class EnergyRegressor:
             cols[:, 7] = w[:, 0] * w[:, 1]
             cols[:, 8] = w[:, 0] * w[:, 2]
             cols[:, 9] = w[:, 1] * w[:, 2]
-        return y[0] if single else y
+        return y
 
     def static_energy(self, plant_context=None) -> float:
         """The potential energy of the bodies that do not move (welded to the world): the

@@ -101,7 +101,8 @@ def test_energy_is_the_plants_for_random_inertias_of_every_body(plant):
         )
     pi = regressor.parameters(context)
     assert not any(inconsistency(p) for p in pi.reshape(-1, 10))
-    x = rng.normal(size=(50, plant.num_positions() + plant.num_velocities()))
+    # 1100 states: more than one block of rows (1024).
+    x = rng.normal(size=(1100, plant.num_positions() + plant.num_velocities()))
     expected = plant_energy(plant, context, x)
     energy = regressor.energy(x, pi) + regressor.static_energy(context)
     np.testing.assert_allclose(energy, expected, rtol=0, atol=1e-10 * np.abs(expected).max())
