@@ -176,6 +176,7 @@ def test_the_study_uses_the_ur5_setup_of_the_tests():
 
 
 @pytest.mark.slow
+@pytest.mark.sim
 def test_cross_trajectory_study():
     """docs/identification.md's table: a model identified on the excitation holds on the
     usual trajectory (arm: max 0.2 mJ; UR5: 0.5 mJ, its end's integration error), better
