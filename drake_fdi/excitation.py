@@ -125,6 +125,7 @@ class Excitation:
         lower, upper: the position band the motion stays in (nq,).
         velocity_limit: the speed bound per joint (inf where none).
         wall_time: the design's wall time (s).
+        history: log(condition number) at every evaluation of the optimization.
     """
 
     config: ExcitationConfig
@@ -143,15 +144,16 @@ class Excitation:
         return _fourier(np.asarray(t, dtype=float), self.config, derivative)
 
     def positions(self, t) -> np.ndarray:
-        """q(t), (N, nq)."""
+        """q(t), (N, nq), for times ``t`` (N,) in s (the series, also beyond the duration;
+        :meth:`trajectory` holds q0 there)."""
         return self.q0 + _evaluate(self._basis(t, 0), self.coefficients)
 
     def velocities(self, t) -> np.ndarray:
-        """q̇(t), (N, nq)."""
+        """q̇(t), (N, nq), for times ``t`` (N,) in s."""
         return _evaluate(self._basis(t, 1), self.coefficients)
 
     def accelerations(self, t) -> np.ndarray:
-        """q̈(t), (N, nq)."""
+        """q̈(t), (N, nq), for times ``t`` (N,) in s."""
         return _evaluate(self._basis(t, 2), self.coefficients)
 
     def trajectory(self, *, sample_period: float = 1.0 / 128.0):

@@ -147,6 +147,11 @@ def transform_parameters(parameters, rotation, translation) -> np.ndarray:
     The mass stays; m c moves to R_RB·h + m p; the rotational inertia is re-expressed
     and shifted from Bo to Ro: R I Rᵀ + m(|p|²1 − p pᵀ) + 2(p·h')1 − p h'ᵀ − h' pᵀ
     (h' = R_RB·h, the first moment about Bo in R). Linear in π.
+
+    Args:
+        parameters: π of the body B about Bo, in B (the order of PARAMETER_NAMES).
+        rotation: R_RB, 3×3.
+        translation: p_RoBo expressed in R, (3,).
     """
     pi = np.asarray(parameters, dtype=float)
     r, p = np.asarray(rotation, dtype=float), np.asarray(translation, dtype=float)
