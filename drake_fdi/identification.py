@@ -434,9 +434,11 @@ def _report(
         t, x, u, window=window
     )[data.ends]
     return {
+        "kind": "identified",
         "heldout": _stats(np.concatenate(heldout)),
         "fit": _stats(returned),
         "prior": _stats(before),
+        "prior_model": prior.report,
         "folds": folds,
         "excitation": _excitation(data, lam),
         "parameters": len(theta),
@@ -469,7 +471,12 @@ def _prior_model(plant, friction, prior) -> EnergyModel:
             )
         check_friction(prior.friction)
         _, context = resolve_model(plant, prior, None, who="identify_energy_model: prior")
-        return EnergyModel(plant=plant, plant_context=context, friction=prior.friction)
+        report = {
+            k: v for k, v in prior.report.items() if k in ("kind", "mass_error", "friction_error")
+        }
+        return EnergyModel(
+            plant=plant, plant_context=context, friction=prior.friction, report=report
+        )
     if friction is None:
         raise ValueError(
             "friction: give the prior friction model (or an EnergyModel as prior=, e.g. "
@@ -529,11 +536,12 @@ def identify_energy_model(
     Returns:
         An :class:`~drake_fdi.model.EnergyModel` with the identified, physically
         consistent inertias, the corrected friction, ``folds`` (the cross-validation's
-        two fold models) and the report (plain data):
+        two fold models) and the report (plain data; ``"kind": "identified"``):
 
         - ``"fit"``: std, max, rms (J) and count of the returned model's residual over
           every window of the log (:meth:`~drake_fdi.energy.EnergyBalance.residual` at
-          the window ends); ``"prior"`` the same for the prior model.
+          the window ends); ``"prior"`` the same for the prior model, ``"prior_model"``
+          the prior's own report (e.g. its errors).
         - ``"heldout"``: the same for the held-out windows of both folds, each fitted
           like the returned model on the other fold's blocks: what to expect on new
           data of the same motion (calibrate thresholds on held-out data, not on the

@@ -84,7 +84,7 @@ class EnergyModel:
         report: plain data; for an identified model see
             :func:`~drake_fdi.identification.identify_energy_model` (``"heldout"``,
             ``"fit"``, ``"folds"``, ``"excitation"``, ``"regularization"``, ``"moved"``,
-            ``"consistency"``...); for a prior, ``"prior"`` (its errors).
+            ``"consistency"``...); for :meth:`prior`, ``"kind": "prior"`` and its errors.
     """
 
     plant: object
@@ -126,7 +126,7 @@ class EnergyModel:
             plant=plant,
             plant_context=scaled_inertia_context(plant, 1.0 + mass_error),
             friction=friction.for_plant(plant).scaled(1.0 + friction_error),
-            report={"prior": {"mass_error": mass_error, "friction_error": friction_error}},
+            report={"kind": "prior", "mass_error": mass_error, "friction_error": friction_error},
         )
 
     def parameters(self) -> np.ndarray:

@@ -82,6 +82,8 @@ def test_the_report_describes_the_returned_model(arm_identification, arm_plant):
     pooled = np.concatenate(pooled)
     np.testing.assert_allclose(report["heldout"]["std"], np.std(pooled), rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(report["heldout"]["max"], np.abs(pooled).max(), rtol=1e-6)
+    assert report["kind"] == "identified"
+    assert report["prior_model"] == {"kind": "prior", "mass_error": 0.05, "friction_error": 0.2}
     # Measured: fit std 2.6e-5 J, held out 9.7e-5 J, prior 2.1 J.
     assert report["fit"]["std"] < report["heldout"]["std"] < 1e-3 < 1.0 < report["prior"]["std"]
 

@@ -69,7 +69,7 @@ def test_save_load_round_trip_as_the_robots_ship(robot, tmp_path):
     assert np.abs(r).max() > 0.1  # the log is not trivial
     assert np.abs(r_loaded - r).max() < 1e-12
     np.testing.assert_allclose(loaded.parameters(), model.parameters(), rtol=1e-14, atol=0)
-    assert loaded.report == {"prior": {"mass_error": 0.05, "friction_error": -0.1}}
+    assert loaded.report == {"kind": "prior", "mass_error": 0.05, "friction_error": -0.1}
 
 
 def test_massless_groups_round_trip(tmp_path):
