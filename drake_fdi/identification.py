@@ -72,7 +72,6 @@ from drake_fdi.regressor import PARAMETER_NAMES, EnergyRegressor, inconsistency,
 __all__ = [
     "DEFAULT_MAX_WINDOWS",
     "DEFAULT_REGULARIZATION",
-    "energy_window_matrix",
     "identify_energy_model",
     "inconsistent_bodies",
 ]
@@ -123,6 +122,9 @@ def energy_window_matrix(
     extra=None,
 ):
     """A of the windowed energy balance (module docstring) on a log: rows are windows.
+
+    The kernel the identification and :mod:`drake_fdi.excitation`'s design share; its
+    arguments are not checked (its callers have).
 
     Args:
         regressor: the plant's :class:`~drake_fdi.regressor.EnergyRegressor`.
