@@ -197,17 +197,12 @@ def _rest_null_space(config: ExcitationConfig) -> np.ndarray:
     """(2L, k): the coefficient vectors with q̇ = q̈ = 0 at 0 and q = q0, q̇ = q̈ = 0 at
     the duration (q(0) = q0 holds by construction)."""
     zero, end = np.array([0.0]), np.array([config.duration])
+    top = 2 * np.pi * config.base_frequency * config.harmonics  # rows of derivative d ÷ top^d
     rows = np.vstack(
-        [
-            _fourier(zero, config, 1),
-            _fourier(zero, config, 2),
-            _fourier(end, config, 0),
-            _fourier(end, config, 1),
-            _fourier(end, config, 2),
-        ]
+        [_fourier(zero, config, d) / top**d for d in (1, 2)]
+        + [_fourier(end, config, d) / top**d for d in (0, 1, 2)]
     )
-    scale = np.abs(rows).max(axis=1, keepdims=True)
-    _, singular, vt = np.linalg.svd(rows / scale)
+    _, singular, vt = np.linalg.svd(rows)
     rank = int(np.sum(singular > 1e-10 * singular[0]))
     return vt[rank:].T
 

@@ -80,6 +80,21 @@ def test_starts_and_ends_at_rest_at_q0_within_the_limits(arm_excitation):
     assert np.isinf(e.velocity_limit).all()
 
 
+@pytest.mark.parametrize("duration, free", [(10.0, 8), (7.3, 5)])
+def test_rest_at_both_ends_of_any_duration(arm_plant, duration, free):
+    """A whole number of base periods leaves 2L − 2 free coefficients per joint (the end
+    repeats the start), another duration 2L − 5: at rest at q0 either way."""
+    from drake_fdi.excitation import _rest_null_space
+
+    config = ExcitationConfig(duration=duration, iterations=0)
+    assert _rest_null_space(config).shape == (10, free)
+    e = design_excitation(arm_plant, config, q0=ARM_INITIAL_POSITION)
+    ends = np.array([0.0, duration])
+    np.testing.assert_allclose(e.positions(ends), [ARM_INITIAL_POSITION] * 2, atol=1e-12)
+    np.testing.assert_allclose(e.velocities(ends), 0.0, atol=1e-12)
+    np.testing.assert_allclose(e.accelerations(ends), 0.0, atol=1e-11)
+
+
 def test_optimization_lowers_the_condition_number(arm_excitation, arm_plant):
     """Over the 10 directions the arm's energy can show (6 base inertial parameters and
     4 friction), the random start's condition number (measured 85) drops below 20
