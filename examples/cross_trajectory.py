@@ -214,7 +214,7 @@ def ur5_detection(study: dict, *, fraction: float = 0.10, onset: float = 5.0) ->
             "floor": calibration.floor,
             "delay": None if d.detection_time is None else d.detection_time - onset,
             "magnitude": None if magnitude is None else float(magnitude),
-            "status": str(d.status),
+            "status": getattr(d.status, "name", str(d.status)).lower(),
         }
     return out
 

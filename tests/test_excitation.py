@@ -97,11 +97,11 @@ def test_rest_at_both_ends_of_any_duration(arm_plant, duration, free):
 
 def test_optimization_lowers_the_condition_number(arm_excitation, arm_plant):
     """Over the 10 directions the arm's energy can show (6 base inertial parameters and
-    4 friction), the random start's condition number (measured 85) drops below 20
+    4 friction), the random start's condition number (measured 78) drops below 20
     (the paper's trajectory: 35, see test_identification)."""
     e = arm_excitation
     assert e.structural_rank == 10
-    assert e.condition_number < 20 < 3 * 20 < e.initial_condition_number  # measured 12.0
+    assert e.condition_number < 20 < 3 * 20 < e.initial_condition_number  # measured 14.5
     few = [
         design_excitation(arm_plant, ExcitationConfig(iterations=3, seed=s), q0=e.q0)
         for s in (0, 0, 1)
@@ -150,13 +150,13 @@ def arm_log(trajectory, duration):
 @pytest.mark.sim
 def test_identified_on_the_excitation_holds_on_the_paper_trajectory(arm_excitation, arm_plant):
     """Tracked by the arm's PID, the excitation's log is as well conditioned as designed;
-    the model identified from it leaves < 1 mJ on the paper's trajectory (measured 0.24 mJ)."""
+    the model identified from it leaves < 1 mJ on the paper's trajectory (measured 0.55 mJ)."""
     log = arm_log(arm_excitation.trajectory(), arm_excitation.config.duration)
     prior = EnergyModel.prior(arm_plant, PAPER_FRICTION, mass_error=0.05, friction_error=0.2)
     model = identify_energy_model(arm_plant, *log, prior=prior)
     excitation = model.report["excitation"]
     assert excitation["rank"] == 10
-    # measured 12.04 on the log, 12.05 designed
+    # measured 14.59 on the log, 14.48 designed
     assert abs(excitation["condition_number"] / arm_excitation.condition_number - 1) < 0.05
     t, x, u = arm_log(drake_fdi.arm.paper_trajectory(), 8.0)
     r = EnergyBalance(arm_plant, model).residual(t, x, u, window=1.0)[t >= 1.0]
@@ -194,10 +194,10 @@ def test_the_study_uses_the_ur5_setup_of_the_tests():
 @pytest.mark.sim
 def test_cross_trajectory_study():
     """docs/identification.md's table: a model identified on the excitation holds on the
-    usual trajectory (arm: max 0.2 mJ; UR5: 0.5 mJ, its end's integration error), better
-    than the other way round (arm 0.6 mJ; UR5 34 mJ); on the UR5 the band calibrated on
-    the other motion is 0.7 mJ against 50 mJ, and a 10 % loss of efficiency is seen after
-    2 ms against 77 ms."""
+    usual trajectory (arm: max 0.11 mJ; UR5: 0.47 mJ, its end's integration error), better
+    than the other way round (arm 0.56 mJ; UR5 99 mJ); on the UR5 the band calibrated on
+    the other motion is 0.7 mJ against 0.15 J, and a 10 % loss of efficiency is seen after
+    2 ms against 191 ms."""
     study = cross_trajectory_example()
     for robot, usual, factor in (
         ("arm", "paper trajectory", 1.5),
