@@ -239,19 +239,26 @@ def without(data, *keys):
     return data
 
 
-@pytest.mark.parametrize(
-    "keys, missing",
-    [(("friction",), "friction"), (("bodies",), "bodies"), (("bodies", "link1", "mass"), "mass")],
+MODEL_KEY = (
+    "no key {!r} where the model's data needs one (a model file is what drake-fdi identify "
+    "writes: format, bodies, friction)"
 )
-def test_a_model_file_without_a_key_is_named(tmp_path, capsys, synthetic, keys, missing):
+
+
+@pytest.mark.parametrize(
+    "keys, message",
+    [
+        (("friction",), MODEL_KEY.format("friction")),
+        (("bodies",), MODEL_KEY.format("bodies")),
+        (("bodies", "link1", "mass"), "bodies['link1'] has no 'mass'"),
+    ],
+)
+def test_a_model_file_without_a_key_is_named(tmp_path, capsys, synthetic, keys, message):
     log, data = synthetic
     model = tmp_path / "model.json"
     model.write_text(json.dumps(without(data, *keys)))
     argv = ["analyze", str(log), "--model", str(model), "--out", str(tmp_path / "o")]
-    assert one_line_error(capsys, argv) == (
-        f"--model {str(model)!r}: no key {missing!r} where the model's data needs one (a model "
-        "file is what drake-fdi identify writes: format, bodies, friction)"
-    )
+    assert one_line_error(capsys, argv) == f"--model {str(model)!r}: {message}"
 
 
 def test_a_model_file_of_another_robot_is_named(tmp_path, capsys, synthetic):

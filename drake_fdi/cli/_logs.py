@@ -116,6 +116,13 @@ def load_model(path, plant, args):
         ) from None
     except (ValueError, TypeError, AttributeError) as e:
         message = " ".join(str(e).split()).replace(f"the model file {str(path)!r}", "it")
+        message = message.removeprefix(f"model file {str(path)!r}: ")
+        if message.startswith("model data has no "):
+            key = message.removeprefix("model data has no ")
+            message = (
+                f"no key {key} where the model's data needs one (a model file is what "
+                "drake-fdi identify writes: format, bodies, friction)"
+            )
         if message.startswith("model bodies do not match"):
             _, _, listing = message.partition(": ")
             message = f"its bodies do not match the robot's ({robot_name(args)}): {listing}"
