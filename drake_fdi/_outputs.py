@@ -65,7 +65,7 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["MANIFEST", "OutputFolder", "read_manifest"]
+__all__ = ["MANIFEST", "OutputFolder", "read_manifest", "write_atomically"]
 
 MANIFEST = "manifest.json"
 WRITER = "drake_fdi"
@@ -414,6 +414,25 @@ class OutputFolder:
             return True  # numpy's and matplotlib's writers do not say which file
         inside = Path(os.path.abspath(os.fsdecode(error.filename)))
         return inside.is_relative_to(Path(os.path.abspath(self.path)))
+
+
+def write_atomically(path, text: str) -> None:
+    """Writes ``text`` to ``path`` whole or not at all: into a temporary file beside it
+    (``.NAME.PID.tmp``), flushed to disk, then renamed over ``path``. A reader, or a run
+    killed at any instant, sees the old file or the new one, never a part. If the write
+    fails (a full disk), the temporary file is removed and the OSError raised."""
+    path = Path(path)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(temporary, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            temporary.unlink()
+        raise
 
 
 def _fsync(path: Path) -> None:

@@ -9,13 +9,12 @@ worker builds its own diagram. Results (numpy arrays) come back as SimulationRes
 from __future__ import annotations
 
 import os
-import threading
-import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 
+from drake_fdi.campaign.executors import exit_with_parent as _exit_with_parent
 from drake_fdi.faults import make_fault
 
 __all__ = ["CASE_KEYS", "run_case", "simulate_many"]
@@ -50,19 +49,6 @@ def run_case(case: dict, *, extra: Sequence[str] = ("labels",)):
         model_mass_error=case.get("model_mass_error", 0.0),
         model_friction_error=case.get("model_friction_error", 0.0),
     )
-
-
-def _exit_with_parent(parent: int, period: float = 0.25) -> None:
-    """Worker initializer: the worker ends itself as soon as its parent process is gone
-    (a SIGKILLed ``drake-fdi paper`` must not leave workers simulating on)."""
-
-    def watch():
-        while True:
-            if os.getppid() != parent:
-                os._exit(1)
-            time.sleep(period)
-
-    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 _GUARD_HINT = (

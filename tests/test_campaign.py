@@ -21,12 +21,12 @@ import drake_fdi
 from drake_fdi.campaign import (
     EXAMPLE_CONFIG,
     CampaignConfig,
-    _check_same_campaign,
     loads_campaign,
     run_campaign,
     run_spec,
     simulate_run,
 )
+from drake_fdi.campaign.folder import _check_same_campaign
 from drake_fdi.metrics import compute_metrics, confusion_label, method_view, roc_curve
 from drake_fdi.scenario import Scenario, dump_scenario, loads_scenario, simulate_scenario
 from drake_fdi.sensing import SensingConfig, add_sensing

@@ -1,0 +1,73 @@
+"""Monte Carlo campaigns: many randomized runs of a Scenario, on Dask, with FDI metrics.
+
+    drake-fdi campaign --print-config > campaign.yaml     # a commented, working example
+    drake-fdi campaign campaign.yaml --out DIR [--workers N] [--scheduler ADDRESS] [--runs N]
+
+A :class:`CampaignConfig` (YAML, like a Scenario) holds a base Scenario and the
+distributions of a run: the share of nominal runs, the fault kinds with their magnitude
+ranges, the actuators, the onset range, the monitor's model-error ranges. Run i draws its
+values from ``numpy.random.default_rng([seed, i])`` and its noise seed from the same
+stream, so a campaign is reproducible run by run, on any machine and any number of
+workers.
+
+Execution: on Dask (``dask.distributed``, the optional extra ``drake_fdi[campaign]``): a
+``LocalCluster`` of ``--workers`` single-threaded worker processes, or an existing
+scheduler (``--scheduler tcp://host:8786``). Without Dask installed, a local process pool
+does the same (said on stderr). Each worker builds its run's diagram from plain data
+(Drake objects do not pickle) and returns a small record (the diagnosis, the fault, the
+residual sampled at 1/64 s for the ROC); the client writes ``DIR/runs/run-NNNNN.json``
+atomically (a temporary name, then a rename). Rerunning the same command after a crash or
+``kill -9`` skips the runs already written and loses none; a larger ``runs`` extends a
+campaign (each run's draws depend only on the seed and its index), any other change to
+the config is refused for a folder that holds runs. A run that raises is recorded
+as failed, with its error, and the campaign goes on. At the end, :mod:`drake_fdi.metrics`
+writes ``DIR/metrics.json``, ``DIR/metrics.md`` and the figures ``roc.png``,
+``delays.png`` and ``confusion.png``.
+"""
+
+from typing import TYPE_CHECKING
+
+#: Public name -> the module of this package that defines it (imported when first used,
+#: so that ``drake_fdi.campaign.executors`` and ``--print-config`` stay light).
+_EXPORTS = {
+    "EXAMPLE_CONFIG": "config",
+    "CampaignConfig": "config",
+    "load_campaign": "config",
+    "loads_campaign": "config",
+    "RESIDUAL_PERIOD": "draws",
+    "run_spec": "draws",
+    "simulate_run": "worker",
+    "run_campaign": "run",
+    "write_metrics": "report",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    try:
+        module = _EXPORTS[name]
+    except KeyError:
+        raise AttributeError(f"module 'drake_fdi.campaign' has no attribute {name!r}") from None
+    from importlib import import_module
+
+    value = getattr(import_module(f"drake_fdi.campaign.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+
+
+if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are lazy
+    from drake_fdi.campaign.config import (
+        EXAMPLE_CONFIG,
+        CampaignConfig,
+        load_campaign,
+        loads_campaign,
+    )
+    from drake_fdi.campaign.draws import RESIDUAL_PERIOD, run_spec
+    from drake_fdi.campaign.report import write_metrics
+    from drake_fdi.campaign.run import run_campaign
+    from drake_fdi.campaign.worker import simulate_run

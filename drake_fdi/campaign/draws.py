@@ -1,0 +1,43 @@
+"""The draws of a campaign's runs: run i's Scenario from ``(seed, i)`` alone."""
+
+from dataclasses import replace
+
+import numpy as np
+
+from drake_fdi.faults import SIZE_FIELDS, make_fault
+from drake_fdi.scenario import Scenario
+
+__all__ = ["RESIDUAL_PERIOD", "run_spec"]
+
+#: Period (s) at which a run's residual and threshold are kept for the ROC.
+RESIDUAL_PERIOD = 1.0 / 64.0
+
+
+def run_spec(config, index: int) -> Scenario:
+    """The Scenario of run ``index`` of the :class:`~drake_fdi.campaign.CampaignConfig`
+    ``config``: the base with this run's draws (reproducible)."""
+    rng = np.random.default_rng([config.seed, index])
+    nominal = rng.random() < config.nominal_share
+    kinds = sorted(config.faults)
+    kind = str(rng.choice(kinds)) if kinds else None
+    actuator = int(rng.choice(config.actuators))
+    lo, hi = config.faults[kind] if kind else (1.0, 1.0)
+    magnitude = float(np.exp(rng.uniform(np.log(lo), np.log(hi)))) if lo < hi else float(lo)
+    onset = float(rng.uniform(*config.onset))
+    mass_error = float(rng.uniform(*config.mass_error))
+    friction_error = float(rng.uniform(*config.friction_error))
+    seed = int(rng.integers(0, 2**32))
+    scenario = replace(
+        config.base, seed=seed, faults=[], log_period=RESIDUAL_PERIOD, log_monitor=True
+    )
+    scenario._base_directory = getattr(config.base, "_base_directory", "")
+    if not config.base.model.identified:
+        scenario.model = replace(
+            config.base.model, mass_error=mass_error, friction_error=friction_error
+        )
+    if not nominal and kind:
+        fields = {"actuator": actuator, "start": onset, SIZE_FIELDS[kind]: magnitude}
+        if kind == "vibration":
+            fields["frequency"] = config.vibration_frequency
+        scenario.faults = [make_fault(kind, **fields)]
+    return scenario

@@ -1,0 +1,88 @@
+"""A campaign's report: metrics.json, metrics.md and the figures, per method."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from drake_fdi._outputs import write_atomically
+
+__all__ = ["write_metrics"]
+
+
+def write_metrics(records, out, *, deadline: float, **throughput) -> dict:
+    """metrics.json, metrics.md and the figures of ``records`` into ``out``."""
+    from drake_fdi.metrics import compute_metrics, metrics_markdown
+    from drake_fdi.plotting import plot_confusion, plot_delays, plot_roc
+
+    out = Path(out)
+    metrics = compute_metrics(records, deadline=deadline)
+    ok = [r for r in records if r["status"] == "ok"]
+    sim = [r["simulation_time"] for r in ok]
+    metrics["throughput"] = {
+        **{k: v for k, v in throughput.items() if v is not None},
+        "runs_per_minute": 60.0 * throughput.get("new_runs", 0) / throughput["wall_time"]
+        if throughput.get("wall_time") and throughput.get("new_runs")
+        else None,
+        "simulation_s_per_run_median": float(np.median(sim)) if sim else None,
+        "overhead_s_per_run_median": float(
+            np.median([r["wall_time"] - r["simulation_time"] for r in ok])
+        )
+        if ok
+        else None,
+    }
+    if ok and all("observer_diagnosis" in r for r in ok):
+        for method in ("observer", "combined"):
+            other = compute_metrics(records, deadline=deadline, method=method)
+            folder = out / method
+            folder.mkdir(exist_ok=True)
+            text = json.dumps(other, indent=1, default=float) + "\n"
+            write_atomically(folder / "metrics.json", text)
+            title = f"Campaign metrics: {_TITLES[method]}"
+            write_atomically(folder / "metrics.md", metrics_markdown(other, title=title))
+            plot_roc(other, folder / "roc.png")
+            plot_delays(other, folder / "delays.png")
+            plot_confusion(other, folder / "confusion.png")
+            metrics[method] = {k: other[k] for k in _SUMMARY}
+    write_atomically(out / "metrics.json", json.dumps(metrics, indent=1, default=float) + "\n")
+    write_atomically(out / "metrics.md", metrics_markdown(metrics))
+    plot_roc(metrics, out / "roc.png")
+    plot_delays(metrics, out / "delays.png")
+    plot_confusion(metrics, out / "confusion.png")
+    return metrics
+
+
+_TITLES = {
+    "observer": "momentum observer",
+    "combined": "first alarm of either, the observer's isolation",
+}
+
+#: The headline metrics (also of the observer, under ``metrics["observer"]``).
+_SUMMARY = (
+    "identification_error",
+    "runs",
+    "failed",
+    "false_alarm_rate",
+    "detection_rate",
+    "delay_median",
+    "delay_p95",
+    "isolation_accuracy",
+)
+
+
+_TITLES = {
+    "observer": "momentum observer",
+    "combined": "first alarm of either, the observer's isolation",
+}
+
+#: The headline metrics (also of the observer, under ``metrics["observer"]``).
+_SUMMARY = (
+    "identification_error",
+    "runs",
+    "failed",
+    "false_alarm_rate",
+    "detection_rate",
+    "delay_median",
+    "delay_p95",
+    "isolation_accuracy",
+)
