@@ -344,7 +344,8 @@ def plot_roc(metrics: dict, path=None, *, extra: dict | None = None) -> Figure:
 
 
 def plot_delays(metrics: dict, path=None) -> Figure:
-    """Histogram of the detection delays (ms) of a campaign."""
+    """Histogram of the detection delays (ms) of a campaign ("no detection" written in
+    the figure when there are none)."""
     fig = Figure(figsize=(5.5, 3.6))
     ax = fig.subplots()
     delays = 1e3 * np.asarray(metrics["delays"], dtype=float)
@@ -353,6 +354,20 @@ def plot_delays(metrics: dict, path=None) -> Figure:
         for q, ls in ((metrics["delay_median"], "-"), (metrics["delay_p95"], "--")):
             if q is not None:
                 ax.axvline(1e3 * q, color="tab:red", ls=ls, lw=1)
+    else:
+        faulty = metrics.get("faulty_runs", 0)
+        ax.text(
+            0.5,
+            0.5,
+            f"no detection: none of the {faulty} faulty runs was detected after its onset"
+            if faulty
+            else "no detection: no faulty runs",
+            transform=ax.transAxes,
+            ha="center",
+            va="center",
+            fontsize=9,
+            color="0.3",
+        )
     ax.set_xlabel("detection delay after the onset (ms); red: median, dashed: 95th percentile")
     ax.set_ylabel("runs")
     ax.grid(alpha=0.3)
