@@ -56,21 +56,23 @@ def _loops(copies: int) -> float:
 
 
 def _campaign(text: str, workers: int) -> dict:
-    from drake_fdi.campaign import loads_campaign, run_campaign
+    from drake_fdi.campaign import RunRecord, loads_campaign, run_campaign
 
     with tempfile.TemporaryDirectory() as out:
         metrics = run_campaign(
             loads_campaign(text), out, workers=workers, progress=False, config_text=text
         )
-        records = [json.loads(p.read_text()) for p in sorted(Path(out, "runs").glob("*.json"))]
-    failed = [r for r in records if r["status"] != "ok"]
+        records = [
+            RunRecord.from_json(p.read_text()) for p in sorted(Path(out, "runs").glob("*.json"))
+        ]
+    failed = [r for r in records if not r.ok]
     if failed:
-        raise RuntimeError(f"campaign run failed: {failed[0]['error']}")
+        raise RuntimeError(f"campaign run failed: {failed[0].error}")
     return {
         "wall_time": metrics["throughput"]["wall_time"],
         "runs_per_minute": metrics["throughput"]["runs_per_minute"],
-        "overheads": [r["wall_time"] - r["simulation_time"] for r in records],
-        "simulation_times": [r["simulation_time"] for r in records],
+        "overheads": [r.wall_time - r.simulation_time for r in records],
+        "simulation_times": [r.simulation_time for r in records],
     }
 
 

@@ -1,11 +1,11 @@
 """Figures of merit of a fault monitor over many runs (pure numpy; campaign results or any
 list of run records).
 
-A run record is a dict (what :mod:`drake_fdi.campaign` writes per run):
-``{"status": "ok" | "failed", "duration": s, "fault": None | {"kind", "actuator",
-"start", "magnitude", "label"}, "diagnosis": Diagnosis.to_dict(), "residual_time": [...],
-"residual": [...], "threshold": [...]}`` (the residual and threshold sampled sparsely,
-for the ROC). Definitions, with the deadline D (1 s by default):
+The runs are :class:`~drake_fdi.campaign.records.RunRecord` objects (what a campaign writes per
+run; plain dicts of that schema are read through :meth:`RunRecord.from_dict`). A method's
+metrics read a run through :func:`method_view`: its diagnosis and the series the ROC
+thresholds (the energy residual, or a normalized margin). Definitions, with the
+deadline D (1 s by default):
 
 - **false-alarm rate**: the share of nominal (fault-free) runs with an alarm; **false
   alarms per hour**: alarms raised while no fault was active (nominal runs, and faulty
@@ -23,18 +23,24 @@ for the ROC). Definitions, with the deadline D (1 s by default):
 - **ROC**: for a constant threshold th swept over a grid, (false-alarm rate, detection
   rate) computed from each run's stored residual — no re-simulation: a nominal run alarms
   iff max |r_E| > th; a faulty run is detected iff |r_E| exceeds th in [onset, onset + D]
-  and not before the onset.
+  and not before the onset. A run whose series is incomplete (a NaN, or shorter than
+  the run) is left out of the ROC, and counted (``roc["incomplete_runs"]``).
 """
 
 from __future__ import annotations
 
 import math
 from collections import Counter, defaultdict
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from drake_fdi.campaign.records import RunRecord
+from drake_fdi.diagnosis import Diagnosis, Status
+
 __all__ = [
     "METHODS",
+    "MethodView",
     "compute_metrics",
     "confusion_label",
     "method_view",
@@ -42,28 +48,80 @@ __all__ = [
     "roc_curve",
 ]
 
+#: The methods whose metrics a campaign reports.
+METHODS = ("energy", "observer", "combined")
 
-def _ok(records):
-    return [r for r in records if r.get("status") == "ok"]
+
+@dataclass(frozen=True)
+class MethodView:
+    """One run as one method's metrics read it.
+
+    Attributes:
+        record: the run.
+        diagnosis: the method's verdict (None for a failed run).
+        time: the sample times (s) of ``residual``.
+        residual: what the ROC sweeps a constant threshold over: |r_E| (J) for
+            ``"energy"``, a margin normalized by the thresholds (1 = at a threshold) for
+            ``"observer"`` and ``"combined"``.
+    """
+
+    record: RunRecord
+    diagnosis: Diagnosis | None
+    time: np.ndarray
+    residual: np.ndarray
+
+    @property
+    def complete(self) -> bool:
+        """The series covers the whole run and every sample is a number (a truncated
+        or NaN series would bias the ROC)."""
+        t, r = self.time, self.residual
+        if len(t) < 2 or len(r) != len(t) or not np.isfinite(r).all():
+            return False
+        step = float(np.median(np.diff(t)))
+        return t[-1] + 1.5 * step >= (self.record.duration or 0.0)
 
 
-def _detection(record):
-    t = record["diagnosis"].get("detection_time")
+def _as_record(r) -> RunRecord:
+    if isinstance(r, RunRecord):
+        return r
+    if isinstance(r, dict):
+        return RunRecord.from_dict(r, source=f"record {r.get('index')}")
+    raise TypeError(f"records must be RunRecords (or their dicts), got {type(r).__name__}")
+
+
+def _records(records) -> list[RunRecord]:
+    if isinstance(records, RunRecord | dict | str | bytes) or not hasattr(records, "__iter__"):
+        raise TypeError(f"records must be a list of RunRecords, got {type(records).__name__}")
+    return [_as_record(r) for r in records]
+
+
+def _views(items) -> list[MethodView]:
+    """``items`` as views: MethodViews kept, records read as the energy method's."""
+    items = list(items)
+    if all(isinstance(v, MethodView) for v in items):
+        return items
+    return method_view(items, "energy")
+
+
+def _detection(diagnosis: Diagnosis | None):
+    t = None if diagnosis is None else diagnosis.detection_time
     return None if t is None or not math.isfinite(t) else float(t)
 
 
-def confusion_label(record) -> str:
-    """What the monitor concluded on a run: the isolated set, ``unknown``, ``not detected``
-    (or ``false alarm`` for a detection before the onset)."""
-    t_d = _detection(record)
-    fault = record.get("fault")
+def confusion_label(run) -> str:
+    """What the monitor concluded on a run (a RunRecord, read for the energy monitor, or
+    a MethodView): the isolated set, ``unknown``, ``not detected`` (or ``false alarm``
+    for a detection before the onset)."""
+    view = run if isinstance(run, MethodView) else method_view([run], "energy")[0]
+    d = view.diagnosis
+    t_d = _detection(d)
+    fault = view.record.fault
     if t_d is None:
         return "not detected"
-    if fault is not None and t_d < fault["start"]:
+    if fault is not None and t_d < fault.start:
         return "false alarm"
-    d = record["diagnosis"]
-    isolated = [lab for lab, i in zip(d.get("labels", []), d.get("isolated", []), strict=True) if i]
-    if d.get("status") == "unknown" or not isolated:
+    isolated = [lab for lab, i in zip(d.labels, d.isolated, strict=True) if i]
+    if d.status == Status.UNKNOWN or not isolated:
         return "unknown"
     return "+".join(sorted(isolated))
 
@@ -80,22 +138,24 @@ def _quantiles(values) -> dict:
     }
 
 
-def roc_curve(records, *, deadline: float = 1.0, thresholds=None) -> dict:
-    """(threshold, false-alarm rate, detection rate) from the stored residuals."""
-    ok = _ok(records)
-    nominal = [r for r in ok if r.get("fault") is None]
-    faulty = [r for r in ok if r.get("fault") is not None]
-    peaks_nominal = [
-        float(np.nanmax(np.abs(r["residual"]))) if r["residual"] else 0.0 for r in nominal
-    ]
+def roc_curve(runs, *, deadline: float = 1.0, thresholds=None) -> dict:
+    """(threshold, false-alarm rate, detection rate) from the stored series of ``runs``
+    (RunRecords, read for the energy monitor, or the MethodViews of a method). Runs whose
+    series is incomplete are left out and listed in ``incomplete_runs``."""
+    views = [v for v in _views(runs) if v.record.ok]
+    incomplete = sorted(v.record.index for v in views if not v.complete)
+    views = [v for v in views if v.complete]
+    nominal = [v for v in views if v.record.fault is None]
+    faulty = [v for v in views if v.record.fault is not None]
+    peaks_nominal = [float(np.max(np.abs(v.residual))) for v in nominal]
     before, within = [], []
-    for r in faulty:
-        t, res = np.asarray(r["residual_time"]), np.abs(np.asarray(r["residual"], dtype=float))
-        onset = r["fault"]["start"]
+    for v in faulty:
+        t, res = v.time, np.abs(v.residual)
+        onset = v.record.fault.start
         pre = res[t < onset]
         post = res[(t >= onset) & (t <= onset + deadline)]
-        before.append(float(np.nanmax(pre)) if len(pre) and np.isfinite(pre).any() else 0.0)
-        within.append(float(np.nanmax(post)) if len(post) and np.isfinite(post).any() else 0.0)
+        before.append(float(pre.max()) if len(pre) else 0.0)
+        within.append(float(post.max()) if len(post) else 0.0)
     if thresholds is None:
         peaks = np.array(peaks_nominal + before + within)
         peaks = peaks[peaks > 0]
@@ -116,83 +176,64 @@ def roc_curve(records, *, deadline: float = 1.0, thresholds=None) -> dict:
         "detection_rate": dr,
         "nominal_runs": len(nominal),
         "faulty_runs": len(faulty),
+        "incomplete_runs": incomplete,
     }
 
 
-#: The record keys each method's metrics read: (diagnosis, residual).
-METHODS = {
-    "energy": ("diagnosis", "residual"),
-    "observer": ("observer_diagnosis", "observer_residual"),
-}
-
-
-def method_view(records, method: str) -> list:
+def method_view(records, method: str) -> list[MethodView]:
     """``records`` as the metrics read them for ``method``: ``"energy"`` (the energy
     monitor's diagnosis and |r_E|), ``"observer"`` (the momentum observer's diagnosis
-    and its normalized residual max_i |r_i|/th_i, so that the ROC sweeps a factor on the
+    and its normalized margin max_i |r_i|/th_i, so that the ROC sweeps a factor on the
     per-joint thresholds) or ``"combined"`` (an alarm when either detects, the
     observer's isolation where it isolated, else the energy monitor's; the ROC sweeps a
-    common factor on both thresholds, r_E/th)."""
-    if method not in (*METHODS, "combined"):
-        raise ValueError(f"method must be one of {sorted([*METHODS, 'combined'])}, got {method!r}")
-    if method == "combined":
-        return [_combined(r) for r in records]
-    diagnosis, residual = METHODS[method]
-    if method == "energy":
-        return list(records)
+    common factor on both thresholds: the larger of r_E/th and the observer's margin).
+
+    Raises:
+        ValueError: ``method`` is unknown, or a completed run has no observer for
+            ``"observer"`` or ``"combined"``.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
     out = []
-    for r in records:
-        if r.get("status") == "ok" and diagnosis not in r:
+    for r in _records(records):
+        time = np.asarray(r.residual_time, dtype=float)
+        if not r.ok:
+            out.append(MethodView(r, None, time, np.asarray(r.residual, dtype=float)))
+            continue
+        if method != "energy" and (r.observer_diagnosis is None or r.observer_margin is None):
             raise ValueError(
-                f"record {r.get('index')} has no {diagnosis!r} (run without "
-                "the observer: monitor.observe)"
+                f"record {r.index} has no 'observer_diagnosis' (run without the observer: "
+                "monitor.observe)"
             )
-        out.append(
-            {
-                **r,
-                "diagnosis": r.get(diagnosis),
-                "residual": r.get(residual, []),
-                "threshold": [1.0] * len(r.get(residual, [])),
-            }
-        )
+        if method == "energy":
+            out.append(MethodView(r, r.diagnosis, time, np.abs(np.asarray(r.residual))))
+        elif method == "observer":
+            margin = np.asarray(r.observer_margin, dtype=float)
+            out.append(MethodView(r, r.observer_diagnosis, time, margin))
+        else:
+            out.append(_combined(r, time))
     return out
 
 
-def _finite(t) -> bool:
-    return t is not None and math.isfinite(t)
-
-
-def _combined(record) -> dict:
+def _combined(record: RunRecord, time) -> MethodView:
     """Both monitors on one run: the alarm of whichever detects first, the isolation of
     the observer where it isolated, else the energy monitor's."""
-    if record.get("status") != "ok":
-        return record
-    if "observer_diagnosis" not in record:
-        raise ValueError(
-            f"record {record.get('index')} has no 'observer_diagnosis' (run "
-            "without the observer: monitor.observe)"
-        )
-    energy, observer = record["diagnosis"], record["observer_diagnosis"]
-    detected = [d for d in (observer, energy) if _finite(d.get("detection_time"))]
-    if any(observer.get("isolated", [])) or not detected:
+    energy, observer = record.diagnosis, record.observer_diagnosis
+    detected = [d for d in (observer, energy) if _detection(d) is not None]
+    if any(observer.isolated) or not detected:
         chosen = observer
     else:  # the energy monitor's conclusion where it detected, else the observer's
-        chosen = energy if energy in detected else observer
-    times = [d["detection_time"] for d in detected]
-    diagnosis = dict(chosen, detection_time=min(times) if times else None)
+        chosen = energy if any(d is energy for d in detected) else observer
+    times = [d.detection_time for d in detected]
+    diagnosis = replace(chosen, detection_time=min(times) if times else None)
     if not times:
-        diagnosis["status"] = "no fault"
+        diagnosis = replace(diagnosis, status=Status.NO_FAULT)
     # the ROC of "either alarms": each residual over its own threshold, the larger
-    r_e = np.abs(np.asarray(record["residual"], dtype=float))
-    th_e = np.asarray(record.get("threshold", [1.0] * len(r_e)), dtype=float)
-    r_o = np.asarray(record["observer_residual"], dtype=float)
-    margin = np.fmax(r_e / np.where(th_e > 0, th_e, 1.0), r_o)
-    return {
-        **record,
-        "diagnosis": diagnosis,
-        "residual": margin.tolist(),
-        "threshold": [1.0] * len(margin),
-    }
+    r_e = np.abs(np.asarray(record.residual, dtype=float))
+    th_e = np.asarray(record.threshold or [1.0] * len(r_e), dtype=float)
+    r_o = np.asarray(record.observer_margin, dtype=float)
+    margin = np.maximum(r_e / np.where(th_e > 0, th_e, 1.0), r_o)  # NaN stays NaN
+    return MethodView(record, diagnosis, time, margin)
 
 
 def compute_metrics(
@@ -203,39 +244,39 @@ def compute_metrics(
     thresholds=None,
     method: str = "energy",
 ) -> dict:
-    """The metrics of the module docstring over ``records`` (failed runs are counted and
-    left out of the rates), for ``method`` (see :func:`method_view`)."""
-    records = method_view(records, method)
-    ok = _ok(records)
-    nominal = [r for r in ok if r.get("fault") is None]
-    faulty = [r for r in ok if r.get("fault") is not None]
-    alarms_nominal = sum(_detection(r) is not None for r in nominal)
-    fault_free_hours = sum(r["duration"] for r in nominal) / 3600.0
+    """The metrics of the module docstring over ``records`` (RunRecords; failed runs are
+    counted and left out of the rates), for ``method`` (see :func:`method_view`)."""
+    views = method_view(records, method)
+    ok = [v for v in views if v.record.ok]
+    nominal = [v for v in ok if v.record.fault is None]
+    faulty = [v for v in ok if v.record.fault is not None]
+    alarms_nominal = sum(_detection(v.diagnosis) is not None for v in nominal)
+    fault_free_hours = sum(v.record.duration for v in nominal) / 3600.0
     false_alarms = alarms_nominal
-    for r in faulty:
-        fault_free_hours += r["fault"]["start"] / 3600.0
-        t_d = _detection(r)
-        if t_d is not None and t_d < r["fault"]["start"]:
+    for v in faulty:
+        fault_free_hours += v.record.fault.start / 3600.0
+        t_d = _detection(v.diagnosis)
+        if t_d is not None and t_d < v.record.fault.start:
             false_alarms += 1
     delays, identification, groups = [], [], defaultdict(list)
     confusion = defaultdict(Counter)
     isolated_right = detected_after = 0
-    for r in faulty:
-        f = r["fault"]
-        t_d = _detection(r)
-        hit = t_d is not None and f["start"] <= t_d <= f["start"] + deadline
-        if t_d is not None and t_d >= f["start"]:
-            delays.append(t_d - f["start"])
+    for v in faulty:
+        f = v.record.fault
+        t_d = _detection(v.diagnosis)
+        hit = t_d is not None and f.start <= t_d <= f.start + deadline
+        if t_d is not None and t_d >= f.start:
+            delays.append(t_d - f.start)
             detected_after += 1
-        label = confusion_label(r)
-        confusion[f["label"]][label] += 1
-        if label == f["label"]:
+        label = confusion_label(v)
+        confusion[f.label][label] += 1
+        if label == f.label:
             isolated_right += 1
-            k = dict(zip(r["diagnosis"]["labels"], r["diagnosis"]["magnitude"], strict=True))
-            identification.append(abs(k[label] - f["magnitude"]) / f["magnitude"])
-        groups[("kind", f["kind"])].append(hit)
-        groups[("actuator", f["actuator"])].append(hit)
-        groups[("magnitude", _bin(f["magnitude"], magnitude_bins))].append(hit)
+            k = dict(zip(v.diagnosis.labels, v.diagnosis.magnitude, strict=True))
+            identification.append(abs(k[label] - f.size) / f.size)
+        groups[("kind", f.kind)].append(hit)
+        groups[("actuator", f.actuator)].append(hit)
+        groups[("magnitude", _bin(f.size, magnitude_bins))].append(hit)
     by = defaultdict(dict)
     for (what, key), hits in sorted(groups.items(), key=lambda kv: (kv[0][0], str(kv[0][1]))):
         by[what][str(key)] = {
@@ -249,9 +290,10 @@ def compute_metrics(
         else None
     )
     delay = _quantiles(delays)
+    roc = roc_curve(views, deadline=deadline, thresholds=thresholds)
     return {
-        "runs": len(records),
-        "failed": len(records) - len(ok),
+        "runs": len(views),
+        "failed": len(views) - len(ok),
         "nominal_runs": len(nominal),
         "faulty_runs": len(faulty),
         "deadline": deadline,
@@ -267,11 +309,10 @@ def compute_metrics(
         "isolation_accuracy": isolated_right / detected_after if detected_after else None,
         "confusion": {k: dict(v) for k, v in sorted(confusion.items())},
         "identification_error": _quantiles(identification),
-        "roc": roc_curve(records, deadline=deadline, thresholds=thresholds),
+        "roc": roc,
+        "incomplete_runs": roc["incomplete_runs"],
         "errors": [
-            {"index": r.get("index"), "error": r.get("error")}
-            for r in records
-            if r.get("status") != "ok"
+            {"index": v.record.index, "error": v.record.error} for v in views if not v.record.ok
         ],
     }
 
@@ -337,6 +378,28 @@ def metrics_markdown(m: dict, *, title: str = "Campaign metrics") -> str:
         for true, row in m["confusion"].items():
             lines.append(f"| {true} | " + " | ".join(str(row.get(c, 0)) for c in columns) + " |")
         lines.append("")
+    if not m["delays"]:
+        lines += [
+            (
+                f"No detection: none of the {m['faulty_runs']} faulty runs was detected "
+                "after its onset, so there are no detection delays (delays.png is empty)."
+            )
+            if m["faulty_runs"]
+            else "No faulty runs, so no detection delays (delays.png is empty).",
+            "",
+        ]
+    incomplete = m.get("incomplete_runs", [])
+    if incomplete:
+        lines += [
+            f"Left out of the ROC: {len(incomplete)} run(s) whose stored residual is "
+            f"incomplete (a NaN, or shorter than the run): "
+            + ", ".join(str(i) for i in incomplete)
+            + ".",
+            "",
+        ]
     if m["errors"]:
-        lines += ["Failed runs:", ""] + [f"- run {e['index']}: {e['error']}" for e in m["errors"]]
+        lines += [
+            f"Failed runs ({len(m['errors'])}; rerunning the campaign retries them):",
+            "",
+        ] + [f"- run {e['index']}: {e['error']}" for e in m["errors"]]
     return "\n".join(lines) + "\n"

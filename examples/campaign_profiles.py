@@ -111,24 +111,25 @@ def smallest_detected(
 ) -> dict:
     """The threshold with ≤ ``far`` false alarms and, at it, the detection rate per
     magnitude bin; the smallest magnitude bin detected in ≥ ``share`` of the runs."""
+    from drake_fdi.campaign import RunRecord
     from drake_fdi.metrics import method_view
 
-    records = [json.loads(p.read_text()) for p in sorted(records_dir.glob("run-*.json"))]
-    ok = [r for r in method_view(records, method) if r["status"] == "ok"]
-    nominal = sorted(float(np.nanmax(np.abs(r["residual"]))) for r in ok if r["fault"] is None)
+    records = [RunRecord.from_json(p.read_text()) for p in sorted(records_dir.glob("run-*.json"))]
+    ok = [v for v in method_view(records, method) if v.record.ok]
+    nominal = sorted(float(np.nanmax(np.abs(v.residual))) for v in ok if v.record.fault is None)
     allowed = int(np.floor(far * len(nominal)))
     th = nominal[-1 - allowed] if len(nominal) > allowed else 0.0  # alarms above th only
     edges = np.geomspace(0.02, 0.4, 9)
     bins = []
     for lo, hi in zip(edges[:-1], edges[1:], strict=True):
         hits = []
-        for r in ok:
-            f = r["fault"]
-            if f is None or not lo <= f["magnitude"] < hi:
+        for v in ok:
+            f = v.record.fault
+            if f is None or not lo <= f.size < hi:
                 continue
-            t, res = np.asarray(r["residual_time"]), np.abs(np.asarray(r["residual"]))
-            before = res[t < f["start"]]
-            within = res[(t >= f["start"]) & (t <= f["start"] + deadline)]
+            t, res = v.time, np.abs(v.residual)
+            before = res[t < f.start]
+            within = res[(t >= f.start) & (t <= f.start + deadline)]
             hits.append(bool((before.max() if len(before) else 0) <= th < within.max()))
         bins.append(
             {

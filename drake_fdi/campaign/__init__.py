@@ -4,25 +4,35 @@
     drake-fdi campaign campaign.yaml --out DIR [--workers N] [--scheduler ADDRESS] [--runs N]
 
 A :class:`CampaignConfig` (YAML, like a Scenario) holds a base Scenario and the
-distributions of a run: the share of nominal runs, the fault kinds with their magnitude
+distributions of a run: the share of nominal runs, the fault kinds with their size
 ranges, the actuators, the onset range, the monitor's model-error ranges. Run i draws its
 values from ``numpy.random.default_rng([seed, i])`` and its noise seed from the same
 stream, so a campaign is reproducible run by run, on any machine and any number of
-workers.
+workers. A config either runs or is refused before anything runs (every field a run
+checks, the model file, every run's draws, the estimated memory and wall time).
 
 Execution: on Dask (``dask.distributed``, the optional extra ``drake_fdi[campaign]``): a
 ``LocalCluster`` of ``--workers`` single-threaded worker processes, or an existing
-scheduler (``--scheduler tcp://host:8786``). Without Dask installed, a local process pool
-does the same (said on stderr). Each worker builds its run's diagram from plain data
-(Drake objects do not pickle) and returns a small record (the diagnosis, the fault, the
-residual sampled at 1/64 s for the ROC); the client writes ``DIR/runs/run-NNNNN.json``
-atomically (a temporary name, then a rename). Rerunning the same command after a crash or
-``kill -9`` skips the runs already written and loses none; a larger ``runs`` extends a
-campaign (each run's draws depend only on the seed and its index), any other change to
-the config is refused for a folder that holds runs. A run that raises is recorded
-as failed, with its error, and the campaign goes on. At the end, :mod:`drake_fdi.metrics`
-writes ``DIR/metrics.json``, ``DIR/metrics.md`` and the figures ``roc.png``,
-``delays.png`` and ``confusion.png``.
+scheduler (``--scheduler tcp://host:8786``, reached within ``--connect-timeout``).
+Without Dask installed, a local process pool does the same (said on stderr). Each worker
+builds its run's diagram from plain data (Drake objects do not pickle) and returns a
+:class:`RunRecord` (the diagnoses, the fault, the residual sampled at 1/64 s for the
+ROC); the client writes ``DIR/runs/run-NNNNN.json`` atomically. One campaign writes into
+DIR at a time (``DIR/campaign.lock``), and every record carries its campaign's identity:
+rerunning the same command after a crash or ``kill -9`` skips the runs already written
+and retries the failed ones; a larger ``runs`` extends a campaign; a folder holding
+another campaign's runs is refused. At the end, :mod:`drake_fdi.metrics` writes
+``DIR/metrics.json``, ``DIR/metrics.md`` and the figures ``roc.png``, ``delays.png`` and
+``confusion.png``.
+
+Modules: :mod:`~drake_fdi.campaign.config` (the config, its checks, the example),
+:mod:`~drake_fdi.campaign.draws` (run i's Scenario), :mod:`~drake_fdi.campaign.worker`
+(one run), :mod:`~drake_fdi.campaign.records` (:class:`RunRecord` and its JSON),
+:mod:`~drake_fdi.campaign.folder` (lock, identity, records, resume),
+:mod:`~drake_fdi.campaign.executors` (Dask, the process pool, bounded connections),
+:mod:`~drake_fdi.campaign.progress`, :mod:`~drake_fdi.campaign.cost` (the estimates and
+limits), :mod:`~drake_fdi.campaign.report` (the metrics files) and
+:mod:`~drake_fdi.campaign.run` (:func:`run_campaign`, the pipeline).
 """
 
 from typing import TYPE_CHECKING
@@ -35,6 +45,8 @@ _EXPORTS = {
     "load_campaign": "config",
     "loads_campaign": "config",
     "RESIDUAL_PERIOD": "draws",
+    "FaultRecord": "records",
+    "RunRecord": "records",
     "run_spec": "draws",
     "simulate_run": "worker",
     "run_campaign": "run",
@@ -68,6 +80,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are laz
         loads_campaign,
     )
     from drake_fdi.campaign.draws import RESIDUAL_PERIOD, run_spec
+    from drake_fdi.campaign.records import FaultRecord, RunRecord
     from drake_fdi.campaign.report import write_metrics
     from drake_fdi.campaign.run import run_campaign
     from drake_fdi.campaign.worker import simulate_run

@@ -6,32 +6,34 @@ from pathlib import Path
 import numpy as np
 
 from drake_fdi._outputs import write_atomically
+from drake_fdi.campaign.records import RunRecord
 
 __all__ = ["write_metrics"]
 
 
 def write_metrics(records, out, *, deadline: float, **throughput) -> dict:
-    """metrics.json, metrics.md and the figures of ``records`` into ``out``."""
+    """metrics.json, metrics.md and the figures of ``records`` (RunRecords) into ``out``,
+    for the energy monitor, and in ``out/observer``, ``out/combined`` when every run
+    carries the observer."""
     from drake_fdi.metrics import compute_metrics, metrics_markdown
     from drake_fdi.plotting import plot_confusion, plot_delays, plot_roc
 
     out = Path(out)
+    records = [r if isinstance(r, RunRecord) else RunRecord.from_dict(r) for r in records]
     metrics = compute_metrics(records, deadline=deadline)
-    ok = [r for r in records if r["status"] == "ok"]
-    sim = [r["simulation_time"] for r in ok]
+    ok = [r for r in records if r.ok]
+    sim = [r.simulation_time for r in ok]
     metrics["throughput"] = {
         **{k: v for k, v in throughput.items() if v is not None},
         "runs_per_minute": 60.0 * throughput.get("new_runs", 0) / throughput["wall_time"]
         if throughput.get("wall_time") and throughput.get("new_runs")
         else None,
         "simulation_s_per_run_median": float(np.median(sim)) if sim else None,
-        "overhead_s_per_run_median": float(
-            np.median([r["wall_time"] - r["simulation_time"] for r in ok])
-        )
+        "overhead_s_per_run_median": float(np.median([r.wall_time - r.simulation_time for r in ok]))
         if ok
         else None,
     }
-    if ok and all("observer_diagnosis" in r for r in ok):
+    if ok and all(r.observer_diagnosis is not None for r in ok):
         for method in ("observer", "combined"):
             other = compute_metrics(records, deadline=deadline, method=method)
             folder = out / method

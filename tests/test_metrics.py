@@ -1,0 +1,210 @@
+"""The metrics of run records with known answers (pure numpy, no simulation)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from drake_fdi.campaign.records import FaultRecord, RunRecord
+from drake_fdi.diagnosis import Diagnosis, Status
+from drake_fdi.metrics import (
+    MethodView,
+    compute_metrics,
+    confusion_label,
+    method_view,
+    metrics_markdown,
+    roc_curve,
+)
+
+LABELS = ("J1-f1", "J1-f2", "J2-f1", "J2-f2")
+
+
+def diagnosis(detection=None, isolated=(), magnitude=None, status=Status.ISOLATED):
+    return Diagnosis(
+        detection_time=detection,
+        status=status,
+        labels=LABELS,
+        isolated=tuple(lab in isolated for lab in LABELS),
+        magnitude=tuple(magnitude if lab in isolated else 0.0 for lab in LABELS),
+    )
+
+
+def record(
+    fault=None,
+    detection=None,
+    isolated=(),
+    magnitude=None,
+    residual_peak=0.0,
+    status=Status.ISOLATED,
+    index=0,
+    **changes,
+):
+    t = np.arange(0.0, 20.0 + 1e-9, 0.25)
+    r = np.zeros_like(t)
+    if fault is None:
+        r[40] = residual_peak
+    else:
+        r[t >= fault.start] = residual_peak
+    made = RunRecord(
+        index=index,
+        status="ok",
+        campaign="c0ffee",
+        duration=20.0,
+        seed=1,
+        fault=fault,
+        diagnosis=diagnosis(detection, isolated, magnitude, status),
+        residual_time=tuple(t),
+        residual=tuple(r),
+        threshold=(1.0,) * len(t),
+    )
+    return dataclasses.replace(made, **changes)
+
+
+def fault(label, start, size):
+    return FaultRecord(
+        kind="efficiency", actuator=int(label[1]) - 1, start=start, size=size, label=label
+    )
+
+
+def failed(index, error="RuntimeError: boom"):
+    return RunRecord(index=index, status="failed", campaign="c0ffee", error=error)
+
+
+def test_metrics_on_synthetic_records():
+    records = [
+        record(residual_peak=0.5),  # nominal, quiet
+        record(residual_peak=2.0, detection=10.0, isolated=()),  # nominal false alarm
+        record(residual_peak=0.2),
+        record(residual_peak=0.3),
+        record(fault("J1-f2", 5.0, 0.05), 5.1, ("J1-f2",), 0.06, residual_peak=3.0),
+        record(fault("J2-f2", 8.0, 0.05), 8.5, ("J1-f2",), 0.05, residual_peak=1.5),
+        record(fault("J2-f2", 8.0, 0.05), 10.0, ("J2-f2",), 0.04, residual_peak=1.2),  # late
+        record(fault("J2-f2", 8.0, 0.05), None, residual_peak=0.4),  # missed
+        failed(9),
+    ]
+    m = compute_metrics(records, deadline=1.0)
+    assert (m["runs"], m["failed"], m["nominal_runs"], m["faulty_runs"]) == (9, 1, 4, 4)
+    assert m["false_alarm_rate"] == 0.25
+    hours = (4 * 20.0 + 5.0 + 8.0 * 3) / 3600
+    assert m["false_alarms_per_hour"] == pytest.approx(1 / hours)
+    assert m["detection_rate"] == 0.5  # two of four within 1 s
+    assert m["delays"] == pytest.approx([0.1, 0.5, 2.0])
+    assert m["delay_median"] == pytest.approx(0.5)
+    assert m["delay_p95"] == pytest.approx(np.quantile([0.1, 0.5, 2.0], 0.95))
+    assert m["isolation_accuracy"] == pytest.approx(2 / 3)
+    assert m["confusion"] == {
+        "J1-f2": {"J1-f2": 1},
+        "J2-f2": {"J1-f2": 1, "J2-f2": 1, "not detected": 1},
+    }
+    assert m["identification_error"]["median"] == pytest.approx(0.2)  # |0.06 - 0.05|/0.05, 0.2
+    by_actuator = m["detection_by"]["actuator"]
+    assert by_actuator["0"] == {"runs": 1, "detection_rate": 1.0, "missed_detection_rate": 0.0}
+    assert by_actuator["1"]["runs"] == 3
+    assert by_actuator["1"]["detection_rate"] == pytest.approx(1 / 3)
+    roc = roc_curve(records, deadline=1.0, thresholds=[0.1, 1.0, 2.5])
+    assert roc["false_alarm_rate"] == [1.0, 0.25, 0.0]
+    assert roc["detection_rate"] == [1.0, 0.75, 0.25]
+    assert roc["incomplete_runs"] == [] and m["incomplete_runs"] == []
+    assert m["errors"] == [{"index": 9, "error": "RuntimeError: boom"}]
+    assert confusion_label(record(fault("J1-f1", 5.0, 1.0), 4.0)) == "false alarm"
+    # the same records as plain dicts (their JSON) give the same metrics
+    assert compute_metrics([r.to_dict() for r in records], deadline=1.0) == m
+
+
+def observed(base, detection, isolated, margin):
+    return dataclasses.replace(
+        base,
+        observer_diagnosis=dataclasses.replace(
+            base.diagnosis, detection_time=detection, isolated=isolated
+        ),
+        observer_margin=tuple(margin),
+    )
+
+
+def test_observer_metrics_read_the_observer_fields():
+    energy = record(fault("J1-f2", 5.0, 0.05), 5.1, ("J1-f2",), 0.05, residual_peak=3.0)
+    seen = observed(energy, 5.02, (False, False, True, False), [0.0] * 20 + [2.0] * 61)
+    nominal = dataclasses.replace(
+        record(residual_peak=0.5),
+        observer_diagnosis=Diagnosis(),
+        observer_margin=(0.5,) * 81,
+    )
+    m = compute_metrics([seen, nominal], method="observer")
+    assert m["delays"] == pytest.approx([0.02])
+    assert m["confusion"] == {"J1-f2": {"J2-f1": 1}} and m["isolation_accuracy"] == 0.0
+    views = method_view([seen, nominal], "observer")
+    assert all(isinstance(v, MethodView) for v in views)
+    assert views[0].diagnosis.detection_time == 5.02
+    roc = roc_curve(views, thresholds=[0.4, 1.0, 3.0])
+    assert roc["false_alarm_rate"] == [1.0, 0.0, 0.0]
+    assert roc["detection_rate"] == [1.0, 1.0, 0.0]
+    assert compute_metrics([seen, nominal])["confusion"] == {"J1-f2": {"J1-f2": 1}}
+    both = compute_metrics([seen, nominal], method="combined")
+    assert both["delays"] == pytest.approx([0.02])  # the first alarm
+    assert both["confusion"] == {"J1-f2": {"J2-f1": 1}}  # the observer's isolation
+    assert both["false_alarm_rate"] == 0.0
+    # only the observer alarms, without isolating: the run is detected, its fault unknown
+    quiet = record(fault("J2-f2", 5.0, 0.05), None, (), status=Status.NO_FAULT)
+    alone = dataclasses.replace(
+        quiet,
+        observer_diagnosis=dataclasses.replace(
+            quiet.diagnosis, detection_time=5.3, status=Status.UNKNOWN
+        ),
+        observer_margin=(0.0,) * 20 + (2.0,) * 61,
+    )
+    lone = compute_metrics([alone, nominal], method="combined")
+    assert lone["detection_rate"] == 1.0 and lone["delays"] == pytest.approx([0.3])
+    assert lone["confusion"] == {"J2-f2": {"unknown": 1}}
+    with pytest.raises(ValueError, match=r"^record 0 has no 'observer_diagnosis'"):
+        compute_metrics([energy], method="observer")
+    with pytest.raises(ValueError, match="method must be one of"):
+        compute_metrics([energy], method="kalman")
+    with pytest.raises(TypeError, match="records must be a list of RunRecords, got RunRecord"):
+        compute_metrics(energy)
+
+
+def test_incomplete_residuals_are_left_out_of_the_roc_and_counted():
+    good = record(fault("J1-f2", 5.0, 0.05), 5.1, ("J1-f2",), 0.05, residual_peak=3.0, index=1)
+    nan = dataclasses.replace(
+        record(residual_peak=0.5, index=2), residual=(float("nan"),) + (0.0,) * 80
+    )
+    short = record(residual_peak=9.0, index=3)
+    short = dataclasses.replace(
+        short,
+        residual_time=short.residual_time[:40],
+        residual=short.residual[:40],
+        threshold=short.threshold[:40],
+    )
+    m = compute_metrics([good, nan, short], thresholds=[1.0])
+    assert m["incomplete_runs"] == [2, 3] and m["roc"]["incomplete_runs"] == [2, 3]
+    assert m["roc"]["nominal_runs"] == 0 and m["roc"]["faulty_runs"] == 1
+    assert m["nominal_runs"] == 2  # still counted as runs, and in the alarm rates
+    text = metrics_markdown(m)
+    assert (
+        "Left out of the ROC: 2 run(s) whose stored residual is incomplete (a NaN, or "
+        "shorter than the run): 2, 3." in text
+    )
+
+
+def test_report_says_no_detection_and_lists_failed_runs(tmp_path):
+    from drake_fdi.plotting import plot_delays
+
+    records = [record(fault("J1-f2", 5.0, 0.05), None), record(index=1), failed(2)]
+    m = compute_metrics(records)
+    assert m["delays"] == []
+    text = metrics_markdown(m)
+    assert (
+        "No detection: none of the 1 faulty runs was detected after its onset, so there "
+        "are no detection delays (delays.png is empty)." in text
+    )
+    failures = (
+        "Failed runs (1; rerunning the campaign retries them):\n\n- run 2: RuntimeError: boom"
+    )
+    assert failures in text
+    figure = plot_delays(m, tmp_path / "delays.png")
+    texts = [t.get_text() for t in figure.axes[0].texts]
+    assert texts == ["no detection: none of the 1 faulty runs was detected after its onset"]
+    assert (tmp_path / "delays.png").stat().st_size > 1000
+    detected = compute_metrics([record(fault("J1-f2", 5.0, 0.05), 5.2, ("J1-f2",), 0.05)])
+    assert len(plot_delays(detected).axes[0].texts) == 0
+    assert "No detection" not in metrics_markdown(detected)
