@@ -1,37 +1,65 @@
 """A campaign's configuration: :class:`CampaignConfig`, read from YAML and checked.
 
+A config either runs or is refused before anything runs: :func:`load_campaign` and
+:func:`loads_campaign` check the fields (:meth:`CampaignConfig.validate`), then what a
+run would check (:func:`check_campaign`): the identified model file loads, every run's
+drawn Scenario validates, the diagram of run 0 builds, and a run's estimated memory and
+wall time stay within :mod:`~drake_fdi.campaign.cost`'s limits. Errors are ValueErrors
+naming the file and the field.
+
 This module does not use ``from __future__ import annotations``: pydrake's
 ``yaml_load_typed`` reads the dataclass's field types at run time.
 """
 
-from dataclasses import dataclass, field
+import hashlib
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from drake_fdi._validation import check_range
-from drake_fdi.faults import SIZE_FIELDS
-from drake_fdi.scenario import Scenario, _loads_typed, _read_yaml_text
+from pydrake.common.yaml import yaml_dump_typed
 
-__all__ = ["EXAMPLE_CONFIG", "CampaignConfig", "load_campaign", "loads_campaign"]
+from drake_fdi._validation import check_range
+from drake_fdi.campaign._yaml import check_types, read_tree
+from drake_fdi.campaign.cost import RunCost
+from drake_fdi.faults import SIZE_FIELDS, make_fault
+from drake_fdi.scenario import Scenario, _loads_typed
+
+__all__ = [
+    "EXAMPLE_CONFIG",
+    "CampaignConfig",
+    "campaign_identity",
+    "check_campaign",
+    "load_campaign",
+    "loads_campaign",
+    "run_cost",
+]
 
 
 @dataclass
 class CampaignConfig:
-    """A campaign (see the module docstring).
+    """A campaign: a base Scenario and the distributions of its runs' draws.
 
     Args:
         base: the Scenario every run starts from (sensing, model, monitor, duration...).
-        runs: number of runs.
+            The campaign draws each run's fault, model errors and seed, and logs at its
+            own period: ``base.faults``, ``base.seed``, ``base.model.mass_error`` /
+            ``friction_error``, ``base.log_period`` and ``base.log_monitor`` keep their
+            defaults.
+        runs: number of runs, in [1, 1e6].
         nominal_share: share of fault-free runs, in [0, 1] (default: all).
         faults: per fault kind (``resistance``, ``efficiency``, ``vibration``), the
-            [min, max] range of its magnitude (drawn log-uniformly); needed unless every
+            [min, max] range of its size (drawn log-uniformly; each end a valid size of
+            the kind, e.g. an efficiency's fraction is at most 1); needed unless every
             run is nominal.
-        actuators: the actuators a fault may hit (drawn uniformly).
-        onset: [min, max] of the fault's onset (s), uniform.
-        vibration_frequency: the vibrations' frequency (Hz).
+        actuators: the actuators a fault may hit (drawn uniformly), indices of the
+            plant's actuators.
+        onset: [min, max] of the fault's onset (s), uniform, before ``base.duration``.
+        vibration_frequency: the vibrations' frequency (Hz), which the simulator's
+            ``max_step_size`` must resolve.
         mass_error, friction_error: [min, max] of the monitor's model errors per run
-            (uniform), when the base scenario's monitor has no identified model.
+            (uniform, in (-1, 1)), when the base scenario's monitor has no identified
+            model (with one they stay [0, 0]).
         deadline: a detection counts within this time after the onset (s).
-        seed: the campaign's seed.
+        seed: the campaign's seed, a non-negative integer.
     """
 
     base: Scenario = field(default_factory=Scenario)
@@ -49,62 +77,269 @@ class CampaignConfig:
     seed: int = 0
 
     def validate(self) -> None:
-        """ValueError naming the first bad field."""
+        """ValueError naming the first bad field (the fields alone; see
+        :func:`check_campaign` for what needs the files and the plant)."""
         if (
             isinstance(self.runs, bool)
             or not isinstance(self.runs, int)
             or not (1 <= self.runs <= 10**6)
         ):
             raise ValueError(f"runs must be an integer in [1, 1e6], got {self.runs!r}")
+        if (
+            isinstance(self.seed, bool)
+            or not isinstance(self.seed, int)
+            or not (0 <= self.seed < 2**63)
+        ):
+            raise ValueError(f"seed must be an integer in [0, 2**63), got {self.seed!r}")
         check_range("nominal_share", self.nominal_share, 0.0, 1.0, low_open=False)
+        if not isinstance(self.faults, dict):
+            raise ValueError(f"faults must be a mapping of kinds, got {self.faults!r}")
         unknown = sorted(set(self.faults) - set(SIZE_FIELDS))
         if unknown or (not self.faults and self.nominal_share < 1):
             raise ValueError(
                 f"faults must map some of {sorted(SIZE_FIELDS)} to [min, max] "
-                f"magnitudes, got {self.faults!r}"
+                f"sizes, got {self.faults!r}"
             )
+        _check_actuators(self)
+        _span("onset", self.onset, 0.0, 1e9, low_open=False)
+        check_range("vibration_frequency", self.vibration_frequency, 0.0, 1e4)
         for kind, span in self.faults.items():
             _span(f"faults[{kind!r}]", span, 0.0, 1e6)
-        if not self.actuators or any(not isinstance(a, int) or a < 0 for a in self.actuators):
-            raise ValueError(
-                f"actuators must be a non-empty list of actuator indices, got {self.actuators!r}"
-            )
-        _span("onset", self.onset, -1e-12, 1e9)
+            for size in span:
+                fields = {"actuator": 0, "start": 0.0, SIZE_FIELDS[kind]: size}
+                if kind == "vibration":
+                    fields["frequency"] = self.vibration_frequency
+                try:
+                    make_fault(kind, **fields)
+                except ValueError as e:
+                    raise ValueError(f"faults[{kind!r}]: {e}") from None
+        _span("mass_error", self.mass_error, -1.0, 1.0, high_open=True)
+        _span("friction_error", self.friction_error, -1.0, 1.0, high_open=True)
+        check_range("deadline", self.deadline, 0.0, 1e6)
+        self.base.validate()
         if self.onset[1] >= self.base.duration:
             raise ValueError(
                 f"onset must end before the base scenario's duration "
                 f"({self.base.duration:g} s), got {self.onset!r}"
             )
-        _span("mass_error", self.mass_error, -1.0, 1.0)
-        _span("friction_error", self.friction_error, -1.0, 1.0)
-        check_range("deadline", self.deadline, 0.0, 1e6)
-        check_range("vibration_frequency", self.vibration_frequency, 0.0, 1e4)
-        self.base.validate()
+        _check_base(self)
 
 
-def _span(name, span, low, high):
+def _span(name, span, low, high, *, low_open=True, high_open=False):
     if (
         not isinstance(span, list | tuple)
         or len(span) != 2
         or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in span)
-        or not low < span[0] <= span[1] <= high
+        or not (low < span[0] if low_open else low <= span[0])
+        or not span[0] <= span[1]
+        or not (span[1] < high if high_open else span[1] <= high)
     ):
+        lower = "<" if low_open else "<="
+        upper = "<" if high_open else "<="
         raise ValueError(
-            f"{name} must be [min, max] with {low:g} < min <= max <= {high:g}, got {span!r}"
+            f"{name} must be [min, max] with {low:g} {lower} min <= max {upper} {high:g}, "
+            f"got {span!r}"
         )
 
 
-def load_campaign(path) -> CampaignConfig:
-    """The CampaignConfig of a YAML file (ValueError naming what is wrong)."""
-    path = Path(path)
-    config = loads_campaign(_read_yaml_text(path, "campaign"))
-    config.base._base_directory = str(path.resolve().parent)
+def _num_actuators(config: CampaignConfig) -> int:
+    """The number of actuators of the campaign's robot (the paper's arm; one place to
+    ask the Scenario once it names its robot)."""
+    from drake_fdi.arm import ARM_JOINT_NAMES
+
+    return len(ARM_JOINT_NAMES)
+
+
+def _check_actuators(config: CampaignConfig) -> None:
+    n = _num_actuators(config)
+    actuators = config.actuators
+    if (
+        not isinstance(actuators, list)
+        or not actuators
+        or any(isinstance(a, bool) or not isinstance(a, int) or not 0 <= a < n for a in actuators)
+    ):
+        raise ValueError(
+            f"actuators must be a non-empty list of the robot's actuator indices (0 to "
+            f"{n - 1}: it has {n}), got {actuators!r}"
+        )
+
+
+def _check_base(config: CampaignConfig) -> None:
+    """Refuses the base fields the campaign sets per run (they would be dropped)."""
+    base = config.base
+    if base.faults:
+        raise ValueError(
+            f"base.faults must be empty: the campaign draws each run's fault (from faults, "
+            f"actuators, onset), got {len(base.faults)} fault(s)"
+        )
+    if base.seed != 0:
+        raise ValueError(
+            f"base.seed must be 0: each run's seed is drawn from the campaign's seed and its "
+            f"index; set seed instead, got base.seed: {base.seed!r}"
+        )
+    for name in ("mass_error", "friction_error"):
+        value = getattr(base.model, name)
+        if value != 0:
+            raise ValueError(
+                f"base.model.{name} must be 0: the campaign draws it per run from {name}; "
+                f"give {name}: [{value:g}, {value:g}] instead, got {value!r}"
+            )
+        if base.model.identified and list(getattr(config, name)) != [0.0, 0.0]:
+            raise ValueError(
+                f"{name} must be [0, 0] with base.model.identified (the identified model "
+                f"is the monitor's; no error is drawn), got {getattr(config, name)!r}"
+            )
+    if base.log_period != 0.0 or base.log_monitor is not True:
+        raise ValueError(
+            "base.log_period and base.log_monitor must keep their defaults (0, true): a "
+            "campaign logs what its records keep, at 1/64 s"
+        )
+    if "vibration" in config.faults and config.nominal_share < 1:
+        from drake_fdi.experiment import STEPS_PER_VIBRATION_PERIOD
+
+        step = base.simulator.max_step_size
+        f = config.vibration_frequency
+        if f * STEPS_PER_VIBRATION_PERIOD * step > 1:
+            raise ValueError(
+                f"vibration_frequency {f:g} Hz needs integrator steps <= 1/"
+                f"({STEPS_PER_VIBRATION_PERIOD} f) = "
+                f"{1e3 / (STEPS_PER_VIBRATION_PERIOD * f):.3g} ms, but "
+                f"base.simulator.max_step_size is {1e3 * step:.3g} ms: lower the frequency "
+                "or the max_step_size"
+            )
+
+
+def _model_path(config: CampaignConfig) -> Path | None:
+    """The identified model file of the base scenario (as a run resolves it), or None."""
+    identified = config.base.model.identified
+    if not identified:
+        return None
+    path = Path(identified)
+    base = getattr(config.base, "_base_directory", "")
+    return Path(base) / path if not path.is_absolute() and base else path
+
+
+def campaign_identity(config: CampaignConfig) -> str:
+    """The campaign's identity: a hash of its config minus ``runs`` (more runs extend a
+    campaign) and of its identified model file's bytes. Two configs that would draw or
+    run anything differently have different identities."""
+    digest = hashlib.sha256(yaml_dump_typed(replace(config, runs=1)).encode())
+    path = _model_path(config)
+    if path is not None:
+        try:
+            digest.update(path.read_bytes())
+        except OSError as e:
+            raise ValueError(
+                f"base.model.identified: cannot read {str(path)!r}: {e.strerror or e}"
+            ) from None
+    return digest.hexdigest()[:16]
+
+
+def run_cost(config: CampaignConfig, *, logged_values: int) -> RunCost:
+    """The estimated cost of one run of ``config`` (see :mod:`~drake_fdi.campaign.cost`)."""
+    from drake_fdi.campaign.draws import RESIDUAL_PERIOD
+
+    return RunCost(
+        duration=float(config.base.duration),
+        log_period=RESIDUAL_PERIOD,
+        logged_values=logged_values,
+    )
+
+
+def check_campaign(config: CampaignConfig) -> RunCost:
+    """Everything a run would check, before any runs (ValueError naming the field):
+    the fields, the identified model file (exists and loads), every run's drawn Scenario,
+    the diagram of run 0, and the estimated cost of a run. Returns that cost."""
+    from drake_fdi.campaign.draws import run_spec
+    from drake_fdi.scenario import scenario_diagram
+
+    config.validate()
+    path = _model_path(config)
+    if path is not None and not path.is_file():
+        raise ValueError(
+            f"base.model.identified: {str(path)!r} is not a file (a relative path is "
+            "read from the campaign file's folder)"
+        )
+    for i in range(config.runs):
+        try:
+            run_spec(config, i).validate()
+        except ValueError as e:
+            raise ValueError(f"run {i}'s draws: {e}") from None
+    first = run_spec(config, 0)
+    try:
+        handles = scenario_diagram(first)
+    except (ValueError, RuntimeError, OSError) as e:
+        where = "base.model.identified" if path is not None else "base"
+        message = " ".join(str(e).split())
+        raise ValueError(f"{where}: the run's diagram cannot be built: {message}") from None
+    loggers = {id(logger): logger for logger, _ in handles.signals.values()}
+    values = sum(logger.get_input_port().size() for logger in loggers.values())
+    cost = run_cost(config, logged_values=values)
+    cost.check()
+    return cost
+
+
+def _parse_campaign(text: str, *, base_directory: str = "", source: str = "campaign"):
+    """The CampaignConfig of YAML ``text``, its fields checked (not the files: see
+    :func:`check_campaign`); ValueError prefixed with ``source``."""
+    try:
+        if isinstance(text, str) and "\0" in text:
+            raise ValueError("not YAML text (it holds NUL bytes); is it a YAML file?")
+        tree = read_tree(text)
+        if tree is None:
+            raise ValueError(
+                "it is empty; expected a mapping of fields (drake-fdi campaign --print-config "
+                "writes an example)"
+            )
+        check_types(CampaignConfig, tree)
+        config = _loads_typed(CampaignConfig, text, "campaign")
+    except ValueError as e:
+        message = str(e).removeprefix("campaign: ")
+        raise ValueError(f"{source}: {message}") from None
+    config.base._base_directory = base_directory
     return config
 
 
-def loads_campaign(text: str) -> CampaignConfig:
-    """The CampaignConfig of a YAML text (see :func:`load_campaign`)."""
-    return _loads_typed(CampaignConfig, text, "campaign")
+def load_campaign(path) -> CampaignConfig:
+    """The CampaignConfig of a YAML file, checked whole (see :func:`check_campaign`;
+    ValueError naming the file and what is wrong). Relative paths in it are read from
+    its folder."""
+    path = Path(path)
+    source = f"campaign {str(path)!r}"
+    text = read_config_text(path, "campaign")
+    config = _parse_campaign(text, base_directory=str(path.resolve().parent), source=source)
+    try:
+        check_campaign(config)
+    except ValueError as e:
+        raise ValueError(f"{source}: {e}") from None
+    return config
+
+
+def loads_campaign(text: str, *, base_directory: str = "") -> CampaignConfig:
+    """The CampaignConfig of a YAML text, checked whole (see :func:`load_campaign`);
+    relative paths in it are read from ``base_directory`` (default: the working folder)."""
+    config = _parse_campaign(text, base_directory=base_directory)
+    try:
+        check_campaign(config)
+    except ValueError as e:
+        raise ValueError(f"campaign: {e}") from None
+    return config
+
+
+def read_config_text(path: Path, what: str) -> str:
+    """The text of a config file; ValueError naming ``what`` and the file if it cannot
+    be read or is not text."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as e:
+        raise ValueError(f"cannot read the {what} {str(path)!r}: {e.strerror or e}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ValueError(
+            f"{what} {str(path)!r}: not UTF-8 text (byte 0x{data[e.start]:02x} at position "
+            f"{e.start}); is it a YAML file?"
+        ) from None
 
 
 #: ``drake-fdi campaign --print-config``: the good-encoder profile of the README.
