@@ -8,13 +8,11 @@ worker builds its own diagram. Results (numpy arrays) come back as SimulationRes
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from concurrent.futures.process import BrokenProcessPool
-from multiprocessing import get_context
 
-from drake_fdi.campaign.executors import exit_with_parent as _exit_with_parent
+from drake_fdi.campaign.executors import process_pool
 from drake_fdi.faults import make_fault
 
 __all__ = ["CASE_KEYS", "run_case", "simulate_many"]
@@ -87,12 +85,7 @@ def simulate_many(
         unknown = sorted(set(case) - set(CASE_KEYS) - set(extra))
         if unknown:
             raise ValueError(f"case: unknown key(s) {unknown}; expected some of {list(CASE_KEYS)}")
-    pool = ProcessPoolExecutor(
-        max_workers=processes,
-        mp_context=get_context("spawn"),
-        initializer=_exit_with_parent,
-        initargs=(os.getpid(),),
-    )
+    pool = process_pool(processes)
     try:
         futures = {pool.submit(run_case, case, extra=extra): i for i, case in enumerate(cases)}
         for done, future in enumerate(as_completed(futures), 1):
