@@ -1,20 +1,58 @@
-"""``run_campaign``: a campaign's runs into its folder, then its report."""
+"""``run_campaign``: a campaign's runs into its folder, then its report.
 
-import json
+The pipeline, each step a function below:
+
+1. **check**: the config whole (:func:`~drake_fdi.campaign.config.check_campaign`), the
+   options, before anything is written;
+2. **lock** the folder and **plan**: read what it holds (this campaign's records, failed
+   runs to retry, records to reject) and what is left to run;
+3. **commission** (:func:`_commission`): once before the runs, what every run shares
+   and that is computed from runs of its own (none yet: the place where a campaign will
+   identify the monitor's model from a nominal run and calibrate its thresholds on
+   another, save them beside the runs and fold them into the campaign's identity);
+4. **execute** the runs left, on Dask or a process pool, writing each record as it
+   completes, watching for a scheduler without workers and for runs far slower than the
+   others;
+5. **report**: the metrics of all the campaign's runs.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from pydrake.common.yaml import yaml_dump_typed
 
-from drake_fdi._outputs import write_atomically
-from drake_fdi.campaign.config import CampaignConfig
-from drake_fdi.campaign.executors import execute
-from drake_fdi.campaign.folder import _check_same_campaign, _done
+from drake_fdi.campaign.config import (
+    CampaignConfig,
+    _parse_campaign,
+    campaign_identity,
+    check_campaign,
+)
+from drake_fdi.campaign.cost import check_total
+from drake_fdi.campaign.executors import open_executor
+from drake_fdi.campaign.folder import CampaignFolder
 from drake_fdi.campaign.progress import Progress
+from drake_fdi.campaign.records import RunRecord
 from drake_fdi.campaign.report import write_metrics
 from drake_fdi.campaign.worker import simulate_run
 
-__all__ = ["run_campaign"]
+__all__ = ["SLOW_FACTOR", "NO_WORKERS_NOTICE", "run_campaign"]
+
+#: A run taking this many times the median run so far is reported.
+SLOW_FACTOR = 10.0
+
+#: A run is reported as slow only past this many seconds (short runs vary).
+SLOW_MINIMUM = 30.0
+
+#: A scheduler without workers for this long is said on stderr (s).
+NO_WORKERS_NOTICE = 30.0
+
+#: How often the executor is polled while runs are in flight (s).
+POLL = 0.5
 
 
 def run_campaign(
@@ -25,21 +63,98 @@ def run_campaign(
     scheduler: str | None = None,
     progress=True,
     config_text: str | None = None,
+    retry_failed: bool = True,
+    connect_timeout: float = 30.0,
+    no_workers_timeout: float | None = None,
+    max_hours: float = 24.0,
 ) -> dict:
     """Runs every missing run of ``config`` into ``out/runs`` and writes the metrics.
 
     Args:
         config: the campaign.
-        out: the output folder (created; runs already in it are kept).
+        out: the output folder (created; this campaign's runs already in it are kept).
         workers: worker processes of the local cluster (ignored with ``scheduler``).
         scheduler: the address of a running Dask scheduler, or None for a local cluster.
-        progress: print runs done / failed / ETA on stderr.
-        config_text: the campaign's YAML (default: dumped from ``config``).
+        progress: print runs done / failed / ETA on stderr (warnings are printed anyway).
+        config_text: the campaign's YAML as given (default: dumped from ``config``); it
+            must be ``config``'s.
+        retry_failed: run again the runs that failed before (False: keep their records).
+        connect_timeout: bound (s) on connecting to ``scheduler``.
+        no_workers_timeout: fail when the scheduler has had no workers for this long (s);
+            None: say so on stderr after :data:`NO_WORKERS_NOTICE` s and keep waiting.
+        max_hours: refuse a campaign whose runs left are estimated to take longer (on
+            ``workers`` workers, or the scheduler's) than this many hours.
 
     Returns:
         The metrics (as written to ``out/metrics.json``), with ``"throughput"``.
+
+    Raises:
+        ValueError: a bad config or option, a folder that another campaign holds or
+            writes, a scheduler that cannot be reached, a full disk (one line each).
     """
-    config.validate()
+    _check_options(workers, scheduler, connect_timeout, no_workers_timeout, max_hours)
+    cost = check_campaign(config)
+    base = getattr(config.base, "_base_directory", "")
+    text = config_text if config_text is not None else yaml_dump_typed(config)
+    identity = campaign_identity(config)
+    if config_text is not None:
+        given = _parse_campaign(config_text, base_directory=base, source="config_text")
+        if campaign_identity(given) != identity:
+            raise ValueError("config_text must be the YAML of config, but it differs from it")
+    report = Progress(config.runs, 0, show=bool(progress))
+    with CampaignFolder(out, identity, notify=report.warn) as folder:
+        plan = _plan(folder, config, text, base, retry_failed=retry_failed)
+        report = Progress(config.runs, config.runs - len(plan.todo), show=bool(progress))
+        folder.notify = report.warn
+        for line in plan.notes:
+            report.warn(line)
+        _commission(config, folder)
+        start = time.perf_counter()
+        if plan.todo:
+            executor = open_executor(
+                workers=workers,
+                scheduler=scheduler,
+                connect_timeout=connect_timeout,
+                notify=report.warn,
+            )
+            try:
+                count = workers if scheduler is None else executor.workers()
+                if count:  # a scheduler without workers yet: no estimate
+                    check_total(cost, len(plan.todo), count, max_hours)
+                _execute(
+                    executor,
+                    folder,
+                    text,
+                    plan.todo,
+                    base,
+                    identity=identity,
+                    report=report,
+                    expected=cost.wall,
+                    scheduler=scheduler,
+                    no_workers_timeout=no_workers_timeout,
+                )
+            finally:
+                executor.close()
+        wall = time.perf_counter() - start
+        records = [folder.read(i) for i in range(config.runs)]
+        try:
+            return write_metrics(
+                records,
+                out,
+                deadline=config.deadline,
+                wall_time=wall,
+                new_runs=len(plan.todo),
+                workers=workers if scheduler is None else None,
+            )
+        except OSError as e:
+            name = Path(e.filename).name if e.filename else "the metrics"
+            raise ValueError(
+                f"--out {str(Path(out))!r}: cannot write {name}: {e.strerror or e} (the runs "
+                "are kept: rerun the same command to write the metrics)"
+            ) from None
+
+
+def _check_options(workers, scheduler, connect_timeout, no_workers_timeout, max_hours) -> None:
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     if scheduler is not None and (not isinstance(scheduler, str) or not scheduler.strip()):
@@ -47,28 +162,196 @@ def run_campaign(
             "scheduler must be a Dask scheduler's address (e.g. 'tcp://host:8786'), "
             f"got {scheduler!r}"
         )
-    out = Path(out)
-    runs_dir = out / "runs"
-    runs_dir.mkdir(parents=True, exist_ok=True)
-    text = config_text if config_text is not None else yaml_dump_typed(config)
-    if _done(runs_dir):
-        _check_same_campaign(out / "campaign.yaml", config)
-    write_atomically(out / "campaign.yaml", text)
-    base = getattr(config.base, "_base_directory", "")
-    todo = sorted(set(range(config.runs)) - _done(runs_dir))
-    report = Progress(config.runs, config.runs - len(todo)) if progress else None
-    start = time.perf_counter()
-    for record in execute(simulate_run, text, todo, base, workers=workers, scheduler=scheduler):
-        write_atomically(runs_dir / f"run-{record['index']:05d}.json", json.dumps(record))
-        if report:
-            report(record)
-    wall = time.perf_counter() - start
-    records = [json.loads((runs_dir / f"run-{i:05d}.json").read_text()) for i in range(config.runs)]
-    return write_metrics(
-        records,
-        out,
-        deadline=config.deadline,
-        wall_time=wall,
-        new_runs=len(todo),
-        workers=workers if scheduler is None else None,
+    for name, value, optional in (
+        ("connect_timeout", connect_timeout, False),
+        ("no_workers_timeout", no_workers_timeout, True),
+        ("max_hours", max_hours, False),
+    ):
+        if value is None and optional:
+            continue
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+            or value <= 0
+        ):
+            raise ValueError(f"{name} must be a number > 0, got {value!r}")
+
+
+@dataclass
+class _Plan:
+    """The runs left to run, and what to say about the folder."""
+
+    todo: list
+    notes: list
+
+
+def _plan(folder: CampaignFolder, config, text, base, *, retry_failed: bool) -> _Plan:
+    """Reads the folder (holding its lock), writes campaign.yaml, and plans the runs."""
+
+    def legacy_matches() -> bool:
+        path = folder.path / "campaign.yaml"
+        try:
+            previous = _parse_campaign(
+                path.read_bytes().decode("utf-8"), base_directory=base, source=str(path)
+            )
+        except (OSError, ValueError) as e:
+            reason = getattr(e, "strerror", None) or e
+            raise ValueError(
+                f"--out {str(folder.path)!r}: its runs/ hold records of drake_fdi 0.2.0 and "
+                f"its campaign.yaml cannot be read ({reason}): cannot tell which campaign "
+                "they belong to; use a new --out, or remove that folder to start over"
+            ) from None
+        return campaign_identity(previous) == folder.identity
+
+    scan = folder.scan(legacy_matches=legacy_matches)
+    folder.write_text("campaign.yaml", text)
+    notes = []
+    failed = sorted(i for i in scan.failed if i < config.runs)
+    if failed and retry_failed:
+        notes.append(
+            f"campaign: retrying {len(failed)} failed run(s) ({_listing(failed)}); "
+            "--no-retry keeps them"
+        )
+    done = {i for i in scan.ok if i < config.runs}
+    if not retry_failed:
+        done |= set(failed)
+    return _Plan(todo=sorted(set(range(config.runs)) - done), notes=notes)
+
+
+def _listing(indices, limit: int = 8) -> str:
+    shown = ", ".join(str(i) for i in indices[:limit])
+    return shown + (f" and {len(indices) - limit} more" if len(indices) > limit else "")
+
+
+def _commission(config: CampaignConfig, folder: CampaignFolder) -> None:
+    """What every run shares and that is computed once, before the runs: none yet.
+
+    The place of the commissioning step (see the module docstring): it will read its
+    inputs from ``config``, write what it computes beside the runs (``folder.path``) and
+    hand it to the runs; until then there is nothing to do.
+    """
+    return None
+
+
+def _execute(
+    executor,
+    folder: CampaignFolder,
+    text: str,
+    todo,
+    base: str,
+    *,
+    identity: str,
+    report: Progress,
+    expected: float,
+    scheduler: str | None,
+    no_workers_timeout: float | None,
+) -> None:
+    """Runs ``todo``, writing each record as it completes, until all are written."""
+    watch = _Watch(expected=expected, notify=report.warn)
+    executor.submit(simulate_run, text, todo, base)
+    idle_since = None
+    noticed = False
+    while executor.pending:
+        for index, result in executor.poll(POLL):
+            record = _as_record(index, result, identity)
+            folder.write(record)
+            watch.completed(record)
+            report.update(record)
+        report.tick()
+        watch.check(executor.in_flight())
+        count = executor.workers()
+        if count == 0:
+            now = time.monotonic()
+            idle_since = idle_since or now
+            where = executor.name
+            if not noticed and now - idle_since >= NO_WORKERS_NOTICE:
+                noticed = True
+                report.warn(
+                    f"campaign: {where} has had no workers for {NO_WORKERS_NOTICE:g} s; "
+                    + (
+                        f"waiting for some (dask worker {scheduler})"
+                        if scheduler
+                        else "waiting for them to start"
+                    )
+                    + (
+                        f", for at most {no_workers_timeout:g} s (--no-workers-timeout)"
+                        if no_workers_timeout
+                        else ""
+                    )
+                )
+            if no_workers_timeout and now - idle_since >= no_workers_timeout:
+                raise ValueError(
+                    f"--scheduler {scheduler}: no workers for {no_workers_timeout:g} s "
+                    f"(--no-workers-timeout); {report.skipped + report.done} of "
+                    f"{report.total} runs done (rerun to resume)"
+                )
+        elif count:
+            if noticed:
+                report.warn(f"campaign: {count} worker(s) joined; running")
+            idle_since, noticed = None, False
+
+
+def _as_record(index: int, result, identity: str) -> RunRecord:
+    """The record of a run, also of one whose worker died, or from a worker that runs
+    another campaign (another drake_fdi, or another model file)."""
+    if isinstance(result, RunRecord) and result.index == index:
+        if result.campaign == identity:
+            return result
+        if result.campaign == "" and not result.ok:  # failed before reading the config
+            return replace(result, campaign=identity)
+    if isinstance(result, RunRecord):
+        return _failed(
+            index,
+            identity,
+            f"ValueError: the worker returned run {result.index} of campaign "
+            f"{result.campaign!r}, not run {index} of {identity!r} (another drake_fdi, or "
+            "another model file, on that worker?)",
+        )
+    if isinstance(result, BaseException):
+        error = f"{type(result).__name__}: {result}"
+        return _failed(index, identity, f"the worker running it failed: {error}")
+    return _failed(index, identity, f"TypeError: the worker returned {type(result).__name__}")
+
+
+def _failed(index: int, identity: str, error: str | None) -> RunRecord:
+    return RunRecord(
+        index=index, status="failed", campaign=identity, error=error or "unknown error"
     )
+
+
+class _Watch:
+    """Reports runs far slower than the others: on completion, and while in flight."""
+
+    def __init__(self, *, expected: float, notify):
+        self.expected, self.notify = expected, notify
+        self.walls: list[float] = []
+        self.reported: set = set()
+
+    def typical(self) -> tuple[float, str]:
+        if len(self.walls) >= 3:
+            return statistics.median(self.walls), "the median run so far"
+        return self.expected, "the estimate"
+
+    def completed(self, record: RunRecord) -> None:
+        if len(self.walls) >= 3 and record.index not in self.reported:
+            typical, what = self.typical()
+            if record.wall_time > max(SLOW_FACTOR * typical, SLOW_MINIMUM):
+                self.notify(
+                    f"campaign: run {record.index} took {record.wall_time:.0f} s, "
+                    f"{record.wall_time / typical:.0f}x {what} ({typical:.3g} s)"
+                )
+        self.walls.append(record.wall_time)
+
+    def check(self, in_flight: dict) -> None:
+        typical, what = self.typical()
+        limit = max(SLOW_FACTOR * typical, SLOW_MINIMUM)
+        now = time.monotonic()
+        for index, since in sorted(in_flight.items()):
+            if index not in self.reported and now - since > limit:
+                self.reported.add(index)
+                self.notify(
+                    f"campaign: run {index} has been running for {now - since:.0f} s, "
+                    f"{(now - since) / typical:.0f}x {what} ({typical:.3g} s): its worker may "
+                    "be stuck or overloaded (the campaign keeps waiting for it)"
+                )
