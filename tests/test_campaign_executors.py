@@ -198,3 +198,37 @@ def test_a_slow_run_and_a_scheduler_without_workers_are_reported(tmp_path, monke
         "worker tcp://127.0.0.1:1), for at most 0.5 s (--no-workers-timeout)",
     ]
     assert stuck.closed
+
+
+@pytest.mark.sim  # Dask starts a helper process
+def test_a_live_scheduler_without_workers_is_said_and_bounded(tmp_path, monkeypatch):
+    distributed = pytest.importorskip("dask.distributed")
+    lines = []
+    monkeypatch.setattr(
+        "drake_fdi.campaign.progress.Progress.warn", lambda self, m: lines.append(m)
+    )
+    monkeypatch.setattr("drake_fdi.campaign.run.NO_WORKERS_NOTICE", 0.5)
+    with distributed.LocalCluster(
+        n_workers=0, processes=False, protocol="tcp://", host="127.0.0.1", dashboard_address=":0"
+    ) as cluster:
+        address = cluster.scheduler_address
+        probe_scheduler(address, timeout=5.0)  # a Dask scheduler passes the probe
+        text = SHORT.format(runs=2)
+        with pytest.raises(ValueError) as e:
+            run_campaign(
+                loads_campaign(text),
+                tmp_path / "out",
+                scheduler=address,
+                progress=False,
+                config_text=text,
+                no_workers_timeout=2.0,
+            )
+    assert str(e.value) == (
+        f"--scheduler {address}: no workers for 2 s (--no-workers-timeout); 0 of 2 runs "
+        "done (rerun to resume)"
+    )
+    assert lines == [
+        f"campaign: the Dask scheduler at {address} has had no workers for 0.5 s; waiting "
+        f"for some (dask worker {address}), for at most 2 s (--no-workers-timeout)"
+    ]
+    assert not (tmp_path / "out" / "campaign.lock").exists()

@@ -19,6 +19,9 @@ NAME = "campaign"
 #: The exit status of a campaign that ran but some of whose runs failed.
 RUNS_FAILED = 1
 
+#: The exit status of a campaign interrupted by Ctrl-C (128 + SIGINT).
+INTERRUPTED = 130
+
 
 def add_parser(sub) -> None:
     camp = sub.add_parser(
@@ -135,6 +138,13 @@ def run(args) -> None:
     except OSError as e:  # one that no step named: still one line
         where = f" {e.filename!r}" if e.filename else ""
         raise CliError(f"--out {args.out!r}:{where} {e.strerror or e}") from None
+    except KeyboardInterrupt:
+        print(
+            f"campaign: interrupted; the runs written into {args.out} are kept: rerun the "
+            "same command to resume",
+            file=sys.stderr,
+        )
+        raise SystemExit(INTERRUPTED) from None
 
     def pct(x):
         return "—" if x is None else f"{100 * x:.1f} %"
