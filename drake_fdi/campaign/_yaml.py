@@ -73,8 +73,11 @@ def read_tree(text: str):
 def _fields(schema) -> dict | None:
     """{name: type} of a dataclass or a pydrake struct (``__fields__``), else None."""
     if dataclasses.is_dataclass(schema):
-        hints = typing.get_type_hints(schema)
-        return {f.name: hints[f.name] for f in dataclasses.fields(schema)}
+        try:
+            hints = typing.get_type_hints(schema)
+        except (NameError, TypeError):  # annotations this walker cannot resolve
+            return None
+        return {f.name: hints.get(f.name, typing.Any) for f in dataclasses.fields(schema)}
     bound = getattr(schema, "__fields__", None)
     if isinstance(bound, tuple) and all(hasattr(f, "name") for f in bound):
         return {f.name: f.type for f in bound}

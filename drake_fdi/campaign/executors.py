@@ -286,7 +286,7 @@ def open_executor(
 
 def _bounded(function, timeout: float, late: str, *, errors: str | None = None):
     """``function()`` in a thread, waited for at most ``timeout`` s (ValueError ``late``
-    then; its OSError/TimeoutError as ValueError ``errors: ...``)."""
+    then; with ``errors``, an exception it raises as ValueError ``errors (...)``)."""
     result: dict = {}
 
     def target():
@@ -302,7 +302,7 @@ def _bounded(function, timeout: float, late: str, *, errors: str | None = None):
         raise ValueError(late)
     if "error" in result:
         e = result["error"]
-        if errors is not None and isinstance(e, OSError | TimeoutError):
+        if errors is not None and isinstance(e, Exception):
             raise ValueError(f"{errors} ({' '.join(str(e).split())})") from None
         raise e
     return result["value"]
