@@ -240,6 +240,14 @@ class ExperimentDiagram:
             self.sensing.initialize(context, q0, self.plant.num_velocities())
         return simulator
 
+    def logged_values(self) -> int:
+        """Values the result holds per log instant (every logged signal), for memory
+        estimates."""
+        loggers = {id(logger): logger for logger, _ in self.signals.values()}
+        values = sum(logger.get_input_port().size() for logger in loggers.values())
+        feed = None if self.monitor is None else self.monitor.feed
+        return values + (0 if feed is None else feed.logged_values())
+
     def collect(self, context, **metadata) -> SimulationResult:
         """The logged signals of a finished simulation in ``context``, its metadata and
         (with a monitor) the diagnosis."""
@@ -250,7 +258,7 @@ class ExperimentDiagram:
                 time = log.sample_times().copy()
             data[name] = log.data()[index].T.copy()
         feed = None if self.monitor is None else self.monitor.feed
-        if feed is not None and feed._record and time is not None:
+        if feed is not None and time is not None:
             data.update(feed.logged_signals(context, time))
         meta = {**self.metadata, **metadata}
         if self.monitor is not None:
@@ -503,6 +511,7 @@ def build_tracking_diagram(
                 config=config,
                 plant_context=context,
                 record=log_monitor,
+                report_period=log_period,
             )
             blocks = EnergyMonitor(feed=feed)
         else:

@@ -357,7 +357,9 @@ class MonitorKernel:
         return float(self.layout.view(state).clock[0])
 
     # -- the batch --------------------------------------------------------------------
-    def update(self, state, t, x, u, *, supplied_energy=None, detail: bool = False) -> Batch:
+    def update(
+        self, state, t, x, u, *, supplied_energy=None, detail: bool = False, report_times=None
+    ) -> Batch:
         """Feeds samples ``t`` (N,), ``x`` (N, nx), ``u`` (N, nu) — times after the last
         sample fed, increasing — into ``state`` (updated in place).
 
@@ -368,6 +370,9 @@ class MonitorKernel:
             supplied_energy: the continuous ∫q̇ᵀ(Bu − τ_F − Dq̇) at the samples (a
                 simulation that integrates it) instead of the trapezoid of the samples.
             detail: also compute W, r_E and th at every sample (for logs and figures).
+            report_times: also compute them at these times (within this batch's span:
+                after the last sample fed before it, up to its last sample), e.g. a
+                result's log instants (``report_*`` in the Batch).
 
         Returns:
             the :class:`Batch`.
@@ -385,7 +390,7 @@ class MonitorKernel:
                 f"got {t[0]!r}..{t[-1]!r}"
             )
         smp = self._samples(s, t, x, u, supplied_energy)
-        self._residual(s, smp, out, detail)
+        self._residual(s, smp, out, detail, report_times)
         if self.m:
             self._isolate(s, smp)
         if self.observe:
@@ -486,7 +491,7 @@ class MonitorKernel:
         )
 
     # -- residual, window, threshold, detection ----------------------------------------
-    def _residual(self, s, smp, out, detail):
+    def _residual(self, s, smp, out, detail, report_times=None):
         """W and its references per stretch of valid samples, the window's rows, r_E and
         th at the decision instants, the detection."""
         res, cum = s.residual, smp.cumulative
@@ -537,6 +542,17 @@ class MonitorKernel:
                 self.threshold.floor + 0.5 * (kappa + then[1]) + cum[1:, 1] - then[2]
             )
             out.sample_valid = np.isfinite(out.sample_residual)
+        if report_times is not None:
+            ts = np.asarray(report_times, dtype=float)
+            vals = self._at(smp, ts) if len(ts) else np.empty((0, 3 + self.m))
+            then = _delayed(history, ts - self.window, self.threshold)
+            out.report_times = ts
+            out.report_fault_energy = vals[:, 0]
+            out.report_residual = vals[:, 0] - then[0]
+            out.report_threshold = (
+                self.threshold.floor + 0.5 * (vals[:, 1] + then[1]) + vals[:, 2] - then[2]
+            )
+            out.report_valid = np.isfinite(out.report_residual)
         if len(history) != count or window.any():
             keep = history[-self._ring_size :]
             ring[self._ring_size - len(keep) :] = keep

@@ -253,8 +253,9 @@ class MonitorFeed:
     What :class:`~drake_fdi.experiment.ExperimentDiagram` uses (``simulate_arm``,
     scenarios, campaigns, the CLI): its ``simulate`` calls :meth:`advance` every
     ``read_period`` of simulated time (``batch_period``, at least :data:`READ_PERIOD`),
-    and :meth:`diagnose` feeds what is left. The decisions held in the result are those
-    of a monitor deciding every ``batch_period``. The
+    and :meth:`diagnose` feeds what is left. The result's W, r_E and th are the
+    kernel's at the result's log instants; its decision signals are held at their values
+    after each read. The
     verdict does not depend on how often :meth:`advance` runs (the kernel's result is the
     same however its samples are cut into batches); only its latency does. The kernel's
     state lives here, for the simulator created last (:meth:`reset` at its creation):
@@ -264,8 +265,10 @@ class MonitorFeed:
         builder: the DiagramBuilder (before Build).
         plant, model, config, threshold, plant_context: as :class:`SampledMonitor`.
         state, commanded_actuation: the output ports the monitor reads.
-        record: keep every sample (for :meth:`logged_signals`: W, r_E and th at every
-            sample of the result).
+        record: keep, for :meth:`logged_signals`, W, r_E and th at the result's log
+            instants (every ``report_period``) and the decisions after each read — memory
+            that grows with the result, not with the monitor's samples.
+        report_period: the result's log period (s).
     """
 
     def __init__(
@@ -280,6 +283,7 @@ class MonitorFeed:
         threshold=None,
         plant_context=None,
         record: bool = True,
+        report_period: float | None = None,
     ):
         from pydrake.systems.primitives import LogVectorOutput
 
@@ -313,12 +317,14 @@ class MonitorFeed:
         self._logger = LogVectorOutput(mux.get_output_port(), builder, publish_period=h)
         self._logger.set_name("monitor_sample_log")
         self._record = record
+        self._report_period = report_period or h
         self.reset()
 
     def reset(self) -> None:
         """Forgets what was fed (a new simulation starts)."""
         self._state = self.kernel.initial_state()
-        self._kept: list = []
+        self._reports: list = []  # (times, W, r_E, th, valid) per read
+        self._decisions: list = []  # (t, outputs) after each read
 
     def advance(self, root_context) -> None:
         """Feeds the samples logged since the last call (and clears them from the log)."""
@@ -334,11 +340,30 @@ class MonitorFeed:
             return
         nx, nu = self.kernel.nx, self.kernel.nu
         supplied = data[:, nx + nu] if self._continuous else None
-        self.kernel.update(
-            self._state, t, data[:, :nx], data[:, nx : nx + nu], supplied_energy=supplied
+        report = None
+        if self._record:
+            p = self._report_period
+            first = 0 if last == -np.inf else int(np.floor(last / p + 1e-9)) + 1
+            report = p * np.arange(first, int(np.floor(t[-1] / p + 1e-9)) + 1)
+        batch = self.kernel.update(
+            self._state,
+            t,
+            data[:, :nx],
+            data[:, nx : nx + nu],
+            supplied_energy=supplied,
+            report_times=report,
         )
         if self._record:
-            self._kept.append((t, data))
+            self._reports.append(
+                (
+                    batch.report_times,
+                    batch.report_fault_energy,
+                    batch.report_residual,
+                    batch.report_threshold,
+                    batch.report_valid,
+                )
+            )
+            self._decisions.append((t[-1], self.kernel.outputs(self._state)))
 
     def state(self, root_context) -> np.ndarray:
         """The kernel's state after feeding everything logged so far."""
@@ -353,27 +378,35 @@ class MonitorFeed:
         """The momentum observer's verdict (None without the observer)."""
         return self.kernel.observer_diagnosis(self.state(root_context))
 
-    def samples(self):
-        """(t, x, u, supplied energy or None) of every sample fed (with ``record``)."""
-        if not self._kept:
-            empty = np.empty(0)
-            return empty, np.empty((0, self.kernel.nx)), np.empty((0, self.kernel.nu)), None
-        t = np.concatenate([c[0] for c in self._kept])
-        data = np.vstack([c[1] for c in self._kept])
-        nx, nu = self.kernel.nx, self.kernel.nu
-        supplied = data[:, nx + nu] if self._continuous else None
-        return t, data[:, :nx], data[:, nx : nx + nu], supplied
-
     def logged_signals(self, root_context, time) -> dict:
-        """The monitor's signals on the times ``time`` (the result's): the kernel's
-        :meth:`~drake_fdi.kernel.MonitorKernel.run` on every sample fed, with this
-        monitor's batch period — the same decisions as online, W, r_E and th at every
-        sample (:meth:`~drake_fdi.kernel.KernelRun.signals`)."""
+        """The monitor's signals on the times ``time`` (the result's log instants): W,
+        r_E, th and valid computed there by the kernel as it ran; the decisions
+        (detection, isolation, the observer) held at their values after each read of
+        the samples (every ``read_period``)."""
+        from drake_fdi.kernel import KernelRun
+
         self.advance(root_context)
-        t, x, u, supplied = self.samples()
-        if not len(t):
+        if not self._reports:
             return {}
-        return self.kernel.run(t, x, u, supplied_energy=supplied).signals(time)
+        parts = [np.concatenate([r[i] for r in self._reports]) for i in range(5)]
+        kernel = self.kernel
+        run = KernelRun(
+            time=parts[0],
+            fault_energy=parts[1],
+            residual=parts[2],
+            threshold=parts[3],
+            valid=parts[4],
+            decision_time=np.array([d[0] for d in self._decisions]),
+            decisions=np.array([d[1] for d in self._decisions]),
+            sizes=kernel.output_sizes(),
+            initial=kernel.outputs(kernel.initial_state()),
+            state=self._state,
+        )
+        return run.signals(time)
+
+    def logged_values(self) -> int:
+        """Values the result holds per log instant for this monitor (its signals)."""
+        return sum(self.kernel.output_sizes().values()) if self._record else 0
 
 
 def _add_supplied_energy(builder, kernel):

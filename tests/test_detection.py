@@ -11,6 +11,7 @@ import drake_fdi
 from drake_fdi import FaultDetector
 from drake_fdi.detection import crossing_time
 from drake_fdi.monitor import MonitorConfig
+from drake_fdi.sampled import READ_PERIOD
 
 
 def test_crossing_time_is_exact_for_quadratic_margins():
@@ -117,11 +118,11 @@ def test_paper_faults_detected_within_one_second(kind, joint, max_torque):
     r = drake_fdi.simulate_arm([fault], duration=12.0)
     t_d = r["detection_time"][-1, 0]
     assert 10.0 <= t_d < 11.0, t_d
-    # The crossing is located between samples; the decision is known at the end of the
-    # batch that holds it (at most one batch period later).
+    # The crossing is located between samples; the result holds the decision from the
+    # simulation's next read of the monitor's samples (every 0.25 s at most).
     decided = r.time[np.flatnonzero(r["detected"][:, 0] == 1)[0]]
     assert np.all(r["detected"][r.time < t_d, 0] == 0)
-    assert t_d <= decided <= t_d + drake_fdi.MonitorConfig().batch_period + 1e-9
+    assert t_d <= decided <= t_d + READ_PERIOD + 1e-9
     assert np.all(r["detected"][r.time >= decided, 0] == 1)
     # |r_E| = th there (to the log's linear interpolation).
     r_at, th = np.interp(t_d, r.time, np.abs(r["residual"][:, 0])), r["threshold"][0, 0]

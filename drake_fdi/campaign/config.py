@@ -272,9 +272,7 @@ def check_campaign(config: CampaignConfig) -> RunCost:
         where = "base.model.identified" if path is not None else "base"
         message = " ".join(str(e).split())
         raise ValueError(f"{where}: the run's diagram cannot be built: {message}") from None
-    loggers = {id(logger): logger for logger, _ in handles.signals.values()}
-    values = sum(logger.get_input_port().size() for logger in loggers.values())
-    cost = run_cost(config, logged_values=values)
+    cost = run_cost(config, logged_values=handles.logged_values())
     cost.check()
     return cost
 
