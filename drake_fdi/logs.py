@@ -36,7 +36,6 @@ import csv
 import io
 import json
 import os
-import re
 import zipfile
 import zlib
 from pathlib import Path
@@ -61,51 +60,20 @@ _NPZ_ERRORS = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib
 
 
 def plant_from_urdf(path, *, base: str | None = None):
-    """A finalized, continuous MultibodyPlant of a URDF for the monitor.
+    """A finalized, continuous MultibodyPlant of a URDF (or SDF) for the monitor:
+    :func:`~drake_fdi.robot.robot_plant` of ``RobotConfig(model=path, base=base)``.
 
     Visual and collision geometry is dropped (the monitor needs inertias only). The
     ``base`` link (default: the URDF's root link when nothing welds it) is welded to the
-    world; if the URDF declares no actuators (no ``<transmission>``), one is added per
-    revolute or prismatic joint, in joint order.
+    world; every revolute or prismatic joint without an actuator gets one, in joint order.
     """
-    from pydrake.multibody.parsing import Parser
-    from pydrake.multibody.plant import MultibodyPlant
+    from drake_fdi.robot import RobotConfig, robot_plant
 
-    path = Path(path)
     try:
-        text = path.read_text()
-    except OSError as e:
-        raise ValueError(f"cannot read the URDF {str(path)!r}: {e.strerror or e}") from None
-    text = re.sub(r"<(visual|collision)\b.*?</\1>", "", text, flags=re.S)
-    text = re.sub(r"<safety_controller\b[^>]*/>", "", text)  # not supported by Drake
-    # A continuous plant cannot hold constraints (a gripper's mimic fingers): the monitor
-    # treats each joint on its own.
-    text = re.sub(r"<mimic\b[^>]*/>", "", text)
-    plant = MultibodyPlant(0.0)
-    try:
-        instances = Parser(plant).AddModelsFromString(text, "urdf")
-    except RuntimeError as e:
-        raise ValueError(f"cannot parse the URDF {str(path)!r}: {str(e).splitlines()[0]}") from None
-    children = {plant.get_joint(j).child_body().name() for j in plant.GetJointIndices()}
-    roots = [
-        plant.get_body(b).name()
-        for instance in instances
-        for b in plant.GetBodyIndices(instance)
-        if plant.get_body(b).name() not in children
-    ]
-    if base is None and roots:
-        base = roots[0]  # the root link, unless the URDF welds it to "world" itself
-    if base is not None and base not in children:
-        if not plant.HasBodyNamed(base):
-            raise ValueError(f"base: no link {base!r} in {str(path)!r}; links: {roots}")
-        plant.WeldFrames(plant.world_frame(), plant.GetBodyByName(base).body_frame())
-    if plant.num_actuators() == 0:
-        for index in plant.GetJointIndices():
-            joint = plant.get_joint(index)
-            if joint.num_velocities() == 1:
-                plant.AddJointActuator(f"{joint.name()}_actuator", joint)
-    plant.Finalize()
-    return plant
+        return robot_plant(RobotConfig(model=str(path), base=base or ""))
+    except ValueError as e:  # name the arguments, not the Scenario's fields
+        message = str(e).replace("robot.model: ", "").replace("robot.base", "base")
+        raise ValueError(message) from None
 
 
 def load_log(
