@@ -2,6 +2,7 @@
 checks, the YAML itself, and what a run would cost (no simulation)."""
 
 import math
+from pathlib import Path
 
 import pytest
 from campaign_fakes import SHORT, inline
@@ -34,8 +35,8 @@ def test_every_field_a_run_checks_is_checked_when_read():
     assert refused(
         BASE.replace("duration: 1.5", "duration: 1.5\n  model: {identified: no.json}")
     ) == (
-        "campaign: base.model.identified: 'no.json' is not a file (a relative path is read "
-        "from the campaign file's folder)"
+        f"campaign: base.model.identified: cannot read {str(Path.cwd() / 'no.json')!r}: No "
+        "such file or directory (a relative path is read from the YAML file's folder)"
     )
     vibration = BASE.replace("efficiency: [0.3, 0.3]", "vibration: [1.0, 1.0]")
     assert refused(vibration + "vibration_frequency: 5000\n") == (

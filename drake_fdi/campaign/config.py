@@ -18,10 +18,11 @@ from pathlib import Path
 from pydrake.common.yaml import yaml_dump_typed
 
 from drake_fdi._validation import check_range
+from drake_fdi._yaml import loads_typed
 from drake_fdi.campaign._yaml import check_types, read_tree
 from drake_fdi.campaign.cost import RunCost
 from drake_fdi.faults import SIZE_FIELDS, make_fault
-from drake_fdi.scenario import Scenario, _loads_typed
+from drake_fdi.scenario import Scenario, resolve_paths
 
 __all__ = [
     "EXAMPLE_CONFIG",
@@ -197,7 +198,7 @@ def _check_base(config: CampaignConfig) -> None:
     if "vibration" in config.faults and config.nominal_share < 1:
         from drake_fdi.experiment import STEPS_PER_VIBRATION_PERIOD
 
-        step = base.simulator.max_step_size
+        step = base.simulator_config().max_step_size
         f = config.vibration_frequency
         if f * STEPS_PER_VIBRATION_PERIOD * step > 1:
             raise ValueError(
@@ -212,26 +213,16 @@ def _check_base(config: CampaignConfig) -> None:
 def _model_path(config: CampaignConfig) -> Path | None:
     """The identified model file of the base scenario (as a run resolves it), or None."""
     identified = config.base.model.identified
-    if not identified:
-        return None
-    path = Path(identified)
-    base = getattr(config.base, "_base_directory", "")
-    return Path(base) / path if not path.is_absolute() and base else path
+    return Path(identified) if identified else None
 
 
 def campaign_identity(config: CampaignConfig) -> str:
     """The campaign's identity: a hash of its config minus ``runs`` (more runs extend a
     campaign) and of its identified model file's bytes. Two configs that would draw or
     run anything differently have different identities."""
+    # the config carries its robot's and its identified model's text (read when it was
+    # loaded): hashing its YAML covers them
     digest = hashlib.sha256(yaml_dump_typed(replace(config, runs=1)).encode())
-    path = _model_path(config)
-    if path is not None:
-        try:
-            digest.update(path.read_bytes())
-        except OSError as e:
-            raise ValueError(
-                f"base.model.identified: cannot read {str(path)!r}: {e.strerror or e}"
-            ) from None
     return digest.hexdigest()[:16]
 
 
@@ -267,7 +258,7 @@ def check_campaign(config: CampaignConfig) -> RunCost:
             raise ValueError(f"run {i}'s draws: {e}") from None
     first = run_spec(config, 0)
     try:
-        handles = scenario_diagram(first)
+        handles = scenario_diagram(first, check_cost=False)  # checked below, with its own log
     except (ValueError, RuntimeError, OSError) as e:
         where = "base.model.identified" if path is not None else "base"
         message = " ".join(str(e).split())
@@ -290,12 +281,25 @@ def _parse_campaign(text: str, *, base_directory: str = "", source: str = "campa
                 "writes an example)"
             )
         check_types(CampaignConfig, tree)
-        config = _loads_typed(CampaignConfig, text, "campaign")
+        directory = Path(base_directory) if base_directory else Path.cwd()
+        config = loads_typed(
+            CampaignConfig,
+            text,
+            "campaign",
+            prepare=lambda c: _resolve_base(c, directory),
+        )
     except ValueError as e:
         message = str(e).removeprefix("campaign: ")
         raise ValueError(f"{source}: {message}") from None
-    config.base._base_directory = base_directory
     return config
+
+
+def _resolve_base(config: CampaignConfig, directory) -> None:
+    """The base scenario's relative paths resolved, its files read (errors name base.)."""
+    try:
+        resolve_paths(config.base, directory)
+    except ValueError as e:
+        raise ValueError(f"base.{e}") from None
 
 
 def load_campaign(path) -> CampaignConfig:

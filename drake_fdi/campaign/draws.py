@@ -30,7 +30,6 @@ def run_spec(config, index: int) -> Scenario:
     scenario = replace(
         config.base, seed=seed, faults=[], log_period=RESIDUAL_PERIOD, log_monitor=True
     )
-    scenario._base_directory = getattr(config.base, "_base_directory", "")
     if not config.base.model.identified:
         scenario.model = replace(
             config.base.model, mass_error=mass_error, friction_error=friction_error

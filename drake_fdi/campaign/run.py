@@ -94,16 +94,19 @@ def run_campaign(
     """
     _check_options(workers, scheduler, connect_timeout, no_workers_timeout, max_hours)
     cost = check_campaign(config)
-    base = getattr(config.base, "_base_directory", "")
-    text = config_text if config_text is not None else yaml_dump_typed(config)
+    # The workers get the config as loaded: its paths resolved and the files they name
+    # (the robot's model, an identified model) inside it, so it runs anywhere.
+    base = ""
+    text = yaml_dump_typed(config)
+    shown = config_text if config_text is not None else text  # campaign.yaml, for people
     identity = campaign_identity(config)
     if config_text is not None:
-        given = _parse_campaign(config_text, base_directory=base, source="config_text")
+        given = _parse_campaign(config_text, source="config_text")
         if campaign_identity(given) != identity:
             raise ValueError("config_text must be the YAML of config, but it differs from it")
     report = Progress(config.runs, 0, show=bool(progress))
     with CampaignFolder(out, identity, notify=report.warn) as folder:
-        plan = _plan(folder, config, text, base, retry_failed=retry_failed)
+        plan = _plan(folder, config, shown, base, retry_failed=retry_failed)
         report = Progress(config.runs, config.runs - len(plan.todo), show=bool(progress))
         folder.notify = report.warn
         for line in plan.notes:

@@ -1,0 +1,238 @@
+"""Scenario: one run on any robot in YAML — robots, trajectories, controllers, checks."""
+
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+import drake_fdi
+from drake_fdi.experiment import InverseDynamicsGains, PidGains
+from drake_fdi.robot import RobotConfig
+from drake_fdi.scenario import (
+    Scenario,
+    dump_scenario,
+    load_scenario,
+    loads_scenario,
+    scenario_diagram,
+    simulate_scenario,
+)
+from drake_fdi.sensing import SensingConfig
+from drake_fdi.trajectories import Waypoints
+from robots import UR5_URDF, find_robot_file
+
+
+@pytest.mark.sim
+def test_same_seed_same_run_other_seed_other_run():
+    sensing = SensingConfig(position_noise=1e-4, torque_noise=0.5)
+    runs = [
+        drake_fdi.simulate_arm(duration=0.5, sensing=sensing, seed=s, monitor=False)
+        for s in (7, 7, 8)
+    ]
+    assert np.array_equal(runs[0]["q_measured"], runs[1]["q_measured"])
+    assert np.array_equal(runs[0]["actuation_measured"], runs[1]["actuation_measured"])
+    assert not np.array_equal(runs[0]["q_measured"], runs[2]["q_measured"])
+
+
+@pytest.mark.sim
+def test_yaml_round_trip_gives_the_identical_run():
+    scenario = Scenario(
+        duration=1.5,
+        seed=11,
+        sensing=SensingConfig(torque_noise=0.3),
+        faults=[drake_fdi.LossOfEfficiency(1, 0.3, 0.8)],
+    )
+    text = dump_scenario(scenario)
+    assert "!LossOfEfficiency" in text and "seed: 11" in text
+    again = loads_scenario(text)
+    assert dump_scenario(again) == text
+    first, second = simulate_scenario(scenario), simulate_scenario(again)
+    for name in first.names:
+        assert np.array_equal(first[name], second[name], equal_nan=True), name
+    with pytest.raises(ValueError, match="The fields \\['nonsense'\\] were unknown"):
+        loads_scenario("nonsense: 1\n")
+    with pytest.raises(ValueError, match=r"position_noise must be in \[0, 1\]"):
+        loads_scenario("sensing: {position_noise: 5.0}\n")
+
+
+UR5_HOME = {"shoulder_lift_joint": -1.2, "elbow_joint": 1.4, "wrist_1_joint": -1.6}
+
+
+def ur5_yaml(model: str, *, fault: str = "", extra: str = "") -> str:
+    """A UR5 run in YAML: waypoints around a bent pose, inverse-dynamics tracking."""
+    home = [0.0, -1.2, 1.4, -1.6, -1.5, 0.0]
+    away = [0.5, -0.8, 1.0, -1.2, -1.1, 0.6]
+    return f"""\
+duration: 4.0
+robot: {{model: {model}, q0: {UR5_HOME}}}
+trajectory: !Waypoints
+  times: [0.0, 2.0, 4.0]
+  positions: [{home}, {away}, {home}]
+controller: !InverseDynamicsGains {{kp: [400.0], kd: [40.0]}}
+friction: {{coulomb: [1.0], viscous: [0.5]}}
+faults: [{fault}]
+monitor: {{isolator: {{horizon: 1.0}}}}
+{extra}"""
+
+
+@pytest.fixture(scope="module")
+def ur5_folder(tmp_path_factory):
+    """A folder with a copy of the UR5's URDF and a scenario naming it by a relative path."""
+    folder = tmp_path_factory.mktemp("ur5")
+    shutil.copy(find_robot_file(UR5_URDF), folder / "ur5.urdf")
+    fault = "!LossOfEfficiency {actuator: 1, fraction: 0.1, start: 2.0}"
+    (folder / "run.yaml").write_text(ur5_yaml("ur5.urdf", fault=fault))
+    return folder
+
+
+@pytest.mark.sim
+def test_a_urdf_robot_runs_from_yaml_and_the_scenario_carries_it(ur5_folder, tmp_path):
+    scenario = load_scenario(ur5_folder / "run.yaml")
+    assert scenario.robot.model == str(ur5_folder / "ur5.urdf")  # resolved when loaded
+    assert "<robot" in scenario.robot.model_data  # and read: it travels with the run
+    # the scenario runs where the URDF is not: from its YAML in another folder
+    (tmp_path / "again.yaml").write_text(dump_scenario(scenario))
+    os.rename(ur5_folder / "ur5.urdf", ur5_folder / "moved.urdf")
+    try:
+        result = simulate_scenario(load_scenario(tmp_path / "again.yaml"))
+    finally:
+        os.rename(ur5_folder / "moved.urdf", ur5_folder / "ur5.urdf")
+    d = result.diagnosis
+    assert result.metadata["actuator_names"][1] == "shoulder_lift_joint"
+    assert np.abs(result["residual"][result.time < 2.0]).max() < 1e-5  # exact, noise-free
+    assert 2.0 < d.detection_time < 2.5
+    assert d.isolated_faults == pytest.approx({"shoulder_lift_joint-f2": 0.1}, rel=1e-3)
+    error = np.abs(result["q"] - result["q_desired"]).max(axis=0)
+    assert error[:5].max() < 0.05  # it tracks; the light last wrist link lags where its
+    assert error[5] < 0.25  # 1 N m of Coulomb friction switches (measured 0.18 rad)
+
+
+@pytest.mark.sim
+def test_a_nominal_recording_has_no_monitor():
+    result = simulate_scenario(Scenario(duration=1.0, monitored=False))
+    assert result.diagnosis is None and "residual" not in result
+    assert {"q", "v", "commanded_actuation"} <= set(result.names)
+
+
+def test_sensing_aligns_the_integrator_with_the_sensors():
+    scenario = Scenario(sensing=SensingConfig(rate=500.0))
+    assert scenario.simulator_config().max_step_size == pytest.approx(1 / 500)
+    assert Scenario().simulator_config().max_step_size == pytest.approx(1 / 1024)
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (
+            "duration: 2.0\nduration: 3.0\n",
+            r"line 2: key 'duration' given twice \(first on line 1\); give each key once",
+        ),
+        (
+            "faults:\n- !LossOfEfficiency {actuator: 1, start: 1.0}\n",
+            r"line 2: !LossOfEfficiency needs fraction \(a fault is not run on a default",
+        ),
+        (
+            "faults:\n- !Vibration {actuator: 0, amplitude: 1.0, start: 1.0}\n",
+            r"!Vibration needs frequency",
+        ),
+        (
+            "duration: 5.0\nfaults:\n- !LossOfEfficiency {actuator: 1, fraction: 0.1, "
+            "start: 6.0}\n",
+            r"faults\[0\]: start = 6 s is not before the run's end \(duration 5 s\)",
+        ),
+        ("duration: 1.0\nlog_period: 2.0\n", r"log_period must be in \[0, 1\]"),
+        ("duration: 0.5\nlog_period: 0.5\n", r"log_period must be shorter than the run"),
+        ("simulator: {accuracy: .nan}\n", r"simulator.accuracy must be a finite number"),
+        (
+            "simulator: {integration_scheme: bogus}\n",
+            r"simulator.integration_scheme must be one of \[",
+        ),
+        ("faults: 3\n", r"scenario: "),
+        ("[1, 2]\n", r"expected a mapping of fields, got list"),
+        ("duration: [\n", r"line \d+: not valid YAML"),
+        ("\x00\x01binary", r"not a YAML text \(a NUL byte"),
+        ("", r"the YAML is empty"),
+        ("robot: {model: robot.stl}\n", r"robot.model must be 'arm', a .urdf or .sdf file"),
+        (
+            f"robot: {{model: {find_robot_file(UR5_URDF)}}}\n",
+            r"trajectory: a robot other than the paper's arm needs",
+        ),
+        ("robot: {model: nowhere.urdf}\n", r"robot.model: cannot read '.*nowhere.urdf': No such"),
+        ("monitored: maybe\n", r"scenario: "),
+    ],
+)
+def test_a_scenario_is_refused_before_it_runs_naming_the_field(text, message):
+    with pytest.raises(ValueError, match=message):
+        loads_scenario(text)
+
+
+def test_robots_the_method_does_not_apply_to_are_refused_at_build(tmp_path):
+    planar = """<robot name="p"><link name="base"/><link name="l1"><inertial><mass value="1"/>
+      <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+      <joint name="slide" type="planar"><parent link="base"/><child link="l1"/></joint>
+      </robot>"""
+    (tmp_path / "planar.urdf").write_text(planar)
+    cases = [
+        (
+            RobotConfig(model=str(tmp_path / "planar.urdf")),
+            r"joint 'slide' is a planar joint; the energy balance here covers revolute",
+        ),
+        (
+            RobotConfig(model="package://drake/examples/acrobot/Acrobot.urdf"),
+            r"one actuator per tracked joint; got nq = 2, nv = 2, nu = 1",
+        ),
+        (
+            RobotConfig(model=str(find_robot_file(UR5_URDF)), joints=["elbow", "wrist"]),
+            r"robot.joints: no revolute or prismatic joint \['elbow', 'wrist'\]",
+        ),
+        (
+            RobotConfig(model=str(find_robot_file(UR5_URDF)), base="nowhere"),
+            r"robot.base: no link 'nowhere'",
+        ),
+    ]
+    line = Waypoints(times=[0.0, 1.0], positions=[[0.0, 0.0], [0.1, 0.1]])
+    for robot, message in cases:
+        with pytest.raises(ValueError, match=message):
+            scenario_diagram(Scenario(duration=1.0, robot=robot, trajectory=line))
+
+
+def test_gains_and_trajectories_of_the_wrong_size_name_the_field():
+    ur5 = RobotConfig(model=str(find_robot_file(UR5_URDF)))
+    six = Waypoints(times=[0.0, 1.0], positions=[[0.0] * 6, [0.1] * 6])
+    with pytest.raises(ValueError, match=r"gains.kp must have length 6, got length 2"):
+        scenario_diagram(Scenario(duration=1.0, robot=ur5, trajectory=six, controller=PidGains()))
+    two = Waypoints(times=[0.0, 1.0], positions=[[0.0] * 2, [0.1] * 2])
+    with pytest.raises(ValueError, match=r"trajectory.positions rows must have one value per "):
+        scenario_diagram(Scenario(duration=1.0, robot=ur5, trajectory=two))
+    with pytest.raises(
+        ValueError, match=r"faults\[0\]: actuator 6 does not exist; the robot has 6"
+    ):
+        scenario_diagram(
+            Scenario(
+                duration=1.0,
+                robot=ur5,
+                trajectory=six,
+                faults=[drake_fdi.LossOfEfficiency(6, 0.1, 0.5)],
+            )
+        )
+    wide = Waypoints(times=[0.0, 1.0], positions=[[0.0] * 6, [0.0, 0.0, 9.0, 0.0, 0.0, 0.0]])
+    with pytest.raises(ValueError, match=r"joint 'elbow_joint' leaves its limits"):
+        scenario_diagram(Scenario(duration=1.0, robot=ur5, trajectory=wide))
+
+
+@pytest.mark.sim
+def test_the_arm_with_a_designed_excitation_and_the_default_controllers():
+    from drake_fdi.excitation import ExcitationConfig
+
+    text = (
+        "duration: 6.0\nrobot: {q0: {J1: -1.5708}}\n"
+        "trajectory: !ExcitationConfig {duration: 5.0, iterations: 20}\nmonitored: false\n"
+    )
+    scenario = loads_scenario(text)
+    assert isinstance(scenario.trajectory, ExcitationConfig)
+    result = simulate_scenario(scenario)
+    q = result["q_desired"]
+    assert np.ptp(q[:, 0]) > 0.3 and np.ptp(q[:, 1]) > 0.3  # both joints move
+    assert np.abs(q[result.time >= 5.0] - [-1.5708, 0.0]).max() < 1e-9  # at rest at q0
+    assert isinstance(Scenario().controller or PidGains(), PidGains)
+    assert InverseDynamicsGains().kp == [400.0]
