@@ -389,6 +389,11 @@ class MonitorKernel:
                 f"t must increase and continue after the last sample fed ({s.clock[0]!r} s), "
                 f"got {t[0]!r}..{t[-1]!r}"
             )
+        pieces = self._pieces(x, u, supplied_energy)
+        if pieces is not None:  # valid and invalid samples: each stretch in turn
+            return self._update_pieces(
+                state, pieces, t, x, u, supplied_energy, detail, report_times
+            )
         smp = self._samples(s, t, x, u, supplied_energy)
         self._residual(s, smp, out, detail, report_times)
         if self.m:
@@ -401,6 +406,62 @@ class MonitorKernel:
         s.x[:], s.u[:] = smp.x[-1], smp.u[-1]
         s.cumulative[:] = smp.cumulative[-1]
         s.rates[:] = smp.rates[-1]
+        return out
+
+    def _pieces(self, x, u, supplied):
+        """None when the samples are all valid or all invalid, else the [start, stop)
+        ranges of their stretches: a restart after invalid data then acts only on what
+        follows it, whatever the batch (the result does not depend on the batching)."""
+        if (
+            abs(x).max() < self._x_limit
+            and abs(u).max() < self._u_limit
+            and (supplied is None or abs(np.asarray(supplied)).max() < VALID_LIMIT_SQUARED)
+        ):
+            return None
+        with np.errstate(invalid="ignore", over="ignore"):
+            valid = (np.einsum("ij,ij->i", x, x) < VALID_LIMIT_SQUARED) & (
+                np.einsum("ij,ij->i", u, u) < VALID_LIMIT_SQUARED
+            )
+            if supplied is not None:
+                valid &= np.abs(np.asarray(supplied, dtype=float).ravel()) < VALID_LIMIT_SQUARED
+        edges = np.flatnonzero(valid[1:] != valid[:-1]) + 1
+        if not len(edges):
+            return None
+        bounds = [0, *edges.tolist(), len(valid)]
+        return list(zip(bounds[:-1], bounds[1:], strict=True))
+
+    def _update_pieces(self, state, pieces, t, x, u, supplied, detail, report_times):
+        """:meth:`update` on each stretch of ``pieces``; the Batch of them all."""
+        parts = []
+        report = None if report_times is None else np.asarray(report_times, dtype=float)
+        for a, b in pieces:
+            times = None
+            if report is not None:
+                lo = -np.inf if a == 0 else t[a - 1]
+                times = report[(report > lo) & (report <= t[b - 1])]
+                if a == 0:
+                    times = report[report <= t[b - 1]]
+            parts.append(
+                self.update(
+                    state,
+                    t[a:b],
+                    x[a:b],
+                    u[a:b],
+                    supplied_energy=None if supplied is None else supplied[a:b],
+                    detail=detail,
+                    report_times=times,
+                )
+            )
+        out = Batch(instants=np.concatenate([p.instants for p in parts]))
+        for name in ("residual", "threshold", "fault_energy", "valid"):
+            values = [getattr(p, name) for p in parts if hasattr(p, name)]
+            if values:
+                setattr(out, name, np.concatenate(values))
+        for prefix in ("sample_", "report_"):
+            for name in ("fault_energy", "residual", "threshold", "valid", "times"):
+                values = [getattr(p, prefix + name) for p in parts if hasattr(p, prefix + name)]
+                if values:
+                    setattr(out, prefix + name, np.concatenate(values))
         return out
 
     def _keep_recent(self, s, smp):
