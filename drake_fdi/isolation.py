@@ -38,7 +38,6 @@ statistics are the pure functions of :mod:`drake_fdi._statistics`.
 
 import math
 import warnings
-from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
@@ -63,63 +62,15 @@ from drake_fdi._validation import (
     check_choice,
     check_finite,
     check_finite_positive,
-    check_open_fraction,
-    check_range,
     configured,
 )
 from drake_fdi._window import DEFAULT_SAMPLE_PERIOD
+from drake_fdi.config import _COMPARISONS, IsolatorConfig
 from drake_fdi.diagnosis import Diagnosis, Status
 from drake_fdi.patterns import FaultPatterns
 
 __all__ = ["FaultIsolator", "IsolatorConfig", "isolability"]
-
-_COMPARISONS = ("increments", "cumulative")
 _OUTPUTS = ("correlation", "isolated", "magnitude", "status", "best_fit", "fit_quality")
-
-
-@dataclass
-class IsolatorConfig:
-    """Options of :class:`FaultIsolator` (the one place their defaults live).
-
-    Args:
-        horizon: T_F (s) > 0, the isolation period after the detection. 2 s by default;
-            the paper's experiment uses 9.5 s (faults at 10 s, runs end at 20 s). A run
-            that ends earlier still gets a diagnosis of what it saw, marked partial.
-        correlation_threshold: th1 ∈ (0, 1) of the paper's live rule σ > th1.
-        significance: share of ‖Δr‖ a pattern must explain in the final fit, ∈ (0, 1).
-        fit_threshold: uncentred R² the final fit must reach, ∈ (0, 1); else unknown.
-        sample_period: h (s) of the samples.
-        comparison: ``"increments"`` (default) or ``"cumulative"``.
-        noise_window: τ (s) of the running mean of Δr² before the detection, the
-            residual's noise (sensor noise and model error) that the final fit sets
-            aside (see :func:`~drake_fdi._statistics.isolate_from_sums`); 0: assume
-            noise-free data. Increments only.
-    """
-
-    horizon: float = 2.0
-    correlation_threshold: float = 0.5
-    significance: float = 0.02
-    fit_threshold: float = 0.9
-    sample_period: float = DEFAULT_SAMPLE_PERIOD
-    comparison: str = "increments"
-    noise_window: float = 2.0
-
-    def validate(self) -> None:
-        """ValueError naming the first bad field."""
-        self.horizon = check_finite_positive("horizon", self.horizon)
-        self.noise_window = check_range("noise_window", self.noise_window, 0.0, 1e6, low_open=False)
-        for name in ("correlation_threshold", "significance", "fit_threshold"):
-            setattr(self, name, check_open_fraction(name, getattr(self, name)))
-        self.sample_period = check_finite_positive("sample_period", self.sample_period)
-        check_choice("comparison", self.comparison, _COMPARISONS)
-
-    def rule(self) -> dict:
-        """The decision rule's keyword arguments for ``isolate_from_sums``."""
-        return dict(
-            correlation_threshold=self.correlation_threshold,
-            significance=self.significance,
-            fit_threshold=self.fit_threshold,
-        )
 
 
 class _IsolatorCore(LeafSystem):

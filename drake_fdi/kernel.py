@@ -50,6 +50,7 @@ from drake_fdi._numeric import VALID_LIMIT_SQUARED
 from drake_fdi._plant import check_plant_nq_equals_nv
 from drake_fdi._statistics import isolate_from_sums, num_sums, running_mean, unpack
 from drake_fdi._validation import check_finite_nonnegative, check_finite_positive, configured
+from drake_fdi.config import MonitorConfig
 from drake_fdi.detection import crossing_time
 from drake_fdi.diagnosis import Diagnosis, Status
 from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE
@@ -207,7 +208,6 @@ class MonitorKernel:
         sample_period: float | None = None,
     ):
         from drake_fdi._lagrangian import Lagrangian
-        from drake_fdi.monitor import MonitorConfig
 
         check_plant_nq_equals_nv(plant)
         config = configured(MonitorConfig, config, {}, who="MonitorKernel")
@@ -927,10 +927,13 @@ class MonitorKernel:
         )
         self._obs_th = obs.thresholds(nv)
         self._obs_columns = self.patterns.actuation_columns / self._obs_th[:, None]
-        self._obs_rule = obs.rule()
-        self._obs_horizon = obs.horizon
+        # the one isolation rule (the energy isolator's), with least squares for one
+        # pattern: the observer's residual and patterns change sign
+        iso = self.config.isolator
+        self._obs_rule = dict(iso.rule(), single="least_squares")
+        self._obs_horizon = iso.horizon
         self._obs_decay = (
-            math.exp(-obs.sample_period / obs.noise_window) if obs.noise_window > 0 else None
+            math.exp(-obs.sample_period / iso.noise_window) if iso.noise_window > 0 else None
         )
         return [
             # ∫(Bu − τ_F − Dq̇) (nv) and ∫ unit faults (m) at the last sample, and their

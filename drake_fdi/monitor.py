@@ -1,19 +1,18 @@
 """The energy monitor assembled on any MultibodyPlant: residual → threshold → detector →
 isolator, wired into a user's DiagramBuilder by :func:`add_energy_monitor`."""
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
-from drake_fdi._validation import check_choice, check_finite_nonnegative, check_range, configured
-from drake_fdi._window import DEFAULT_WINDOW_SAMPLE_PERIOD, check_window_samples
-from drake_fdi.detection import DetectorConfig, FaultDetector
+from drake_fdi._validation import configured
+from drake_fdi.config import MonitorConfig
+from drake_fdi.detection import FaultDetector
 from drake_fdi.diagnosis import Diagnosis
 from drake_fdi.energy import EnergyResidual
 from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE
-from drake_fdi.isolation import FaultIsolator, IsolatorConfig
+from drake_fdi.isolation import FaultIsolator
 from drake_fdi.model import resolve_model
 from drake_fdi.observer import (
     MomentumObserver,
-    ObserverConfig,
     ObserverDiagnoser,
     add_momentum_observer,
 )
@@ -21,94 +20,6 @@ from drake_fdi.patterns import FaultPatterns
 from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds
 
 __all__ = ["EnergyMonitor", "MonitorConfig", "add_energy_monitor"]
-
-#: The monitor's implementations (see MonitorConfig.implementation).
-IMPLEMENTATIONS = ("sampled", "continuous")
-#: The sampled monitor's default sample and batch periods (s): binary-exact, so that
-#: the decision instants (1/128 s) and the window's (1/64 s) fall on samples.
-DEFAULT_MONITOR_SAMPLE_PERIOD = 1.0 / 1024.0
-DEFAULT_BATCH_PERIOD = 1.0 / 16.0
-
-
-@dataclass
-class MonitorConfig:
-    """Options of the whole energy monitor; it composes the blocks' own configs.
-
-    Args:
-        window: T (s) of the residual (16) and threshold, a multiple of
-            ``window_sample_period`` spanning at least 2 of them.
-        window_sample_period: sampling period (s) of the window delay lines.
-        floor: th_0 (J) added to the threshold for integration and sensor error.
-        mass_error_bound: ε ≥ 0 such that the true inertias (masses and rotational
-            inertias) lie within the model's × [1 − ε, 1 + ε]; the threshold covers it
-            (eqs. 18–19 via :func:`~drake_fdi.threshold.relative_uncertainty_bounds`).
-            0: the model is exact.
-        friction_error_bound: the same for the friction coefficients.
-        detector: the :class:`~drake_fdi.detection.DetectorConfig`.
-        isolate: add the :class:`~drake_fdi.isolation.FaultIsolator` with the default
-            patterns (f1, f2 per actuator).
-        isolator: the :class:`~drake_fdi.isolation.IsolatorConfig`.
-        allow_discrete_plant: accept a discrete plant (see
-            :class:`~drake_fdi.energy.EnergyResidual`).
-        observe: add the generalized-momentum observer beside the energy residual
-            (:class:`~drake_fdi.observer.MomentumObserver` and its
-            :class:`~drake_fdi.observer.ObserverDiagnoser`), on the same signals.
-        observer: the :class:`~drake_fdi.observer.ObserverConfig`.
-        implementation: ``"sampled"`` (default): the whole monitor runs on samples of
-            ``state`` and ``commanded_actuation`` taken every ``sample_period``, in batches
-            every ``batch_period`` (:class:`~drake_fdi.sampled.SampledMonitor`, the
-            computation of logs and of the live monitor); ``"continuous"``: the chain of
-            continuous-time blocks (EnergyResidual, EnergyThreshold, FaultDetector,
-            FaultIsolator; the observer samples at its own period), with the detector's
-            ``localization``.
-        sample_period: h (s) of the sampled monitor's samples (the sensors' period when
-            the robot has sensing; 1/1024 s by default).
-        batch_period: how often the sampled monitor runs (s), a multiple of
-            ``sample_period``: its decisions lag the samples by up to this much (the
-            detection instant itself is located between the decision instants).
-        supplied_energy: the sampled monitor's ∫q̇ᵀ(Bu − τ_F − Dq̇) in a simulation:
-            ``"continuous"`` (default: a continuous state integrated by the simulator,
-            exact to its accuracy, at one C++ evaluation per derivative evaluation) or
-            ``"samples"`` (the trapezoid of the samples, as logs and a live robot give
-            it: no cost in derivative evaluations, ~1e-4 J of quadrature error on the
-            paper's run at 1/1024 s).
-    """
-
-    window: float = 1.0
-    window_sample_period: float = DEFAULT_WINDOW_SAMPLE_PERIOD
-    floor: float = 0.02
-    mass_error_bound: float = 0.0
-    friction_error_bound: float = 0.0
-    detector: DetectorConfig = field(default_factory=DetectorConfig)
-    isolate: bool = True
-    isolator: IsolatorConfig = field(default_factory=IsolatorConfig)
-    allow_discrete_plant: bool = False
-    observe: bool = False
-    observer: ObserverConfig = field(default_factory=ObserverConfig)
-    implementation: str = "sampled"
-    sample_period: float = DEFAULT_MONITOR_SAMPLE_PERIOD
-    batch_period: float = DEFAULT_BATCH_PERIOD
-    supplied_energy: str = "continuous"
-
-    def validate(self) -> None:
-        """ValueError naming the first bad field."""
-        check_choice("implementation", self.implementation, IMPLEMENTATIONS)
-        check_choice("supplied_energy", self.supplied_energy, ("samples", "continuous"))
-        self.sample_period = check_range(
-            "sample_period",
-            self.sample_period,
-            1e-5,
-            1.0,
-            low_open=False,
-            why="at most 1 s; at least 1e-5 s (100 kHz)",
-        )
-        self.batch_period = check_range("batch_period", self.batch_period, 0.0, 10.0)
-        check_window_samples(self.window, self.window_sample_period)
-        for name in ("floor", "mass_error_bound", "friction_error_bound"):
-            setattr(self, name, check_finite_nonnegative(name, getattr(self, name)))
-        self.detector = configured(DetectorConfig, self.detector, {}, who="MonitorConfig.detector")
-        self.isolator = configured(IsolatorConfig, self.isolator, {}, who="MonitorConfig.isolator")
-        self.observer = configured(ObserverConfig, self.observer, {}, who="MonitorConfig.observer")
 
 
 @dataclass
@@ -343,6 +254,7 @@ def add_energy_monitor(
             state=state,
             commanded_actuation=commanded_actuation,
             config=config.observer,
+            rule=config.isolator,
             plant_context=plant_context,
             allow_discrete_plant=config.allow_discrete_plant,
         )

@@ -12,7 +12,7 @@ least-squares rule of :mod:`drake_fdi.isolation`, so the diagnosis is a
 """
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
@@ -30,12 +30,9 @@ from drake_fdi._statistics import (
 )
 from drake_fdi._symbolic import add_symbolic_system, invalid_time_rate, sanitized, variables
 from drake_fdi._validation import (
-    as_finite_vector,
-    check_finite_positive,
-    check_open_fraction,
-    check_range,
     configured,
 )
+from drake_fdi.config import DEFAULT_OBSERVER_PERIOD, IsolatorConfig, ObserverConfig
 from drake_fdi.detection import crossing_time
 from drake_fdi.diagnosis import Diagnosis, Status
 from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE
@@ -43,90 +40,6 @@ from drake_fdi.momentum import MomentumBalance, filter_coefficients, momentum_in
 from drake_fdi.patterns import FaultPatterns
 
 __all__ = ["MomentumObserver", "ObserverConfig", "ObserverDiagnoser", "add_momentum_observer"]
-
-#: Default sampling period of the observer (s): binary-exact, close to the 1 kHz of
-#: a robot's controller; see ObserverConfig.
-DEFAULT_OBSERVER_PERIOD = 1.0 / 256.0
-
-#: Observer gains above this (1/s) would make K_O h large at any practical period.
-MAX_GAIN = 1e4
-
-#: The shortest sampling period (s): 100 kHz, beyond any robot's sensors (and the
-#: simulator would stop at every sample).
-MIN_SAMPLE_PERIOD = 1e-5
-
-
-@dataclass
-class ObserverConfig:
-    """Options of the momentum observer and its decision (the one place their defaults
-    live).
-
-    Args:
-        gain: K_O (1/s) > 0: the residual's bandwidth (r = K_O/(s + K_O)·f). 50 by
-            default (peers: 50 on 2-link arms, 40–90 per joint on a UR10).
-        sample_period: h (s) of the observer's samples; K_O·h must be ≤ 1.
-        threshold: th (N m or N) on every |r_i|.
-        joint_thresholds: one th_i per generalized velocity, overriding ``threshold``
-            (empty: all ``threshold``).
-        horizon: T_F (s) of the isolation after the detection.
-        correlation_threshold, significance, fit_threshold, noise_window: the isolation
-            rule of :class:`~drake_fdi.isolation.IsolatorConfig`, applied to r against
-            the filtered patterns (the noise: the running mean of (r_i/th_i)² before the
-            detection).
-    """
-
-    gain: float = 50.0
-    sample_period: float = DEFAULT_OBSERVER_PERIOD
-    threshold: float = 0.1
-    joint_thresholds: list[float] = field(default_factory=list)
-    horizon: float = 2.0
-    correlation_threshold: float = 0.5
-    significance: float = 0.02
-    fit_threshold: float = 0.9
-    noise_window: float = 2.0
-
-    def validate(self) -> None:
-        """ValueError naming the first bad field."""
-        self.gain = check_range("gain", self.gain, 0.0, MAX_GAIN)
-        self.sample_period = check_range("sample_period", self.sample_period, 0.0, 1.0)
-        if self.sample_period < MIN_SAMPLE_PERIOD:
-            raise ValueError(
-                f"sample_period must be >= {MIN_SAMPLE_PERIOD} s (100 kHz), "
-                f"got {self.sample_period!r}"
-            )
-        if self.gain * self.sample_period > 1.0:
-            raise ValueError(
-                f"gain × sample_period must be <= 1 (the filter would lag its own samples), "
-                f"got {self.gain!r} × {self.sample_period!r}"
-            )
-        self.threshold = check_finite_positive("threshold", self.threshold)
-        self.joint_thresholds = [
-            check_finite_positive(f"joint_thresholds[{i}]", th)
-            for i, th in enumerate(self.joint_thresholds)
-        ]
-        self.horizon = check_finite_positive("horizon", self.horizon)
-        for name in ("correlation_threshold", "significance", "fit_threshold"):
-            setattr(self, name, check_open_fraction(name, getattr(self, name)))
-        self.noise_window = check_range("noise_window", self.noise_window, 0.0, 1e6, low_open=False)
-
-    def thresholds(self, nv: int) -> np.ndarray:
-        """th_i per generalized velocity."""
-        if not self.joint_thresholds:
-            return np.full(nv, self.threshold)
-        if not isinstance(self.joint_thresholds, (list, tuple, np.ndarray)):
-            raise ValueError(
-                f"joint_thresholds must be a list of {nv} thresholds, got {self.joint_thresholds!r}"
-            )
-        return as_finite_vector("joint_thresholds", self.joint_thresholds, nv)
-
-    def rule(self) -> dict:
-        """The decision rule's keyword arguments for ``isolate_from_sums``."""
-        return dict(
-            single="least_squares",
-            correlation_threshold=self.correlation_threshold,
-            significance=self.significance,
-            fit_threshold=self.fit_threshold,
-        )
 
 
 class _ObserverCore(LeafSystem):
@@ -374,15 +287,27 @@ class ObserverDiagnoser(LeafSystem):
 
     Args:
         observer: the :class:`MomentumObserver` whose ``sample`` this reads.
-        config: an :class:`ObserverConfig` (its decision fields; gain and period are the
+        config: an :class:`ObserverConfig` (its thresholds; gain and period are the
             observer's).
+        rule: the isolation rule (:class:`~drake_fdi.config.IsolatorConfig`: horizon,
+            correlation threshold, significance, fit threshold, noise window), the energy
+            isolator's; default its defaults.
+        **options: fields of :class:`ObserverConfig` overriding ``config``'s.
     """
 
-    def __init__(self, observer: MomentumObserver, config: ObserverConfig | None = None, **options):
+    def __init__(
+        self,
+        observer: MomentumObserver,
+        config: ObserverConfig | None = None,
+        *,
+        rule: IsolatorConfig | None = None,
+        **options,
+    ):
         super().__init__()
         if not isinstance(observer, MomentumObserver):
             raise ValueError(f"observer must be a MomentumObserver, got {type(observer).__name__}")
         config = configured(ObserverConfig, config, options, who="ObserverDiagnoser")
+        rule = configured(IsolatorConfig, rule, {}, who="ObserverDiagnoser: rule")
         for name in ("gain", "sample_period"):
             if name in options and getattr(config, name) != getattr(observer, name):
                 raise ValueError(
@@ -395,7 +320,8 @@ class ObserverDiagnoser(LeafSystem):
         self._nv, self._m = nv, m
         self._inverse_threshold = 1.0 / config.thresholds(nv)
         self._columns = observer.patterns.actuation_columns * self._inverse_threshold[:, None]
-        self._rule = config.rule()
+        self.rule = rule
+        self._rule = dict(rule.rule(), single="least_squares")
         self._input = self.DeclareVectorInputPort("sample", 2 + nv + m)
         self._alpha = float(filter_coefficients(observer.sample_period, observer.gain)[0])
         # [t, margin] of the last three valid samples; [t_F, done, t_last, decay];
@@ -406,9 +332,7 @@ class ObserverDiagnoser(LeafSystem):
         # the running mean of (r_i/th_i)² before t_F: [Σ λ^k mean_i, Σ λ^k]
         self._noise = self.DeclareDiscreteState(np.zeros(2))
         self._lambda = (
-            math.exp(-observer.sample_period / config.noise_window)
-            if config.noise_window > 0
-            else None
+            math.exp(-observer.sample_period / rule.noise_window) if rule.noise_window > 0 else None
         )
         self._sums = self.DeclareDiscreteState(np.zeros(num_sums(m)))
         self._detected = self.DeclareDiscreteState(1)
@@ -423,7 +347,7 @@ class ObserverDiagnoser(LeafSystem):
             self.DeclareStateOutputPort(name, group)
         self.DeclareStateOutputPort("fit_quality", self._quality)
         self.DeclarePeriodicDiscreteUpdateEvent(observer.sample_period, 0.0, self._update)
-        self._horizon = config.horizon
+        self._horizon = rule.horizon
 
     def _update(self, context, discrete_state):
         sample = self._input.Eval(context)
@@ -530,6 +454,7 @@ def add_momentum_observer(
     state,
     commanded_actuation,
     config: ObserverConfig | None = None,
+    rule: IsolatorConfig | None = None,
     plant_context=None,
     allow_discrete_plant: bool = False,
 ):
@@ -548,7 +473,9 @@ def add_momentum_observer(
             allow_discrete_plant=allow_discrete_plant,
         ),
     )
-    diagnoser = builder.AddNamedSystem("observer_diagnoser", ObserverDiagnoser(observer, config))
+    diagnoser = builder.AddNamedSystem(
+        "observer_diagnoser", ObserverDiagnoser(observer, config, rule=rule)
+    )
     builder.Connect(state, observer.GetInputPort("state"))
     builder.Connect(commanded_actuation, observer.GetInputPort("commanded_actuation"))
     builder.Connect(observer.GetOutputPort("sample"), diagnoser.GetInputPort("sample"))

@@ -33,6 +33,7 @@ from drake_fdi._numeric import tracing
 from drake_fdi._plant import check_actuated, check_continuous_plant
 from drake_fdi._symbolic import add_symbolic_system, sanitized, variables
 from drake_fdi._validation import check_choice, check_finite_positive
+from drake_fdi.config import MonitorConfig
 from drake_fdi.diagnosis import Diagnosis
 from drake_fdi.kernel import MonitorKernel, ThresholdModel
 
@@ -165,7 +166,6 @@ class SampledMonitor(Diagram):
     ):
         super().__init__()
         from drake_fdi._validation import configured
-        from drake_fdi.monitor import MonitorConfig
 
         config = configured(MonitorConfig, config, {}, who="SampledMonitor")
         check_actuated(plant, who="SampledMonitor")

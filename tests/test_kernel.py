@@ -206,12 +206,14 @@ def test_kernel_refuses_samples_out_of_order(arm_plant):
 @pytest.mark.sim
 def test_the_kernels_observer_decides_as_the_observer_block():
     fault = drake_fdi.LossOfEfficiency(1, 0.05, 2.0)
-    observer = ObserverConfig(horizon=1.0)
+    rule = drake_fdi.IsolatorConfig(horizon=1.0)  # one rule for both monitors
     results = {
         impl: drake_fdi.simulate_arm(
             [fault],
             duration=3.5,
-            monitor_config=MonitorConfig(implementation=impl, observe=True, observer=observer),
+            monitor_config=MonitorConfig(
+                implementation=impl, observe=True, observer=ObserverConfig(), isolator=rule
+            ),
         ).observer_diagnosis
         for impl in ("sampled", "continuous")
     }

@@ -13,7 +13,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Sine
 
 import drake_fdi
-from drake_fdi import MonitorConfig
+from drake_fdi import IsolatorConfig, MonitorConfig
 from drake_fdi.arm import ARM_PARAMETERS, PAPER_FRICTION
 from drake_fdi.momentum import MomentumBalance, filter_impulse
 from drake_fdi.observer import (
@@ -200,7 +200,8 @@ def simulate_other_plant(name, faults, duration=4.0):
         OTHER_FRICTION,
         state=state,
         commanded_actuation=command,
-        config=ObserverConfig(threshold=0.05, horizon=1.0),
+        config=ObserverConfig(threshold=0.05),
+        rule=IsolatorConfig(horizon=1.0),
     )
     diagram = builder.Build()
     simulator = Simulator(diagram)

@@ -1,0 +1,250 @@
+"""The monitor's options as plain dataclasses (pure Python: the command line and YAML
+read them without building anything).
+
+- :class:`IsolatorConfig` — the one isolation rule after a detection (horizon, the
+  paper's correlation threshold, significance, fit threshold, noise window), shared by
+  the energy isolator and the momentum observer's diagnoser, and the energy isolator's
+  sampling;
+- :class:`ObserverConfig` — the momentum observer (gain, period, per-joint thresholds);
+- :class:`MonitorConfig` — the whole monitor: window, floor, model-error bounds, the
+  detector's :class:`~drake_fdi.detection.DetectorConfig`, the two above, and how it runs
+  (sampled or continuous).
+
+No ``from __future__ import annotations`` here: pydrake's ``yaml_load_typed`` reads the
+field types at run time.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drake_fdi._validation import (
+    as_finite_vector,
+    check_choice,
+    check_finite_nonnegative,
+    check_finite_positive,
+    check_open_fraction,
+    check_range,
+    configured,
+)
+from drake_fdi._window import (
+    DEFAULT_SAMPLE_PERIOD,
+    DEFAULT_WINDOW_SAMPLE_PERIOD,
+    check_window_samples,
+)
+from drake_fdi.detection import DetectorConfig
+
+__all__ = [
+    "DEFAULT_BATCH_PERIOD",
+    "DEFAULT_MONITOR_SAMPLE_PERIOD",
+    "DEFAULT_OBSERVER_PERIOD",
+    "IMPLEMENTATIONS",
+    "IsolatorConfig",
+    "MonitorConfig",
+    "ObserverConfig",
+]
+
+_COMPARISONS = ("increments", "cumulative")
+
+
+@dataclass
+class IsolatorConfig:
+    """The isolation rule after a detection (the one place its defaults live), for the
+    energy isolator (:class:`~drake_fdi.isolation.FaultIsolator`, the sampled monitor)
+    and the momentum observer's diagnoser alike, and the energy isolator's sampling.
+
+    Args:
+        horizon: T_F (s) > 0, the isolation period after the detection. 2 s by default;
+            the paper's experiment uses 9.5 s (faults at 10 s, runs end at 20 s). A run
+            that ends earlier still gets a diagnosis of what it saw, marked partial.
+        correlation_threshold: th1 ∈ (0, 1) of the paper's live rule σ > th1.
+        significance: share of ‖Δr‖ a pattern must explain in the final fit, ∈ (0, 1).
+        fit_threshold: uncentred R² the final fit must reach, ∈ (0, 1); else unknown.
+        sample_period: h (s) of the samples.
+        comparison: ``"increments"`` (default) or ``"cumulative"``.
+        noise_window: τ (s) of the running mean of Δr² before the detection, the
+            residual's noise (sensor noise and model error) that the final fit sets
+            aside (see :func:`~drake_fdi._statistics.isolate_from_sums`); 0: assume
+            noise-free data. Increments only.
+    """
+
+    horizon: float = 2.0
+    correlation_threshold: float = 0.5
+    significance: float = 0.02
+    fit_threshold: float = 0.9
+    sample_period: float = DEFAULT_SAMPLE_PERIOD
+    comparison: str = "increments"
+    noise_window: float = 2.0
+
+    def validate(self) -> None:
+        """ValueError naming the first bad field."""
+        self.horizon = check_finite_positive("horizon", self.horizon)
+        self.noise_window = check_range("noise_window", self.noise_window, 0.0, 1e6, low_open=False)
+        for name in ("correlation_threshold", "significance", "fit_threshold"):
+            setattr(self, name, check_open_fraction(name, getattr(self, name)))
+        self.sample_period = check_finite_positive("sample_period", self.sample_period)
+        check_choice("comparison", self.comparison, _COMPARISONS)
+
+    def rule(self) -> dict:
+        """The decision rule's keyword arguments for ``isolate_from_sums``."""
+        return dict(
+            correlation_threshold=self.correlation_threshold,
+            significance=self.significance,
+            fit_threshold=self.fit_threshold,
+        )
+
+
+#: Default sampling period of the observer (s): binary-exact, close to the 1 kHz of
+#: a robot's controller; see ObserverConfig.
+DEFAULT_OBSERVER_PERIOD = 1.0 / 256.0
+
+#: Observer gains above this (1/s) would make K_O h large at any practical period.
+MAX_GAIN = 1e4
+
+#: The shortest sampling period (s): 100 kHz, beyond any robot's sensors (and the
+#: simulator would stop at every sample).
+MIN_SAMPLE_PERIOD = 1e-5
+
+
+@dataclass
+class ObserverConfig:
+    """Options of the momentum observer and its decision (the one place their defaults
+    live).
+
+    Args:
+        gain: K_O (1/s) > 0: the residual's bandwidth (r = K_O/(s + K_O)·f). 50 by
+            default (peers: 50 on 2-link arms, 40–90 per joint on a UR10).
+        sample_period: h (s) of the observer's samples; K_O·h must be ≤ 1.
+        threshold: th (N m or N) on every |r_i|.
+        joint_thresholds: one th_i per generalized velocity, overriding ``threshold``
+            (empty: all ``threshold``).
+
+    The isolation after a detection follows the monitor's one rule,
+    :class:`IsolatorConfig` (horizon, correlation threshold, significance, fit threshold,
+    noise window), applied to r against the filtered patterns (the noise: the running
+    mean of (r_i/th_i)² before the detection).
+    """
+
+    gain: float = 50.0
+    sample_period: float = DEFAULT_OBSERVER_PERIOD
+    threshold: float = 0.1
+    joint_thresholds: list[float] = field(default_factory=list)
+
+    def validate(self) -> None:
+        """ValueError naming the first bad field."""
+        self.gain = check_range("gain", self.gain, 0.0, MAX_GAIN)
+        self.sample_period = check_range("sample_period", self.sample_period, 0.0, 1.0)
+        if self.sample_period < MIN_SAMPLE_PERIOD:
+            raise ValueError(
+                f"sample_period must be >= {MIN_SAMPLE_PERIOD} s (100 kHz), "
+                f"got {self.sample_period!r}"
+            )
+        if self.gain * self.sample_period > 1.0:
+            raise ValueError(
+                f"gain × sample_period must be <= 1 (the filter would lag its own samples), "
+                f"got {self.gain!r} × {self.sample_period!r}"
+            )
+        self.threshold = check_finite_positive("threshold", self.threshold)
+        self.joint_thresholds = [
+            check_finite_positive(f"joint_thresholds[{i}]", th)
+            for i, th in enumerate(self.joint_thresholds)
+        ]
+
+    def thresholds(self, nv: int) -> np.ndarray:
+        """th_i per generalized velocity."""
+        if not self.joint_thresholds:
+            return np.full(nv, self.threshold)
+        if not isinstance(self.joint_thresholds, (list, tuple, np.ndarray)):
+            raise ValueError(
+                f"joint_thresholds must be a list of {nv} thresholds, got {self.joint_thresholds!r}"
+            )
+        return as_finite_vector("joint_thresholds", self.joint_thresholds, nv)
+
+
+#: The monitor's implementations (see MonitorConfig.implementation).
+IMPLEMENTATIONS = ("sampled", "continuous")
+#: The sampled monitor's default sample and batch periods (s): binary-exact, so that
+#: the decision instants (1/128 s) and the window's (1/64 s) fall on samples.
+DEFAULT_MONITOR_SAMPLE_PERIOD = 1.0 / 1024.0
+DEFAULT_BATCH_PERIOD = 1.0 / 16.0
+
+
+@dataclass
+class MonitorConfig:
+    """Options of the whole energy monitor; it composes the blocks' own configs.
+
+    Args:
+        window: T (s) of the residual (16) and threshold, a multiple of
+            ``window_sample_period`` spanning at least 2 of them.
+        window_sample_period: sampling period (s) of the window delay lines.
+        floor: th_0 (J) added to the threshold for integration and sensor error.
+        mass_error_bound: ε ≥ 0 such that the true inertias (masses and rotational
+            inertias) lie within the model's × [1 − ε, 1 + ε]; the threshold covers it
+            (eqs. 18–19 via :func:`~drake_fdi.threshold.relative_uncertainty_bounds`).
+            0: the model is exact.
+        friction_error_bound: the same for the friction coefficients.
+        detector: the :class:`~drake_fdi.detection.DetectorConfig`.
+        isolate: add the :class:`~drake_fdi.isolation.FaultIsolator` with the default
+            patterns (f1, f2 per actuator).
+        isolator: the :class:`~drake_fdi.isolation.IsolatorConfig`.
+        allow_discrete_plant: accept a discrete plant (see
+            :class:`~drake_fdi.energy.EnergyResidual`).
+        observe: add the generalized-momentum observer beside the energy residual
+            (:class:`~drake_fdi.observer.MomentumObserver` and its
+            :class:`~drake_fdi.observer.ObserverDiagnoser`), on the same signals.
+        observer: the :class:`~drake_fdi.observer.ObserverConfig`.
+        implementation: ``"sampled"`` (default): the whole monitor runs on samples of
+            ``state`` and ``commanded_actuation`` taken every ``sample_period``, in batches
+            every ``batch_period`` (:class:`~drake_fdi.sampled.SampledMonitor`, the
+            computation of logs and of the live monitor); ``"continuous"``: the chain of
+            continuous-time blocks (EnergyResidual, EnergyThreshold, FaultDetector,
+            FaultIsolator; the observer samples at its own period), with the detector's
+            ``localization``.
+        sample_period: h (s) of the sampled monitor's samples (the sensors' period when
+            the robot has sensing; 1/1024 s by default).
+        batch_period: how often the sampled monitor runs (s), a multiple of
+            ``sample_period``: its decisions lag the samples by up to this much (the
+            detection instant itself is located between the decision instants).
+        supplied_energy: the sampled monitor's ∫q̇ᵀ(Bu − τ_F − Dq̇) in a simulation:
+            ``"continuous"`` (default: a continuous state integrated by the simulator,
+            exact to its accuracy, at one C++ evaluation per derivative evaluation) or
+            ``"samples"`` (the trapezoid of the samples, as logs and a live robot give
+            it: no cost in derivative evaluations, ~1e-4 J of quadrature error on the
+            paper's run at 1/1024 s).
+    """
+
+    window: float = 1.0
+    window_sample_period: float = DEFAULT_WINDOW_SAMPLE_PERIOD
+    floor: float = 0.02
+    mass_error_bound: float = 0.0
+    friction_error_bound: float = 0.0
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    isolate: bool = True
+    isolator: IsolatorConfig = field(default_factory=IsolatorConfig)
+    allow_discrete_plant: bool = False
+    observe: bool = False
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
+    implementation: str = "sampled"
+    sample_period: float = DEFAULT_MONITOR_SAMPLE_PERIOD
+    batch_period: float = DEFAULT_BATCH_PERIOD
+    supplied_energy: str = "continuous"
+
+    def validate(self) -> None:
+        """ValueError naming the first bad field."""
+        check_choice("implementation", self.implementation, IMPLEMENTATIONS)
+        check_choice("supplied_energy", self.supplied_energy, ("samples", "continuous"))
+        self.sample_period = check_range(
+            "sample_period",
+            self.sample_period,
+            1e-5,
+            1.0,
+            low_open=False,
+            why="at most 1 s; at least 1e-5 s (100 kHz)",
+        )
+        self.batch_period = check_range("batch_period", self.batch_period, 0.0, 10.0)
+        check_window_samples(self.window, self.window_sample_period)
+        for name in ("floor", "mass_error_bound", "friction_error_bound"):
+            setattr(self, name, check_finite_nonnegative(name, getattr(self, name)))
+        self.detector = configured(DetectorConfig, self.detector, {}, who="MonitorConfig.detector")
+        self.isolator = configured(IsolatorConfig, self.isolator, {}, who="MonitorConfig.isolator")
+        self.observer = configured(ObserverConfig, self.observer, {}, who="MonitorConfig.observer")
