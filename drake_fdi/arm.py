@@ -1,4 +1,5 @@
-"""The paper's 2-link arm (Section IV): its model, closed-form dynamics and trajectory.
+"""The paper's 2-link arm (Section IV): its model, closed-form dynamics, trajectory and
+the constants of its experiment.
 
 pydrake is imported inside the functions that build Drake objects, so that the command
 line reads the arm's constants without loading Drake.
@@ -23,7 +24,10 @@ __all__ = [
     "ARM_INITIAL_POSITION",
     "ARM_JOINT_NAMES",
     "ARM_PARAMETERS",
+    "PAPER_DURATION",
+    "PAPER_FAULT_START",
     "PAPER_FRICTION",
+    "PAPER_HORIZON",
     "add_two_link_arm",
     "arm_gravity",
     "arm_mass_matrix",
@@ -44,6 +48,12 @@ PAPER_FRICTION = CoulombViscousFriction(coulomb=1.0, viscous=1.0)
 
 #: Initial configuration: hanging straight down, at rest (G(q0) = 0).
 ARM_INITIAL_POSITION = np.array([-np.pi / 2, 0.0])
+
+#: Duration of the paper's experiment (s), onset of its faults (s), and the isolation
+#: horizon T_F (s) that fits between them (Section IV).
+PAPER_DURATION = 20.0
+PAPER_FAULT_START = 10.0
+PAPER_HORIZON = 9.5
 
 
 def models_dir() -> Path:

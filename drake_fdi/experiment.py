@@ -27,13 +27,12 @@ from drake_fdi._validation import (
     check_range,
     configured,
 )
-from drake_fdi.arm import PAPER_FRICTION, add_two_link_arm, paper_trajectory
+from drake_fdi.arm import PAPER_DURATION, PAPER_FRICTION, add_two_link_arm, paper_trajectory
 from drake_fdi.friction import check_friction
 from drake_fdi.injector import FaultInjector
 from drake_fdi.joint_friction import JointFriction
 from drake_fdi.model import scaled_inertia_context
 from drake_fdi.monitor import EnergyMonitor, MonitorConfig, add_energy_monitor
-from drake_fdi.paper import PAPER_DURATION
 from drake_fdi.results import SimulationError, SimulationResult
 from drake_fdi.sampled import MonitorFeed
 from drake_fdi.sensing import Sensing, SensingConfig, add_sensing
@@ -558,14 +557,11 @@ def build_arm_diagram(
     gains: PidGains | None = None,
     trajectory=None,
     builder: DiagramBuilder | None = None,
-    scenario=None,
     **options,
 ) -> ExperimentDiagram:
     """The paper's experiment: its 2-link arm, friction, PID and trajectory.
 
     Args:
-        scenario: a :class:`~drake_fdi.scenario.Scenario` holding the whole run instead
-            (then give no other option).
         faults: fault objects injected at the actuators (actuator i drives joint Ji+1).
         friction: the arm's true joint friction (default: the paper's, F_C = F_V = 1).
         gains: PID gains (default :class:`PidGains`, the paper's).
@@ -575,12 +571,10 @@ def build_arm_diagram(
             monitor_config, model_mass_error, model_friction_error, monitor_model,
             log_period, log_monitor).
     """
-    if scenario is not None:
-        if faults or options or gains or trajectory is not None or builder is not None:
-            raise ValueError("scenario: give either a Scenario or the run's options, not both")
-        from drake_fdi.scenario import scenario_diagram
-
-        return scenario_diagram(scenario)
+    if "scenario" in options:
+        raise TypeError(
+            "build_arm_diagram(scenario=) is gone: use drake_fdi.scenario_diagram(scenario)"
+        )
     builder = builder or DiagramBuilder()
     plant = add_two_link_arm(builder)
     handles = build_tracking_diagram(
@@ -602,15 +596,12 @@ def simulate_arm(
     duration: float = PAPER_DURATION,
     simulator_config: SimulatorConfig | None = None,
     progress: Callable[[float, float], None] | None = None,
-    scenario=None,
     **build_options,
 ) -> SimulationResult:
     """Simulates the paper's experiment and returns every logged signal.
 
     Args:
         faults: fault objects to inject.
-        scenario: a :class:`~drake_fdi.scenario.Scenario` holding the whole run instead
-            (then give no other option).
         duration: simulated time (s), > 0 (default: the paper's 20 s).
         simulator_config: Drake SimulatorConfig (default: :func:`default_simulator_config`).
         progress: called as ``progress(t, duration)`` as the simulation advances.
@@ -621,12 +612,10 @@ def simulate_arm(
         A :class:`~drake_fdi.results.SimulationResult`; ``result.diagnosis`` is the
         monitor's verdict, ``result.metadata["wall_time"]`` the time spent simulating.
     """
-    if scenario is not None:
-        if faults or build_options or simulator_config is not None:
-            raise ValueError("scenario: give either a Scenario or the run's options, not both")
-        from drake_fdi.scenario import simulate_scenario
-
-        return simulate_scenario(scenario, progress=progress)
+    if "scenario" in build_options:
+        raise TypeError(
+            "simulate_arm(scenario=) is gone: use drake_fdi.simulate_scenario(scenario)"
+        )
     duration = check_range("duration", duration, 0.0, 1e7)
     handles = build_arm_diagram(faults, **build_options)
     return handles.simulate(duration, simulator_config=simulator_config, progress=progress)

@@ -4,8 +4,9 @@
 The experiments: the 2-link arm tracks its 20 s trajectory; faults start at 10 s. Four
 single faults (increased resistance of 10 % of the run's maximal control torque of that
 joint, loss of efficiency of 5 %) on each joint, and the four cross-joint pairs of the
-paper's Table I. Each run is an independent simulation, sent as plain data to a pool
-of worker processes (Drake objects do not pickle). This module imports Drake only when
+paper's Table I. Each run is a Scenario, simulated by
+:func:`~drake_fdi.runs.simulate_scenarios` in worker processes (Drake objects do not
+pickle: the scenarios travel as YAML). This module imports Drake only when
 it runs something, so that the command line reads its constants quickly.
 """
 
@@ -17,6 +18,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
+from drake_fdi.arm import PAPER_DURATION, PAPER_FAULT_START, PAPER_HORIZON
 
 __all__ = [
     "EFFICIENCY_LOSS",
@@ -30,13 +33,8 @@ __all__ = [
     "SINGLE",
     "fault_spec",
     "reproduce",
+    "scenario",
 ]
-
-#: Duration of the paper's experiment (s), onset of its faults (s), and the isolation
-#: horizon T_F (s) that fits between them.
-PAPER_DURATION = 20.0
-PAPER_FAULT_START = 10.0
-PAPER_HORIZON = 9.5
 
 #: The arm's patterns in the paper's Table I order (f1: increased resistance, eq. 11;
 #: f2: loss of efficiency, eq. 12).
@@ -151,20 +149,31 @@ def reproduce(
     return summary
 
 
+def scenario(faults=()):
+    """The paper's run as a Scenario: the arm, its trajectory and PID, ``faults``, the
+    isolation horizon of 9.5 s."""
+    from drake_fdi.config import IsolatorConfig, MonitorConfig
+    from drake_fdi.scenario import Scenario
+
+    monitor = MonitorConfig(isolator=IsolatorConfig(horizon=PAPER_HORIZON))
+    return Scenario(duration=PAPER_DURATION, faults=list(faults), monitor=monitor)
+
+
 def _reproduce(folder, *, processes, progress) -> dict:
-    from drake_fdi.parallel import run_case, simulate_many
+    from drake_fdi.faults import make_fault
     from drake_fdi.plotting import plot_joints, plot_residual
+    from drake_fdi.runs import simulate_scenarios
+    from drake_fdi.scenario import simulate_scenario
 
     out = folder.path
     start = time.perf_counter()
     say = progress or (lambda message: None)
-    monitor = {"isolator": {"horizon": PAPER_HORIZON}}
 
     def elapsed():
         return time.perf_counter() - start
 
     say("nominal run (max control torque)")
-    nominal = run_case({"faults": [], "monitor": monitor})
+    nominal = simulate_scenario(scenario())
     max_torque = np.abs(nominal["commanded_actuation"]).max(axis=0)
     plot_joints(nominal, folder.file("fig1_joints.png"), title="Fig. 1 — joint motion (no fault)")
     say(f"nominal done ({elapsed():.1f} s); max |u| = {np.round(max_torque, 2).tolist()} N m")
@@ -172,12 +181,12 @@ def _reproduce(folder, *, processes, progress) -> dict:
     cases = [*SINGLE, *PAIRS]
     specs = {case: [fault_spec(lab, max_torque) for lab in case] for case in cases}
 
-    def report(done, total, case):
-        say(f"{done}/{total} runs done ({' + '.join(case['labels'])}, {elapsed():.1f} s)")
+    def report(done, total, index):
+        say(f"{done}/{total} runs done ({' + '.join(cases[index])}, {elapsed():.1f} s)")
 
-    runs = simulate_many(
-        [{"faults": specs[case], "labels": case, "monitor": monitor} for case in cases],
-        processes=max(1, processes),
+    runs = simulate_scenarios(
+        [scenario(make_fault(**spec) for spec in specs[case]) for case in cases],
+        workers=max(1, processes),
         progress=report,
     )
     results = dict(zip(cases, runs, strict=True))

@@ -1,59 +1,52 @@
-"""Many independent runs of the paper's experiment, in parallel worker processes
-(``drake-fdi paper``, studies). Monte Carlo campaigns with resumable results and metrics
-are :mod:`drake_fdi.campaign`.
+"""Deprecated (removed in 0.4.0): many runs of the paper's arm from plain-data "cases".
 
-Drake systems, contexts and plants do not pickle, so a case is plain data and each
-worker builds its own diagram. Results (numpy arrays) come back as SimulationResults.
+Use Scenarios and :func:`drake_fdi.runs.simulate_scenarios` (the campaigns' executor);
+``simulate_many`` and ``run_case`` convert their cases to Scenarios and warn.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from concurrent.futures import as_completed
-from concurrent.futures.process import BrokenProcessPool
 
-from drake_fdi.campaign.executors import process_pool
-from drake_fdi.faults import make_fault
+from drake_fdi._deprecation import warn_renamed
 
-__all__ = ["CASE_KEYS", "run_case", "simulate_many"]
+__all__ = ["CASE_KEYS", "run_case", "scenario_of_case", "simulate_many"]
 
 #: The keys a case may have (other keys, e.g. labels for the caller, are rejected
 #: unless listed in ``extra``).
 CASE_KEYS = ("faults", "monitor", "duration", "model_mass_error", "model_friction_error")
 
 
-def run_case(case: dict, *, extra: Sequence[str] = ("labels",)):
-    """One run of the arm from plain data.
-
-    ``case = {"faults": [{"kind": ..., "actuator": ..., ...}, ...], "monitor": {fields of
-    MonitorConfig, nested dicts for "detector" and "isolator"}, "duration": s,
-    "model_mass_error": e, "model_friction_error": e}``; every key is optional; keys in
-    ``extra`` are carried but not used.
-    """
+def scenario_of_case(case: dict, *, extra: Sequence[str] = ("labels",)):
+    """The Scenario of a 0.2 case dict (``{"faults": [...], "monitor": {...},
+    "duration": s, "model_mass_error": e, "model_friction_error": e}``)."""
     from drake_fdi._validation import from_plain
-    from drake_fdi.experiment import simulate_arm
-    from drake_fdi.monitor import MonitorConfig
-    from drake_fdi.paper import PAPER_DURATION
+    from drake_fdi.config import MonitorConfig
+    from drake_fdi.faults import make_fault
+    from drake_fdi.scenario import ModelConfig, Scenario
 
     unknown = sorted(set(case) - set(CASE_KEYS) - set(extra))
     if unknown:
         raise ValueError(f"case: unknown key(s) {unknown}; expected some of {list(CASE_KEYS)}")
-    faults = [make_fault(**spec) for spec in case.get("faults", ())]
-    config = from_plain(MonitorConfig, case.get("monitor", {}), who="case['monitor']")
-    return simulate_arm(
-        faults,
-        duration=case.get("duration", PAPER_DURATION),
-        monitor_config=config,
-        model_mass_error=case.get("model_mass_error", 0.0),
-        model_friction_error=case.get("model_friction_error", 0.0),
+    scenario = Scenario(
+        faults=[make_fault(**spec) for spec in case.get("faults", ())],
+        monitor=from_plain(MonitorConfig, case.get("monitor", {}), who="case['monitor']"),
+        model=ModelConfig(
+            mass_error=case.get("model_mass_error", 0.0),
+            friction_error=case.get("model_friction_error", 0.0),
+        ),
     )
+    if "duration" in case:
+        scenario.duration = case["duration"]
+    return scenario
 
 
-_GUARD_HINT = (
-    "the worker processes died while starting. They are spawned and re-import the "
-    "__main__ module: if you call simulate_many from a script, put the call under "
-    '`if __name__ == "__main__":` (or pass processes=1)'
-)
+def run_case(case: dict, *, extra: Sequence[str] = ("labels",)):
+    """Deprecated: ``simulate_scenario(scenario_of_case(case))``."""
+    from drake_fdi.scenario import simulate_scenario
+
+    warn_renamed("drake_fdi.parallel.run_case", "drake_fdi.simulate_scenario(Scenario(...))")
+    return simulate_scenario(scenario_of_case(case, extra=extra))
 
 
 def simulate_many(
@@ -63,38 +56,24 @@ def simulate_many(
     progress: Callable[[int, int, dict], None] | None = None,
     extra: Sequence[str] = ("labels",),
 ) -> list:
-    """Runs every case (see :func:`run_case`); returns the results in the cases' order.
+    """Deprecated: :func:`drake_fdi.runs.simulate_scenarios` of the cases' Scenarios.
 
     Args:
-        cases: plain-data cases.
-        processes: worker processes (spawned); 1 runs them in this process.
+        cases: plain-data cases (see :func:`scenario_of_case`).
+        processes: worker processes; 1 runs them in this process.
         progress: called as ``progress(done, total, case)`` after each run.
         extra: keys the cases carry for the caller (not run options).
     """
+    from drake_fdi.runs import simulate_scenarios
+
+    warn_renamed("drake_fdi.parallel.simulate_many", "drake_fdi.runs.simulate_scenarios(scenarios)")
     if isinstance(processes, bool) or not isinstance(processes, int) or processes < 1:
         raise ValueError(f"processes must be an integer >= 1, got {processes!r}")
     cases = list(cases)
-    results: list = [None] * len(cases)
-    if processes == 1:
-        for i, case in enumerate(cases):
-            results[i] = run_case(case, extra=extra)
-            if progress:
-                progress(i + 1, len(cases), case)
-        return results
-    for case in cases:  # plain-data errors here, not in a worker
-        unknown = sorted(set(case) - set(CASE_KEYS) - set(extra))
-        if unknown:
-            raise ValueError(f"case: unknown key(s) {unknown}; expected some of {list(CASE_KEYS)}")
-    pool = process_pool(processes)
-    try:
-        futures = {pool.submit(run_case, case, extra=extra): i for i, case in enumerate(cases)}
-        for done, future in enumerate(as_completed(futures), 1):
-            i = futures[future]
-            results[i] = future.result()
-            if progress:
-                progress(done, len(cases), cases[i])
-    except BrokenProcessPool as e:
-        raise RuntimeError(f"simulate_many: {_GUARD_HINT}") from e
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-    return results
+    scenarios = [scenario_of_case(case, extra=extra) for case in cases]
+
+    def report(done, total, index):
+        if progress:
+            progress(done, total, cases[index])
+
+    return simulate_scenarios(scenarios, workers=processes, progress=report)

@@ -38,6 +38,7 @@ from pydrake.systems.analysis import SimulatorConfig
 
 from drake_fdi._validation import as_finite_vector, check_finite, check_range
 from drake_fdi._yaml import loads_typed, read_text
+from drake_fdi.arm import PAPER_DURATION
 from drake_fdi.excitation import ExcitationConfig
 from drake_fdi.experiment import (
     STEPS_PER_VIBRATION_PERIOD,
@@ -48,7 +49,6 @@ from drake_fdi.experiment import (
 from drake_fdi.faults import IncreasedResistance, LockedJoint, LossOfEfficiency, Vibration
 from drake_fdi.friction import CoulombViscousFriction
 from drake_fdi.monitor import MonitorConfig
-from drake_fdi.paper import PAPER_DURATION
 from drake_fdi.robot import RobotConfig
 from drake_fdi.sensing import SensingConfig
 from drake_fdi.trajectories import PaperTrajectory, Waypoints

@@ -14,35 +14,29 @@ import argparse
 import json
 from pathlib import Path
 
-from drake_fdi.paper import PAPER_HORIZON
-from drake_fdi.parallel import simulate_many
+from drake_fdi import LossOfEfficiency
+from drake_fdi.paper import scenario
+from drake_fdi.runs import simulate_scenarios
+from drake_fdi.scenario import ModelConfig
 
 FRACTIONS = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)
 MODELS = {
-    "exact model": {},
-    "masses 5 %, friction 20 % off": {"model_mass_error": 0.05, "model_friction_error": 0.2},
+    "exact model": ModelConfig(),
+    "masses 5 %, friction 20 % off": ModelConfig(mass_error=0.05, friction_error=0.2),
 }
-#: The paper's timeline: faults at 10 s in 20 s runs, so the isolation horizon is 9.5 s.
-MONITOR = {"isolator": {"horizon": PAPER_HORIZON}}
 
 
 def study(*, fractions=FRACTIONS, joints=(0, 1), processes: int = 2, progress=None) -> list:
     """One row per (model, joint, fraction): detection delay, status, identified K."""
-    cases = [
-        {
-            "faults": [dict(kind="efficiency", actuator=j, fraction=k, start=10.0)],
-            "monitor": MONITOR,
-            **errors,
-            "model": name,
-            "joint": j,
-            "fraction": k,
-        }
-        for name, errors in MODELS.items()
-        for j in joints
-        for k in fractions
-    ]
-    extra = ("model", "joint", "fraction")
-    results = simulate_many(cases, processes=processes, progress=progress, extra=extra)
+    cases, scenarios = [], []
+    for name, model in MODELS.items():
+        for j in joints:
+            for k in fractions:
+                run = scenario([LossOfEfficiency(j, k, start=10.0)])  # the paper's timeline
+                run.model = model
+                scenarios.append(run)
+                cases.append({"model": name, "joint": j, "fraction": k})
+    results = simulate_scenarios(scenarios, workers=processes, progress=progress)
     rows = []
     for case, r in zip(cases, results, strict=True):
         d = r.diagnosis

@@ -449,9 +449,10 @@ def test_outputs_of_a_run_appear_together_with_a_manifest(tmp_path, capsys):
 # --- 11-12. worker processes -------------------------------------------------------------
 
 _LONG_CASES = (
-    "from drake_fdi.parallel import simulate_many\n"
+    "from drake_fdi import Scenario\n"
+    "from drake_fdi.runs import simulate_scenarios\n"
     "if __name__ == '__main__':\n"
-    "    simulate_many([{'duration': 20.0}] * 4, processes=2)\n"
+    "    simulate_scenarios([Scenario(duration=20.0)] * 4, workers=2)\n"
 )
 
 
@@ -491,8 +492,9 @@ def test_workers_exit_when_their_parent_is_killed(tmp_path):
 def test_missing_main_guard_is_explained(tmp_path):
     script = tmp_path / "unguarded.py"
     script.write_text(
-        "from drake_fdi.parallel import simulate_many\n"
-        "simulate_many([{'duration': 0.1}] * 2, processes=2)\n"
+        "from drake_fdi import Scenario\n"
+        "from drake_fdi.runs import simulate_scenarios\n"
+        "simulate_scenarios([Scenario(duration=0.1)] * 2, workers=2)\n"
     )
     result = subprocess.run(
         [sys.executable, str(script)], capture_output=True, text=True, timeout=120

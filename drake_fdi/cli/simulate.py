@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from drake_fdi.arm import ARM_JOINT_NAMES
+from drake_fdi.arm import ARM_JOINT_NAMES, PAPER_DURATION, PAPER_FAULT_START
 from drake_fdi.cli._common import (
     CliError,
     Progress,
@@ -16,7 +16,6 @@ from drake_fdi.cli._common import (
     use_file_backend,
 )
 from drake_fdi.faults import FAULT_KINDS, FAULT_TYPES, SIZE_FIELDS, make_fault
-from drake_fdi.paper import PAPER_DURATION, PAPER_FAULT_START
 
 __all__ = ["FAULT_HELP", "add_parser", "parse_fault", "run"]
 
@@ -271,7 +270,9 @@ def _simulate(args, options, folder) -> None:
     progress = None if args.quiet else Progress("simulate")
     try:
         if "scenario" in options:
-            result = simulate_arm(scenario=options["scenario"], progress=progress)
+            from drake_fdi.scenario import simulate_scenario
+
+            result = simulate_scenario(options["scenario"], progress=progress)
         else:
             result = simulate_arm(
                 options["faults"],
