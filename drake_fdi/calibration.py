@@ -12,7 +12,9 @@ whose RMS joint speed is below :data:`MIN_RMS_SPEED` is refused (:func:`require_
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -21,11 +23,14 @@ from drake_fdi._validation import as_log, check_range
 
 #: The most samples the observer's calibration resamples a log to (10 h at 256 Hz).
 MAX_RESAMPLED = 10_000_000
+#: The ``format`` entry of a calibration file (:meth:`ThresholdCalibration.save`).
+CALIBRATION_FORMAT = "drake_fdi threshold calibration 1"
 #: The least RMS joint speed (rad/s; m/s for prismatic joints) of a log to calibrate or
 #: identify from: √(time average of |v|²) over the log.
 MIN_RMS_SPEED = 0.01
 
 __all__ = [
+    "CALIBRATION_FORMAT",
     "MIN_RMS_SPEED",
     "ThresholdCalibration",
     "calibrate_observer_thresholds",
@@ -95,6 +100,61 @@ class ThresholdCalibration:
         if any(self.speed_gain):
             out["friction_bound"] = np.asarray(self.speed_gain, dtype=float)
         return out
+
+    def to_dict(self) -> dict:
+        """Plain data (JSON-ready)."""
+        return {**asdict(self), "speed_gain": [float(k) for k in self.speed_gain]}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> ThresholdCalibration:
+        """The inverse of :meth:`to_dict`; ValueError for a missing or bad field."""
+        if not isinstance(data, dict) or "floor" not in data:
+            raise ValueError("a threshold calibration needs a 'floor' (J)")
+        known = {"floor", "speed_gain", "window", "quantile", "margin", "covered"}
+        unknown = sorted(set(data) - known - {"format"})
+        if unknown:
+            raise ValueError(f"unknown field(s) {unknown} of a threshold calibration")
+        fields = {k: data[k] for k in known if k in data}
+        for name in ("floor", "window", "quantile", "margin", "covered"):
+            if name in fields:
+                value = fields[name]
+                if isinstance(value, bool) or not isinstance(value, int | float):
+                    raise ValueError(f"{name} must be a number, got {value!r}")
+        gain = np.asarray(fields.get("speed_gain", ()), dtype=float).ravel()
+        if not np.all(np.isfinite(gain)) or np.any(gain < 0):
+            raise ValueError(f"speed_gain must be finite and >= 0, got {fields['speed_gain']!r}")
+        fields["speed_gain"] = tuple(map(float, gain))
+        if not (np.isfinite(fields["floor"]) and fields["floor"] >= 0):
+            raise ValueError(f"floor must be finite and >= 0, got {fields['floor']!r}")
+        if "window" in fields and not (np.isfinite(fields["window"]) and fields["window"] > 0):
+            raise ValueError(f"window must be finite and > 0, got {fields['window']!r}")
+        return cls(**fields)
+
+    def save(self, path) -> None:
+        """Writes the calibration as JSON (``drake-fdi monitor --threshold FILE``)."""
+        Path(path).write_text(
+            json.dumps({"format": CALIBRATION_FORMAT, **self.to_dict()}, indent=2) + "\n"
+        )
+
+    @classmethod
+    def load(cls, path) -> ThresholdCalibration:
+        """The calibration :meth:`save` wrote; ValueError naming the file otherwise."""
+        where = f"the calibration file {str(path)!r}"
+        try:
+            data = json.loads(Path(path).read_text())
+        except OSError as e:
+            raise ValueError(f"cannot read {where}: {e.strerror or e}") from None
+        except ValueError as e:
+            raise ValueError(f"{where} is not JSON: {e}") from None
+        if not isinstance(data, dict) or data.get("format") != CALIBRATION_FORMAT:
+            raise ValueError(
+                f"{where} is not a threshold calibration (its format is not "
+                f"{CALIBRATION_FORMAT!r}; ThresholdCalibration.save writes one)"
+            )
+        try:
+            return cls.from_dict(data)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"{where}: {e}") from None
 
     def on_log(self, t, x, nq: int) -> np.ndarray:
         """th(t) on a log of states ``x`` (N, nq + nv), as the block computes it."""
