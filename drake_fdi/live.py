@@ -539,6 +539,7 @@ class LiveMonitor:
             utime, x, u, receipt = (np.concatenate(a) for a in zip(*run.pending, strict=True))
             run.pending = []
             steps = np.diff(utime) if run.last is None else np.diff(np.r_[run.last, utime])
+            steps = steps[: self.stream.estimate_samples]  # whatever the batches: the same h
             self.period = float(np.median(steps)) * 1e-6
             self._event(
                 "period",
@@ -875,7 +876,6 @@ class LiveRecord:
     """
 
     def __init__(self, folder, plant, monitor: LiveMonitor):
-        from drake_fdi._journal import JsonLinesJournal, Syncer
         from drake_fdi._plant import actuator_joint_names
         from drake_fdi.logs import _csv_joints
 
@@ -904,14 +904,27 @@ class LiveRecord:
         self._q = np.array([j.position_start() for j in joints.values()], dtype=int)
         self._v = nq + np.array([j.velocity_start() for j in joints.values()], dtype=int)
         self.monitor = monitor
-        self.syncer = Syncer()
-        self.events = JsonLinesJournal(self.path / "verdicts.jsonl", self.syncer)
+        self.syncer = None
+        self.events = None  # opened with the first run (a first message that does not
+        self._early: list[dict] = []  # fit the monitor leaves nothing but the folder)
         self.log = None
         self.logs: list[str] = []
         self.extra: dict = {}
 
+    def _open(self) -> None:
+        from drake_fdi._journal import JsonLinesJournal, Syncer
+
+        if self.events is None:
+            self.syncer = Syncer()
+            self.events = JsonLinesJournal(self.path / "verdicts.jsonl", self.syncer)
+            for entry in self._early:
+                self.events.append(entry)
+            self._early.clear()
+
     def start_run(self, index: int, origin: int) -> str:
         from drake_fdi._journal import CsvJournal
+
+        self._open()
 
         name = "log.csv" if index == 1 else f"log-{index}.csv"
         self.log = CsvJournal(self.path / name, self.header, syncer=self.syncer)
@@ -929,7 +942,10 @@ class LiveRecord:
         self.log.append(rows)
 
     def event(self, event: LiveEvent) -> None:
-        self.events.append(event.to_dict())
+        if self.events is None:
+            self._early.append(event.to_dict())
+        else:
+            self.events.append(event.to_dict())
 
     def flush_if_due(self) -> None:
         """Writes the rows waiting in memory once they have waited ``write_period``."""
@@ -975,6 +991,7 @@ class LiveRecord:
     def close(self, monitor: LiveMonitor) -> None:
         from drake_fdi._journal import write_atomic
 
+        self._open()
         self.end_run()
         runs = monitor.runs
         last = runs[-1]["diagnosis"] if runs else monitor.diagnosis().to_dict()

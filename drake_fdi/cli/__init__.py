@@ -14,13 +14,15 @@ from __future__ import annotations
 
 import sys
 
-from drake_fdi.cli import analyze, campaign, identify, paper, simulate
+from drake_fdi.cli import analyze, campaign, identify, monitor, paper, play, simulate
 from drake_fdi.cli._common import CliError, Parser
 from drake_fdi.cli.simulate import parse_fault
 
 __all__ = ["CliError", "main", "make_parser", "parse_fault"]
 
-_COMMANDS = {module.NAME: module for module in (simulate, paper, identify, analyze, campaign)}
+_COMMANDS = {
+    module.NAME: module for module in (simulate, paper, identify, analyze, campaign, play, monitor)
+}
 
 
 def make_parser() -> Parser:
