@@ -320,6 +320,7 @@ class LiveMonitor:
         self._next_publish = 0.0
         self._noted: dict[str, float] = {}
         self._subscribed: set[int] = set()
+        self._lcm = None  # the last one polled: close() publishes the final verdict there
         self._latency: list[np.ndarray] | None = [] if record_latency else None
         self.events: list[LiveEvent] = []  # since the last process()/poll()
         self.closed = False
@@ -357,6 +358,7 @@ class LiveMonitor:
             raise ValueError(f"timeout must be a finite number >= 0, got {timeout!r}")
         self._check_open()
         self.subscribe(lcm)
+        self._lcm = lcm
         end = time.monotonic() + timeout
         done = 0
         while True:
@@ -557,7 +559,7 @@ class LiveMonitor:
         steps = utime - prev
         gaps = np.flatnonzero(steps > self.stream.gap * h_us)
         n_messages = len(utime)
-        invalid_rows = ~(np.isfinite(x).all(axis=1) & np.isfinite(u).all(axis=1))
+        invalid_rows = ~_valid_rows(x, u)
         t_invalid = (
             (int(utime[np.argmax(invalid_rows)]) - run.origin) * 1e-6
             if invalid_rows.any()
@@ -601,7 +603,10 @@ class LiveMonitor:
                 samples=n_bad,
             )
         t = (utime - run.origin) * 1e-6
-        self.kernel.update(run.state, t, x, u)
+        if gaps.size or invalid_rows.any():
+            self._update_in_stretches(run, t, x, u)
+        else:
+            self.kernel.update(run.state, t, x, u)
         done = time.perf_counter_ns()
         if self._latency is not None:
             self._latency.append(done - receipt)
@@ -615,6 +620,20 @@ class LiveMonitor:
         self._check_verdict(run, float(t[-1]))
         return len(t)
 
+    def _update_in_stretches(self, run, t, x, u) -> None:
+        """The kernel fed up to each invalid stretch, then from it: a batch never holds
+        valid samples before an invalid one. (MonitorKernel.update applies a restart's
+        effects — the window refilled, the isolator's gap — to its whole batch, so the
+        decision instants before the gap in the same batch would see them; cut there,
+        the result is that of sample-by-sample feeding.)"""
+        valid = _valid_rows(x, u)
+        previous = self.kernel.layout.view(run.state).clock[2] > 0.5 or run.samples == 0
+        starts = np.flatnonzero(~valid & np.r_[previous, valid[:-1]])
+        cuts = [0, *starts[starts > 0].tolist(), len(t)]
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            if b > a:
+                self.kernel.update(run.state, t[a:b], x[a:b], u[a:b])
+
     # -- runs ------------------------------------------------------------------------
     def _start_run(self, origin: int, *, reason: str) -> None:
         index = len(self._runs) + 1
@@ -625,7 +644,8 @@ class LiveMonitor:
             self._event(
                 "start",
                 f"monitoring {self.channel}: {self.joints.describe()}; u = the "
-                f"{self.torque} torque ({self.format.torque[self.torque]})",
+                f"{self.torque} torque ({self.format.torque[self.torque]}); t = 0 s at "
+                f"utime {origin}",
                 None,
                 utime_origin=origin,
             )
@@ -775,14 +795,17 @@ class LiveMonitor:
         return np.concatenate(self._latency) if self._latency else np.zeros(0, dtype=np.int64)
 
     def close(self) -> Diagnosis:
-        """Processes what is queued, ends the run and closes the record (its
-        diagnosis.json); returns the last run's diagnosis. Idempotent."""
+        """Processes what is queued, publishes the final verdict (on the LCM last
+        polled), ends the run and closes the record (its diagnosis.json); returns the
+        last run's diagnosis. Idempotent."""
         if self.closed:
             return self.diagnosis()
         try:
             if self._queue:
                 self.process()
         finally:
+            if self._lcm is not None and self.publish_channel is not None:
+                self._lcm.Publish(self.publish_channel, self.verdict_message().encode())
             self._end_run()
             self.closed = True
             self._event(
@@ -1008,6 +1031,16 @@ class LiveRecord:
         write_atomic(self.path / "diagnosis.json", json.dumps(out, indent=2, default=str) + "\n")
         self.events.close()
         self.syncer.stop()
+
+
+def _valid_rows(x, u) -> np.ndarray:
+    """The kernel's rule: a row is valid when Σx² and Σu² are below VALID_LIMIT²."""
+    from drake_fdi._numeric import VALID_LIMIT_SQUARED
+
+    with np.errstate(invalid="ignore", over="ignore"):
+        return (np.einsum("ij,ij->i", x, x) < VALID_LIMIT_SQUARED) & (
+            np.einsum("ij,ij->i", u, u) < VALID_LIMIT_SQUARED
+        )
 
 
 def _is_log(name: str) -> bool:
