@@ -119,12 +119,12 @@ def run(args) -> None:
         raise CliError("--model and --friction: give one of them (a model holds its friction)")
     if args.model is not None and not Path(args.model).is_file():
         raise CliError(f"--model {args.model!r} is not a file")
+    if "mode=w" in args.lcm_url or "mode=a" in args.lcm_url:
+        raise CliError(f"--lcm-url {args.lcm_url!r}: monitor reads; a log is read without ?mode=")
     try:
         check_lcm_url(args.lcm_url, flag="--lcm-url")
     except ValueError as e:
         raise CliError(str(e)) from None
-    if "mode=w" in args.lcm_url or "mode=a" in args.lcm_url:
-        raise CliError(f"--lcm-url {args.lcm_url!r}: monitor reads; a log is read without ?mode=")
     threshold = _threshold(args.threshold)
     joints = None if args.joints is None else [j.strip() for j in args.joints.split(",")]
     out = Path(args.out)

@@ -62,16 +62,16 @@ def run(args) -> None:
         )
     rate = None if args.rate == "max" else number("--rate", args.rate, low=0, high=1e6)
     utime_start = number("--utime-start", args.utime_start, integer=True)
-    try:
-        check_lcm_url(args.lcm_url, flag="--lcm-url")
-    except ValueError as e:
-        raise CliError(str(e)) from None
     if args.lcm_url.startswith("file:") and not (
         "mode=w" in args.lcm_url or "mode=a" in args.lcm_url
     ):
         raise CliError(
             f"--lcm-url {args.lcm_url!r}: play writes; an LCM log URL needs ?mode=w (or ?mode=a)"
         )
+    try:
+        check_lcm_url(args.lcm_url, flag="--lcm-url")
+    except ValueError as e:
+        raise CliError(str(e)) from None
     log = Path(args.log)
     if not log.exists():
         raise CliError(f"LOG {args.log!r} does not exist")

@@ -1,0 +1,276 @@
+"""Logs played onto LCM as status messages, with a fault injected (issue 19)."""
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from drake import lcmt_iiwa_status, lcmt_panda_status
+from pydrake.lcm import DrakeLcm
+from synthetic_logs import arm_log, arm_plant_from_urdf, write_csv, write_npz
+
+from drake_fdi.cli import main
+from drake_fdi.player import InjectedFault, parse_injection, play, read_recording
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return arm_plant_from_urdf()
+
+
+@pytest.fixture(scope="module")
+def log(plant):
+    return arm_log(plant, duration=1.0)
+
+
+def text_run(folder, n=50, joints=7):
+    """A run in plain text as the shared Panda run is laid out."""
+    folder.mkdir()
+    t = 0.001 * np.arange(n) + 5.0
+    rng = np.random.default_rng(0)
+    q, v, tau = (rng.normal(size=(n, joints)) for _ in range(3))
+    np.savetxt(folder / "time.txt", t)
+    for name, a in (("positions", q), ("velocity", v), ("torques", tau)):
+        np.savetxt(folder / f"{name}.txt", a.ravel())
+    return t, q, v, tau
+
+
+def test_a_text_run_is_read_with_its_torque_in_both_fields(tmp_path):
+    t, q, v, tau = text_run(tmp_path / "run")
+    recording = read_recording(tmp_path / "run")
+    np.testing.assert_allclose(recording.time, t - t[0], atol=1e-12)
+    np.testing.assert_array_equal(recording.position, q)
+    np.testing.assert_array_equal(recording.commanded, tau)
+    np.testing.assert_array_equal(recording.measured, tau)
+    assert recording.joint_names == tuple(f"panda_joint{i}" for i in range(1, 8))
+    assert read_recording(tmp_path / "run", message="iiwa").joint_names[0] == "iiwa_joint_1"
+
+
+def test_bad_text_runs_are_refused_naming_the_file(tmp_path):
+    text_run(tmp_path / "run")
+    (tmp_path / "run" / "velocity.txt").write_text("1\n2\n")
+    with pytest.raises(ValueError) as e:
+        read_recording(tmp_path / "run")
+    assert str(e.value) == (
+        f"'{tmp_path}/run/velocity.txt' holds 2 numbers; 7 per sample of time.txt (50 "
+        "samples) are 350"
+    )
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match=r"is a folder without \['time.txt', 'positions.txt'"):
+        read_recording(tmp_path / "empty")
+
+
+def test_csv_and_npz_logs_are_read_for_a_plant(plant, log, tmp_path):
+    t, x, u = log
+    for path in (write_csv(tmp_path / "a.csv", t, x, u), write_npz(tmp_path / "a.npz", t, x, u)):
+        recording = read_recording(path, plant=plant)
+        assert recording.joint_names == ("J1", "J2")
+        np.testing.assert_array_equal(recording.velocity, x[:, 2:])
+        np.testing.assert_array_equal(recording.commanded, u)
+    with pytest.raises(ValueError, match=r"^plant: a log file .* is read for a plant"):
+        read_recording(tmp_path / "a.csv")
+
+
+def test_an_injected_loss_of_efficiency_changes_only_the_command_after_the_onset(plant, log):
+    t, x, u = log
+    recording = read_recording_of(t, x, u)
+    faulty = InjectedFault("efficiency", 1, 0.25, start=0.5, end=0.8).apply(recording)
+    on = (t >= 0.5) & (t < 0.8)
+    np.testing.assert_array_equal(faulty.commanded[on, 1], u[on, 1] / 0.75)
+    np.testing.assert_array_equal(faulty.commanded[~on], u[~on])
+    np.testing.assert_array_equal(faulty.commanded[:, 0], u[:, 0])
+    np.testing.assert_array_equal(faulty.measured, u)  # what the joint felt: as recorded
+    np.testing.assert_array_equal(faulty.velocity, recording.velocity)
+    resisted = InjectedFault("resistance", 0, 2.0, start=0.5).apply(recording)
+    after = t >= 0.5
+    np.testing.assert_allclose(
+        resisted.commanded[after, 0], u[after, 0] + 2.0 * np.tanh(x[after, 2] / 1e-2)
+    )
+
+
+def read_recording_of(t, x, u):
+    from drake_fdi.player import Recording
+
+    return Recording(t, x[:, :2], x[:, 2:], u, u.copy(), ("J1", "J2"), "the arm")
+
+
+def test_injections_parse_like_simulates_faults():
+    names = tuple(f"panda_joint{i}" for i in range(1, 8))
+    fault = parse_injection("efficiency:joint=3:magnitude=0.1:start=14", names)
+    assert fault == InjectedFault("efficiency", 3, 0.1, start=14.0)
+    assert fault.describe(names) == (
+        "loss of efficiency K = 0.1 (command = recorded torque / (1 - K)) on joint 3 "
+        "(panda_joint4) from t = 14 s"
+    )
+    assert parse_injection("efficiency:joint=panda_joint2:fraction=0.2", names).joint == 1
+    cases = {
+        "locked:joint=1": "--inject 'locked:joint=1': unknown kind 'locked'; expected one of "
+        "efficiency, resistance",
+        "efficiency:joint=9:magnitude=0.1": "--inject 'efficiency:joint=9:magnitude=0.1': joint "
+        "must be one of 0 (panda_joint1), 1 (panda_joint2), 2 (panda_joint3), 3 (panda_joint4), "
+        "4 (panda_joint5), 5 (panda_joint6), 6 (panda_joint7), got 9",
+        "efficiency:joint=1:magnitude=1": "--inject 'efficiency:joint=1:magnitude=1': magnitude "
+        "must be < 1 for a loss of efficiency (K = 1: the actuator delivers nothing, no command "
+        "makes the recorded torque), got 1.0",
+        "efficiency:joint=1": "--inject 'efficiency:joint=1': give magnitude=",
+        "efficiency:joint=1:magnitude=0.1:speed=2": "--inject "
+        "'efficiency:joint=1:magnitude=0.1:speed=2': unknown field 'speed'; expected joint, "
+        "magnitude, start, end",
+        "efficiency:joint=1:magnitude=x": "--inject 'efficiency:joint=1:magnitude=x': magnitude "
+        "must be a number, got 'x'",
+    }
+    for text, message in cases.items():
+        with pytest.raises(ValueError) as e:
+            parse_injection(text, names)
+        assert str(e.value) == message
+
+
+def test_play_publishes_every_sample_with_its_utime(plant, log):
+    t, x, u = log
+    lcm = DrakeLcm("memq://")
+    got = []
+    lcm.Subscribe("ARM", lambda b: got.append(lcmt_panda_status.decode(b)))
+    result = play(read_recording_of(t, x, u), lcm, channel="ARM", rate=None, utime_start=7)
+    lcm.HandleSubscriptions(0)
+    assert result["messages"] == len(t) == len(got)
+    assert [m.utime for m in got[:3]] == [7, 1007, 2007]
+    np.testing.assert_array_equal([m.joint_torque_desired for m in got], u)
+    np.testing.assert_array_equal([m.joint_velocity for m in got], x[:, 2:])
+    iiwa = []
+    lcm.Subscribe("IIWA", lambda b: iiwa.append(lcmt_iiwa_status.decode(b)))
+    play(read_recording_of(t[:5], x[:5], u[:5]), lcm, channel="IIWA", message="iiwa", rate=None)
+    lcm.HandleSubscriptions(0)
+    # the iiwa's torques are negative with respect to Drake's conventions
+    np.testing.assert_array_equal([m.joint_torque_commanded for m in iiwa], -u[:5])
+
+
+def test_play_keeps_the_logs_timing(plant, log):
+    t, x, u = log
+    lcm = DrakeLcm("memq://")
+    started = time.perf_counter()
+    result = play(read_recording_of(t[:201], x[:201], u[:201]), lcm, rate=2.0)
+    wall = time.perf_counter() - started
+    assert 0.1 - 0.005 < wall < 0.1 + 0.1  # 0.2 s of the log at twice its speed
+    stopped = play(read_recording_of(t, x, u), lcm, rate=None, stop=lambda: True)
+    assert result["messages"] == 201 and stopped["messages"] == 0
+
+
+def test_play_command_line_errors_are_one_line(tmp_path, capsys):
+    cases = [
+        (
+            ["play", str(tmp_path), "--lcm-url", f"file://{tmp_path}/a.lcmlog"],
+            f"--lcm-url 'file://{tmp_path}/a.lcmlog': play writes; an LCM log URL needs ?mode=w "
+            "(or ?mode=a)",
+        ),
+        (
+            ["play", str(tmp_path), "--lcm-url", "memq://", "--message", "ur5"],
+            "--message must be one of panda, iiwa, got 'ur5'",
+        ),
+        (
+            ["play", str(tmp_path / "none"), "--lcm-url", "memq://"],
+            f"LOG '{tmp_path}/none' does not exist",
+        ),
+        (
+            ["play", str(tmp_path), "--lcm-url", "memq://", "--rate", "fast"],
+            "--rate must be a number, got 'fast'",
+        ),
+    ]
+    for argv, message in cases:
+        assert main(argv) == 2
+        assert capsys.readouterr().err == f"drake-fdi: error: {message}\n"
+    text_run(tmp_path / "run")
+    argv = ["play", str(tmp_path / "run"), "--lcm-url", "memq://", "--inject"]
+    assert main([*argv, "efficiency:joint=3:magnitude=0.1:start=99"]) == 2
+    assert capsys.readouterr().err == (
+        "drake-fdi: error: --inject 'efficiency:joint=3:magnitude=0.1:start=99': start = 99 s "
+        "is after the log's end (0.049 s)\n"
+    )
+
+
+def test_monitor_command_line_errors_are_one_line(tmp_path, capsys):
+    cases = [
+        (
+            ["monitor", "--lcm-url", "memq://", "--out", str(tmp_path / "o"), "--torque", "x"],
+            "--torque must be one of commanded, measured, got 'x'",
+        ),
+        (
+            ["monitor", "--lcm-url", "tcp://x", "--out", str(tmp_path / "o")],
+            "--lcm-url 'tcp://x': unknown LCM provider 'tcp'; expected memq:// (one process), "
+            "udpm://GROUP:PORT?ttl=N (a network) or file:///PATH (an LCM log)",
+        ),
+        (
+            [
+                "monitor",
+                "--lcm-url",
+                "memq://",
+                "--out",
+                str(tmp_path / "o"),
+                "--threshold",
+                "a.json",
+            ],
+            "--threshold: cannot read the calibration file 'a.json': No such file or directory",
+        ),
+        (
+            ["monitor", "--lcm-url", "memq://", "--out", str(tmp_path / "o"), "--joints", "J1,J9"],
+            "--joints: no 1-dof joint 'J9' in the plant; its joints: ['J1', 'J2']",
+        ),
+        (
+            [
+                "monitor",
+                "--lcm-url",
+                "memq://",
+                "--out",
+                str(tmp_path / "o"),
+                "--publish-rate",
+                "0",
+            ],
+            "--publish-rate must be in (0, 10000], got '0'",
+        ),
+    ]
+    for argv, message in cases:
+        assert main(argv) == 2
+        assert capsys.readouterr().err == f"drake-fdi: error: {message}\n"
+
+
+@pytest.mark.sim
+def test_a_killed_monitor_leaves_a_log_of_whole_lines(plant, tmp_path):
+    """kill -9 of a monitor reading an LCM log at its own timing: what it recorded is a
+    log of whole lines that holds all but (at most) the last second it received."""
+    t, x, u = arm_log(plant, duration=6.0)
+    log = write_csv(tmp_path / "arm.csv", t, x, u)
+    lcmlog = tmp_path / "arm.lcmlog"
+    run = [sys.executable, "-m", "drake_fdi.cli"]
+    played = subprocess.run(  # at its own timing: the LCM log holds the timing
+        [*run, "play", str(log), "--lcm-url", f"file://{lcmlog}?mode=w"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert played.returncode == 0, played.stderr
+    out = tmp_path / "rec"
+    monitor = subprocess.Popen(
+        [*run, "monitor", "--lcm-url", f"file://{lcmlog}", "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    csv = out / "log.csv"
+    try:
+        deadline = time.monotonic() + 60
+        while not csv.is_file():  # the first message came (the log replays from here)
+            assert time.monotonic() < deadline, "the monitor recorded nothing in 60 s"
+            time.sleep(0.01)
+        first = time.monotonic()
+        time.sleep(3.0)
+        monitor.kill()
+        received = time.monotonic() - first  # s of the log it had received, about
+    finally:
+        monitor.wait(timeout=30)
+    from drake_fdi.logs import load_log
+
+    assert csv.read_text().endswith("\n")  # whole lines only
+    tr, xr, ur, _ = load_log(csv, plant)
+    assert tr[-1] >= received - 1.0
+    np.testing.assert_array_equal(xr[:, 2:], x[: len(tr), 2:])
+    np.testing.assert_array_equal(ur, u[: len(tr)])
+    assert not (out / "diagnosis.json").exists()  # killed: no clean stop
