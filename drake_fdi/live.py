@@ -609,7 +609,7 @@ class LiveMonitor:
             self.kernel.update(run.state, t, x, u)
         done = time.perf_counter_ns()
         if self._latency is not None:
-            self._latency.append(done - receipt)
+            self._latency.append(np.stack([receipt, np.full(len(receipt), done)]))
         self._last_receipt = time.monotonic()
         run.last = int(utime[-1])
         run.samples += len(t)
@@ -790,9 +790,18 @@ class LiveMonitor:
     def latencies(self) -> np.ndarray:
         """Per sample from a message, ns from its receipt to its verdict (with
         ``record_latency``)."""
+        receipt, done = self.receipts_and_verdicts()
+        return done - receipt
+
+    def receipts_and_verdicts(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per sample from a message, its receipt and the end of its kernel update
+        (``time.perf_counter_ns()``; with ``record_latency``)."""
         if self._latency is None:
             raise ValueError("latencies: construct the LiveMonitor with record_latency=True")
-        return np.concatenate(self._latency) if self._latency else np.zeros(0, dtype=np.int64)
+        if not self._latency:
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        both = np.concatenate(self._latency, axis=1)
+        return both[0], both[1]
 
     def close(self) -> Diagnosis:
         """Processes what is queued, publishes the final verdict (on the LCM last
