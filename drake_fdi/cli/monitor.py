@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import signal
 import sys
 import time
@@ -215,6 +216,9 @@ def _monitor(
         "model": args.model,
         "threshold": args.threshold,
     }
+    gc.collect()
+    gc.freeze()  # the plant, the model and the kernel live as long as the process: a full
+    # collection then skips them (measured: a gen-2 pass paused the monitor 23 ms)
     stop = []
 
     def on_signal(number_, _frame):
