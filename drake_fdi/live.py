@@ -170,7 +170,8 @@ class LiveEvent:
     """Something the monitor says: a change of verdict or of the stream.
 
     Attributes:
-        kind: ``"start"``, ``"verdict"``, ``"gap"``, ``"discarded"``, ``"invalid"``,
+        kind: ``"start"``, ``"period"``, ``"verdict"``, ``"gap"``, ``"discarded"``,
+            ``"invalid"``,
             ``"restart"``, ``"new_run"``, ``"stale"``, ``"resumed"``, ``"behind"``,
             ``"caught_up"``, ``"malformed"`` or ``"stop"``.
         text: one line for people.
@@ -325,6 +326,7 @@ class LiveMonitor:
         self.events: list[LiveEvent] = []  # since the last process()/poll()
         self.closed = False
         self._warm_up()
+        self._made = time.monotonic()
 
     # -- input -----------------------------------------------------------------------
     def subscribe(self, lcm) -> None:
@@ -344,6 +346,12 @@ class LiveMonitor:
         :meth:`process` (or :meth:`poll`) feeds what is queued to the kernel."""
         self._queue.append(message)
         self._receipts.append(time.perf_counter_ns())
+
+    def silence(self) -> float:
+        """Seconds (wall clock) since the last message was processed, or since the
+        monitor was made when none has come."""
+        heard = self._last_receipt if self._last_receipt is not None else self._made
+        return time.monotonic() - heard
 
     @property
     def backlog(self) -> int:

@@ -1,5 +1,6 @@
 """Logs played onto LCM as status messages, with a fault injected (issue 19)."""
 
+import json
 import subprocess
 import sys
 import time
@@ -234,9 +235,13 @@ def test_monitor_command_line_errors_are_one_line(tmp_path, capsys):
 
 
 @pytest.mark.sim
-def test_a_killed_monitor_leaves_a_log_of_whole_lines(plant, tmp_path):
+@pytest.mark.parametrize("stop", ["SIGKILL", "SIGTERM"])
+def test_a_stopped_monitor_leaves_a_log_of_whole_lines(plant, tmp_path, stop):
     """kill -9 of a monitor reading an LCM log at its own timing: what it recorded is a
-    log of whole lines that holds all but (at most) the last second it received."""
+    log of whole lines that holds all but (at most) the last second it received. SIGTERM:
+    a clean stop, the diagnosis written."""
+    import signal
+
     t, x, u = arm_log(plant, duration=6.0)
     log = write_csv(tmp_path / "arm.csv", t, x, u)
     lcmlog = tmp_path / "arm.lcmlog"
@@ -262,10 +267,10 @@ def test_a_killed_monitor_leaves_a_log_of_whole_lines(plant, tmp_path):
             time.sleep(0.01)
         first = time.monotonic()
         time.sleep(3.0)
-        monitor.kill()
+        monitor.send_signal(getattr(signal, stop))
         received = time.monotonic() - first  # s of the log it had received, about
     finally:
-        monitor.wait(timeout=30)
+        code = monitor.wait(timeout=30)
     from drake_fdi.logs import load_log
 
     assert csv.read_text().endswith("\n")  # whole lines only
@@ -273,4 +278,11 @@ def test_a_killed_monitor_leaves_a_log_of_whole_lines(plant, tmp_path):
     assert tr[-1] >= received - 1.0
     np.testing.assert_array_equal(xr[:, 2:], x[: len(tr), 2:])
     np.testing.assert_array_equal(ur, u[: len(tr)])
-    assert not (out / "diagnosis.json").exists()  # killed: no clean stop
+    if stop == "SIGKILL":
+        assert code == -signal.SIGKILL and not (out / "diagnosis.json").exists()
+        return
+    assert code == 0
+    saved = json.loads((out / "diagnosis.json").read_text())
+    assert saved["stream"]["samples"] == len(tr) and saved["summary"] == "no fault detected"
+    events = (out / "verdicts.jsonl").read_text().splitlines()
+    assert json.loads(events[-1])["event"] == "stop"

@@ -238,8 +238,7 @@ def _monitor(
         while not stop:
             monitor.poll(lcm, 0.1)
             now = time.monotonic()
-            heard = monitor._last_receipt if monitor._last_receipt is not None else start
-            if silent is not None and now - heard >= silent:
+            if silent is not None and monitor.silence() >= silent:
                 reason = f"no message for {silent:g} s"
                 break
             if duration is not None and now - start >= duration:
