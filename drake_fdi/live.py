@@ -63,7 +63,11 @@ from drake_fdi.lcm_messages import (
     verdict_message,
 )
 
-__all__ = ["LiveEvent", "LiveMonitor", "StreamConfig", "StreamStats"]
+__all__ = ["WITH_GRAVITY", "LiveEvent", "LiveMonitor", "StreamConfig", "StreamStats"]
+
+#: ``torque=`` for a driver whose commanded torque leaves out gravity (libfranka's
+#: ``tau_J_d``, the FRI's torque overlay): u = the commanded field + G(q) of the model.
+WITH_GRAVITY = "commanded+gravity"
 
 #: Invalid rows across a long gap come at least this often (s): a record's rows are
 #: never more than :data:`~drake_fdi.logs.MAX_SAMPLE_PERIOD` apart.
@@ -241,7 +245,9 @@ class LiveMonitor:
         message: ``"panda"`` or ``"iiwa"`` (:data:`~drake_fdi.lcm_messages.
             STATUS_FORMATS`).
         torque: which torque of the message is u: ``"commanded"`` (default: what the
-            controller asked; a loss of the actuator shows) or ``"measured"``.
+            controller asked; a loss of the actuator shows), ``"measured"``, or
+            ``"commanded+gravity"`` (:data:`WITH_GRAVITY`: the commanded torque plus the
+            model's G(q), for drivers that compensate gravity themselves).
         joint_map: the plant's joint names in the message's order (default: see
             :class:`~drake_fdi.lcm_messages.JointMap`).
         channel: the status channel (default the message's, e.g. ``PANDA_STATUS``).
@@ -281,7 +287,8 @@ class LiveMonitor:
         from drake_fdi.offline import monitor_of_log
 
         self.format = status_format(message)
-        self.torque = check_choice("torque", torque, TORQUES)
+        self.torque = check_choice("torque", torque, (*TORQUES, WITH_GRAVITY))
+        self._field = "commanded" if self.torque == WITH_GRAVITY else self.torque
         self.stream = configured(StreamConfig, stream, {}, who="LiveMonitor: stream")
         self.channel = self.format.channel if channel is None else _channel("channel", channel)
         self.publish_channel = None if publish is None else _channel("publish", publish)
@@ -426,7 +433,7 @@ class LiveMonitor:
             except ValueError:
                 fast = False
         if fast:
-            utime, position, velocity, torque = codec.arrays(data, self.torque)
+            utime, position, velocity, torque = codec.arrays(data, self._field)
             receipt = np.array(receipts, dtype=np.int64)
         else:
             rows, keep = [], []
@@ -441,7 +448,23 @@ class LiveMonitor:
             position, velocity, torque = (np.array([r[i] for r in rows]) for i in (1, 2, 3))
             receipt = np.array(receipts, dtype=np.int64)[keep]
         x, u = self.joints.samples(position, velocity, torque)
+        if self.torque == WITH_GRAVITY:
+            self._add_gravity(x, u)
         return utime, x, u, receipt
+
+    def _add_gravity(self, x, u) -> None:
+        """u += G(q) of the model on the message's actuators (valid rows only: Drake
+        ends the process on a non-finite state)."""
+        valid = _valid_rows(x, u)
+        if not valid.any():
+            return
+        driven = self.joints._driven
+        if not hasattr(self, "_gravity_rows"):
+            from drake_fdi._plant import actuated_joint_indices
+
+            self._gravity_rows = actuated_joint_indices(self.plant)[0][driven]
+        g = self.kernel.lagrangian.gravity(x[valid, : self.kernel.nq])
+        u[np.ix_(valid, driven)] += g[:, self._gravity_rows]
 
     def _first_codec(self, item) -> StatusCodec:
         """The codec of the first message; ValueError if it does not fit the monitor."""
@@ -454,7 +477,7 @@ class LiveMonitor:
                     f"{where} is {e} (is --message {self.format.name} right?)"
                 ) from None
         else:
-            _, n, *_ = _object_arrays(self.format, item, self.torque)
+            _, n, *_ = _object_arrays(self.format, item, self._field)
         self.joints.check_num_joints(n, where=where)
         return StatusCodec(self.format, n)
 
@@ -467,9 +490,9 @@ class LiveMonitor:
                 self.joints.check_num_joints(n)
                 if len(item) != self._codec.size:
                     raise ValueError(f"{len(item)} bytes, expected {self._codec.size}")
-                utime, p, v, tau = self._codec.arrays(self._codec.decode([item]), self.torque)
+                utime, p, v, tau = self._codec.arrays(self._codec.decode([item]), self._field)
                 return int(utime[0]), p[0], v[0], tau[0]
-            utime, n, p, v, tau = _object_arrays(self.format, item, self.torque)
+            utime, n, p, v, tau = _object_arrays(self.format, item, self._field)
             self.joints.check_num_joints(n)
             return utime, p, v, tau
         except ValueError as e:
@@ -652,7 +675,9 @@ class LiveMonitor:
             self._event(
                 "start",
                 f"monitoring {self.channel}: {self.joints.describe()}; u = the "
-                f"{self.torque} torque ({self.format.torque[self.torque]}); t = 0 s at "
+                f"{self.torque} torque ({self.format.torque[self._field]}"
+                + (" + the model's G(q)" if self.torque == WITH_GRAVITY else "")
+                + f"); t = 0 s at "
                 f"utime {origin}",
                 None,
                 utime_origin=origin,

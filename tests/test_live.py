@@ -164,6 +164,30 @@ def test_decoded_message_objects_are_taken_as_bytes_are(plant, faulty):
     np.testing.assert_allclose(monitor.state, as_bytes.state, rtol=1e-12, atol=1e-12)
 
 
+def test_a_command_without_gravity_gets_the_models_gravity_added(plant, faulty):
+    """A driver that compensates gravity itself (libfranka's tau_J_d) publishes u − G(q):
+    with torque="commanded+gravity" the monitor sees u again."""
+    from dataclasses import replace
+
+    context = plant.CreateDefaultContext()
+    gravity = np.empty_like(faulty.commanded)
+    for k, q in enumerate(faulty.position):
+        plant.SetPositions(context, q)
+        gravity[k] = -plant.CalcGravityGeneralizedForces(context)  # G(q), the paper's
+    without = replace(faulty, commanded=faulty.commanded - gravity)
+    _, data = messages(without)
+    monitor = monitor_of(plant, torque="commanded+gravity")
+    feed(monitor, data)
+    _, reference = messages(faulty)
+    as_commanded = monitor_of(plant)
+    feed(as_commanded, reference)
+    same_verdict(monitor.close(), as_commanded.close(), tol=1e-9)
+    assert monitor.events[0].text.endswith(
+        "u = the commanded+gravity torque (joint_torque_desired + the model's G(q)); t = 0 s "
+        "at utime 0"
+    )
+
+
 # -- the stream as it comes -----------------------------------------------------------
 def test_duplicates_and_out_of_order_messages_are_discarded_and_counted(plant, faulty, tmp_path):
     _, data = messages(faulty)
@@ -479,7 +503,7 @@ def test_options_are_checked(plant):
         with pytest.raises(ValueError) as e:
             StreamConfig(**options).validate()
         assert str(e.value) == message
-    with pytest.raises(ValueError, match=r"^torque must be one of \('commanded', 'measured'\)"):
+    with pytest.raises(ValueError, match=r"^torque must be one of \('commanded', 'measured', 'co"):
         monitor_of(plant, torque="estimated")
     with pytest.raises(ValueError, match=r"^publish must be an LCM channel name"):
         monitor_of(plant, publish="FDI STATUS")

@@ -193,7 +193,7 @@ def test_monitor_command_line_errors_are_one_line(tmp_path, capsys):
     cases = [
         (
             ["monitor", "--lcm-url", "memq://", "--out", str(tmp_path / "o"), "--torque", "x"],
-            "--torque must be one of commanded, measured, got 'x'",
+            "--torque must be one of commanded, measured, commanded+gravity, got 'x'",
         ),
         (
             ["monitor", "--lcm-url", "tcp://x", "--out", str(tmp_path / "o")],

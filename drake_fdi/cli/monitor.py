@@ -51,8 +51,9 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--torque",
         default="commanded",
-        metavar="commanded|measured",
-        help="which torque of the message is u (default commanded)",
+        metavar="commanded|measured|commanded+gravity",
+        help="which torque of the message is u (default commanded; +gravity: add the "
+        "model's G(q), for drivers that compensate gravity themselves)",
     )
     p.add_argument(
         "--joints",
@@ -114,8 +115,9 @@ def run(args) -> None:
         raise CliError(
             f"--message must be one of {', '.join(STATUS_FORMATS)}, got {args.message!r}"
         )
-    if args.torque not in TORQUES:
-        raise CliError(f"--torque must be one of {', '.join(TORQUES)}, got {args.torque!r}")
+    torques = (*TORQUES, "commanded+gravity")
+    if args.torque not in torques:
+        raise CliError(f"--torque must be one of {', '.join(torques)}, got {args.torque!r}")
     if args.model is not None and args.friction is not None:
         raise CliError("--model and --friction: give one of them (a model holds its friction)")
     if args.model is not None and not Path(args.model).is_file():
