@@ -346,9 +346,6 @@ class JointMap:
             joint = plant.get_joint_actuator(JointActuatorIndex(a)).joint()
             name = next(n for n, j in joints.items() if j.index() == joint.index())
             self.actuator_column[a] = column.get(name, -1)
-        self.unactuated = tuple(
-            n for n, j in joints.items() if n in column and not _actuated(plant, j)
-        )
         self.nx = nq + plant.num_velocities()
         self.nu = plant.num_actuators()
         self._driven = np.flatnonzero(self.actuator_column >= 0)
@@ -395,15 +392,6 @@ class JointMap:
                 f"{', '.join(self.at_rest)}"
             )
         return text
-
-
-def _actuated(plant, joint) -> bool:
-    from pydrake.multibody.tree import JointActuatorIndex
-
-    return any(
-        plant.get_joint_actuator(JointActuatorIndex(a)).joint().index() == joint.index()
-        for a in range(plant.num_actuators())
-    )
 
 
 # -- the verdict message ---------------------------------------------------------------

@@ -330,7 +330,7 @@ class LiveMonitor:
         self._subscribed: set[int] = set()
         self._lcm = None  # the last one polled: close() publishes the final verdict there
         self._latency: list[np.ndarray] | None = [] if record_latency else None
-        self.events: list[LiveEvent] = []  # since the last process()/poll()
+        self.events: list[LiveEvent] = []  # the last 1000
         self.closed = False
         self._warm_up()
         self._made = time.monotonic()
@@ -415,6 +415,7 @@ class LiveMonitor:
             items, self._queue = self._queue[:take], self._queue[take:]
             receipts, self._receipts = self._receipts[:take], self._receipts[take:]
             self.stats.messages += len(items)
+            self._last_receipt = time.monotonic()  # heard: not silent (even if held back)
             decoded = self._decode(items, receipts)
             if decoded is not None:
                 fed += self._accept(*decoded)
@@ -641,7 +642,6 @@ class LiveMonitor:
         done = time.perf_counter_ns()
         if self._latency is not None:
             self._latency.append(np.stack([receipt, np.full(len(receipt), done)]))
-        self._last_receipt = time.monotonic()
         run.last = int(utime[-1])
         run.samples += len(t)
         self.stats.samples += n_messages
