@@ -234,28 +234,39 @@ def test_monitor_command_line_errors_are_one_line(tmp_path, capsys):
         assert capsys.readouterr().err == f"drake-fdi: error: {message}\n"
 
 
-@pytest.mark.sim
-@pytest.mark.parametrize("stop", ["SIGKILL", "SIGTERM"])
-def test_a_stopped_monitor_leaves_a_log_of_whole_lines(plant, tmp_path, stop):
-    """kill -9 of a monitor reading an LCM log at its own timing: what it recorded is a
-    log of whole lines that holds all but (at most) the last second it received. SIGTERM:
-    a clean stop, the diagnosis written."""
-    import signal
-
-    t, x, u = arm_log(plant, duration=6.0)
-    log = write_csv(tmp_path / "arm.csv", t, x, u)
-    lcmlog = tmp_path / "arm.lcmlog"
-    run = [sys.executable, "-m", "drake_fdi.cli"]
-    played = subprocess.run(  # at its own timing: the LCM log holds the timing
-        [*run, "play", str(log), "--lcm-url", f"file://{lcmlog}?mode=w"],
+@pytest.fixture(scope="module")
+def arm_lcm_log(plant, tmp_path_factory):
+    """A 4 s log of the arm played into an LCM log at twice its timing (the LCM log
+    keeps that timing: a monitor reading it receives 2 s of log per second)."""
+    folder = tmp_path_factory.mktemp("lcmlog")
+    t, x, u = arm_log(plant, duration=4.0)
+    log = write_csv(folder / "arm.csv", t, x, u)
+    lcmlog = folder / "arm.lcmlog"
+    played = subprocess.run(
+        [*DRAKE_FDI, "play", str(log), "--lcm-url", f"file://{lcmlog}?mode=w", "--rate", "2"],
         capture_output=True,
         text=True,
         timeout=60,
     )
     assert played.returncode == 0, played.stderr
+    return lcmlog, (t, x, u)
+
+
+DRAKE_FDI = [sys.executable, "-m", "drake_fdi.cli"]
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("stop", ["SIGKILL", "SIGTERM"])
+def test_a_stopped_monitor_leaves_a_log_of_whole_lines(plant, arm_lcm_log, tmp_path, stop):
+    """kill -9 of a monitor reading an LCM log at its timing: what it recorded is a log
+    of whole lines that holds all but (at most) the last second it received. SIGTERM: a
+    clean stop, the diagnosis written."""
+    import signal
+
+    lcmlog, (t, x, u) = arm_lcm_log
     out = tmp_path / "rec"
     monitor = subprocess.Popen(
-        [*run, "monitor", "--lcm-url", f"file://{lcmlog}", "--out", str(out)],
+        [*DRAKE_FDI, "monitor", "--lcm-url", f"file://{lcmlog}", "--out", str(out)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -266,16 +277,16 @@ def test_a_stopped_monitor_leaves_a_log_of_whole_lines(plant, tmp_path, stop):
             assert time.monotonic() < deadline, "the monitor recorded nothing in 60 s"
             time.sleep(0.01)
         first = time.monotonic()
-        time.sleep(3.0)
+        time.sleep(1.2)
         monitor.send_signal(getattr(signal, stop))
-        received = time.monotonic() - first  # s of the log it had received, about
+        received = 2.0 * (time.monotonic() - first)  # s of the log it had received, about
     finally:
         code = monitor.wait(timeout=30)
     from drake_fdi.logs import load_log
 
     assert csv.read_text().endswith("\n")  # whole lines only
     tr, xr, ur, _ = load_log(csv, plant)
-    assert tr[-1] >= received - 1.0
+    assert tr[-1] >= received - 2.0 * 1.0  # at most 1 s of wall time (2 s of log) lost
     np.testing.assert_array_equal(xr[:, 2:], x[: len(tr), 2:])
     np.testing.assert_array_equal(ur, u[: len(tr)])
     if stop == "SIGKILL":
