@@ -26,6 +26,7 @@ processes on its 2 cores) is recorded beside the numbers.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import platform
@@ -69,10 +70,19 @@ def stream(plant, model, stamps, messages, speedup: int, count: int) -> dict:
     """The virtual robot publishing ``count`` messages at ``speedup`` × their timing."""
     from pydrake.lcm import DrakeLcm
 
-    from drake_fdi.live import LiveMonitor
+    from drake_fdi.live import LiveMonitor, StreamConfig
 
     lcm = DrakeLcm("memq://")
-    monitor = LiveMonitor(plant, model, threshold=5.0, publish="FDI_STATUS", record_latency=True)
+    monitor = LiveMonitor(  # commissioned: the robot's period given (no start-up hold)
+        plant,
+        model,
+        threshold=5.0,
+        publish="FDI_STATUS",
+        stream=StreamConfig(sample_period=0.001),
+        record_latency=True,
+    )
+    gc.collect()
+    gc.freeze()  # as drake-fdi monitor does: long-lived objects out of the collector's way
     monitor.subscribe(lcm)
     lcm.Subscribe("FDI_STATUS", lambda _: None)
     offsets = (stamps[:count] - stamps[0]) * 1e-6 / speedup  # s after the first
