@@ -14,9 +14,9 @@ message's bytes (with its receipt time); :meth:`LiveMonitor.process` decodes wha
 queued in one numpy pass and feeds it to the kernel in one batch. Messages are
 processed as soon as none are pending, so a batch holds what arrived while the previous
 one was computed — one sample when the monitor keeps up easily, more when messages come
-faster (each kernel call costs ~0.1 ms whatever its size; per sample ~15 µs on the
-Panda): the batching adapts to the load. The kernel's result does not depend on how
-the samples are cut into batches.
+faster (on the Panda a kernel call costs ~0.1 ms whatever its size, and ~6 µs per
+sample in batches of 64): the batching adapts to the load. The kernel's result does
+not depend on how the samples are cut into batches.
 
 The stream as it comes (:class:`StreamConfig`):
 
