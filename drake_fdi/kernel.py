@@ -142,6 +142,8 @@ class KernelRun(SimpleNamespace):
     Attributes:
         time: the sample times (N,).
         fault_energy, residual, threshold, valid: W, r_E, th and validity at every sample.
+        observer_time, observer_residual: with the observer, its instants (K,) and r at
+            them (K, nv) (NaN where it paused on invalid data).
         decision_time: the end of each batch (B,); ``decisions``: the monitor's outputs
             after each batch (B, k), in ``sizes``'s order.
         sizes: {signal name: size} of the outputs (:meth:`MonitorKernel.output_sizes`).
@@ -151,8 +153,9 @@ class KernelRun(SimpleNamespace):
 
     def signals(self, time=None) -> dict:
         """Every monitor signal on ``time`` (default the samples' times), as (len, k)
-        arrays: W, r_E, th and valid interpolated from the samples; the decisions held at
-        their values after each batch (what the monitor outputs)."""
+        arrays: W, r_E, th and valid interpolated from the samples; the observer's r held
+        from its last instant (its output is sampled; NaN before the first); the
+        decisions held at their values after each batch (what the monitor outputs)."""
         time = self.time if time is None else np.asarray(time, dtype=float)
         out = {
             "fault_energy": np.interp(time, self.time, self.fault_energy, left=np.nan),
@@ -161,6 +164,12 @@ class KernelRun(SimpleNamespace):
             "valid": np.interp(time, self.time, self.valid.astype(float), left=0.0),
         }
         out = {name: values[:, None] for name, values in out.items()}
+        observer_time = getattr(self, "observer_time", None)
+        if observer_time is not None:
+            at = np.searchsorted(observer_time, time + 1e-12, side="right") - 1
+            values = self.observer_residual[np.maximum(at, 0)].reshape(len(time), -1).copy()
+            values[at < 0] = np.nan
+            out["observer_residual"] = values
         index = np.searchsorted(self.decision_time, time + 1e-12, side="right") - 1
         at = 0
         for name, size in self.sizes.items():
@@ -321,6 +330,7 @@ class MonitorKernel:
         cuts = np.searchsorted(t, period * np.arange(first, last + 1) + 1e-12, side="right")
         cuts = np.unique(np.concatenate([cuts, [len(t)]]))
         parts = {"fault_energy": [], "residual": [], "threshold": [], "valid": []}
+        observer = {"observer_time": [], "observer_residual": []}
         decision_time, decisions, start = [], [], 0
         for stop in cuts.tolist():
             if stop <= start:
@@ -338,10 +348,15 @@ class MonitorKernel:
             parts["residual"].append(batch.sample_residual)
             parts["threshold"].append(batch.sample_threshold)
             parts["valid"].append(batch.sample_valid)
+            if hasattr(batch, "observer_times"):
+                observer["observer_time"].append(batch.observer_times)
+                observer["observer_residual"].append(batch.observer_residual)
             decision_time.append(t[stop - 1])
             decisions.append(self.outputs(state))
             start = stop
         empty = np.empty(0)
+        if self.observe:
+            parts.update(observer)
         return KernelRun(
             time=t,
             **{k: np.concatenate(v) if v else empty for k, v in parts.items()},
@@ -399,7 +414,9 @@ class MonitorKernel:
         if self.m:
             self._isolate(s, smp)
         if self.observe:
-            self._observe(s, smp)
+            observed = self._observe(s, smp)
+            if detail or report_times is not None:  # r at each observer instant
+                out.observer_times, out.observer_residual = observed
         self._keep_recent(s, smp)
         s.clock[0], s.clock[2] = t[-1], float(smp.valid[-1])
         s.clock[1] += len(t)
@@ -454,6 +471,10 @@ class MonitorKernel:
             )
         out = Batch(instants=np.concatenate([p.instants for p in parts]))
         for name in ("residual", "threshold", "fault_energy", "valid"):
+            values = [getattr(p, name) for p in parts if hasattr(p, name)]
+            if values:
+                setattr(out, name, np.concatenate(values))
+        for name in ("observer_times", "observer_residual"):
             values = [getattr(p, name) for p in parts if hasattr(p, name)]
             if values:
                 setattr(out, name, np.concatenate(values))
@@ -989,7 +1010,7 @@ class MonitorKernel:
         s.obs_cumulative[:], s.obs_rates[:] = cumulative[-1], rates[-1]
         times = _instants(smp.t, self.observer_period)
         if not len(times):
-            return
+            return times, np.empty((0, nv))
         a, b, wb = self._brackets(smp.t, times)
         ok = smp.valid[a] & smp.valid[b]
         if smp.segment is not None:
@@ -1000,9 +1021,9 @@ class MonitorKernel:
             p_all, part_all = self._momentum_terms(states[ok])
         flags, hist, h = s.obs_flags, s.obs_hist.reshape(3, nv), self.observer_period
         if ok.all() and flags[0] > 0.5 and flags[1] >= 3 and s.dia_flags[0] != s.dia_flags[0]:
-            self._observe_steady(s, times, p_all, part_all, ints)
-            return
+            return times, self._observe_steady(s, times, p_all, part_all, ints)
         k = 0
+        residuals = np.empty((len(times), nv))
         for j, t_j in enumerate(times.tolist()):
             flags[2] = t_j
             if not ok[j]:
@@ -1011,6 +1032,7 @@ class MonitorKernel:
                 flags[0] = 0.0
                 s.obs_r[:] = math.nan
                 s.obs_y[:] = math.nan
+                residuals[j] = math.nan
                 continue
             p, part = p_all[k], part_all[k]
             k += 1
@@ -1025,6 +1047,7 @@ class MonitorKernel:
                 hist[2] = part
                 s.obs_r[:] = 0.0
                 s.obs_y[:] = 0.0
+                residuals[j] = 0.0
                 self._diagnose_instant(s, t_j)
                 continue
             count = int(min(flags[1], 3.0))
@@ -1039,11 +1062,14 @@ class MonitorKernel:
             flags[1] += 1.0
             hist[:2] = hist[1:].copy()
             hist[2] = part
+            residuals[j] = s.obs_r
             self._diagnose_instant(s, t_j)
+        return times, residuals
 
     def _observe_steady(self, s, times, p, part, ints):
         """The usual batch of observer instants, at once: live, no invalid data, no
-        detection yet (the same arithmetic as the per-instant path)."""
+        detection yet (the same arithmetic as the per-instant path); returns r at
+        them."""
         from scipy.signal import lfilter
 
         nv, m, h = self.nv, self._om, self.observer_period
@@ -1087,7 +1113,7 @@ class MonitorKernel:
         rows = np.concatenate([hist_d.reshape(3, 2), np.column_stack([times, margins])[:stop]])
         hist_d[:] = rows[-3:].ravel()
         if stop == k:
-            return
+            return r
         # a crossing: the per-instant path from there (its first step locates t_F)
         s.obs_r[:], s.obs_y[:] = r[stop], y[stop]
         s.obs_flags[2] = times[stop]
@@ -1097,6 +1123,7 @@ class MonitorKernel:
             s.obs_flags[2] = times[j]
             self._diagnose_instant(s, float(times[j]))
         s.obs_r[:], s.obs_y[:] = r[-1], y[-1]
+        return r
 
     def _momentum_terms(self, states):
         """(p, ∂L/∂q) at valid states: the batched regressor for many, plant calls for few."""

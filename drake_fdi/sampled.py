@@ -324,6 +324,7 @@ class MonitorFeed:
         """Forgets what was fed (a new simulation starts)."""
         self._state = self.kernel.initial_state()
         self._reports: list = []  # (times, W, r_E, th, valid) per read
+        self._observed: list = []  # (observer instants, r) per read
         self._decisions: list = []  # (t, outputs) after each read
 
     def advance(self, root_context) -> None:
@@ -363,6 +364,8 @@ class MonitorFeed:
                     batch.report_valid,
                 )
             )
+            if self.observes:
+                self._observed.append((batch.observer_times, batch.observer_residual))
             self._decisions.append((t[-1], self.kernel.outputs(self._state)))
 
     def state(self, root_context) -> np.ndarray:
@@ -380,9 +383,9 @@ class MonitorFeed:
 
     def logged_signals(self, root_context, time) -> dict:
         """The monitor's signals on the times ``time`` (the result's log instants): W,
-        r_E, th and valid computed there by the kernel as it ran; the decisions
-        (detection, isolation, the observer) held at their values after each read of
-        the samples (every ``read_period``)."""
+        r_E, th and valid computed there by the kernel as it ran, the observer's r held
+        from its last instant; the decisions (detection, isolation, the observer's) held
+        at their values after each read of the samples (every ``read_period``)."""
         from drake_fdi.kernel import KernelRun
 
         self.advance(root_context)
@@ -402,6 +405,9 @@ class MonitorFeed:
             initial=kernel.outputs(kernel.initial_state()),
             state=self._state,
         )
+        if self._observed:
+            run.observer_time = np.concatenate([o[0] for o in self._observed])
+            run.observer_residual = np.concatenate([o[1] for o in self._observed])
         return run.signals(time)
 
     def logged_values(self) -> int:

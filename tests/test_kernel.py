@@ -214,10 +214,21 @@ def test_the_kernels_observer_decides_as_the_observer_block():
             monitor_config=MonitorConfig(
                 implementation=impl, observe=True, observer=ObserverConfig(), isolator=rule
             ),
-        ).observer_diagnosis
+        )
         for impl in ("sampled", "continuous")
     }
-    sampled, block = results["sampled"], results["continuous"]
+    # the logged r: the kernel's at each 1/256 s instant, held between them as the
+    # block's; the same after the onset to 1 ms of timing (the block shows an instant's
+    # value one log sample later) and the trapezoid's quadrature noise before it
+    r_sampled, r_block = (results[k]["observer_residual"] for k in ("sampled", "continuous"))
+    t = results["sampled"].time
+    # N m, fault-free (measured 7.4e-4 and 1.1e-5; the threshold is 0.1)
+    assert np.abs(r_sampled[t < 2.0]).max() < 1e-3 and np.abs(r_block[t < 2.0]).max() < 2e-5
+    instants = np.flatnonzero((np.abs(t * 256 - np.round(t * 256)) < 1e-9) & (t >= 2.1))
+    instants = instants[instants + 1 < len(t)]
+    np.testing.assert_allclose(r_sampled[instants], r_block[instants + 1], atol=2e-3)
+    assert len(np.unique(r_sampled[(t >= 2.5) & (t < 2.75), 1])) == 64  # not held per read
+    sampled, block = (results[k].observer_diagnosis for k in ("sampled", "continuous"))
     assert sampled.isolated_faults.keys() == block.isolated_faults.keys() == {"J2-f2"}
     assert sampled.isolated_faults["J2-f2"] == pytest.approx(0.05, rel=1e-3)
     assert sampled.detection_time == pytest.approx(block.detection_time, abs=2e-3)
