@@ -275,7 +275,7 @@ def compute_metrics(
             k = dict(zip(v.diagnosis.labels, v.diagnosis.magnitude, strict=True))
             identification.append(abs(k[label] - f.size) / f.size)
         groups[("kind", f.kind)].append(hit)
-        groups[("actuator", f.actuator)].append(hit)
+        groups[("actuator", _actuator(f))].append(hit)
         groups[("magnitude", _bin(f.size, magnitude_bins))].append(hit)
     by = defaultdict(dict)
     for (what, key), hits in sorted(groups.items(), key=lambda kv: (kv[0][0], str(kv[0][1]))):
@@ -315,6 +315,12 @@ def compute_metrics(
             {"index": v.record.index, "error": v.record.error} for v in views if not v.record.ok
         ],
     }
+
+
+def _actuator(fault) -> str:
+    """ "INDEX (NAME)": the actuator's index and the name its pattern labels give it."""
+    name = fault.label.rsplit("-", 1)[0] if fault.label and "-" in fault.label else ""
+    return f"{fault.actuator} ({name})" if name else str(fault.actuator)
 
 
 def _bin(magnitude, bins) -> str:

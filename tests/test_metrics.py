@@ -98,9 +98,13 @@ def test_metrics_on_synthetic_records():
     }
     assert m["identification_error"]["median"] == pytest.approx(0.2)  # |0.06 - 0.05|/0.05, 0.2
     by_actuator = m["detection_by"]["actuator"]
-    assert by_actuator["0"] == {"runs": 1, "detection_rate": 1.0, "missed_detection_rate": 0.0}
-    assert by_actuator["1"]["runs"] == 3
-    assert by_actuator["1"]["detection_rate"] == pytest.approx(1 / 3)
+    assert by_actuator["0 (J1)"] == {
+        "runs": 1,
+        "detection_rate": 1.0,
+        "missed_detection_rate": 0.0,
+    }
+    assert by_actuator["1 (J2)"]["runs"] == 3
+    assert by_actuator["1 (J2)"]["detection_rate"] == pytest.approx(1 / 3)
     roc = roc_curve(records, deadline=1.0, thresholds=[0.1, 1.0, 2.5])
     assert roc["false_alarm_rate"] == [1.0, 0.25, 0.0]
     assert roc["detection_rate"] == [1.0, 0.75, 0.25]
