@@ -281,11 +281,18 @@ def plot_isolation(result, path=None, *, title: str | None = None) -> Figure | N
 
 
 def plot_identification(
-    t, residuals: dict, *, block: float, path=None, title: str | None = None
+    t,
+    residuals: dict,
+    *,
+    block: float,
+    path=None,
+    title: str | None = None,
+    band: float | None = None,
 ) -> Figure:
     """The windowed residual r_E of a nominal log under several models (e.g. ``{"prior":
     ..., "identified": ...}``), with the cross-validation's alternating blocks shaded
-    (white: fold 0, grey: fold 1). Returns the Figure; saves a PNG if ``path``."""
+    (white: fold 0, grey: fold 1) and, with ``band``, the threshold ±band (J). Returns
+    the Figure; saves a PNG if ``path``."""
     t = np.asarray(t)
     fig = Figure(figsize=(9, 4.2))
     ax = fig.subplots()
@@ -304,6 +311,15 @@ def plot_identification(
             label=f"{name}: std {np.nanstd(r):.3g} J, max |r| {np.nanmax(np.abs(r)):.3g} J",
         )
     ax.axhline(0, color="k", lw=0.6)
+    if band is not None:
+        for sign in (1, -1):
+            ax.axhline(
+                sign * band,
+                color="k",
+                ls="--",
+                lw=0.8,
+                label=f"band ±{band:.3g} J" if sign > 0 else None,
+            )
     ax.set_xlabel("time (s)")
     ax.set_ylabel("residual $r_E$ (J)")
     ax.grid(alpha=0.3)
@@ -380,7 +396,12 @@ def plot_confusion(metrics: dict, path=None) -> Figure:
     rows = list(confusion)
     columns = sorted({c for row in confusion.values() for c in row})
     counts = np.array([[confusion[r].get(c, 0) for c in columns] for r in rows], dtype=float)
-    fig = Figure(figsize=(1.6 + 1.1 * max(1, len(columns)), 1.4 + 0.5 * max(1, len(rows))))
+    # room for the labels (a robot's joint names are long; the columns' are rotated)
+    tall = 0.06 * max((len(c) for c in columns), default=0)
+    wide = 0.07 * max((len(r) for r in rows), default=0)
+    fig = Figure(
+        figsize=(1.6 + wide + 1.1 * max(1, len(columns)), 1.4 + tall + 0.5 * max(1, len(rows)))
+    )
     ax = fig.subplots()
     if counts.size:
         ax.imshow(counts, cmap="Blues", aspect="auto")

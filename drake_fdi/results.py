@@ -66,6 +66,31 @@ class SimulationResult:
     def __contains__(self, name: str) -> bool:
         return name in self.data
 
+    def monitor_log(self, signals: str = "auto") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The log a monitor reads offline: ``(t, x, u)`` with x = [q; v] (N, nq + nv)
+        and u the actuation (N, nu), as for :func:`~drake_fdi.offline.analyze_log`,
+        :func:`~drake_fdi.identification.identify_energy_model` and the calibrations.
+
+        Args:
+            signals: ``"auto"`` (the measured signals ``q_measured``, ``v_measured``,
+                ``actuation_measured`` when the run had sensing — what a robot gives —
+                else the true ``q``, ``v``, ``commanded_actuation``), ``"measured"`` or
+                ``"true"``.
+        """
+        measured = ("q_measured", "v_measured", "actuation_measured")
+        true = ("q", "v", "commanded_actuation")
+        if signals not in ("auto", "measured", "true"):
+            raise ValueError(f"signals must be 'auto', 'measured' or 'true', got {signals!r}")
+        has_measured = all(name in self.data for name in measured)
+        if signals == "measured" and not has_measured:
+            raise ValueError(
+                "signals='measured': the run has no measured signals (simulate it with "
+                "sensing), got " + ", ".join(self.names)
+            )
+        names = measured if signals == "measured" or (signals == "auto" and has_measured) else true
+        q, v, u = (self[name] for name in names)
+        return self.time, np.hstack([q, v]), u
+
     def save(self, path) -> None:
         """Writes all signals, ``time`` and the metadata (as JSON) to an ``.npz`` file."""
         meta = np.array(json.dumps(self.metadata, default=float))

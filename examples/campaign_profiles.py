@@ -4,21 +4,23 @@
 
 For each profile (good encoders: 2^18 ticks/rev, σ = 1e-5 rad; noisy encoders: σ = 1e-4
 rad; both at 1 kHz with the velocity differenced from the measured positions and a
-torque noise of 0.5 N m, 0.5 % of the arm's largest control torque):
+torque noise of 0.5 N m, 0.5 % of the arm's largest control torque), one campaign whose
+config says how its monitor is commissioned (drake_fdi.campaign.CommissioningConfig):
 
 1. commissioning: a nominal run, as the monitor would see it (measured, filtered), and
    the monitor's model identified from it, starting from a prior with masses +5 % and
-   friction +20 % off (drake_fdi.identify_energy_model);
+   friction +20 % off;
 2. calibration: a second nominal run (another noise seed) sets the energy threshold's
-   floor to 1.5 × its largest |r_E| (drake_fdi.calibrate_threshold) and the momentum
-   observer's per-joint thresholds to 1.5 × its largest |r_i|
-   (drake_fdi.calibrate_observer_thresholds);
-3. the campaign: half nominal runs, half with one loss of efficiency on a random joint at
-   a random onset in 5–15 s (good: 5 %; noisy: 2–40 %, log-uniform), each with its own
+   floor and the momentum observer's per-joint thresholds to 1.5 × their largest
+   fault-free value;
+3. the runs: half nominal, half with one loss of efficiency on a random joint at a
+   random onset in 5–15 s (good: 5 %; noisy: 2–40 %, log-uniform), each with its own
    noise seed, on Dask, the energy monitor and the momentum observer on the same runs;
    metrics and figures per profile and method (DIR/observer/), and for the noisy
    profile the smallest loss detected within 1 s in ≥ 95 % of the runs at ≤ 1 % false
    alarms.
+
+The good-encoder profile is ``drake-fdi campaign --print-config``.
 """
 
 import argparse
@@ -27,78 +29,20 @@ from pathlib import Path
 
 import numpy as np
 
-import drake_fdi
-from drake_fdi.arm import PAPER_FRICTION
-from drake_fdi.campaign import load_campaign, run_campaign
-from drake_fdi.model import scaled_inertia_context
-from drake_fdi.sensing import SensingConfig
+from drake_fdi.campaign import EXAMPLE_CONFIG, load_campaign, run_campaign
 
 PROFILES = {
-    "good_encoders": dict(position_noise=1e-5, faults="efficiency: [0.05, 0.05]"),
-    "noisy_encoders": dict(position_noise=1e-4, faults="efficiency: [0.02, 0.4]"),
+    "good_encoders": dict(position_noise=1e-5, efficiency="[0.05, 0.05]"),
+    "noisy_encoders": dict(position_noise=1e-4, efficiency="[0.02, 0.4]"),
 }
-TORQUE_NOISE = 0.5  # N m
 
 
-def measured(result):
-    return (
-        result.time,
-        np.hstack([result["q_measured"], result["v_measured"]]),
-        result["actuation_measured"],
-    )
-
-
-def prepare(profile: str, folder: Path) -> dict:
-    """Commission (identify) and calibrate the monitor of ``profile``; returns the
-    calibration (energy floor, observer thresholds)."""
-    sensing = SensingConfig(
-        position_noise=PROFILES[profile]["position_noise"], torque_noise=TORQUE_NOISE
-    )
-    plant = drake_fdi.build_arm_diagram(monitor=False).plant
-    commissioning = drake_fdi.simulate_arm(monitor=False, sensing=sensing, seed=101)
-    model = drake_fdi.identify_energy_model(
-        plant,
-        *measured(commissioning),
-        friction=PAPER_FRICTION.scaled(1.2),
-        prior=scaled_inertia_context(plant, 1.05),
-    )
-    model.save(folder / "model.json")
-    second = drake_fdi.simulate_arm(monitor=False, sensing=sensing, seed=300)
-    calibration = drake_fdi.calibrate_threshold(plant, *measured(second), model=model, margin=1.5)
-    thresholds = drake_fdi.calibrate_observer_thresholds(
-        plant, *measured(second), model=model, margin=1.5
-    )
-    record = {
-        "identification_folds": model.report["folds"],
-        "floor": calibration.floor,
-        "calibration_max": calibration.covered,
-        "observer_thresholds": thresholds,
-    }
-    (folder / "commissioning.json").write_text(json.dumps(record, indent=1) + "\n")
-    return record
-
-
-def config_text(profile: str, calibration: dict, runs: int) -> str:
+def config_text(profile: str, runs: int) -> str:
+    """The campaign of ``profile``: the good-encoder one is ``--print-config``'s."""
     p = PROFILES[profile]
-    floor = calibration["floor"]
-    thresholds = ", ".join(f"{th:.6g}" for th in calibration["observer_thresholds"])
-    return f"""\
-runs: {runs}
-nominal_share: 0.5
-faults: {{{p["faults"]}}}
-actuators: [0, 1]
-onset: [5.0, 15.0]
-deadline: 1.0
-seed: 2026
-base:
-  duration: 20.0
-  sensing: {{rate: 1000.0, ticks_per_revolution: 262144, position_noise: {p["position_noise"]},
-            torque_noise: {TORQUE_NOISE}, controller_cutoff: 100.0, monitor_cutoff: 10.0}}
-  model: {{identified: model.json}}
-  monitor: {{floor: {floor:.6g}, detector: {{localization: sampled}}, isolator: {{horizon: 2.0}},
-            observe: true,
-            observer: {{joint_thresholds: [{thresholds}], horizon: 2.0}}}}
-"""
+    text = EXAMPLE_CONFIG.replace("runs: 200", f"runs: {runs}")
+    text = text.replace("efficiency: [0.05, 0.05]", f"efficiency: {p['efficiency']}")
+    return text.replace("position_noise: 1.0e-05", f"position_noise: {p['position_noise']:.1e}")
 
 
 def smallest_detected(
@@ -160,13 +104,7 @@ def main():
     for profile in args.profiles:
         folder = args.out / profile
         folder.mkdir(parents=True, exist_ok=True)
-        commissioning = folder / "commissioning.json"
-        calibration = (
-            json.loads(commissioning.read_text())
-            if commissioning.is_file()
-            else prepare(profile, folder)
-        )
-        (folder / "campaign.yaml").write_text(config_text(profile, calibration, args.runs))
+        (folder / "campaign.yaml").write_text(config_text(profile, args.runs))
         config = load_campaign(folder / "campaign.yaml")
         metrics = run_campaign(
             config, folder, workers=args.workers, config_text=(folder / "campaign.yaml").read_text()
@@ -184,7 +122,9 @@ def main():
         summary = {
             "energy": {k: metrics.get(k) for k in keys},
             "observer": metrics.get("observer"),
-            "calibration": calibration,
+            "commissioning": json.loads(
+                (folder / "commissioning" / "commissioning.json").read_text()
+            ),
         }
         if profile == "noisy_encoders":
             summary["operating_point"] = {

@@ -1,7 +1,7 @@
 """Energy residual or momentum observer? Both on the same runs of the paper's arm.
 
     python examples/observer_comparison.py [--out out/observer_comparison]
-        [--model out/profiles/good_encoders]
+        [--model out/profiles/good_encoders/commissioning]
 
 1. Noise-free, exact model: the paper's four single faults (f1 = 10 % of the joint's
    largest control torque, f2 = 5 % loss of efficiency, onset 10 s), each method's
@@ -84,7 +84,7 @@ sensing: {{rate: 1000.0, ticks_per_revolution: 262144, position_noise: 1.0e-05,
           torque_noise: 0.5, controller_cutoff: 100.0, monitor_cutoff: 10.0}}
 model: {{identified: {model_folder / "model.json"}}}
 monitor: {{floor: {calibration["floor"]:.6g}, isolator: {{horizon: {HORIZON}}}, observe: true,
-          observer: {{joint_thresholds: [{thresholds}], horizon: {HORIZON}}}}}
+          observer: {{joint_thresholds: [{thresholds}]}}}}
 seed: 7
 """)
     return simulate_scenario(scenario)
@@ -93,7 +93,9 @@ seed: 7
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("out/observer_comparison"))
-    parser.add_argument("--model", type=Path, default=Path("out/profiles/good_encoders"))
+    parser.add_argument(
+        "--model", type=Path, default=Path("out/profiles/good_encoders/commissioning")
+    )
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     rows = single_fault_table()

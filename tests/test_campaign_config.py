@@ -26,8 +26,11 @@ def test_every_field_a_run_checks_is_checked_when_read():
         "campaign: faults['efficiency']: fraction must be in (0, 1], got 2.0"
     )
     assert refused(BASE + "actuators: [5]\n") == (
-        "campaign: actuators must be a non-empty list of the robot's actuator indices (0 "
-        "to 1: it has 2), got [5]"
+        "campaign: actuators must be indices of the robot's actuators (0 to 1: it has 2), got [5]"
+    )
+    assert refused(BASE + "actuators: [1, 1]\n") == (
+        "campaign: actuators must be a list of distinct actuator indices (integers >= 0; "
+        "empty: every actuator), got [1, 1]"
     )
     assert refused(BASE.replace("seed: 4", "seed: -1")) == (
         "campaign: seed must be an integer in [0, 2**63), got -1"

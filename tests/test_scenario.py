@@ -114,6 +114,25 @@ def test_a_nominal_recording_has_no_monitor():
     assert {"q", "v", "commanded_actuation"} <= set(result.names)
 
 
+@pytest.mark.sim
+def test_the_monitor_log_of_a_run_is_what_its_robot_measures():
+    sensed = simulate_scenario(
+        Scenario(duration=0.5, monitored=False, sensing=SensingConfig(position_noise=1e-4))
+    )
+    t, x, u = sensed.monitor_log()
+    assert np.array_equal(x, np.hstack([sensed["q_measured"], sensed["v_measured"]]))
+    assert np.array_equal(u, sensed["actuation_measured"]) and np.array_equal(t, sensed.time)
+    _, x_true, u_true = sensed.monitor_log("true")
+    assert np.array_equal(x_true[:, :2], sensed["q"]) and not np.array_equal(x_true, x)
+    assert np.array_equal(u_true, sensed["commanded_actuation"])
+    exact = simulate_scenario(Scenario(duration=0.5, monitored=False))
+    assert np.array_equal(exact.monitor_log()[1][:, 2:], exact["v"])
+    with pytest.raises(ValueError, match=r"signals='measured': the run has no measured"):
+        exact.monitor_log("measured")
+    with pytest.raises(ValueError, match=r"signals must be 'auto', 'measured' or 'true'"):
+        exact.monitor_log("estimated")
+
+
 def test_sensing_aligns_the_integrator_with_the_sensors():
     scenario = Scenario(sensing=SensingConfig(rate=500.0))
     assert scenario.simulator_config().max_step_size == pytest.approx(1 / 500)

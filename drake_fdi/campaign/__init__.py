@@ -11,6 +11,12 @@ stream, so a campaign is reproducible run by run, on any machine and any number 
 workers. A config either runs or is refused before anything runs (every field a run
 checks, the model file, every run's draws, the estimated memory and wall time).
 
+Commissioning (``commissioning:``, :class:`CommissioningConfig`): before the runs, the
+monitor's model is identified from a nominal run of the base (from a prior with mass and
+friction errors) and its energy floor and observer thresholds are calibrated on a second
+one, from the signals the robot would log; saved in ``DIR/commissioning/``, read back on
+resume, and carried to every run inside its config.
+
 Execution: on Dask (``dask.distributed``, the optional extra ``drake_fdi[campaign]``): a
 ``LocalCluster`` of ``--workers`` single-threaded worker processes, or an existing
 scheduler (``--scheduler tcp://host:8786``, reached within ``--connect-timeout``).
@@ -28,7 +34,8 @@ another campaign's runs is refused. At the end, :mod:`drake_fdi.metrics` writes
 Modules: :mod:`~drake_fdi.campaign.config` (the config, its checks, the example),
 :mod:`~drake_fdi.campaign.draws` (run i's Scenario), :mod:`~drake_fdi.campaign.worker`
 (one run), :mod:`~drake_fdi.campaign.records` (:class:`RunRecord` and its JSON),
-:mod:`~drake_fdi.campaign.folder` (lock, identity, records, resume),
+:mod:`~drake_fdi.campaign.commission` (the monitor's model and thresholds from nominal
+runs, once before the runs), :mod:`~drake_fdi.campaign.folder` (lock, identity, records, resume),
 :mod:`~drake_fdi.campaign.executors` (Dask, the process pool, bounded connections),
 :mod:`~drake_fdi.campaign.progress`, :mod:`~drake_fdi.campaign.cost` (the estimates and
 limits), :mod:`~drake_fdi.campaign.report` (the metrics files) and
@@ -42,6 +49,8 @@ from typing import TYPE_CHECKING
 _EXPORTS = {
     "EXAMPLE_CONFIG": "config",
     "CampaignConfig": "config",
+    "CommissioningConfig": "config",
+    "NominalRun": "config",
     "load_campaign": "config",
     "loads_campaign": "config",
     "RESIDUAL_PERIOD": "draws",
@@ -76,6 +85,8 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are laz
     from drake_fdi.campaign.config import (
         EXAMPLE_CONFIG,
         CampaignConfig,
+        CommissioningConfig,
+        NominalRun,
         load_campaign,
         loads_campaign,
     )

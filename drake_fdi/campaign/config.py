@@ -17,22 +17,105 @@ from pathlib import Path
 
 from pydrake.common.yaml import yaml_dump_typed
 
-from drake_fdi._validation import check_range
+from drake_fdi._validation import check_finite, check_range
 from drake_fdi._yaml import loads_typed
 from drake_fdi.campaign._yaml import check_types, read_tree
 from drake_fdi.campaign.cost import RunCost
+from drake_fdi.excitation import ExcitationConfig
 from drake_fdi.faults import SIZE_FIELDS, make_fault
 from drake_fdi.scenario import Scenario, resolve_paths
+from drake_fdi.trajectories import PaperTrajectory, Waypoints
 
 __all__ = [
     "EXAMPLE_CONFIG",
     "CampaignConfig",
+    "CommissioningConfig",
+    "NominalRun",
     "campaign_identity",
     "check_campaign",
     "load_campaign",
     "loads_campaign",
     "run_cost",
 ]
+
+
+@dataclass
+class NominalRun:
+    """A fault-free run of the campaign's base scenario without the monitor, recorded
+    for commissioning (what the robot would log on a nominal motion).
+
+    Args:
+        seed: its noise seed (the sensors'), a non-negative integer.
+        duration: simulated time (s); 0: the base's.
+        trajectory: the motion (``!ExcitationConfig`` for identification, ``!Waypoints``,
+            ``!PaperTrajectory``); None: the base's.
+    """
+
+    seed: int = 0
+    duration: float = 0.0
+    trajectory: PaperTrajectory | Waypoints | ExcitationConfig | None = None
+
+    def validate(self, name: str) -> None:
+        if (
+            isinstance(self.seed, bool)
+            or not isinstance(self.seed, int)
+            or not (0 <= self.seed < 2**32)
+        ):
+            raise ValueError(f"{name}.seed must be an integer in [0, 2**32), got {self.seed!r}")
+        check_range(f"{name}.duration", self.duration, 0.0, 1e5, low_open=False)
+        if self.trajectory is not None:
+            try:
+                self.trajectory.validate()
+            except ValueError as e:
+                raise ValueError(f"{name}.trajectory: {e}") from None
+
+
+@dataclass
+class CommissioningConfig:
+    """How a campaign's monitor is commissioned, once before its runs: as on a robot,
+    from nominal runs the robot would log (measured signals when the base has sensing).
+
+    1. With ``identify``, the monitor's model is identified
+       (:func:`~drake_fdi.identification.identify_energy_model`) from the
+       ``identification`` run, starting from a prior: the plant's inertias × (1 +
+       ``prior_mass_error``), its true friction × (1 + ``prior_friction_error``).
+       Without, the monitor keeps the base's model (exact, or ``base.model.identified``).
+    2. The energy floor is ``margin`` × the largest fault-free |r_E| of the
+       ``calibration`` run (:func:`~drake_fdi.calibration.calibrate_threshold`), and with
+       ``base.monitor.observe`` the observer's per-joint thresholds likewise
+       (:func:`~drake_fdi.calibration.calibrate_observer_thresholds`).
+
+    What it computes is saved in ``DIR/commissioning/`` (``model.json``,
+    ``commissioning.json``, figures) and reused when the campaign resumes; every run's
+    monitor uses it.
+
+    Args:
+        identify: identify the model (else only calibrate).
+        identification: the nominal run the model is identified from.
+        prior_mass_error, prior_friction_error: the prior's errors, in (−1, 1).
+        calibration: the nominal run the thresholds are calibrated on (another seed:
+            calibrate on data the model was not fitted to).
+        margin: the factor (≥ 1) on the largest fault-free residual.
+    """
+
+    identify: bool = True
+    identification: NominalRun = field(default_factory=lambda: NominalRun(seed=101))
+    prior_mass_error: float = 0.0
+    prior_friction_error: float = 0.0
+    calibration: NominalRun = field(default_factory=lambda: NominalRun(seed=300))
+    margin: float = 1.5
+
+    def validate(self) -> None:
+        if not isinstance(self.identify, bool):
+            raise ValueError(f"commissioning.identify must be true or false, got {self.identify!r}")
+        self.identification.validate("commissioning.identification")
+        self.calibration.validate("commissioning.calibration")
+        for name in ("prior_mass_error", "prior_friction_error"):
+            value = check_finite(f"commissioning.{name}", getattr(self, name))
+            if not -1.0 < value < 1.0:
+                raise ValueError(f"commissioning.{name} must be in (-1, 1), got {value!r}")
+            setattr(self, name, value)
+        self.margin = check_range("commissioning.margin", self.margin, 1.0, 1e3, low_open=False)
 
 
 @dataclass
@@ -52,7 +135,7 @@ class CampaignConfig:
             the kind, e.g. an efficiency's fraction is at most 1); needed unless every
             run is nominal.
         actuators: the actuators a fault may hit (drawn uniformly), indices of the
-            plant's actuators.
+            plant's actuators; empty (the default): every actuator.
         onset: [min, max] of the fault's onset (s), uniform, before ``base.duration``.
         vibration_frequency: the vibrations' frequency (Hz), which the simulator's
             ``max_step_size`` must resolve.
@@ -61,6 +144,9 @@ class CampaignConfig:
             model (with one they stay [0, 0]).
         deadline: a detection counts within this time after the onset (s).
         seed: the campaign's seed, a non-negative integer.
+        commissioning: how the monitor is commissioned before the runs
+            (:class:`CommissioningConfig`: its model identified, its thresholds
+            calibrated, on nominal runs); None: the base's monitor as given.
     """
 
     base: Scenario = field(default_factory=Scenario)
@@ -69,13 +155,14 @@ class CampaignConfig:
     # Empty by default: YAML merges a map into its default, so a default entry would
     # stay in every user's map.
     faults: dict[str, list[float]] = field(default_factory=dict)
-    actuators: list[int] = field(default_factory=lambda: [0, 1])
+    actuators: list[int] = field(default_factory=list)
     onset: list[float] = field(default_factory=lambda: [5.0, 15.0])
     vibration_frequency: float = 2.0
     mass_error: list[float] = field(default_factory=lambda: [0.0, 0.0])
     friction_error: list[float] = field(default_factory=lambda: [0.0, 0.0])
     deadline: float = 1.0
     seed: int = 0
+    commissioning: CommissioningConfig | None = None
 
     def validate(self) -> None:
         """ValueError naming the first bad field (the fields alone; see
@@ -118,6 +205,8 @@ class CampaignConfig:
         _span("friction_error", self.friction_error, -1.0, 1.0, high_open=True)
         check_range("deadline", self.deadline, 0.0, 1e6)
         self.base.validate()
+        if self.commissioning is not None:
+            _check_commissioning(self)
         if self.onset[1] >= self.base.duration:
             raise ValueError(
                 f"onset must end before the base scenario's duration "
@@ -143,26 +232,44 @@ def _span(name, span, low, high, *, low_open=True, high_open=False):
         )
 
 
-def _num_actuators(config: CampaignConfig) -> int:
-    """The number of actuators of the campaign's robot (the paper's arm; one place to
-    ask the Scenario once it names its robot)."""
-    from drake_fdi.arm import ARM_JOINT_NAMES
-
-    return len(ARM_JOINT_NAMES)
-
-
 def _check_actuators(config: CampaignConfig) -> None:
-    n = _num_actuators(config)
+    """The fields alone; :func:`check_campaign` checks them against the robot."""
     actuators = config.actuators
     if (
         not isinstance(actuators, list)
-        or not actuators
-        or any(isinstance(a, bool) or not isinstance(a, int) or not 0 <= a < n for a in actuators)
+        or any(isinstance(a, bool) or not isinstance(a, int) or a < 0 for a in actuators)
+        or len(set(actuators)) != len(actuators)
     ):
         raise ValueError(
-            f"actuators must be a non-empty list of the robot's actuator indices (0 to "
-            f"{n - 1}: it has {n}), got {actuators!r}"
+            "actuators must be a list of distinct actuator indices (integers >= 0; empty: "
+            f"every actuator), got {actuators!r}"
         )
+
+
+def _check_commissioning(config: CampaignConfig) -> None:
+    commissioning = config.commissioning
+    commissioning.validate()
+    if commissioning.identify and config.base.model.identified_data:
+        raise ValueError(
+            "commissioning.identify: the base has an identified model already "
+            f"({config.base.model.identified!r}); set identify: false to calibrate it only"
+        )
+    for name in ("mass_error", "friction_error"):
+        if list(getattr(config, name)) != [0.0, 0.0]:
+            raise ValueError(
+                f"{name} must be [0, 0] with commissioning (the monitor's model is the "
+                f"commissioned one: no error is drawn per run), got {getattr(config, name)!r}"
+            )
+    for name, run in (
+        ("identification", commissioning.identification),
+        ("calibration", commissioning.calibration),
+    ):
+        if (
+            run.trajectory is None
+            and config.base.trajectory is None
+            and not (config.base.robot.is_arm)
+        ):
+            raise ValueError(f"commissioning.{name}.trajectory: the base has no trajectory")
 
 
 def _check_base(config: CampaignConfig) -> None:
@@ -241,7 +348,7 @@ def check_campaign(config: CampaignConfig) -> RunCost:
     """Everything a run would check, before any runs (ValueError naming the field):
     the fields, the identified model file (exists and loads), every run's drawn Scenario,
     the diagram of run 0, and the estimated cost of a run. Returns that cost."""
-    from drake_fdi.campaign.draws import run_spec
+    from drake_fdi.campaign.draws import num_actuators, run_spec
     from drake_fdi.scenario import scenario_diagram
 
     config.validate()
@@ -250,6 +357,15 @@ def check_campaign(config: CampaignConfig) -> RunCost:
         raise ValueError(
             f"base.model.identified: {str(path)!r} is not a file (a relative path is "
             "read from the campaign file's folder)"
+        )
+    try:
+        n = num_actuators(config.base.robot)
+    except ValueError as e:
+        raise ValueError(f"base.{e}") from None
+    if any(a >= n for a in config.actuators):
+        raise ValueError(
+            f"actuators must be indices of the robot's actuators (0 to {n - 1}: it has "
+            f"{n}), got {config.actuators!r}"
         )
     for i in range(config.runs):
         try:
@@ -344,7 +460,8 @@ def read_config_text(path: Path, what: str) -> str:
         ) from None
 
 
-#: ``drake-fdi campaign --print-config``: the good-encoder profile of the README.
+#: ``drake-fdi campaign --print-config``: the good-encoder profile of the README, its
+#: monitor commissioned as on a robot.
 EXAMPLE_CONFIG = """\
 # A drake_fdi campaign (drake-fdi campaign THIS.yaml --out DIR). Every field has a
 # default; see drake_fdi.campaign.CampaignConfig and drake_fdi.scenario.Scenario.
@@ -352,12 +469,19 @@ runs: 200                 # --runs N overrides
 nominal_share: 0.5        # the rest get one fault each
 faults:                   # kind: [min, max] magnitude, drawn log-uniformly
   efficiency: [0.05, 0.05]
-actuators: [0, 1]         # the fault's actuator, uniform
+actuators: []             # the fault's actuator, uniform ([]: every actuator)
 onset: [5.0, 15.0]        # the fault's onset (s), uniform
 deadline: 1.0             # a detection counts within this time after the onset (s)
-seed: 1
+seed: 2026
+commissioning:            # once, before the runs, saved in DIR/commissioning/
+  identification: {seed: 101}   # a nominal run (the base's motion; or give a
+                                # trajectory: !ExcitationConfig {duration: 20.0})
+  prior_mass_error: 0.05        # the identification starts from inertias 5 % off
+  prior_friction_error: 0.2     # and friction 20 % off
+  calibration: {seed: 300}      # a second nominal run sets the thresholds to
+  margin: 1.5                   # 1.5 x its largest fault-free residual
 base:                     # the Scenario every run starts from
-  duration: 20.0
+  duration: 20.0          # robot: the paper's arm (or robot: {model: my.urdf, ...})
   sensing:                # good encoders: 2^18 ticks/rev, 1e-5 rad noise, 1 kHz
     rate: 1000.0
     ticks_per_revolution: 262144
@@ -365,13 +489,7 @@ base:                     # the Scenario every run starts from
     torque_noise: 0.5     # N m: 0.5 % of the arm's largest control torque (~101 N m)
     controller_cutoff: 100.0
     monitor_cutoff: 10.0  # the aligned low-pass on q, velocity, torque the monitor reads
-  model:                  # the monitor's model: an identified one (drake-fdi identify),
-    identified: ""        # or model errors drawn per run from mass_error/friction_error
   monitor:
-    floor: 0.5            # J: must cover the sensing noise floor (calibrate it)
-    detector: {localization: sampled}   # decisions every 1/128 s: a third cheaper than
-                          # the witness, which evaluates the residual at every step
     isolator: {horizon: 2.0}
-mass_error: [-0.05, 0.05]     # the monitor's inertias: the plant's x (1 + e), uniform
-friction_error: [-0.2, 0.2]   # its friction likewise
+    observe: true         # the momentum observer beside the energy residual
 """

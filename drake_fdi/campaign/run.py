@@ -6,10 +6,10 @@ The pipeline, each step a function below:
    options, before anything is written;
 2. **lock** the folder and **plan**: read what it holds (this campaign's records, failed
    runs to retry, records to reject) and what is left to run;
-3. **commission** (:func:`_commission`): once before the runs, what every run shares
-   and that is computed from runs of its own (none yet: the place where a campaign will
-   identify the monitor's model from a nominal run and calibrate its thresholds on
-   another, save them beside the runs and fold them into the campaign's identity);
+3. **commission** (:func:`~drake_fdi.campaign.commission.commission`): once before the
+   runs, when the config says how: the monitor's model identified from a nominal run,
+   its thresholds calibrated on another, saved in ``DIR/commissioning/`` (read back on
+   resume) and folded into the config the runs get;
 4. **execute** the runs left, on Dask or a process pool, writing each record as it
    completes, watching for a scheduler without workers and for runs far slower than the
    others;
@@ -26,6 +26,7 @@ from pathlib import Path
 
 from pydrake.common.yaml import yaml_dump_typed
 
+from drake_fdi.campaign.commission import commission
 from drake_fdi.campaign.config import (
     CampaignConfig,
     _parse_campaign,
@@ -111,7 +112,12 @@ def run_campaign(
         folder.notify = report.warn
         for line in plan.notes:
             report.warn(line)
-        _commission(config, folder)
+        runs_config = commission(config, folder, say=report.warn)
+        if runs_config is not config:  # the commissioned model and thresholds
+            check_campaign(runs_config)
+            text = yaml_dump_typed(runs_config)
+        # a worker names the campaign of the text it got; its records carry this one's
+        worker_identity = campaign_identity(_parse_campaign(text))
         start = time.perf_counter()
         if plan.todo:
             executor = open_executor(
@@ -131,6 +137,7 @@ def run_campaign(
                     plan.todo,
                     base,
                     identity=identity,
+                    worker_identity=worker_identity,
                     report=report,
                     expected=cost.wall,
                     scheduler=scheduler,
@@ -227,16 +234,6 @@ def _listing(indices, limit: int = 8) -> str:
     return shown + (f" and {len(indices) - limit} more" if len(indices) > limit else "")
 
 
-def _commission(config: CampaignConfig, folder: CampaignFolder) -> None:
-    """What every run shares and that is computed once, before the runs: none yet.
-
-    The place of the commissioning step (see the module docstring): it will read its
-    inputs from ``config``, write what it computes beside the runs (``folder.path``) and
-    hand it to the runs; until then there is nothing to do.
-    """
-    return None
-
-
 def _execute(
     executor,
     folder: CampaignFolder,
@@ -245,6 +242,7 @@ def _execute(
     base: str,
     *,
     identity: str,
+    worker_identity: str,
     report: Progress,
     expected: float,
     scheduler: str | None,
@@ -257,7 +255,7 @@ def _execute(
     noticed = False
     while executor.pending:
         for index, result in executor.poll(POLL):
-            record = _as_record(index, result, identity)
+            record = _as_record(index, result, identity, worker_identity)
             folder.write(record)
             watch.completed(record)
             report.update(record)
@@ -295,12 +293,15 @@ def _execute(
             idle_since, noticed = None, False
 
 
-def _as_record(index: int, result, identity: str) -> RunRecord:
+def _as_record(index: int, result, identity: str, worker_identity: str = "") -> RunRecord:
     """The record of a run, also of one whose worker died, or from a worker that runs
-    another campaign (another drake_fdi, or another model file)."""
+    another campaign (another drake_fdi, or another model file). A worker names the
+    campaign of the config it got (``worker_identity``: the commissioned one); the record
+    carries the campaign's ``identity``."""
+    worker_identity = worker_identity or identity
     if isinstance(result, RunRecord) and result.index == index:
-        if result.campaign == identity:
-            return result
+        if result.campaign == worker_identity:
+            return replace(result, campaign=identity)
         if result.campaign == "" and not result.ok:  # failed before reading the config
             return replace(result, campaign=identity)
     if isinstance(result, RunRecord):

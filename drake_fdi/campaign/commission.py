@@ -1,0 +1,235 @@
+"""A campaign's commissioning: its monitor's model and thresholds from nominal runs.
+
+What a user does on a robot before monitoring it, done once before the campaign's runs
+(see :class:`~drake_fdi.campaign.config.CommissioningConfig`): record a nominal run and
+identify the monitor's model from it (from a prior), record a second one and calibrate
+the energy floor and the observer's thresholds on it. The result is saved in
+``DIR/commissioning/`` and folded into the config the runs get, so a worker on another
+machine receives the model with its run; a campaign that resumes reads it back instead of
+commissioning again (the folder's lock and identity guarantee it is this campaign's).
+
+Files:
+
+- ``model.json``: the identified model (:meth:`~drake_fdi.model.EnergyModel.save`);
+- ``calibration.json``: the energy threshold (:class:`~drake_fdi.calibration.
+  ThresholdCalibration`);
+- ``commissioning.json``: what the runs use (floor, observer thresholds) and the reports
+  (identification fit and held-out figures, the residuals' maxima, wall time), written
+  last: its presence says the commissioning is complete;
+- ``identification.png`` (the identification run's residual under the prior and the
+  identified model) and ``calibration.png`` (the calibration run's residual and band).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+
+from drake_fdi.campaign.config import CampaignConfig, NominalRun
+
+__all__ = ["COMMISSIONING", "commission"]
+
+#: The folder (in the campaign's) holding the commissioning's files.
+COMMISSIONING = "commissioning"
+
+#: The file saying the commissioning is complete (written last).
+RECORD = "commissioning.json"
+
+
+def commission(config: CampaignConfig, folder, *, say=print) -> CampaignConfig:
+    """The config the runs get: ``config`` with its monitor commissioned (the model and
+    thresholds of ``DIR/commissioning/``, computed now or read back), and no
+    ``commissioning`` left. ``config`` itself when it has none.
+
+    Args:
+        config: the campaign (checked).
+        folder: its :class:`~drake_fdi.campaign.folder.CampaignFolder` (locked).
+        say: prints one line of progress.
+    """
+    if config.commissioning is None:
+        return config
+    where = folder.path / COMMISSIONING
+    record_path = where / RECORD
+    if record_path.is_file():
+        try:
+            record = json.loads(record_path.read_text())
+            model_text = (where / "model.json").read_text() if record["identified"] else ""
+        except (OSError, ValueError, KeyError) as e:
+            raise ValueError(
+                f"--out {str(folder.path)!r}: {COMMISSIONING}/ cannot be read back ({e}); "
+                f"remove that folder to commission again"
+            ) from None
+        say(f"campaign: commissioning read back from {where}")
+    else:
+        record, model_text = _commission(config, where, say=say)
+    return _commissioned(config, record, model_text, where)
+
+
+def _commissioned(config, record: dict, model_text: str, where) -> CampaignConfig:
+    base = dataclasses.replace(config.base)
+    if model_text:
+        base.model = dataclasses.replace(
+            base.model, identified=str(where / "model.json"), identified_data=model_text
+        )
+    monitor = dataclasses.replace(base.monitor, floor=float(record["floor"]))
+    if record.get("observer_thresholds"):
+        monitor.observer = dataclasses.replace(
+            monitor.observer, joint_thresholds=[float(v) for v in record["observer_thresholds"]]
+        )
+    base.monitor = monitor
+    return dataclasses.replace(config, base=base, commissioning=None)
+
+
+def nominal_scenario(config: CampaignConfig, run: NominalRun):
+    """The Scenario of a commissioning run: the base, fault-free, without the monitor,
+    logged at the sensors' rate."""
+    base = config.base
+    return dataclasses.replace(
+        base,
+        faults=[],
+        monitored=False,
+        seed=run.seed,
+        duration=run.duration or base.duration,
+        trajectory=run.trajectory if run.trajectory is not None else base.trajectory,
+        log_period=0.0,
+        log_monitor=False,
+    )
+
+
+def _record_run(config, run: NominalRun, what: str, say):
+    """Simulates a commissioning run; returns (plant, t, x, u, which signals)."""
+    from drake_fdi.scenario import scenario_diagram
+
+    scenario = nominal_scenario(config, run)
+    start = time.perf_counter()
+    try:
+        handles = scenario_diagram(scenario)
+        result = handles.simulate(scenario.duration, simulator_config=scenario.simulator_config())
+    except (ValueError, RuntimeError) as e:
+        message = " ".join(str(e).split())
+        raise ValueError(f"commissioning.{what}: the nominal run failed: {message}") from None
+    t, x, u = result.monitor_log()
+    signals = "measured" if "q_measured" in result else "true"
+    say(
+        f"campaign: commissioning: {what} run recorded ({scenario.duration:g} s, seed "
+        f"{run.seed}, {signals} signals; {time.perf_counter() - start:.1f} s)"
+    )
+    return handles.plant, scenario, t, x, u, signals
+
+
+def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
+    """Commissions the monitor; writes ``where``; returns (record, model text)."""
+    from drake_fdi._outputs import write_atomically
+    from drake_fdi.calibration import calibrate_observer_thresholds, calibrate_threshold
+    from drake_fdi.energy import EnergyBalance
+    from drake_fdi.identification import identify_energy_model
+    from drake_fdi.model import EnergyModel
+    from drake_fdi.plotting import plot_identification
+
+    spec = config.commissioning
+    monitor = config.base.monitor
+    start = time.perf_counter()
+    where.mkdir(parents=True, exist_ok=True)
+    record: dict = {"identified": spec.identify}
+    model_text = ""
+    if spec.identify:
+        plant, scenario, t, x, u, signals = _record_run(
+            config, spec.identification, "identification", say
+        )
+        prior = EnergyModel.prior(
+            plant,
+            scenario.friction.model(plant.num_velocities()),
+            mass_error=spec.prior_mass_error,
+            friction_error=spec.prior_friction_error,
+        )
+        try:
+            model = identify_energy_model(plant, t, x, u, prior=prior, window=monitor.window)
+        except ValueError as e:
+            raise ValueError(f"commissioning.identification: {e}") from None
+        model.save(where / "model.json")
+        model_text = (where / "model.json").read_text()
+        fit, heldout = model.report["fit"], model.report["heldout"]
+        record["identification"] = {
+            "signals": signals,
+            "fit": fit,
+            "heldout": heldout,
+            "prior": model.report["prior"],
+            "excitation": {k: model.report["excitation"][k] for k in ("rank", "condition_number")},
+        }
+        balance = {
+            "prior": EnergyBalance(plant, prior).residual(t, x, u, window=monitor.window),
+            "identified": EnergyBalance(plant, model).residual(t, x, u, window=monitor.window),
+        }
+        plot_identification(
+            t,
+            balance,
+            block=float(model.report["block"]),
+            path=where / "identification.png",
+            title="Identification run: the residual, prior and identified model",
+        )
+        say(
+            f"campaign: commissioning: model identified (held-out residual std "
+            f"{heldout['std']:.3g} J, max {heldout['max']:.3g} J; prior: std "
+            f"{model.report['prior']['std']:.3g} J)"
+        )
+    plant, scenario, t, x, u, signals = _record_run(config, spec.calibration, "calibration", say)
+    model = _model(config, plant, scenario, model_text)
+    try:
+        calibration = calibrate_threshold(
+            plant, t, x, u, model=model, window=monitor.window, margin=spec.margin
+        )
+        thresholds = (
+            calibrate_observer_thresholds(
+                plant,
+                t,
+                x,
+                u,
+                model=model,
+                gain=monitor.observer.gain,
+                sample_period=monitor.observer.sample_period,
+                margin=spec.margin,
+            )
+            if monitor.observe
+            else []
+        )
+    except ValueError as e:
+        raise ValueError(f"commissioning.calibration: {e}") from None
+    calibration.save(where / "calibration.json")
+    residual = EnergyBalance(plant, model).residual(t, x, u, window=monitor.window)
+    plot_identification(
+        t,
+        {"commissioned model": residual},
+        block=float(scenario.duration),
+        path=where / "calibration.png",
+        band=calibration.floor,
+        title=f"Calibration run: floor {calibration.floor:.3g} J = {spec.margin:g} x max |r_E|",
+    )
+    record.update(
+        floor=calibration.floor,
+        calibration={"signals": signals, "max_residual": calibration.covered},
+        observer_thresholds=list(thresholds),
+        margin=spec.margin,
+        wall_time=time.perf_counter() - start,
+    )
+    joints = ", ".join(f"{th:.3g}" for th in thresholds)
+    say(
+        f"campaign: commissioning: floor {calibration.floor:.3g} J"
+        + (f", observer thresholds [{joints}]" if monitor.observe else "")
+        + f" ({record['wall_time']:.1f} s; saved in {where})"
+    )
+    write_atomically(where / RECORD, json.dumps(record, indent=1, default=float) + "\n")
+    return record, model_text
+
+
+def _model(config, plant, scenario, model_text: str):
+    """The monitor's model the thresholds are calibrated for."""
+    from drake_fdi.model import EnergyModel
+
+    if model_text:
+        return EnergyModel.from_dict(json.loads(model_text), plant)
+    data = config.base.model.identified_data
+    if data:
+        return EnergyModel.from_dict(json.loads(data), plant)
+    # the exact model (the base's model errors are 0 with commissioning)
+    return EnergyModel.prior(plant, scenario.friction.model(plant.num_velocities()))

@@ -1,0 +1,185 @@
+"""A campaign's commissioning (issue 16): the monitor's model identified and its
+thresholds calibrated on nominal runs, once before the runs, saved beside them, reused on
+resume; and a campaign on a robot other than the paper's arm."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from campaign_fakes import inline
+
+import drake_fdi.campaign.commission as commission_module
+from drake_fdi.campaign import RunRecord, load_campaign, loads_campaign, run_campaign
+from drake_fdi.campaign.commission import nominal_scenario
+from drake_fdi.campaign.config import campaign_identity
+from drake_fdi.campaign.worker import simulate_run
+from drake_fdi.energy import EnergyBalance
+from drake_fdi.model import EnergyModel
+from drake_fdi.scenario import loads_scenario, scenario_diagram, simulate_scenario
+from robots import UR5_URDF, find_robot_file
+
+SENSING = (
+    "{rate: 1000.0, ticks_per_revolution: 262144, position_noise: 1.0e-05, "
+    "torque_noise: 0.5, controller_cutoff: 100.0, monitor_cutoff: 10.0}"
+)
+
+ARM = """\
+runs: RUNS
+nominal_share: 0.5
+faults: {efficiency: [0.1, 0.1]}
+onset: [3.0, 4.0]
+seed: 3
+commissioning:
+  prior_mass_error: 0.05
+  prior_friction_error: 0.2
+  identification: {seed: 101, duration: 10.0}
+  calibration: {seed: 300, duration: 8.0}
+base:
+  duration: 6.0
+  sensing: SENSING
+  monitor: {isolator: {horizon: 1.0}, observe: true}
+"""
+
+
+def arm(runs: int) -> str:
+    return ARM.replace("RUNS", str(runs)).replace("SENSING", SENSING)
+
+
+def records(folder):
+    return [RunRecord.from_json(p.read_text()) for p in sorted((folder / "runs").glob("*.json"))]
+
+
+def in_process(monkeypatch):
+    """The campaign's runs simulated in the test's process (no pool to start)."""
+    return inline(monkeypatch, run=simulate_run)
+
+
+@pytest.mark.sim
+def test_commissioning_identifies_calibrates_and_the_runs_use_it(tmp_path, monkeypatch):
+    in_process(monkeypatch)
+    config = loads_campaign(arm(2))
+    out = tmp_path / "camp"
+    run_campaign(config, out, progress=False)
+    where = out / "commissioning"
+    assert {p.name for p in where.iterdir()} == {
+        "model.json",
+        "calibration.json",
+        "commissioning.json",
+        "identification.png",
+        "calibration.png",
+    }
+    record = json.loads((where / "commissioning.json").read_text())
+    identification = record["identification"]
+    # from what a robot logs (the measured signals), the model explains the held-out
+    # windows ~25x better than the prior it started from (masses 5 %, friction 20 % off)
+    assert identification["signals"] == record["calibration"]["signals"] == "measured"
+    assert identification["heldout"]["std"] < 0.1 * identification["prior"]["std"]
+    # the floor is 1.5 x the calibration run's largest |r_E| under that model: recomputed
+    calibration = nominal_scenario(config, config.commissioning.calibration)
+    assert calibration.seed == 300 and calibration.duration == 8.0
+    assert not calibration.monitored and not calibration.faults
+    plant = scenario_diagram(calibration).plant
+    model = EnergyModel.load(where / "model.json", plant)
+    t, x, u = simulate_scenario(calibration).monitor_log()
+    largest = np.abs(EnergyBalance(plant, model).residual(t, x, u, window=1.0)).max()
+    assert record["floor"] == pytest.approx(1.5 * largest, rel=1e-9)
+    assert 0.01 < record["floor"] < 0.5  # J: ~0.14 measured; the exact model's noise floor
+    assert len(record["observer_thresholds"]) == 2
+    # every run's monitor is the commissioned one: its scenario carries model and bands
+    identity = campaign_identity(config)
+    for run in records(out):
+        scenario = loads_scenario(run.scenario)
+        assert run.ok and run.campaign == identity
+        assert scenario.monitor.floor == record["floor"]
+        assert scenario.monitor.observer.joint_thresholds == record["observer_thresholds"]
+        assert json.loads(scenario.model.identified_data) == json.loads(
+            (where / "model.json").read_text()
+        )
+        assert scenario.model.mass_error == scenario.model.friction_error == 0.0
+
+
+@pytest.mark.sim
+def test_a_resumed_campaign_reads_its_commissioning_back(tmp_path, monkeypatch, capsys):
+    in_process(monkeypatch)
+    out = tmp_path / "camp"
+    run_campaign(loads_campaign(arm(1)), out, progress=False)
+    first = (out / "commissioning" / "commissioning.json").read_text()
+
+    def again(*args, **kwargs):
+        raise AssertionError("commissioned twice")
+
+    monkeypatch.setattr(commission_module, "_commission", again)
+    run_campaign(loads_campaign(arm(2)), out, progress=False)
+    assert (out / "commissioning" / "commissioning.json").read_text() == first
+    assert "commissioning read back from" in capsys.readouterr().err
+    assert [r.index for r in records(out)] == [0, 1]
+
+
+def test_commissioning_fields_are_checked():
+    def refused(text):
+        with pytest.raises(ValueError) as e:
+            loads_campaign(text)
+        return str(e.value)
+
+    base = arm(1)
+    assert refused(base.replace("prior_mass_error: 0.05", "prior_mass_error: 1.0")) == (
+        "campaign: commissioning.prior_mass_error must be in (-1, 1), got 1.0"
+    )
+    assert refused(base.replace("seed: 300", "seed: -3")) == (
+        "campaign: commissioning.calibration.seed must be an integer in [0, 2**32), got -3"
+    )
+    assert refused(base.replace("margin", "") + "mass_error: [-0.05, 0.05]\n") == (
+        "campaign: mass_error must be [0, 0] with commissioning (the monitor's model is the "
+        "commissioned one: no error is drawn per run), got [-0.05, 0.05]"
+    )
+    assert refused(base.replace("prior_friction_error: 0.2", "prior_friction: 0.2")) == (
+        "campaign: commissioning: unknown field(s) ['prior_friction']; expected some of "
+        "['calibration', 'identification', 'identify', 'margin', 'prior_friction_error', "
+        "'prior_mass_error']"
+    )
+
+
+UR5_HOME = "{shoulder_lift_joint: -1.2, elbow_joint: 1.4, wrist_1_joint: -1.6}"
+UR5 = f"""\
+runs: 2
+nominal_share: 0.5
+faults: {{efficiency: [0.2, 0.2]}}
+actuators: [1]
+onset: [2.0, 2.5]
+seed: 1
+commissioning:
+  prior_mass_error: 0.05
+  prior_friction_error: 0.2
+  identification: {{seed: 101, duration: 8.0}}
+  calibration: {{seed: 300}}
+base:
+  duration: 4.0
+  robot: {{model: ur5.urdf, q0: {UR5_HOME}}}
+  trajectory: !Waypoints
+    times: [0.0, 2.0, 4.0]
+    positions: [[0.0, -1.2, 1.4, -1.6, -1.5, 0.0], [0.5, -0.8, 1.0, -1.2, -1.1, 0.6],
+                [0.0, -1.2, 1.4, -1.6, -1.5, 0.0]]
+  controller: !InverseDynamicsGains {{kp: [400.0], kd: [40.0]}}
+  friction: {{coulomb: [1.0], viscous: [0.5]}}
+  sensing: {SENSING.replace("torque_noise: 0.5", "torque_noise: 0.1")}
+  monitor: {{isolator: {{horizon: 1.0}}}}
+"""
+
+
+@pytest.mark.sim
+def test_a_campaign_on_a_ur5_is_commissioned_and_names_its_joints(tmp_path, monkeypatch):
+    in_process(monkeypatch)
+    shutil.copy(find_robot_file(UR5_URDF), tmp_path / "ur5.urdf")
+    (tmp_path / "ur5.yaml").write_text(UR5)
+    config = load_campaign(tmp_path / "ur5.yaml")  # the URDF read from the YAML's folder
+    metrics = run_campaign(config, tmp_path / "camp", progress=False)
+    runs = {r.fault is None: r for r in records(tmp_path / "camp")}
+    nominal, faulty = runs[True], runs[False]
+    assert not nominal.diagnosis.detected  # the calibrated floor holds on a fault-free run
+    assert faulty.fault.label == "shoulder_lift_joint-f2"
+    assert 2.0 < faulty.diagnosis.detection_time < 2.5 + 1.0
+    assert metrics["false_alarm_rate"] == 0.0 and metrics["detection_rate"] == 1.0
+    assert list(metrics["detection_by"]["actuator"]) == ["1 (shoulder_lift_joint)"]
+    model = json.loads((tmp_path / "camp" / "commissioning" / "model.json").read_text())
+    assert "shoulder_link" in model["bodies"]
