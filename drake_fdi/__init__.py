@@ -7,12 +7,14 @@ module, in the order of the pipeline:
 module              stage
 ==================  =============================================================
 ``arm``             the paper's 2-link arm: model, closed-form dynamics, trajectory
+``robot``           RobotConfig: the arm or a URDF/SDF robot as a MultibodyPlant
+``trajectories``    the reference a robot tracks: the paper's, waypoints, excitation
 ``friction``        joint friction models, eq. (2) (pure)
 ``joint_friction``  JointFriction: a friction model applied to a MultibodyPlant
-``faults``          the faults, eqs. (11)–(14), as value objects (pure)
+``faults``          the faults, eqs. (11)–(14), as plain dataclasses (pure)
 ``injector``        FaultInjector: faults added to the plant's actuation, eq. (10)
 ``sensing``         encoders, noise, velocity from measured positions, sampling
-``energy``          EnergyBalance (the kernel) and EnergyResidual, eqs. (6), (15)–(16)
+``energy``          EnergyBalance (on logs) and EnergyResidual, eqs. (6), (15)–(16)
 ``momentum``        MomentumBalance: the momentum balance (kernel of the observer)
 ``observer``        MomentumObserver and ObserverDiagnoser: the momentum observer
 ``threshold``       EnergyThreshold, eqs. (18)–(19) corrected
@@ -20,9 +22,12 @@ module              stage
 ``patterns``        FaultPatterns, eqs. (20)–(22)
 ``isolation``       FaultIsolator and isolability, eqs. (23)–(25), Remark 2
 ``diagnosis``       Status and Diagnosis: what the monitor concludes (pure)
+``kernel``          MonitorKernel: the sampled monitor's computation on batches
+``sampled``         SampledMonitor and MonitorFeed: the kernel fed by a simulation
 ``model``           the monitor's model of a plant (inertias, friction)
 ``regressor``       EnergyRegressor: E = Y(q, q̇)·π, exact, batched
 ``identification``  identify_energy_model: the model from a nominal log
+``excitation``      design_excitation: a motion that excites the model's parameters
 ``calibration``     thresholds from nominal data
 ``monitor``         MonitorConfig and add_energy_monitor: the chain on any plant
 ``experiment``      build_tracking_diagram, build_arm_diagram, simulate_arm
@@ -37,8 +42,9 @@ module              stage
 ``plotting``        figures; ``cli`` the ``drake-fdi`` command
 ==================  =============================================================
 
-This package re-exports the blocks, their configs and the entry points below; constants
-(e.g. ``drake_fdi.arm.PAPER_FRICTION``) and helpers stay in their modules. Attributes
+This package re-exports the blocks, their configs (and every type a config's fields
+take), the entry points and their results below; constants (e.g.
+``drake_fdi.arm.PAPER_FRICTION``) and helpers stay in their modules. Attributes
 are imported on first use, so ``import drake_fdi`` does not load Drake until a block is
 needed.
 """
@@ -50,6 +56,7 @@ from typing import TYPE_CHECKING
 
 __version__ = "0.3.0"
 
+#: Public name -> the module of this package that defines it (imported on first use).
 _EXPORTS = {
     "CoulombViscousFriction": "friction",
     "CorrectedFriction": "friction",
@@ -73,9 +80,17 @@ _EXPORTS = {
     "isolability": "isolation",
     "Diagnosis": "diagnosis",
     "Status": "diagnosis",
+    "KernelRun": "kernel",
+    "MonitorKernel": "kernel",
+    "ThresholdModel": "kernel",
+    "MonitorFeed": "sampled",
+    "SampledMonitor": "sampled",
     "EnergyRegressor": "regressor",
     "EnergyModel": "model",
     "identify_energy_model": "identification",
+    "Excitation": "excitation",
+    "ExcitationConfig": "excitation",
+    "design_excitation": "excitation",
     "ThresholdCalibration": "calibration",
     "calibrate_threshold": "calibration",
     "calibrate_observer_thresholds": "calibration",
@@ -86,15 +101,22 @@ _EXPORTS = {
     "add_momentum_observer": "observer",
     "write_replay": "replay",
     "CampaignConfig": "campaign",
+    "RunRecord": "campaign",
     "load_campaign": "campaign",
+    "loads_campaign": "campaign",
     "run_campaign": "campaign",
+    "write_metrics": "campaign",
     "compute_metrics": "metrics",
     "analyze_log": "offline",
     "EnergyMonitor": "monitor",
     "MonitorConfig": "monitor",
     "add_energy_monitor": "monitor",
     "add_two_link_arm": "arm",
+    "RobotConfig": "robot",
+    "PaperTrajectory": "trajectories",
+    "Waypoints": "trajectories",
     "ExperimentDiagram": "experiment",
+    "InverseDynamicsGains": "experiment",
     "PidGains": "experiment",
     "build_arm_diagram": "experiment",
     "build_tracking_diagram": "experiment",
@@ -103,8 +125,12 @@ _EXPORTS = {
     "SimulationResult": "results",
     "SimulationError": "results",
     "SensingConfig": "sensing",
+    "FrictionConfig": "scenario",
+    "ModelConfig": "scenario",
     "Scenario": "scenario",
+    "dump_scenario": "scenario",
     "load_scenario": "scenario",
+    "loads_scenario": "scenario",
     "simulate_scenario": "scenario",
 }
 
@@ -132,12 +158,21 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are laz
         calibrate_observer_thresholds,
         calibrate_threshold,
     )
-    from drake_fdi.campaign import CampaignConfig, load_campaign, run_campaign
+    from drake_fdi.campaign import (
+        CampaignConfig,
+        RunRecord,
+        load_campaign,
+        loads_campaign,
+        run_campaign,
+        write_metrics,
+    )
     from drake_fdi.detection import DetectorConfig, FaultDetector
     from drake_fdi.diagnosis import Diagnosis, Status
     from drake_fdi.energy import EnergyBalance, EnergyResidual
+    from drake_fdi.excitation import Excitation, ExcitationConfig, design_excitation
     from drake_fdi.experiment import (
         ExperimentDiagram,
+        InverseDynamicsGains,
         PidGains,
         build_arm_diagram,
         build_tracking_diagram,
@@ -156,6 +191,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are laz
     from drake_fdi.injector import FaultInjector
     from drake_fdi.isolation import FaultIsolator, IsolatorConfig, isolability
     from drake_fdi.joint_friction import JointFriction
+    from drake_fdi.kernel import KernelRun, MonitorKernel, ThresholdModel
     from drake_fdi.metrics import compute_metrics
     from drake_fdi.model import EnergyModel
     from drake_fdi.momentum import MomentumBalance
@@ -171,6 +207,17 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are laz
     from drake_fdi.regressor import EnergyRegressor
     from drake_fdi.replay import write_replay
     from drake_fdi.results import SimulationError, SimulationResult
-    from drake_fdi.scenario import Scenario, load_scenario, simulate_scenario
+    from drake_fdi.robot import RobotConfig
+    from drake_fdi.sampled import MonitorFeed, SampledMonitor
+    from drake_fdi.scenario import (
+        FrictionConfig,
+        ModelConfig,
+        Scenario,
+        dump_scenario,
+        load_scenario,
+        loads_scenario,
+        simulate_scenario,
+    )
     from drake_fdi.sensing import SensingConfig
     from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds
+    from drake_fdi.trajectories import PaperTrajectory, Waypoints

@@ -1,10 +1,13 @@
 """The public API: what the package exports, what examples import, what it leaves alone."""
 
 import ast
+import dataclasses
 import importlib
+import inspect
 import pkgutil
 import subprocess
 import sys
+import typing
 from pathlib import Path
 
 import pytest
@@ -12,15 +15,26 @@ import pytest
 import drake_fdi
 
 ROOT = Path(__file__).resolve().parent.parent
-MODULES = sorted(m.name for m in pkgutil.iter_modules(drake_fdi.__path__) if not m.ispkg)
+#: Every module of the package, subpackages' included (``drake_fdi.cli.__main__`` runs
+#: the command when imported: it has nothing to export).
+MODULES = sorted(
+    m.name
+    for m in pkgutil.walk_packages(drake_fdi.__path__, "drake_fdi.")
+    if m.name != "drake_fdi.cli.__main__"
+)
+#: The modules whose names do not start with an underscore, and the package itself.
+PUBLIC_MODULES = ["drake_fdi"] + [
+    name for name in MODULES if not any(p.startswith("_") for p in name.split(".")[1:])
+]
 
 
 def test_every_module_declares_what_it_exports():
     for name in MODULES:
-        module = importlib.import_module(f"drake_fdi.{name}")
+        module = importlib.import_module(name)
         assert hasattr(module, "__all__"), name
         missing = [n for n in module.__all__ if not hasattr(module, n)]
         assert not missing, (name, missing)
+        assert len(set(module.__all__)) == len(module.__all__), (name, "a name twice")
 
 
 def test_package_exports_blocks_configs_and_entry_points_only():
@@ -40,13 +54,103 @@ def test_package_exports_blocks_configs_and_entry_points_only():
     assert "PAPER_FRICTION" not in dir(drake_fdi) or "PAPER_FRICTION" not in drake_fdi.__all__
 
 
+def test_the_type_checking_imports_name_the_lazy_exports():
+    """What type checkers and IDEs see (the ``TYPE_CHECKING`` block) is what ``__getattr__``
+    imports (``_EXPORTS``): the same names from the same modules."""
+    tree = ast.parse((ROOT / "drake_fdi" / "__init__.py").read_text())
+    (block,) = [
+        node
+        for node in tree.body
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING"
+    ]
+    imported = {}
+    for node in block.body:
+        assert isinstance(node, ast.ImportFrom), ast.unparse(node)
+        for alias in node.names:
+            assert alias.asname is None and alias.name not in imported, alias.name
+            imported[alias.name] = node.module
+    assert imported == {k: f"drake_fdi.{v}" for k, v in drake_fdi._EXPORTS.items()}
+    assert drake_fdi.__all__ == sorted(drake_fdi._EXPORTS)
+
+
+def test_every_export_is_its_modules_object():
+    for name, module in drake_fdi._EXPORTS.items():
+        defining = importlib.import_module(f"drake_fdi.{module}")
+        assert name in defining.__all__, (name, module)
+        assert getattr(drake_fdi, name) is getattr(defining, name)
+
+
+#: Names issue 17 found missing from the package (the newer entry points, records and
+#: the string/file twins of the loaders).
+NEEDED = {
+    "loads_campaign",
+    "write_metrics",
+    "loads_scenario",
+    "ExcitationConfig",
+    "design_excitation",
+    "Excitation",
+    "RobotConfig",
+    "InverseDynamicsGains",
+    "PidGains",
+    "MonitorKernel",
+    "ThresholdModel",
+    "SampledMonitor",
+    "MonitorFeed",
+    "RunRecord",
+    "KernelRun",
+}
+
+
+def test_what_a_user_needs_is_exported():
+    assert set(drake_fdi.__all__) >= NEEDED, sorted(NEEDED - set(drake_fdi.__all__))
+
+    # A config is filled from the package: the drake_fdi types its fields take are
+    # exported too (a Scenario's trajectory, controller, robot, friction, model, ...).
+    def drake_fdi_types(hint):
+        found = (
+            {hint} if inspect.isclass(hint) and hint.__module__.startswith("drake_fdi") else set()
+        )
+        for argument in typing.get_args(hint):
+            found |= drake_fdi_types(argument)
+        return found
+
+    todo = [
+        getattr(drake_fdi, n) for n in drake_fdi.__all__ if n.endswith("Config") or n == "Scenario"
+    ]
+    assert all(dataclasses.is_dataclass(c) for c in todo)
+    seen, missing = set(), set()
+    while todo:
+        config = todo.pop()
+        if config in seen or not dataclasses.is_dataclass(config):
+            continue
+        seen.add(config)
+        for hint in typing.get_type_hints(config).values():
+            for cls in drake_fdi_types(hint):
+                todo.append(cls)
+                if cls.__name__ not in drake_fdi.__all__:
+                    missing.add(f"{cls.__module__}.{cls.__name__}")
+    assert not missing, sorted(missing)
+    # A loader comes with its twins: load_x (a file), loads_x (a text), dump_x.
+    for name in [n for n in drake_fdi.__all__ if n.startswith("load_")]:
+        module = importlib.import_module(f"drake_fdi.{drake_fdi._EXPORTS[name]}")
+        for twin in ("loads_", "dump_"):
+            other = twin + name.removeprefix("load_")
+            assert other not in module.__all__ or other in drake_fdi.__all__, other
+
+
 @pytest.mark.sim
 def test_import_is_light_and_lazy():
-    code = "import sys, drake_fdi; print(any(m.startswith('pydrake') for m in sys.modules))"
+    """``import drake_fdi`` (and listing it) loads no Drake; nor do its pure exports."""
+    code = (
+        "import sys, drake_fdi; dir(drake_fdi)\n"
+        "drake_fdi.Diagnosis, drake_fdi.Status, drake_fdi.SimulationResult\n"
+        "drake_fdi.make_fault, drake_fdi.CoulombViscousFriction, drake_fdi.compute_metrics\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'pydrake', 'matplotlib'}))"
+    )
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
-    assert out.strip() == "False"
+    assert out.strip() == "[]"
 
 
 def test_examples_and_benchmarks_import_no_private_module():
