@@ -1,7 +1,11 @@
-"""The public API: what the package exports, what examples import, what it leaves alone."""
+"""The public API: what the package exports, what examples import, what it leaves alone,
+and the rules every public callable keeps (python-control's project-wide checks):
+unknown keywords are refused by name.
+"""
 
 import ast
 import dataclasses
+import functools
 import importlib
 import inspect
 import pkgutil
@@ -9,6 +13,7 @@ import subprocess
 import sys
 import typing
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -26,6 +31,30 @@ MODULES = sorted(
 PUBLIC_MODULES = ["drake_fdi"] + [
     name for name in MODULES if not any(p.startswith("_") for p in name.split(".")[1:])
 ]
+
+
+@functools.cache
+def public_callables() -> dict:
+    """{qualified name: object} of every public function and class of the package (the
+    ``__all__`` of each public module, which the package's lazy exports are drawn from)
+    and of the public methods those classes define themselves."""
+    found = {}
+    for name in PUBLIC_MODULES:
+        module = importlib.import_module(name)
+        for attribute in module.__all__:
+            obj = getattr(module, attribute)
+            if not getattr(obj, "__module__", "").startswith("drake_fdi"):
+                continue  # a constant, or a name of another library
+            if inspect.isclass(obj):
+                found[f"{obj.__module__}.{obj.__qualname__}"] = obj
+                for key, member in vars(obj).items():
+                    if isinstance(member, staticmethod | classmethod):
+                        member = member.__func__
+                    if not key.startswith("_") and inspect.isfunction(member):
+                        found[f"{obj.__module__}.{member.__qualname__}"] = member
+            elif inspect.isfunction(obj):
+                found[f"{obj.__module__}.{obj.__qualname__}"] = obj
+    return found
 
 
 def test_every_module_declares_what_it_exports():
@@ -151,6 +180,100 @@ def test_import_is_light_and_lazy():
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     assert out.strip() == "[]"
+
+
+# --- unknown keywords (python-control's test_kwargs) -----------------------------------
+
+
+def takes_any_keyword(obj) -> bool:
+    """Whether ``obj`` has a ``**kwargs`` parameter (a SimpleNamespace record takes any
+    keyword, an exception none)."""
+    try:
+        signature = inspect.signature(obj)
+    except ValueError:  # a class whose constructor is a builtin's
+        if issubclass(obj, SimpleNamespace):
+            return True
+        if issubclass(obj, BaseException):
+            return False
+        raise
+    return any(p.kind is p.VAR_KEYWORD for p in signature.parameters.values())
+
+
+def _arm_friction():
+    from drake_fdi.arm import PAPER_FRICTION
+
+    return PAPER_FRICTION
+
+
+#: How to call each public callable that takes ``**options``: (plant, tmp_path) ->
+#: (args, kwargs) of a valid call; the test adds a keyword it must refuse by name (before
+#: any simulation: the fast lane's guard fails a test that advances a Simulator).
+KEYWORD_CALLS = {
+    "drake_fdi.detection.FaultDetector": lambda plant, tmp: ((), {}),
+    "drake_fdi.isolation.FaultIsolator": lambda plant, tmp: (
+        (plant, drake_fdi.FaultPatterns(plant, model=_arm_friction())),
+        {},
+    ),
+    "drake_fdi.observer.ObserverDiagnoser": lambda plant, tmp: (
+        (drake_fdi.MomentumObserver(plant, _arm_friction()),),
+        {},
+    ),
+    "drake_fdi.faults.make_fault": lambda plant, tmp: (
+        ("efficiency",),
+        {"actuator": 0, "fraction": 0.1, "start": 1.0},
+    ),
+    "drake_fdi.experiment.build_arm_diagram": lambda plant, tmp: ((), {}),
+    "drake_fdi.experiment.simulate_arm": lambda plant, tmp: ((), {"duration": 0.1}),
+    "drake_fdi.campaign.report.write_metrics": lambda plant, tmp: (([], tmp), {"deadline": 1.0}),
+}
+#: Known defects: the callables that still accept any keyword (strict: when one is fixed
+#: the test fails until its entry is removed).
+KEYWORD_DEFECTS = {
+    "drake_fdi.campaign.report.write_metrics": "its **throughput keys go into metrics.json "
+    "unchecked (a misspelt wall_time= leaves runs_per_minute None): campaign package",
+}
+#: The callables whose keywords are data, not options.
+FREE_KEYWORDS = {
+    "drake_fdi.experiment.ExperimentDiagram.collect": "the keywords are the run's metadata",
+    "drake_fdi.kernel.KernelRun": "a record MonitorKernel.run fills (SimpleNamespace)",
+    "drake_fdi.kernel.Batch": "a record MonitorKernel.update fills (SimpleNamespace)",
+}
+
+
+def test_every_callable_taking_keywords_is_checked():
+    """Each public ``**kwargs`` is called below with a bogus keyword, or listed as data."""
+    takers = {name for name, obj in public_callables().items() if takes_any_keyword(obj)}
+    assert takers == set(KEYWORD_CALLS) | set(FREE_KEYWORDS), (
+        f"new: {sorted(takers - set(KEYWORD_CALLS) - set(FREE_KEYWORDS))}; "
+        f"gone: {sorted(set(KEYWORD_CALLS) | set(FREE_KEYWORDS) - takers)}"
+    )
+    assert set(KEYWORD_DEFECTS) <= set(KEYWORD_CALLS)
+
+
+@pytest.fixture(scope="module")
+def robot_plant():
+    from drake_fdi.robot import RobotConfig, robot_plant
+
+    return robot_plant(RobotConfig())
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(
+            name,
+            marks=pytest.mark.xfail(strict=True, reason=KEYWORD_DEFECTS[name])
+            if name in KEYWORD_DEFECTS
+            else (),
+        )
+        for name in sorted(KEYWORD_CALLS)
+    ],
+)
+def test_an_unknown_keyword_is_refused_by_name(name, robot_plant, tmp_path):
+    args, kwargs = KEYWORD_CALLS[name](robot_plant, tmp_path)
+    function = public_callables()[name]
+    with pytest.raises((TypeError, ValueError), match=r"\bbogus_option\b"):
+        function(*args, **kwargs, bogus_option=1)
 
 
 def test_examples_and_benchmarks_import_no_private_module():
