@@ -1,13 +1,14 @@
 """Hot-path math as Drake C++ systems.
 
 The simulator evaluates the blocks that feed a plant (friction, fault torques, the
-monitor's power integrands) in every derivative call. A Python LeafSystem costs
-~13 µs of framework overhead per evaluation; the same formula compiled once into a
-``SymbolicVectorSystem`` costs ~3.5 µs (measured on the paper's 20 s run, 2 shared
-cores). The formulas stay in one place: the numpy kernels of the package are written
-with ufuncs (``np.tanh``, ``np.abs``, ``np.sin``) that accept pydrake.symbolic arrays,
-so each kernel is traced once into an Expression here and evaluated numerically
-offline (helpers in :mod:`drake_fdi._numeric`).
+monitor's power integrands) in every derivative call. A Python LeafSystem costs ~13 µs
+of framework overhead per evaluation; the same formula compiled once into a
+``SymbolicVectorSystem`` costs ~3.5 µs (measured once with drake_fdi 0.1 on the paper's
+20 s run, this project's 2 shared cores: why these blocks are C++). The formulas stay in
+one place: the numpy kernels of the package are written with ufuncs (``np.tanh``,
+``np.abs``, ``np.sin``) that accept pydrake.symbolic arrays, so each kernel is traced
+once into an Expression here and evaluated numerically offline (helpers in
+:mod:`drake_fdi._numeric`).
 """
 
 from __future__ import annotations
@@ -60,8 +61,9 @@ def sanitized(expressions, inputs) -> np.ndarray:
     A NaN, infinite or absurd input then contributes 0 instead of poisoning an integral
     for good; each condition involves one variable, so the cost is a few nodes per
     occurrence (a global validity formula in every integrand cost ~0.3 µs per copy per
-    evaluation). What such an integral accumulates while inputs are invalid is never
-    used: the blocks re-reference it when monitoring resumes.
+    evaluation, measured with drake_fdi 0.2). What such an integral accumulates while
+    inputs are invalid is never used: the blocks re-reference it when monitoring
+    resumes.
     """
     env = {
         v: if_then_else(sym_abs(v) < VALID_LIMIT, Expression(v), Expression(0.0))

@@ -31,16 +31,17 @@ __all__ = [
 ]
 
 #: Default sampling period of the monitor's decisions and isolation (s), binary-exact.
-#: Every decision is a Drake discrete update (event handling plus the Python that
-#: evaluates the residual, ~70-150 µs on this machine), so deciding at 1 kHz added
-#: ~1.3 s to the paper's 20 s run; at 1/128 s it costs ~0.2 s, the decision lags the
-#: crossing by at most 7.8 ms and the detection instant is still located to ~1e-5 s by
-#: interpolation between the decisions (see FaultDetector).
+#: Every decision of the continuous chain is a Drake discrete update (event handling
+#: plus the Python that evaluates the residual), so its cost grows with the rate
+#: (measured with drake_fdi 0.1 on the paper's 20 s run: deciding at 1 kHz added
+#: ~1.3 s, at 1/128 s ~0.2 s). At 1/128 s the decision lags the crossing by at most
+#: 7.8 ms and the detection instant is still located to ~1e-5 s by interpolation
+#: between the decisions (see FaultDetector).
 DEFAULT_SAMPLE_PERIOD = 1.0 / 128.0
 
-#: Default sampling period of the window delay lines (s). The simulator copies the
-#: whole discrete state at every update, so a 1 s window sampled at 1 kHz (2 × 1024
-#: samples a block) made the monitored run 3× slower; at 1/64 s the lines hold 64
+#: Default sampling period of the window delay lines (s). The simulator copies the whole
+#: discrete state at every update, so a 1 s window sampled at 1 kHz (2 × 1024 samples a
+#: block) made the monitored run 3× slower (drake_fdi 0.1); at 1/64 s the lines hold 64
 #: samples. W is smooth, so the linear interpolation between samples errs by at most
 #: h²/8 · max|dP_f/dt| (≈ 3e-5 J per W/s of fault-power rate), and nothing without a
 #: fault (W ≡ 0).

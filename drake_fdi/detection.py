@@ -97,8 +97,11 @@ class FaultDetector(LeafSystem):
       ``simulator.get_mutable_context().SetAccuracy(accuracy)`` (or use
       :meth:`~drake_fdi.experiment.ExperimentDiagram.create_simulator`). The guard is
       evaluated at the end of every integrator step (and memoized for the start of the
-      next): one residual evaluation per step, ~20 µs on the paper's arm (+0.46 s on its
-      20 s run, 20 480 steps). After the detection the witness is withdrawn.
+      next): one residual evaluation per step (20 480 steps on the paper's 20 s run; the
+      cost, with the continuous chain:
+      ``benchmarks/results/monitor_overhead.json["median_s"]["monitored"]`` against
+      ``benchmarks/results/monitor_overhead.json["median_s"]["monitored_sampled"]``).
+      After the detection the witness is withdrawn.
     - ``"sampled"``: the decision is taken every ``sample_period`` by a periodic event
       and the instant is interpolated between the last samples (:func:`crossing_time`).
       Cheaper when nothing else evaluates the residual, but off by up to a fraction of

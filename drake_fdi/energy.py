@@ -52,11 +52,16 @@ def windowed_residual(t, fault_energy, *, window: float):
 
 
 class EnergyBalance(PlantBalance):
-    """The monitor's model of a plant's energy balance (the shared math kernel).
+    """The monitor's model of a plant's energy balance, on states and logs.
 
-    On logs, E = K + P is evaluated on whole arrays by the exact energy regressor
-    (:class:`~drake_fdi.regressor.EnergyRegressor`, ~2e6 samples/s on the paper's arm);
-    the block evaluates the same E with one plant call per sample.
+    What :class:`EnergyResidual` evaluates, and what calibration, identification and the
+    command line evaluate on logs (the sampled monitor's
+    :class:`~drake_fdi.kernel.MonitorKernel` shares its base,
+    :class:`~drake_fdi.model.PlantBalance`). On logs, E = K + P is evaluated on whole
+    arrays by the exact energy regressor (:class:`~drake_fdi.regressor.EnergyRegressor`;
+    :meth:`residual`'s speed on the paper's arm is
+    ``benchmarks/results/offline_speed.json["samples_per_s"]["residual_arm"]``); the
+    block evaluates the same E with one plant call per sample.
 
     Args:
         plant: a finalized MultibodyPlant with nq = nv (revolute/prismatic joints).
@@ -253,8 +258,8 @@ class EnergyResidual(Diagram):
     from two DiscreteTimeDelays sampling [W, t] every ``sample_period``, interpolated in
     between (:func:`~drake_fdi._window.window_start_value`; exact at the sampling
     instants). A Python core calls the plant for E(q, v) where the outputs are evaluated
-    (measured: no slower than E traced into a C++ SymbolicVectorSystem, whose Expression
-    evaluation costs as much).
+    (measured with drake_fdi 0.1: no slower than E traced into a C++ SymbolicVectorSystem,
+    whose Expression evaluation costs as much).
     Both outputs are direct feedthrough of ``state``.
 
     The energy balance holds for the continuous dynamics: with a *discrete*

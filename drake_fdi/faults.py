@@ -99,7 +99,7 @@ def _check_window(fault) -> None:
 
 
 class _FaultBase:
-    """Behaviour shared by the fault value objects (not a public type)."""
+    """Behaviour shared by the fault dataclasses (not a public type)."""
 
     kind: str = ""
     pattern_index: int = 0  # the paper's fault-type number j in f_ij (eqs. 11–14)

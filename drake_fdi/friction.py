@@ -1,10 +1,13 @@
 """Joint friction models, paper eq. (2) (pure numpy).
 
-``CoulombViscousFriction`` is the one friction kernel of the package: the plant side
-(:class:`~drake_fdi.joint_friction.JointFriction`, which applies it to a
-MultibodyPlant), the energy monitor and offline analysis of logs all call
-:meth:`CoulombViscousFriction.torque`. :class:`SigmoidFriction` is the model Gaz et al.
-identified for the Franka Emika Panda; it has the same interface.
+Three models with one interface (``torque``, ``power``, ``for_size``, ``for_plant``,
+``scaled``; :func:`check_friction`): :class:`CoulombViscousFriction`, the paper's eq. (2);
+:class:`SigmoidFriction`, the model Gaz et al. identified for the Franka Emika Panda; and
+:class:`CorrectedFriction`, a model plus the per-joint correction that identification
+fits. Each model's ``torque`` is the one definition of its formula: the plant side
+(:class:`~drake_fdi.joint_friction.JointFriction` traces it into C++), the monitor's
+energy balance, the threshold's bounds and the offline analysis of logs all call it, so
+the friction that is simulated and the friction that is monitored are the same code.
 
 Smoothing. Eq. (2) uses sgn(q̇), which is discontinuous at q̇ = 0. A raw sign makes
 Drake's error-controlled integrators crawl through every velocity reversal (a 20 s run

@@ -23,13 +23,13 @@ The steps of :func:`identify_energy_model`:
 2. :func:`_cross_validate`: θ is fitted by ridge least squares toward the prior θ₀ =
    [π⁰; 0], λ‖θ − θ₀‖² in SI units (kg, kg m, kg m², N m; λ in J² per unit²), so that
    directions the data does not excite — base-parameter combinations, a planar arm's
-   out-of-plane inertias — stay at the prior. (Measured on the shared Panda run: ridge in
-   SI units left a held-out residual std of 0.30–0.32 J, the same ridge on columns scaled
-   to unit RMS 0.46–0.48 J.) λ is chosen by blocked cross-validation: the log is cut
-   into contiguous blocks of ``block`` s (adjacent samples are correlated; random splits
-   would leak), alternating blocks form two folds, each fold is fitted and evaluated on
-   the windows wholly inside the other's blocks, and the λ with the smallest held-out
-   RMS wins.
+   out-of-plane inertias — stay at the prior. (Measured on the shared Panda run with
+   drake_fdi 0.2: ridge in SI units left a held-out residual std of 0.30–0.32 J, the
+   same ridge on columns scaled to unit RMS 0.46–0.48 J.) λ is chosen by blocked
+   cross-validation: the log is cut into contiguous blocks of ``block`` s (adjacent
+   samples are correlated; random splits would leak), alternating blocks form two folds,
+   each fold is fitted and evaluated on the windows wholly inside the other's blocks,
+   and the λ with the smallest held-out RMS wins.
 3. :func:`_consistent_fit`: the fit at that λ, physically consistent (below), on each
    fold (for the held-out figures) and on all windows (the returned model) alike.
 4. :func:`_excitation`: which parameter directions the log excited (singular values,
@@ -40,14 +40,14 @@ The steps of :func:`identify_energy_model`:
 Physical consistency. A group's parameters are realizable by a mass distribution iff
 its pseudo-inertia J = [[Σ, h], [hᵀ, m]] ⪰ 0 (Σ = ½ tr(I)·1 − I, h = m c; Wensing et al.
 2017): this holds the mass > 0, the central inertia positive semi-definite and the
-triangle inequality together. J is linear in π, so the ridge objective under J_g ⪰ 0
-for every group is a convex problem (a semidefinite program). When the ridge solution
-has inconsistent groups, :func:`_barrier_fit` solves it to its global optimum by the
-log-det barrier method (Newton steps from the prior, which is consistent); the report
-names the groups that were inconsistent and what the constraint cost. (Measured on the
-shared Panda run: 0.2 s per fit; the earlier Cholesky-factored least squares stopped at
-its 250 evaluations after 4–10 s with a 2–3 % higher objective, and similar held-out
-figures.)
+triangle inequality together. J is linear in π, so the ridge objective under J_g ⪰ 0 for
+every group is a convex problem (a semidefinite program). When the ridge solution has
+inconsistent groups, :func:`_barrier_fit` solves it to its global optimum by the log-det
+barrier method (Newton steps from the prior, which is consistent); the report names the
+groups that were inconsistent and what the constraint cost. (Measured on the shared
+Panda run with drake_fdi 0.3: 0.2 s per fit; the earlier Cholesky-factored least squares
+stopped at its 250 evaluations after 4–10 s with a 2–3 % higher objective, and similar
+held-out figures.)
 """
 
 from __future__ import annotations
@@ -85,8 +85,9 @@ DEFAULT_MAX_WINDOWS = 4000
 #: between, it is known only in combinations with others (base parameters).
 IDENTIFIED_WEIGHT = 0.99
 PRIOR_WEIGHT = 0.01
-#: Singular values of the column-scaled window matrix below this × the largest count
-#: as not excited (the rank of the report).
+#: Singular values below this × the largest count as not excited (the report's
+#: ``excitation.rank``; of A with its columns scaled to unit RMS, so that the rank does
+#: not depend on the units — the fit itself is in SI units, see the module docstring).
 RANK_TOLERANCE = 1e-8
 
 
@@ -699,8 +700,8 @@ def _barrier_fit(data: _Windows, rows, lam, ridge, *, gap=1e-9, max_newton: int 
 
 def _solve_positive(matrix, rhs):
     """matrix⁻¹ rhs for a symmetric positive definite matrix, by Cholesky (LAPACK's LU
-    was 40× slower on a loaded 2-core machine: its threads); least squares if it is not
-    numerically positive definite."""
+    was 40× slower on a loaded 2-core machine: its threads; drake_fdi 0.3); least squares
+    if it is not numerically positive definite."""
     from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
     try:

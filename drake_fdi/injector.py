@@ -1,6 +1,6 @@
 """The block that injects actuator faults into a plant's actuation, paper eq. (10).
 
-The faults themselves (eqs. 11–14) are the value objects of :mod:`drake_fdi.faults`.
+The faults themselves (eqs. 11–14) are the dataclasses of :mod:`drake_fdi.faults`.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ __all__ = ["JointFriction"]
 
 
 class JointFriction(Diagram):
-    """Applies Coulomb + viscous joint friction (paper eq. 2) to a MultibodyPlant.
+    """Applies a joint friction model (paper eq. 2 by default) to a MultibodyPlant.
 
     .. pydrake_system::
 
@@ -31,16 +31,20 @@ class JointFriction(Diagram):
     ``applied_generalized_force`` input port. (Drake's MultibodyPlant models no Coulomb
     friction in joints, drake#18932, and ignores the URDF's ``<dynamics friction>``.)
 
-    The block is evaluated in every derivative call, so it runs in C++: a Diagram
-    around a ``SymbolicVectorSystem`` holding :meth:`CoulombViscousFriction.torque`
-    traced once symbolically (see :mod:`drake_fdi._symbolic`). Its output depends on
-    ``state`` only (direct feedthrough, no state of its own).
+    The block is evaluated in every derivative call, so it runs in C++: a Diagram around
+    a ``SymbolicVectorSystem`` holding the model's ``torque`` (e.g.
+    :meth:`~drake_fdi.friction.CoulombViscousFriction.torque`) traced once symbolically
+    (see :mod:`drake_fdi._symbolic`). Its output depends on ``state`` only (direct
+    feedthrough, no state of its own).
 
     Args:
         plant: a finalized MultibodyPlant (only its sizes are used).
-        friction: the friction model to apply (:class:`CoulombViscousFriction` or
-            :class:`SigmoidFriction`); scalars broadcast, arrays must have one entry per
-            velocity.
+        friction: the friction model to apply
+            (:class:`~drake_fdi.friction.CoulombViscousFriction`,
+            :class:`~drake_fdi.friction.SigmoidFriction` or
+            :class:`~drake_fdi.friction.CorrectedFriction`: any model
+            :func:`~drake_fdi.friction.check_friction` accepts); scalars broadcast,
+            arrays must have one entry per velocity.
     """
 
     def __init__(self, plant, friction: CoulombViscousFriction):

@@ -326,8 +326,9 @@ def _copied_context(model: EnergyModel, plant, *, who: str):
 
 
 class PlantBalance:
-    """What both balance kernels (:class:`~drake_fdi.energy.EnergyBalance`,
-    :class:`~drake_fdi.momentum.MomentumBalance`) know of the monitor's model: the plant,
+    """What the balance kernels (:class:`~drake_fdi.energy.EnergyBalance`,
+    :class:`~drake_fdi.momentum.MomentumBalance`, :class:`~drake_fdi.kernel.
+    MonitorKernel`'s) know of the monitor's model: the plant,
     its sizes, B, its own joint damping D, the friction (on 1-dof joints only) and a
     context with the model's parameters (copied), and the generalized force the
     actuators supply less friction, Bu − τ_F(q̇) − Dq̇.

@@ -23,9 +23,10 @@ C(q, q̇)ᵀq̇. Drake has no Coriolis matrix (drake#14315), but ``CalcBiasTerm`
 C(q, q̇)q̇, and Cᵀq̇ = Ṁq̇ − C(q, q̇)q̇ (equivalently ∂K/∂q, the kinetic energy's
 q-gradient: the Euler–Lagrange form of M1 is ṗ = ∂L/∂q + τ). Ṁq̇ is the directional
 derivative of M along q̇: here a central difference, Ṁq̇ ≈ (M(q + δq̂) − M(q − δq̂))q̇ /
-(2δ/|q̇|), q̂ = q̇/|q̇|, δ = 1e-5 (rad or m). Measured on the paper's arm: it agrees with the
-exact AutoDiffXd directional derivative of ``CalcMassMatrix`` to 7e-11 N m (1.1e-10 on a
-UR5) and costs 26 µs per sample instead of 180 µs (41 µs instead of 640 on the UR5).
+(2δ/|q̇|), q̂ = q̇/|q̇|, δ = 1e-5 (rad or m). Measured on the paper's arm (drake_fdi 0.2): it
+agrees with the exact AutoDiffXd directional derivative of ``CalcMassMatrix`` to 7e-11 N m
+(1.1e-10 on a UR5) and costs 26 µs per sample instead of 180 µs (41 µs instead of 640 on
+the UR5).
 
 Sampling. The terms of M2 that need the plant (p and Cᵀq̇ + τ_g, smooth functions of
 the state) are evaluated at sampling instants t_k = t0 + kh and integrated by the

@@ -40,14 +40,16 @@ a central principal moment of −0.014 kg m²).
 Choice: the poses and velocities are computed by forward kinematics in numpy, one
 rotation/translation per joint for all samples at once (in blocks of 1024 samples), from
 the joint data of the MultibodyPlant (revolute, prismatic and weld joints; others raise).
-Measured on 20 000 random states (this project's 2-core machine, best of 5): 1.8e6
-samples/s on the paper's arm, 6.2e5 on the UR5, 4.0e5 on the Panda (without the blocks:
-1.6e6, 1.2e5, 9.4e4). Alternatives measured by earlier sessions: one plant call per
-sample (5.9e4 samples/s on the paper's arm, 1.8e4 on the Panda), and a symbolic trace
-through ``plant.ToSymbolic()`` + ``to_sympy`` + ``lambdify`` (fast to run, but 47 s to
-build for the 9-dof Panda). The batched kinematics is exact to round-off (tests compare it
-with ``CalcKineticEnergy + CalcPotentialEnergy`` for random inertias on every body) and
-needs no build step.
+``benchmarks/offline_speed.py`` measures its speed (rows per second on 20 480 random
+states: ``benchmarks/results/offline_speed.json["samples_per_s"]["regressor_arm"]``, and
+``benchmarks/results/offline_speed.json["samples_per_s"]["regressor_panda"]`` for the
+Panda) against the alternative of one plant call per sample
+(``benchmarks/results/offline_speed.json["ratio_regressor_over_plant_calls_arm"]`` on
+the arm). The other alternative, a symbolic trace through ``plant.ToSymbolic()`` +
+``to_sympy`` + ``lambdify``, was fast to run but took 47 s to build for the 9-dof Panda
+(measured once, drake_fdi 0.2). The
+batched kinematics is exact to round-off (tests compare it with ``CalcKineticEnergy +
+CalcPotentialEnergy`` for random inertias on every body) and needs no build step.
 """
 
 from __future__ import annotations
@@ -389,10 +391,14 @@ class EnergyRegressor:
         """Y(x) of shape (N, 10·groups) for states ``x`` (N, nq + nv) (or (nx,) → (10·g,)).
 
         Long logs are computed in blocks of :data:`ROWS_BLOCK` samples, whose arrays stay
-        in cache (measured on the UR5: 7.9e5 samples/s in blocks of 1000, 1.2e5 for
-        20 000 samples at once). Complex states give complex rows (every operation is
-        analytic in x): the complex-step derivatives of :mod:`drake_fdi._lagrangian` use
-        this."""
+        in cache (the choice of blocks, measured once on the UR5 with drake_fdi 0.3:
+        7.9e5 samples/s in blocks of 1000 against 1.2e5 for 20 000 samples at once).
+
+        Args:
+            x: states [q; v] (N, nq + nv) or (nq + nv,). Complex states give complex rows
+                (every operation is analytic in x): the complex-step derivatives of
+                :mod:`drake_fdi._lagrangian` use this.
+        """
         x = np.asarray(x)
         x = x.astype(complex if np.iscomplexobj(x) else float, copy=False)
         single = x.ndim == 1
