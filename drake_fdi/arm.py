@@ -91,7 +91,12 @@ def add_two_link_arm(builder, *, time_step: float = 0.0, scene_graph: bool = Tru
 
 
 def arm_mass_matrix(q, p: dict | None = None) -> np.ndarray:
-    """Closed-form M(q) of the 2-link arm (textbook expression), q of shape (2,)."""
+    """Closed-form M(q) of the 2-link arm (textbook expression).
+
+    Args:
+        q: the joint positions (2,) (rad).
+        p: the arm's parameters, keys as :data:`ARM_PARAMETERS` (the default).
+    """
     p = ARM_PARAMETERS if p is None else p
     c2 = np.cos(q[1])
     m11 = (
@@ -106,7 +111,12 @@ def arm_mass_matrix(q, p: dict | None = None) -> np.ndarray:
 
 
 def arm_gravity(q, p: dict | None = None) -> np.ndarray:
-    """Closed-form G(q) = ∇P(q) of the 2-link arm (left-hand side of eq. 1)."""
+    """Closed-form G(q) = ∇P(q) of the 2-link arm (left-hand side of eq. 1).
+
+    Args:
+        q: the joint positions (2,) (rad).
+        p: the arm's parameters, keys as :data:`ARM_PARAMETERS` (the default).
+    """
     p = ARM_PARAMETERS if p is None else p
     g, c1, c12 = p["g"], np.cos(q[0]), np.cos(q[0] + q[1])
     return np.array(
@@ -222,5 +232,9 @@ def paper_trajectory(q0=ARM_INITIAL_POSITION) -> PiecewisePolynomial:
     Both joints accelerate, cruise and decelerate in the positive and the negative
     direction; their timings differ so that the velocity profiles are not proportional.
     Starts and ends at rest at ``q0``'s neighbourhood.
+
+    Args:
+        q0: the initial joint positions (2,) (rad), :data:`ARM_INITIAL_POSITION` by
+            default.
     """
     return velocity_profile_trajectory([_ramps(_JOINT1_SEGMENTS), _ramps(_JOINT2_SEGMENTS)], q0)

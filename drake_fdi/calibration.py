@@ -97,7 +97,13 @@ class ThresholdCalibration:
         return out
 
     def on_log(self, t, x, nq: int) -> np.ndarray:
-        """th(t) on a log of states ``x`` (N, nq + nv), as the block computes it."""
+        """th(t) on a log, as the block computes it.
+
+        Args:
+            t: sample times (N,), increasing.
+            x: states [q; v] (N, nq + nv).
+            nq: the plant's number of positions (where v starts in ``x``).
+        """
         if not any(self.speed_gain):
             return np.full(len(t), self.floor)
         speed = np.abs(np.asarray(x)[:, nq:]) @ np.asarray(self.speed_gain, dtype=float)
@@ -195,11 +201,21 @@ def calibrate_observer_thresholds(
     MomentumBalance.observer_residual`) on the log resampled at the observer's
     ``sample_period``, for :class:`~drake_fdi.observer.ObserverConfig`'s
     ``joint_thresholds``. As for :func:`calibrate_threshold`, calibrate on data the model
-    was not fitted to. ``gain`` and ``sample_period``: the observer's (default
-    :class:`~drake_fdi.observer.ObserverConfig`'s).
+    was not fitted to.
 
-    Raises ValueError for a bad log, a log in which the robot does not move (RMS joint
-    speed below :data:`MIN_RMS_SPEED`), or a residual that is 0 on the whole log."""
+    Args:
+        plant, t, x, u: the nominal log (as for :func:`~drake_fdi.offline.analyze_log`).
+        model: the monitor's model (an EnergyModel or a friction model).
+        gain: the observer's K_O (1/s); default :class:`~drake_fdi.observer.
+            ObserverConfig`'s.
+        sample_period: the observer's period (s); default ObserverConfig's.
+        quantile: in (0, 1], of |r_i| over the log.
+        margin: ≥ 1, the factor on it.
+
+    Raises:
+        ValueError: a bad log, a log in which the robot does not move (RMS joint speed
+            below :data:`MIN_RMS_SPEED`), or a residual that is 0 on the whole log.
+    """
     from drake_fdi.momentum import MomentumBalance
     from drake_fdi.observer import ObserverConfig
 

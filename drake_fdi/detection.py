@@ -45,6 +45,14 @@ def crossing_time(times, margins) -> float:
     through the last three samples (error O(h³) for smooth signals), or the line
     through the last two when only two exist or the quadratic has no root in the
     interval. Offline and in :class:`FaultDetector` alike.
+
+    Args:
+        times: the decision instants (k,), k ≥ 2, increasing.
+        margins: g at those instants (k,); g[-2] ≤ 0 < g[-1] locates the crossing between
+            the last two (otherwise the last instant is returned).
+
+    Raises:
+        ValueError: arrays of other shapes or fewer than two samples.
     """
     t = np.asarray(times, dtype=float)
     g = np.asarray(margins, dtype=float)

@@ -155,7 +155,12 @@ class Diagnosis:
 
     @classmethod
     def from_dict(cls, data: dict) -> Diagnosis:
-        """The inverse of :meth:`to_dict`."""
+        """The inverse of :meth:`to_dict`.
+
+        Args:
+            data: a dict of :meth:`to_dict` (status by its label; a detection time that
+                is None or not finite reads as None).
+        """
         data = dict(data)
         status = data.get("status")
         if status is not None:

@@ -46,7 +46,13 @@ __all__ = ["EnergyBalance", "EnergyResidual", "invalid_stretches", "windowed_res
 def windowed_residual(t, fault_energy, *, window: float):
     """Offline r_E(t) = W(t) − W(t − T) (eq. 16) from W on a log, with W(t − T) := W(t0)
     before the window fills (as the block does); linear interpolation between samples,
-    so irregular sample times are fine."""
+    so irregular sample times are fine.
+
+    Args:
+        t: sample times (N,), increasing.
+        fault_energy: W at those times (N,) (:meth:`EnergyBalance.fault_energy`).
+        window: T (s) > 0.
+    """
     window = check_finite_positive("window", window)
     return windowed_difference(t, fault_energy, window)
 
@@ -85,7 +91,9 @@ class EnergyBalance(PlantBalance):
     def supplied_power(self, x, u):
         """q̇ᵀ(Bu − τ_F(q̇) − Dq̇): power in from the actuators less friction losses.
 
-        ``x`` (..., nq + nv) and ``u`` (..., nu); numeric or pydrake.symbolic.
+        Args:
+            x: states [q; v] (..., nq + nv), numeric or pydrake.symbolic.
+            u: actuations (..., nu), likewise.
         """
         x = as_array(x)
         return np.sum(x[..., self.nq :] * self.supplied_torque(x, u), axis=-1)
@@ -93,8 +101,12 @@ class EnergyBalance(PlantBalance):
     def total_energy(self, x):
         """E = K + P for one state (nx,) or a log (N, nx).
 
-        ValueError naming ``x`` (and the first bad sample) for a wrong size or an invalid
-        entry: Drake would end the process on a NaN state.
+        Args:
+            x: a state [q; v] (nx,) or states (N, nx).
+
+        Raises:
+            ValueError: naming ``x`` (and the first bad sample) for a wrong size or an
+                invalid entry: Drake would end the process on a NaN state.
         """
         x, rows = self.checked_states(x)
         if self._regressor is not None and len(rows) > 1:
@@ -109,14 +121,20 @@ class EnergyBalance(PlantBalance):
         return energies[0] if x.ndim == 1 else energies
 
     def fault_energy(self, t, x, u, *, invalid: str = "raise"):
-        """Offline W(t) (eq. 15) on a log: ``t`` (N,), ``x`` (N, nx), ``u`` (N, nu).
+        """Offline W(t) (eq. 15) on a log.
 
         The supplied power is integrated with the trapezoidal rule (error O(h²)); the
-        sample times may be irregular. ``invalid``: what a NaN, infinite or absurd sample
-        of x or u does — ``"raise"`` a ValueError naming the array and the sample, or
-        ``"skip"`` it as the block does online: W is NaN on invalid samples and, after
-        each invalid stretch (:func:`invalid_stretches`), continues from its last valid
-        value (the unobserved stretch excluded).
+        sample times may be irregular.
+
+        Args:
+            t: sample times (N,), increasing.
+            x: states [q; v] (N, nx).
+            u: actuations (N, nu).
+            invalid: what a NaN, infinite or absurd sample of x or u does — ``"raise"`` a
+                ValueError naming the array and the sample, or ``"skip"`` it as the block
+                does online: W is NaN on invalid samples and, after each invalid stretch
+                (:func:`invalid_stretches`), continues from its last valid value (the
+                unobserved stretch excluded).
         """
         check_choice("invalid", invalid, ("raise", "skip"))
         t, x, u = as_log(t, x, u, nx=self.nq + self.nv, nu=self.nu, allow_invalid=invalid == "skip")
@@ -133,8 +151,15 @@ class EnergyBalance(PlantBalance):
 
     def residual(self, t, x, u, *, window: float, invalid: str = "raise"):
         """Offline r_E(t) (eq. 16) on a log: :func:`windowed_residual` of
-        :meth:`fault_energy`; with ``invalid="skip"`` NaN on invalid samples, and the
-        window restarts after each invalid stretch (as the block's does)."""
+        :meth:`fault_energy`.
+
+        Args:
+            t, x, u: the log, as for :meth:`fault_energy`.
+            window: T (s) > 0.
+            invalid: as for :meth:`fault_energy`; with ``"skip"`` r_E is NaN on invalid
+                samples, and the window restarts after each invalid stretch (as the
+                block's does).
+        """
         w = self.fault_energy(t, x, u, invalid=invalid)
         if invalid == "raise":
             return windowed_residual(t, w, window=window)
@@ -152,7 +177,13 @@ def _valid_segments(valid: np.ndarray) -> list[tuple[int, int]]:
 
 def invalid_stretches(t, x, u) -> list[tuple[float, float]]:
     """The (first, last) sample times of each stretch of a log where x or u is NaN,
-    infinite or absurd (what :meth:`EnergyBalance.fault_energy` skips)."""
+    infinite or absurd (what :meth:`EnergyBalance.fault_energy` skips).
+
+    Args:
+        t: sample times (N,).
+        x: states (N, nx).
+        u: actuations (N, nu).
+    """
     t = np.asarray(t, dtype=float)
     valid = valid_rows(np.reshape(x, (len(t), -1))) & valid_rows(np.reshape(u, (len(t), -1)))
     return [(float(t[a]), float(t[b - 1])) for a, b in _valid_segments(~valid)]
@@ -326,8 +357,11 @@ class EnergyResidual(Diagram):
         self.set_name("EnergyResidual")
 
     def health(self, root_context) -> dict:
-        """How monitoring went in ``root_context`` (the whole diagram's context):
-        ``live`` (monitoring now), ``interruptions`` (stretches of invalid measurements),
-        ``invalid_time`` (s of invalid measurements) and ``restarted`` (time of the last
-        (re)start of the window)."""
+        """How monitoring went: ``live`` (monitoring now), ``interruptions`` (stretches of
+        invalid measurements), ``invalid_time`` (s of invalid measurements) and
+        ``restarted`` (time of the last (re)start of the window).
+
+        Args:
+            root_context: the whole diagram's context (e.g. the simulator's).
+        """
         return self._core.health(self._core.GetMyContextFromRoot(root_context))

@@ -144,16 +144,28 @@ class Excitation:
         return _fourier(np.asarray(t, dtype=float), self.config, derivative)
 
     def positions(self, t) -> np.ndarray:
-        """q(t), (N, nq), for times ``t`` (N,) in s (the series, also beyond the duration;
-        :meth:`trajectory` holds q0 there)."""
+        """q(t), (N, nq): the series, also beyond the duration (:meth:`trajectory` holds
+        q0 there).
+
+        Args:
+            t: times (N,) in s.
+        """
         return self.q0 + _evaluate(self._basis(t, 0), self.coefficients)
 
     def velocities(self, t) -> np.ndarray:
-        """q̇(t), (N, nq), for times ``t`` (N,) in s."""
+        """q̇(t), (N, nq).
+
+        Args:
+            t: times (N,) in s.
+        """
         return _evaluate(self._basis(t, 1), self.coefficients)
 
     def accelerations(self, t) -> np.ndarray:
-        """q̈(t), (N, nq), for times ``t`` (N,) in s."""
+        """q̈(t), (N, nq).
+
+        Args:
+            t: times (N,) in s.
+        """
         return _evaluate(self._basis(t, 2), self.coefficients)
 
     def trajectory(self, *, sample_period: float = 1.0 / 128.0):

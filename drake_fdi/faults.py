@@ -61,7 +61,11 @@ FAULT_TYPES = {
 
 
 def describe_pattern(label: str) -> str:
-    """``"J1-f2"`` → ``"J1: loss of efficiency"``; other labels are returned as they are."""
+    """``"J1-f2"`` → ``"J1: loss of efficiency"``; other labels are returned as they are.
+
+    Args:
+        label: a pattern or fault label, ``"{name}-f{type}"``.
+    """
     name, sep, kind = label.rpartition("-f")
     if sep and kind.isdigit() and int(kind) in FAULT_TYPES:
         return f"{name}: {FAULT_TYPES[int(kind)]}"
@@ -107,7 +111,11 @@ class _FaultBase:
     size_field: str | None = None  # the field holding the fault's size K (None: no size)
 
     def active(self, t):
-        """True where ``start <= t < end`` (``t`` scalar or array)."""
+        """True where ``start <= t < end``.
+
+        Args:
+            t: a time (s) or an array of times.
+        """
         t = np.asarray(t, dtype=float)
         on = t >= self.start
         if self.end is not None:
@@ -123,14 +131,23 @@ class _FaultBase:
         return ()
 
     def held_value(self, t: float, q: float, previous: float, switched_on: bool) -> float:
-        """The value the injector holds in its state for this fault at an event."""
+        """The value the injector holds in its state for this fault at an event (0 for
+        the faults that hold nothing).
+
+        Args:
+            t: the event's time (s).
+            q: the position of the joint the fault's actuator drives.
+            previous: the value held until the event.
+            switched_on: whether the fault switches on at this event.
+        """
         return 0.0
 
     def label(self, names=None) -> str:
         """The fault's label, ``"{name of its actuator}-f{type}"``, e.g. ``"J1-f2"``.
 
-        ``names``: one name per actuator (e.g. the names of the joints they drive);
-        default: J1, J2, ... by actuator index, as in the paper.
+        Args:
+            names: one name per actuator (e.g. the names of the joints they drive);
+                default: J1, J2, ... by actuator index, as in the paper.
         """
         name = f"J{self.actuator + 1}" if names is None else names[self.actuator]
         return f"{name}-f{self.pattern_index}"
@@ -195,8 +212,15 @@ class IncreasedResistance(_FaultBase):
         _set(self, "velocity_tolerance", tolerance)
 
     def torque(self, t, q, v, u, held=0.0):
-        """f while active, for the joint's position ``q``, velocity ``v`` and the
-        actuator's commanded actuation ``u``."""
+        """f = −K sgn_ε(q̇) while active (numeric or pydrake.symbolic).
+
+        Args:
+            t: the time (s).
+            q: the position of the joint the actuator drives.
+            v: that joint's velocity.
+            u: the actuator's commanded actuation.
+            held: the value :class:`~drake_fdi.injector.FaultModes` holds for the fault (unused).
+        """
         return -self.magnitude * smooth_sign(v, self.velocity_tolerance)
 
 
@@ -231,6 +255,15 @@ class LossOfEfficiency(_FaultBase):
         _set(self, "fraction", check_range("fraction", self.fraction, 0.0, 1.0))
 
     def torque(self, t, q, v, u, held=0.0):
+        """f = −K u while active (numeric or pydrake.symbolic).
+
+        Args:
+            t: the time (s).
+            q: the position of the joint the actuator drives.
+            v: that joint's velocity.
+            u: the actuator's commanded actuation.
+            held: the value :class:`~drake_fdi.injector.FaultModes` holds for the fault (unused).
+        """
         return -self.fraction * as_array(u)
 
 
@@ -287,12 +320,31 @@ class LockedJoint(_FaultBase):
         )
 
     def held_value(self, t, q, previous, switched_on):
+        """q_L: the joint's position when the fault switches on (or ``position``), else
+        the value held.
+
+        Args:
+            t: the event's time (s).
+            q: the position of the joint the fault's actuator drives.
+            previous: the value held until the event.
+            switched_on: whether the fault switches on at this event.
+        """
         if not switched_on:
             return previous
         return q if self.position is None else self.position
 
     def torque(self, t, q, v, u, held=0.0):
-        """f while active; ``held`` is the locked position q_L."""
+        """f = −u − k_p (q − q_L) − k_d q̇ while active (numeric or pydrake.symbolic).
+
+        Args:
+            t: the time (s).
+            q: the position of the joint the actuator drives.
+            v: that joint's velocity.
+            u: the actuator's commanded actuation.
+            held: the value :class:`~drake_fdi.injector.FaultModes` holds for the fault:
+                the locked position q_L captured at the onset (used when ``position`` is
+                None).
+        """
         q_lock = held if self.position is None else self.position
         return -as_array(u) - self.stiffness * (as_array(q) - q_lock) - self.damping * as_array(v)
 
@@ -360,15 +412,37 @@ class Vibration(_FaultBase):
         return ()
 
     def square_level(self, t):
-        """±1: the square wave on [start + k/(2f), start + (k+1)/(2f)) is (−1)^k."""
+        """±1: the square wave on [start + k/(2f), start + (k+1)/(2f)) is (−1)^k.
+
+        Args:
+            t: a time (s) or an array of times.
+        """
         k = np.floor((np.asarray(t, dtype=float) - self.start) * 2.0 * self.frequency + 1e-6)
         return 1.0 - 2.0 * np.mod(k, 2.0)
 
     def held_value(self, t, q, previous, switched_on):
+        """The square wave's level ±1 at ``t`` (0 for a sine).
+
+        Args:
+            t: the event's time (s): an edge of the square wave, or the onset.
+            q: the joint's position (unused).
+            previous: the value held until the event (unused).
+            switched_on: whether the fault switches on at this event (unused).
+        """
         return float(self.square_level(t)) if self.waveform == "square" else 0.0
 
     def torque(self, t, q, v, u, held=None):
-        """f while active; for the square wave ``held`` is the current ±1 level."""
+        """f = K s(2π f (t − start)) while active (numeric or pydrake.symbolic).
+
+        Args:
+            t: the time (s).
+            q: the position of the joint the actuator drives.
+            v: that joint's velocity.
+            u: the actuator's commanded actuation.
+            held: the value :class:`~drake_fdi.injector.FaultModes` holds for the fault:
+                for the square wave its current ±1 level (None: computed from ``t``);
+                unused by a sine.
+        """
         if self.waveform == "sine":
             phase = 2.0 * math.pi * self.frequency * (as_array(t) - self.start)
             return self.amplitude * np.sin(phase)
@@ -391,9 +465,18 @@ SIZE_FIELDS: dict[str, str] = {
 
 def make_fault(kind: str, **fields_) -> Fault:
     """A fault from plain data, e.g. ``make_fault("efficiency", actuator=1, fraction=0.05,
-    start=10)``. ValueError for an unknown kind or field, or a missing one of the kind's
-    ``required`` fields (the dataclasses give every field a default so that YAML loaders
-    can build them; plain data must say what it means)."""
+    start=10)``.
+
+    Args:
+        kind: one of :data:`FAULT_KINDS` (``"resistance"``, ``"efficiency"``,
+            ``"locked"``, ``"vibration"``).
+        **fields_: the kind's fields; its ``required`` ones must be given (the
+            dataclasses give every field a default so that YAML loaders can build them;
+            plain data must say what it means).
+
+    Raises:
+        ValueError: for an unknown kind or field, or a missing required one.
+    """
     try:
         cls = FAULT_KINDS[kind]
     except (KeyError, TypeError):

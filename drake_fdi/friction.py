@@ -49,7 +49,14 @@ DEFAULT_VELOCITY_TOLERANCE = 1e-2
 
 
 def smooth_sign(v, velocity_tolerance: float = DEFAULT_VELOCITY_TOLERANCE):
-    """Smoothed sgn(v) = tanh(v / velocity_tolerance); works on scalars and arrays."""
+    """Smoothed sgn(v) = tanh(v / velocity_tolerance); works on scalars and arrays.
+
+    Args:
+        v: velocities (rad/s or m/s): a scalar or an array of any shape (numeric or
+            pydrake.symbolic).
+        velocity_tolerance: ε (rad/s or m/s) > 0: sgn_ε(v) is within 1e-3 of sgn(v) once
+            |v| > 3.8 ε.
+    """
     return np.tanh(as_array(v) / velocity_tolerance)
 
 
@@ -99,7 +106,11 @@ class CoulombViscousFriction:
     def for_size(self, n: int) -> CoulombViscousFriction:
         """This friction with per-joint arrays of length ``n`` (scalars broadcast).
 
-        Raises ValueError if an array parameter does not have length ``n``.
+        Args:
+            n: the number of joints (velocities).
+
+        Raises:
+            ValueError: if an array parameter does not have length ``n``.
         """
         size = self.num_joints
         if size is not None and size != n:
@@ -114,11 +125,19 @@ class CoulombViscousFriction:
         )
 
     def for_plant(self, plant) -> CoulombViscousFriction:
-        """This friction sized to ``plant.num_velocities()``."""
+        """This friction sized to ``plant.num_velocities()`` (see :meth:`for_size`).
+
+        Args:
+            plant: a MultibodyPlant (only its number of velocities is used).
+        """
         return self.for_size(plant.num_velocities())
 
     def scaled(self, factor: float) -> CoulombViscousFriction:
-        """A copy with both coefficients multiplied by ``factor`` (model-error studies)."""
+        """A copy with both coefficients multiplied by ``factor`` (model-error studies).
+
+        Args:
+            factor: the scale, finite and > 0.
+        """
         check_finite_positive("factor", factor)
         return CoulombViscousFriction(
             coulomb=np.asarray(self.coulomb) * factor,
@@ -129,13 +148,19 @@ class CoulombViscousFriction:
     def torque(self, v):
         """τ_F(q̇): friction torque for velocities ``v`` of shape (n,) or (N, n).
 
-        ``v`` may hold pydrake.symbolic variables (the blocks trace this kernel).
+        Args:
+            v: joint velocities, (n,) or (N, n); may hold pydrake.symbolic variables (the
+                blocks trace this kernel).
         """
         v = as_array(v)
         return self.coulomb * smooth_sign(v, self.velocity_tolerance) + self.viscous * v
 
     def power(self, v):
-        """q̇ᵀ τ_F(q̇) ≥ 0, the power dissipated by friction, for (n,) or (N, n) ``v``."""
+        """q̇ᵀ τ_F(q̇) ≥ 0, the power dissipated by friction.
+
+        Args:
+            v: joint velocities, (n,) or (N, n) (numeric or pydrake.symbolic).
+        """
         v = as_array(v)
         return np.sum(v * self.torque(v), axis=-1)
 
@@ -171,7 +196,14 @@ class SigmoidFriction:
             object.__setattr__(self, name, value.copy() if value.ndim else float(value))
 
     def for_size(self, n: int) -> SigmoidFriction:
-        """This friction with per-joint arrays of length ``n`` (scalars broadcast)."""
+        """This friction with per-joint arrays of length ``n`` (scalars broadcast).
+
+        Args:
+            n: the number of joints (velocities).
+
+        Raises:
+            ValueError: if an array parameter does not have length ``n``.
+        """
         sizes = {np.size(p) for p in (self.amplitude, self.offset, self.steepness) if np.ndim(p)}
         if sizes and sizes != {n}:
             raise ValueError(
@@ -182,22 +214,39 @@ class SigmoidFriction:
         return SigmoidFriction(*(np.broadcast_to(p, (n,)).copy() for p in params))
 
     def for_plant(self, plant) -> SigmoidFriction:
-        """This friction sized to ``plant.num_velocities()``."""
+        """This friction sized to ``plant.num_velocities()`` (see :meth:`for_size`).
+
+        Args:
+            plant: a MultibodyPlant (only its number of velocities is used).
+        """
         return self.for_size(plant.num_velocities())
 
     def scaled(self, factor: float) -> SigmoidFriction:
-        """A copy with the amplitudes multiplied by ``factor``."""
+        """A copy with the amplitudes multiplied by ``factor`` (the torque scales with
+        them).
+
+        Args:
+            factor: the scale, finite and > 0.
+        """
         check_finite_positive("factor", factor)
         return SigmoidFriction(np.asarray(self.amplitude) * factor, self.offset, self.steepness)
 
     def torque(self, v):
-        """τ_F(q̇) for (n,) or (N, n) velocities (numeric or pydrake.symbolic)."""
+        """τ_F(q̇): friction torque for velocities ``v`` of shape (n,) or (N, n).
+
+        Args:
+            v: joint velocities, (n,) or (N, n) (numeric or pydrake.symbolic).
+        """
         v = as_array(v)
         a, s, k = self.amplitude, self.offset, self.steepness
         return a / (1.0 + np.exp(-k * (v + s))) - a / (1.0 + np.exp(-k * np.asarray(s)))
 
     def power(self, v):
-        """q̇ᵀ τ_F(q̇) for (n,) or (N, n) ``v``."""
+        """q̇ᵀ τ_F(q̇) ≥ 0, the power dissipated by friction.
+
+        Args:
+            v: joint velocities, (n,) or (N, n) (numeric or pydrake.symbolic).
+        """
         v = as_array(v)
         return np.sum(v * self.torque(v), axis=-1)
 
@@ -239,6 +288,14 @@ class CorrectedFriction:
         )
 
     def for_size(self, n: int) -> CorrectedFriction:
+        """This friction (its base too) with per-joint arrays of length ``n``.
+
+        Args:
+            n: the number of joints (velocities).
+
+        Raises:
+            ValueError: if an array parameter does not have length ``n``.
+        """
         sizes = {np.size(p) for p in (self.coulomb, self.viscous) if np.ndim(p)}
         if sizes and sizes != {n}:
             raise ValueError(
@@ -253,9 +310,20 @@ class CorrectedFriction:
         )
 
     def for_plant(self, plant) -> CorrectedFriction:
+        """This friction sized to ``plant.num_velocities()`` (see :meth:`for_size`).
+
+        Args:
+            plant: a MultibodyPlant (only its number of velocities is used).
+        """
         return self.for_size(plant.num_velocities())
 
     def scaled(self, factor: float) -> CorrectedFriction:
+        """A copy whose torque is ``factor`` × this one's (the base scaled, and both
+        corrections).
+
+        Args:
+            factor: the scale, finite and > 0.
+        """
         check_finite_positive("factor", factor)
         return CorrectedFriction(
             self.base.scaled(factor),
@@ -265,17 +333,36 @@ class CorrectedFriction:
         )
 
     def torque(self, v):
+        """τ_F(q̇) = base.τ_F(q̇) + δF_C sgn_ε(q̇) + δF_V q̇ for velocities ``v``.
+
+        Args:
+            v: joint velocities, (n,) or (N, n) (numeric or pydrake.symbolic).
+        """
         v = as_array(v)
         correction = self.coulomb * smooth_sign(v, self.velocity_tolerance) + self.viscous * v
         return self.base.torque(v) + correction
 
     def power(self, v):
+        """q̇ᵀ τ_F(q̇), the power dissipated by friction (a correction may make it
+        negative at some velocities).
+
+        Args:
+            v: joint velocities, (n,) or (N, n) (numeric or pydrake.symbolic).
+        """
         v = as_array(v)
         return np.sum(v * self.torque(v), axis=-1)
 
 
 def friction_to_dict(friction) -> dict:
-    """Plain data of a friction model (for JSON model files); see :func:`friction_from_dict`."""
+    """Plain data of a friction model (for JSON model files); see :func:`friction_from_dict`.
+
+    Args:
+        friction: a :class:`CoulombViscousFriction`, :class:`SigmoidFriction` or
+            :class:`CorrectedFriction`.
+
+    Raises:
+        ValueError: for any other object.
+    """
 
     def plain(value):
         return np.asarray(value).tolist()
@@ -306,7 +393,15 @@ def friction_to_dict(friction) -> dict:
 
 
 def friction_from_dict(data: dict):
-    """The friction model of :func:`friction_to_dict`'s plain data."""
+    """The friction model of :func:`friction_to_dict`'s plain data.
+
+    Args:
+        data: a dict with a ``"kind"`` (``coulomb_viscous``, ``sigmoid`` or ``corrected``)
+            and the model's fields.
+
+    Raises:
+        ValueError: for another kind, a missing or unknown field, or a bad value.
+    """
     if not isinstance(data, dict) or "kind" not in data:
         raise ValueError(f"friction must be a dict with a 'kind', got {data!r}")
     fields = {k: v for k, v in data.items() if k != "kind"}
@@ -325,7 +420,11 @@ def friction_from_dict(data: dict):
 
 
 def check_friction(friction):
-    """ValueError unless ``friction`` is a friction model (torque, for_plant)."""
+    """ValueError unless ``friction`` is a friction model (``torque``, ``for_plant``).
+
+    Args:
+        friction: the object to check.
+    """
     if not (
         callable(getattr(friction, "torque", None))
         and callable(getattr(friction, "for_plant", None))

@@ -37,8 +37,8 @@ The steps of :func:`identify_energy_model`:
 5. :func:`_model_of` writes θ into a plant context; :func:`_report` evaluates the
    returned model and the prior on the log through :class:`EnergyBalance` itself.
 
-Physical consistency. A group's parameters are realizable by a mass distribution iff
-its pseudo-inertia J = [[Σ, h], [hᵀ, m]] ⪰ 0 (Σ = ½ tr(I)·1 − I, h = m c; Wensing et al.
+Physical consistency. A group's parameters are realizable by a mass distribution iff its
+pseudo-inertia J = [[Σ, h], [hᵀ, m]] ⪰ 0 (Σ = ½ tr(I)·1 − I, h = m c; Wensing et al.
 2017): this holds the mass > 0, the central inertia positive semi-definite and the
 triangle inequality together. J is linear in π, so the ridge objective under J_g ⪰ 0 for
 every group is a convex problem (a semidefinite program). When the ridge solution has
@@ -95,7 +95,12 @@ def inconsistent_bodies(regressor: EnergyRegressor, parameters) -> dict[str, str
     """{group name: what is wrong} for the rigid groups whose π is not physically
     consistent (:func:`~drake_fdi.regressor.inconsistency`: mass ≤ 0, or a central
     rotational inertia that is not positive semi-definite or violates the triangle
-    inequality). Massless groups (all ten parameters 0, e.g. a tool frame) are fine."""
+    inequality). Massless groups (all ten parameters 0, e.g. a tool frame) are fine.
+
+    Args:
+        regressor: the plant's :class:`~drake_fdi.regressor.EnergyRegressor`.
+        parameters: π of every group (10·groups,), in the regressor's column order.
+    """
     problems = {}
     for group, pi in zip(regressor.groups, np.asarray(parameters).reshape(-1, 10), strict=True):
         reason = inconsistency(pi)

@@ -39,6 +39,11 @@ class FaultModes(LeafSystem):
     Drake events at every fault's ``start`` and ``end``, at square-wave edges and at
     initialization, so switching happens at exact instants. ``modes`` is a state output
     port (no Python runs between events). ``state`` is read only in those events.
+
+    Args:
+        plant: the finalized MultibodyPlant the faults act on (its sizes, and the
+            position each fault's actuator drives).
+        faults: the faults, as :class:`FaultInjector` takes them.
     """
 
     def __init__(self, plant, faults):
@@ -75,8 +80,16 @@ class FaultModes(LeafSystem):
 def fault_actuation_expression(faults, q_index, v_index, t, x, u, modes) -> np.ndarray:
     """f = Σ_i active_i f_i(t, q, q̇, u, held_i), one entry per actuator (eqs. 10–14).
 
-    The kernel of :class:`FaultInjector`, for numeric or symbolic arguments:
-    ``x`` the plant state, ``u`` the commanded actuation, ``modes`` = [active; held].
+    The kernel of :class:`FaultInjector`, for numeric or symbolic arguments.
+
+    Args:
+        faults: the faults (a sequence of the :mod:`drake_fdi.faults` dataclasses).
+        q_index: per actuator, the index in ``x`` of the position of the joint it drives.
+        v_index: per actuator, the index in ``x`` of that joint's velocity.
+        t: the time (s).
+        x: the plant state [q; v].
+        u: the commanded actuation (nu,).
+        modes: [active flag per fault; held value per fault] (:class:`FaultModes`).
     """
     u = as_array(u)
     n = len(faults)

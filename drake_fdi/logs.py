@@ -66,6 +66,14 @@ def plant_from_urdf(path, *, base: str | None = None):
     Visual and collision geometry is dropped (the monitor needs inertias only). The
     ``base`` link (default: the URDF's root link when nothing welds it) is welded to the
     world; every revolute or prismatic joint without an actuator gets one, in joint order.
+
+    Args:
+        path: the ``.urdf`` or ``.sdf`` file.
+        base: the link welded to the world (default: the root link).
+
+    Raises:
+        ValueError: a file that cannot be read or parsed, or a robot the method does not
+            apply to (see :func:`~drake_fdi.robot.check_robot_plant`).
     """
     from drake_fdi.robot import RobotConfig, robot_plant
 

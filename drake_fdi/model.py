@@ -44,6 +44,10 @@ def scaled_inertia_context(plant, factor: float):
 
     The centres of mass stay where they are (π × factor). The inertias of
     :meth:`EnergyModel.prior` (``factor = 1 + mass_error``).
+
+    Args:
+        plant: a finalized MultibodyPlant (its default inertias are scaled).
+        factor: the scale, finite and > 0.
     """
     factor = check_finite_positive("factor", factor)
     context = plant.CreateDefaultContext()
@@ -85,6 +89,8 @@ class EnergyModel:
             :func:`~drake_fdi.identification.identify_energy_model` (``"heldout"``,
             ``"fit"``, ``"folds"``, ``"excitation"``, ``"regularization"``, ``"moved"``,
             ``"consistency"``...); for :meth:`prior`, ``"kind": "prior"`` and its errors.
+        folds: an identification's cross-validation models (fold f fitted on the blocks
+            of parity f), for held-out residuals; not saved, empty otherwise.
     """
 
     plant: object
@@ -97,8 +103,15 @@ class EnergyModel:
 
     @classmethod
     def of_plant(cls, plant, friction, plant_context=None) -> EnergyModel:
-        """The model a plant's own parameters make (those of ``plant_context``, default
-        the plant's defaults) with ``friction``."""
+        """The model a plant's own parameters make, with ``friction``.
+
+        Args:
+            plant: a finalized MultibodyPlant.
+            friction: a friction model (e.g. :class:`~drake_fdi.friction.
+                CoulombViscousFriction`).
+            plant_context: a context of ``plant`` whose inertias the model takes (not
+                copied); default the plant's defaults.
+        """
         check_friction(friction)
         context = plant.CreateDefaultContext() if plant_context is None else plant_context
         return cls(plant=plant, plant_context=context, friction=friction)
@@ -158,7 +171,11 @@ class EnergyModel:
         }
 
     def save(self, path) -> None:
-        """Writes :meth:`to_dict` as JSON (atomically)."""
+        """Writes :meth:`to_dict` as JSON (atomically).
+
+        Args:
+            path: the file (e.g. ``model.json``).
+        """
         path = Path(path)
         temporary = path.with_name(f".{path.name}.tmp")
         temporary.write_text(json.dumps(self.to_dict(), indent=2, default=float) + "\n")
@@ -169,9 +186,16 @@ class EnergyModel:
         """The model of :meth:`to_dict`'s data for ``plant`` (groups matched by name).
 
         Also reads the format of drake_fdi 0.3 (one entry per moving body: the welded
-        ones are composed into their group). ValueError naming the key for missing or
-        malformed entries, and naming the body for inertias that are not physically
-        consistent.
+        ones are composed into their group).
+
+        Args:
+            data: plain data of :meth:`to_dict` (a model file's JSON).
+            plant: the finalized MultibodyPlant the model is of (its rigid groups must
+                match the data's bodies).
+
+        Raises:
+            ValueError: naming the key for missing or malformed entries, and naming the
+                body for inertias that are not physically consistent.
         """
         if not isinstance(data, dict) or data.get("format") not in (_FORMAT, _FORMAT_1):
             raise ValueError(f"model data must be a dict with format {_FORMAT!r}")
@@ -200,8 +224,15 @@ class EnergyModel:
 
     @classmethod
     def load(cls, path, plant) -> EnergyModel:
-        """Reads a file written by :meth:`save`; ValueError naming the file and what is
-        wrong in it (see :meth:`from_dict`)."""
+        """Reads a file written by :meth:`save`.
+
+        Args:
+            path: the model file.
+            plant: the finalized MultibodyPlant the model is of.
+
+        Raises:
+            ValueError: naming the file and what is wrong in it (see :meth:`from_dict`).
+        """
         try:
             data = json.loads(Path(path).read_text())
         except (OSError, ValueError) as e:
@@ -284,8 +315,18 @@ def _groups_of_bodies(regressor, bodies: dict) -> list[np.ndarray]:
 def resolve_model(plant, friction, plant_context=None, *, who: str):
     """(friction, plant_context) from a friction model or an :class:`EnergyModel`.
 
-    ValueError when an EnergyModel comes with a separate ``plant_context`` (which would
-    it be?) or is of another plant's sizes or bodies.
+    Args:
+        plant: the plant the blocks monitor.
+        friction: a friction model, or an :class:`EnergyModel` (of ``plant``, or of the
+            same robot parsed into another plant: its inertias are copied by rigid-group
+            name).
+        plant_context: with a friction model, a context of ``plant`` with the model's
+            inertias (None: the plant's own); not with an EnergyModel.
+        who: what the error messages name (the caller).
+
+    Raises:
+        ValueError: when an EnergyModel comes with a separate ``plant_context`` (which
+            would it be?) or is of another plant's sizes or bodies.
     """
     if isinstance(friction, EnergyModel):
         if plant_context is not None:
@@ -356,9 +397,15 @@ class PlantBalance:
             self.context = plant_context.Clone()
 
     def checked_states(self, x):
-        """(x as floats, x as rows (N, nx)); ValueError naming ``x`` (and the first bad
-        sample) for a wrong size or an invalid entry — Drake would end the process on a
-        NaN state."""
+        """(x as floats, x as rows (N, nx)).
+
+        Args:
+            x: a state [q; v] (nx,) or states (N, nx).
+
+        Raises:
+            ValueError: naming ``x`` (and the first bad sample) for a wrong size or an
+                invalid entry — Drake would end the process on a NaN state.
+        """
         from drake_fdi._numeric import VALID_LIMIT_SQUARED
 
         x = np.asarray(x, dtype=float)
@@ -374,8 +421,12 @@ class PlantBalance:
         return x, rows
 
     def supplied_torque(self, x, u):
-        """Bu − τ_F(q̇) − Dq̇, (..., nv), for states (..., nq + nv) and commands (..., nu);
-        numeric or pydrake.symbolic."""
+        """Bu − τ_F(q̇) − Dq̇, (..., nv).
+
+        Args:
+            x: states [q; v] (..., nq + nv), numeric or pydrake.symbolic.
+            u: commanded actuations (..., nu), likewise.
+        """
         from drake_fdi._numeric import as_array
 
         x, u = as_array(x), as_array(u)

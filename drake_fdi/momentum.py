@@ -63,16 +63,25 @@ _ADAMS_MOULTON = {
 
 
 def momentum_increment(samples, h: float) -> np.ndarray:
-    """∫ over the last sample interval of a smooth signal sampled every ``h``:
-    ``samples`` (k, ...) holds its last k ∈ {2, 3, 4} samples, oldest first (order k
-    Adams–Moulton)."""
+    """∫ over the last sample interval of a smooth signal sampled every ``h`` (order k
+    Adams–Moulton).
+
+    Args:
+        samples: the signal's last k ∈ {2, 3, 4} samples (k, ...), oldest first.
+        h: the sample period (s).
+    """
     samples = np.asarray(samples)
     w = _ADAMS_MOULTON[len(samples)]
     return h * (w @ samples if samples.ndim <= 2 else np.tensordot(w, samples, axes=1))
 
 
 def filter_coefficients(h, gain):
-    """(α, β) of the exact sampled filter r_{k+1} = α r_k + β (e_{k+1} − e_k) (M3)."""
+    """(α, β) of the exact sampled filter r_{k+1} = α r_k + β (e_{k+1} − e_k) (M3).
+
+    Args:
+        h: the sample interval (s), a scalar or an array of intervals.
+        gain: K_O (1/s).
+    """
     decay = gain * np.asarray(h, dtype=float)
     return np.exp(-decay), -np.expm1(-decay) / h
 
@@ -116,9 +125,15 @@ class MomentumBalance(PlantBalance):
         return p, ct_v, tau_g
 
     def terms(self, x):
-        """(p, Cᵀq̇, τ_g) for one state (nx,) or a log (N, nx): the momentum M(q)q̇, the
-        term C(q, q̇)ᵀq̇ = Ṁq̇ − C(q, q̇)q̇ and the gravity forces −∂P/∂q (one plant
-        evaluation per sample; ValueError for a wrong size or an invalid sample)."""
+        """(p, Cᵀq̇, τ_g): the momentum M(q)q̇, the term C(q, q̇)ᵀq̇ = Ṁq̇ − C(q, q̇)q̇ and
+        the gravity forces −∂P/∂q (one plant evaluation per sample).
+
+        Args:
+            x: a state [q; v] (nx,) or a log of states (N, nx).
+
+        Raises:
+            ValueError: for a wrong size or an invalid sample.
+        """
         x, rows = self.checked_states(x)
         out = np.empty((3, len(rows), self.nv))
         for i, row in enumerate(rows):
@@ -126,10 +141,15 @@ class MomentumBalance(PlantBalance):
         return tuple(o[0] for o in out) if x.ndim == 1 else tuple(out)
 
     def momentum_impulse(self, t, x, u):
-        """Offline e(t) of M2 on a log: ``t`` (N,), ``x`` (N, nx), ``u`` (N, nu) → (N, nv).
+        """Offline e(t) of M2 on a log, (N, nv).
 
         Bu − τ_F − Dq̇ by the trapezoidal rule; Cᵀq̇ + τ_g by Adams–Moulton of order 4
         on uniformly sampled logs (as the block), by the trapezoid on irregular ones.
+
+        Args:
+            t: sample times (N,), increasing.
+            x: states [q; v] (N, nx).
+            u: commanded actuations (N, nu).
         """
         t, x, u = as_log(t, x, u, nx=self.nq + self.nv, nu=self.nu)
         p, ct_v, tau_g = self.terms(x)
@@ -158,14 +178,25 @@ class MomentumBalance(PlantBalance):
         return p - p[0] - integral
 
     def observer_residual(self, t, x, u, *, gain: float):
-        """Offline observer residual r (M3) on a log, (N, nv), r(t0) = 0."""
+        """Offline observer residual r (M3) on a log, (N, nv), r(t0) = 0.
+
+        Args:
+            t, x, u: the log, as for :meth:`momentum_impulse`.
+            gain: K_O (1/s) > 0.
+        """
         gain = check_finite_positive("gain", gain)
         e = self.momentum_impulse(t, x, u)
         return filter_impulse(np.asarray(t, dtype=float), e, gain)
 
 
 def filter_impulse(t, e, gain: float):
-    """r_k of M3 from an impulse e (N, ...) sampled at t (N,): the exact sampled filter."""
+    """r_k of M3 from an impulse e: the exact sampled filter, r_0 = 0.
+
+    Args:
+        t: sample times (N,), increasing (irregular sampling is fine).
+        e: the momentum impulse at those times (N, ...).
+        gain: K_O (1/s).
+    """
     r = np.zeros_like(np.asarray(e, dtype=float))
     if len(t) < 2:
         return r

@@ -113,10 +113,16 @@ class FaultPatterns:
         self._units.append(unit)
 
     def add(self, label: str, power: Callable) -> FaultPatterns:
-        """Adds a user pattern: ``power(x, u)`` → the unit fault's power (a scalar).
+        """Adds a user pattern; returns self.
 
-        ``x`` is the plant state [q; v], ``u`` the commanded actuation; write it with
-        numpy ufuncs: it is traced once with pydrake.symbolic. Returns self.
+        Args:
+            label: the pattern's label (non-empty, not already in the set).
+            power: ``power(x, u)`` → the unit fault's power (a scalar), for the plant
+                state ``x`` = [q; v] and the commanded actuation ``u``; write it with
+                numpy ufuncs: it is traced once with pydrake.symbolic.
+
+        Raises:
+            ValueError: a bad or taken label, or a power that does not trace to a scalar.
         """
         if not isinstance(label, str) or not label:
             raise ValueError(f"label must be a non-empty string, got {label!r}")
@@ -145,7 +151,11 @@ class FaultPatterns:
         return list(self._labels)
 
     def matches_plant(self, plant) -> bool:
-        """True if the patterns were made for a plant of ``plant``'s sizes."""
+        """True if the patterns were made for a plant of ``plant``'s sizes.
+
+        Args:
+            plant: a MultibodyPlant (its nq, nv and nu are compared).
+        """
         return (self.nq, self.nv, self.nu) == (
             plant.num_positions(),
             plant.num_velocities(),
@@ -156,14 +166,25 @@ class FaultPatterns:
         return len(self._labels)
 
     def index(self, label: str) -> int:
-        """Position of ``label``; ValueError naming the known labels if absent."""
+        """Position of ``label`` in the set.
+
+        Args:
+            label: a pattern label, e.g. ``"J1-f2"``.
+
+        Raises:
+            ValueError: naming the known labels, if ``label`` is not one.
+        """
         try:
             return self._labels.index(label)
         except ValueError:
             raise ValueError(f"unknown pattern label {label!r}; labels: {self._labels}") from None
 
     def subset(self, labels: Sequence[str]) -> FaultPatterns:
-        """A pattern set of the same plant with only ``labels`` (in this set's order)."""
+        """A pattern set of the same plant with only ``labels`` (in this set's order).
+
+        Args:
+            labels: the labels to keep (each one of this set's).
+        """
         keep = {self.index(label) for label in labels}
         out = FaultPatterns(self.plant, kinds=(), names=self.names)
         for i, (label, power) in enumerate(zip(self._labels, self._powers, strict=True)):
@@ -172,9 +193,12 @@ class FaultPatterns:
         return out
 
     def powers(self, x, u) -> np.ndarray:
-        """Unit fault powers, shape (..., m), for states (..., nx) and commands (..., nu).
+        """Unit fault powers, shape (..., m): the kernel of FaultIsolator and of offline
+        analysis.
 
-        Numeric or pydrake.symbolic: the kernel of FaultIsolator and of offline analysis.
+        Args:
+            x: states [q; v] (..., nx), numeric or pydrake.symbolic.
+            u: commanded actuations (..., nu), likewise.
         """
         x, u = as_array(x), as_array(u)
         if x.dtype != object and u.dtype != object and None not in self._units:
@@ -204,8 +228,15 @@ class FaultPatterns:
     def unit_faults(self, x, u) -> np.ndarray:
         """The actuator fault f_a of each pattern at unit magnitude, shape (..., m): the
         torque the pattern adds to its actuator (what the momentum observer sees,
-        filtered, on the joints ``actuation_columns`` map it to). ValueError if a user
-        pattern (given by its power only) is in the set."""
+        filtered, on the joints ``actuation_columns`` map it to).
+
+        Args:
+            x: states [q; v] (..., nx), numeric or pydrake.symbolic.
+            u: commanded actuations (..., nu), likewise.
+
+        Raises:
+            ValueError: if a user pattern (given by its power only) is in the set.
+        """
         missing = [lab for lab, unit in zip(self._labels, self._units, strict=True) if unit is None]
         if missing:
             raise ValueError(
@@ -224,7 +255,14 @@ class FaultPatterns:
         return np.stack([self._actuation_t[unit[0]] for unit in self._units], axis=1)
 
     def energies(self, t, x, u, *, t_start: float | None = None) -> np.ndarray:
-        """Offline pattern energies e_j(t) = ∫_{t_start}^t p_j (trapezoid), (N, m)."""
+        """Offline pattern energies e_j(t) = ∫_{t_start}^t p_j (trapezoid), (N, m).
+
+        Args:
+            t: sample times (N,), increasing.
+            x: states [q; v] (N, nx).
+            u: commanded actuations (N, nu).
+            t_start: the instant the energies are 0 at (interpolated); default t[0].
+        """
         t = np.asarray(t, dtype=float)
         p = self.powers(x, u).astype(float)
         e = np.concatenate(

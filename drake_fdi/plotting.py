@@ -85,6 +85,12 @@ def plot_joints(result, path=None, *, title: str | None = None) -> Figure:
 
     The reference q_d is drawn as a wide pale band under the measured q (they differ by
     milliradians). Returns the Figure; also saves it as PNG when ``path`` is given.
+
+    Args:
+        result: a :class:`~drake_fdi.results.SimulationResult` of a simulation (it needs
+            ``q_desired`` and ``v_desired``).
+        path: a PNG file to write, or None.
+        title: the figure's title (default: what it shows).
     """
     t = result.time
     q, v = result["q"], result["v"]
@@ -129,6 +135,12 @@ def plot_residual(result, path=None, *, title: str | None = None) -> Figure:
     The residual of a clear fault is hundreds of times the band, so the bottom panel
     zooms on the detection: the last stretch before it, with the band at full height.
     Returns the Figure; also saves a PNG if ``path`` is given.
+
+    Args:
+        result: a :class:`~drake_fdi.results.SimulationResult` (of a simulation or of
+            :func:`~drake_fdi.offline.analyze_log`).
+        path: a PNG file to write, or None.
+        title: the figure's title (default: what it shows).
     """
     t = result.time
     fig = Figure(figsize=(8, 8))
@@ -178,8 +190,14 @@ def plot_observer(result, path=None, *, title: str | None = None) -> Figure | No
     """Both residuals of one run: the energy residual r_E with its band, and the momentum
     observer's r_i per joint with their bands ±th_i, the injected fault torque (ground
     truth, dotted, where logged and actuator j drives joint j) and each method's
-    detection instant. None (nothing
-    written) for a run without the observer."""
+    detection instant. None (nothing written) for a run without the observer.
+
+    Args:
+        result: a :class:`~drake_fdi.results.SimulationResult` (of a simulation or of
+            :func:`~drake_fdi.offline.analyze_log`).
+        path: a PNG file to write, or None.
+        title: the figure's title (default: what it shows).
+    """
     if "observer_residual" not in result:
         return None
     t = result.time
@@ -232,6 +250,12 @@ def plot_isolation(result, path=None, *, title: str | None = None) -> Figure | N
     Uses the logged ``fault_energy``, ``pattern_energy`` (the isolator's) and its final
     outputs; pattern labels come from ``result.pattern_labels``. Returns None (and
     writes nothing) when no fault was detected.
+
+    Args:
+        result: a :class:`~drake_fdi.results.SimulationResult` (of a simulation or of
+            :func:`~drake_fdi.offline.analyze_log`).
+        path: a PNG file to write, or None.
+        title: the figure's title (default: what it shows).
     """
     t_f = _detection_time(result)
     if t_f is None:
@@ -285,7 +309,15 @@ def plot_identification(
 ) -> Figure:
     """The windowed residual r_E of a nominal log under several models (e.g. ``{"prior":
     ..., "identified": ...}``), with the cross-validation's alternating blocks shaded
-    (white: fold 0, grey: fold 1). Returns the Figure; saves a PNG if ``path``."""
+    (white: fold 0, grey: fold 1). Returns the Figure; saves a PNG if ``path``.
+
+    Args:
+        t: the log's sample times (N,).
+        residuals: {model name: r_E at those times (N,)}.
+        block: the cross-validation's block length (s).
+        path: a PNG file to write, or None.
+        title: the figure's title (default: what it shows).
+    """
     t = np.asarray(t)
     fig = Figure(figsize=(9, 4.2))
     ax = fig.subplots()
@@ -320,7 +352,13 @@ def plot_identification(
 def plot_roc(metrics: dict, path=None, *, extra: dict | None = None) -> Figure:
     """The ROC of a campaign (false-alarm rate vs detection rate over the threshold
     sweep); ``extra``: more {name: roc dict} curves on the same axes (e.g. another
-    residual). Returns the Figure; saves a PNG if ``path``."""
+    residual). Returns the Figure; saves a PNG if ``path``.
+
+    Args:
+        metrics: a campaign's metrics (:func:`~drake_fdi.metrics.compute_metrics`).
+        path: a PNG file to write, or None.
+        extra: more curves, {name: a roc dict as ``metrics["roc"]``}.
+    """
     fig = Figure(figsize=(5.5, 4.6))
     ax = fig.subplots()
     curves = {"energy residual": metrics["roc"], **(extra or {})}
@@ -345,7 +383,12 @@ def plot_roc(metrics: dict, path=None, *, extra: dict | None = None) -> Figure:
 
 def plot_delays(metrics: dict, path=None) -> Figure:
     """Histogram of the detection delays (ms) of a campaign ("no detection" written in
-    the figure when there are none)."""
+    the figure when there are none). Returns the Figure; saves a PNG if ``path``.
+
+    Args:
+        metrics: a campaign's metrics (:func:`~drake_fdi.metrics.compute_metrics`).
+        path: a PNG file to write, or None.
+    """
     fig = Figure(figsize=(5.5, 3.6))
     ax = fig.subplots()
     delays = 1e3 * np.asarray(metrics["delays"], dtype=float)
@@ -375,7 +418,13 @@ def plot_delays(metrics: dict, path=None) -> Figure:
 
 
 def plot_confusion(metrics: dict, path=None) -> Figure:
-    """The isolation confusion matrix of a campaign (counts)."""
+    """The isolation confusion matrix of a campaign (counts). Returns the Figure; saves a
+    PNG if ``path``.
+
+    Args:
+        metrics: a campaign's metrics (:func:`~drake_fdi.metrics.compute_metrics`).
+        path: a PNG file to write, or None.
+    """
     confusion = metrics["confusion"]
     rows = list(confusion)
     columns = sorted({c for row in confusion.values() for c in row})

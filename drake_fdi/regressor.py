@@ -80,7 +80,12 @@ PARAMETER_NAMES = ("m", "mcx", "mcy", "mcz", "Ixx", "Iyy", "Izz", "Ixy", "Ixz", 
 
 
 def inertial_parameters(spatial_inertia) -> np.ndarray:
-    """π of a Drake SpatialInertia about Bo, expressed in B (the order of PARAMETER_NAMES)."""
+    """π of a Drake SpatialInertia about Bo, expressed in B (the order of PARAMETER_NAMES).
+
+    Args:
+        spatial_inertia: a pydrake ``SpatialInertia`` of a body B about its origin Bo,
+            expressed in B.
+    """
     m = spatial_inertia.get_mass()
     h = m * np.asarray(spatial_inertia.get_com())
     i = spatial_inertia.CalcRotationalInertia().CopyToFullMatrix3()
@@ -88,7 +93,14 @@ def inertial_parameters(spatial_inertia) -> np.ndarray:
 
 
 def spatial_inertia(parameters) -> SpatialInertia:
-    """The Drake SpatialInertia about Bo of π (mass > 0, or π = 0: a massless body)."""
+    """The Drake SpatialInertia about Bo of π (mass > 0, or π = 0: a massless body).
+
+    Args:
+        parameters: π (10,), in the order of :data:`PARAMETER_NAMES`.
+
+    Raises:
+        ValueError: a mass ≤ 0 with other parameters not 0.
+    """
     m, hx, hy, hz, ixx, iyy, izz, ixy, ixz, iyz = (float(p) for p in parameters)
     if m == 0.0 and not np.any(np.asarray(parameters, dtype=float)):
         return SpatialInertia.Zero()
@@ -105,7 +117,11 @@ def _rotational(pi) -> np.ndarray:
 
 def pseudo_inertia(parameters) -> np.ndarray:
     """J = [[Σ, h], [hᵀ, m]] of π (Σ = ½ tr(I)·1 − I, h = m c; Wensing et al. 2017): π is
-    realizable by a mass distribution iff J ⪰ 0."""
+    realizable by a mass distribution iff J ⪰ 0.
+
+    Args:
+        parameters: π (10,), in the order of :data:`PARAMETER_NAMES`.
+    """
     pi = np.asarray(parameters, dtype=float)
     i_o = _rotational(pi)
     sigma = 0.5 * np.trace(i_o) * np.eye(3) - i_o
@@ -121,7 +137,11 @@ def inconsistency(parameters) -> str:
     (unless all ten parameters are 0: a massless frame), a central rotational inertia
     with a negative principal moment, or one principal moment larger than the sum of the
     other two (the triangle inequality). Tolerance: :data:`CONSISTENCY_TOLERANCE` of the
-    trace of the rotational inertia about the origin (a point mass, J singular, passes)."""
+    trace of the rotational inertia about the origin (a point mass, J singular, passes).
+
+    Args:
+        parameters: π (10,), in the order of :data:`PARAMETER_NAMES`.
+    """
     pi = np.asarray(parameters, dtype=float)
     if not np.all(np.isfinite(pi)):
         return f"parameters are not finite: {pi}"
@@ -191,8 +211,12 @@ class RigidGroup:
         return [b.name() for b in self.welded]
 
     def composite(self, plant_context) -> np.ndarray:
-        """π of the group in ``plant_context``: its bodies' spatial inertias about the
-        root's origin, in the root's frame, summed."""
+        """π of the group: its bodies' spatial inertias about the root's origin, in the
+        root's frame, summed.
+
+        Args:
+            plant_context: a context of the plant whose inertias are read.
+        """
         total = inertial_parameters(self.root.CalcSpatialInertiaInBodyFrame(plant_context))
         for body, (rotation, translation) in zip(self.welded, self.poses, strict=True):
             pi = inertial_parameters(body.CalcSpatialInertiaInBodyFrame(plant_context))
@@ -363,24 +387,41 @@ class EnergyRegressor:
         return 10 * len(self.groups)
 
     def group_named(self, name: str) -> RigidGroup:
-        """The group whose root body is ``name``; ValueError naming the groups otherwise."""
+        """The group whose root body is ``name``.
+
+        Args:
+            name: the root body's name.
+
+        Raises:
+            ValueError: naming the groups, when none has that root.
+        """
         for group in self.groups:
             if group.name == name:
                 return group
         raise ValueError(f"no rigid group {name!r}; groups: {[g.name for g in self.groups]}")
 
     def parameters(self, plant_context=None) -> np.ndarray:
-        """π of every group in ``plant_context`` (default: the plant's defaults): the
-        composite of its bodies about the root's origin, in the root's frame."""
+        """π of every group (10·groups,): the composite of its bodies about the root's
+        origin, in the root's frame.
+
+        Args:
+            plant_context: a context of the plant whose inertias are read (default: the
+                plant's defaults).
+        """
         context = plant_context or self.plant.CreateDefaultContext()
         if not self.groups:
             return np.zeros(0)
         return np.concatenate([g.composite(context) for g in self.groups])
 
     def set_parameters(self, plant_context, parameters) -> None:
-        """Writes π into ``plant_context``: each group's composite on its root body, the
-        welded bodies' inertias zeroed (the same energy and dynamics; see the module
-        docstring). A group with π = 0 is massless."""
+        """Writes π into a context: each group's composite on its root body, the welded
+        bodies' inertias zeroed (the same energy and dynamics; see the module
+        docstring). A group with π = 0 is massless.
+
+        Args:
+            plant_context: a context of the plant (modified).
+            parameters: π of every group (10·groups,), in column order.
+        """
         parameters = np.asarray(parameters, dtype=float).reshape(len(self.groups), 10)
         for group, pi in zip(self.groups, parameters, strict=True):
             group.root.SetSpatialInertiaInBodyFrame(plant_context, spatial_inertia(pi))
@@ -388,7 +429,7 @@ class EnergyRegressor:
                 body.SetSpatialInertiaInBodyFrame(plant_context, SpatialInertia.Zero())
 
     def rows(self, x) -> np.ndarray:
-        """Y(x) of shape (N, 10·groups) for states ``x`` (N, nq + nv) (or (nx,) → (10·g,)).
+        """Y(x) of shape (N, 10·groups) (or (10·groups,) for one state).
 
         Long logs are computed in blocks of :data:`ROWS_BLOCK` samples, whose arrays stay
         in cache (the choice of blocks, measured once on the UR5 with drake_fdi 0.3:
@@ -462,7 +503,12 @@ class EnergyRegressor:
 
     def static_energy(self, plant_context=None) -> float:
         """The potential energy of the bodies that do not move (welded to the world): the
-        constant that ``energy`` leaves out of E and that cancels in every difference."""
+        constant that ``energy`` leaves out of E and that cancels in every difference.
+
+        Args:
+            plant_context: a context of the plant whose inertias are read (default: the
+                plant's defaults).
+        """
         context = plant_context or self.plant.CreateDefaultContext()
         total = 0.0
         for index in range(1, self.plant.num_bodies()):
@@ -479,5 +525,10 @@ class EnergyRegressor:
         return total
 
     def energy(self, x, parameters) -> np.ndarray:
-        """E = Y(x)·π for states ``x`` (N, nx) or (nx,)."""
+        """E = Y(x)·π, less :meth:`static_energy`.
+
+        Args:
+            x: states [q; v] (N, nx) or (nx,).
+            parameters: π of every group (10·groups,).
+        """
         return self.rows(x) @ np.asarray(parameters, dtype=float)

@@ -29,6 +29,11 @@ class SimulationResult:
     ``"position_names"``, ``"faults"`` (the injected faults as plain data, each with its
     ``"label"``), ``"diagnosis"`` (see :attr:`diagnosis`) and, with the momentum observer,
     ``"observer_diagnosis"`` (:attr:`observer_diagnosis`).
+
+    Args:
+        time: the sample times (N,) (s).
+        data: {signal name: (N, k) array}.
+        metadata: plain data (JSON-ready), as above.
     """
 
     time: np.ndarray
@@ -67,13 +72,21 @@ class SimulationResult:
         return name in self.data
 
     def save(self, path) -> None:
-        """Writes all signals, ``time`` and the metadata (as JSON) to an ``.npz`` file."""
+        """Writes all signals, ``time`` and the metadata (as JSON) to an ``.npz`` file.
+
+        Args:
+            path: the file (numpy adds ``.npz`` when it has no suffix).
+        """
         meta = np.array(json.dumps(self.metadata, default=float))
         np.savez_compressed(path, time=self.time, metadata=meta, **self.data)
 
     @classmethod
     def load(cls, path) -> SimulationResult:
-        """Reads a file written by :meth:`save`."""
+        """Reads a file written by :meth:`save`.
+
+        Args:
+            path: the ``.npz`` file.
+        """
         with np.load(path) as f:
             data = {k: f[k] for k in f.files if k not in ("time", "metadata")}
             meta = json.loads(str(f["metadata"])) if "metadata" in f.files else {}

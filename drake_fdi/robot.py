@@ -87,7 +87,15 @@ class RobotConfig:
     def resolved(self, directory) -> "RobotConfig":
         """A copy whose relative model path is resolved against ``directory``, with the
         model file's text read into ``model_data`` (nothing to do for the arm, a
-        ``package://`` URL, or a config that carries its text already)."""
+        ``package://`` URL, or a config that carries its text already).
+
+        Args:
+            directory: the folder a relative ``model`` path is read from (the YAML
+                file's).
+
+        Raises:
+            ValueError: a bad field, or a model file that cannot be read.
+        """
         from dataclasses import replace
 
         self.validate()
@@ -200,7 +208,13 @@ def _add_model(plant, config: RobotConfig):
 def check_robot_plant(plant, *, who: str = "robot", actuated: bool = True) -> None:
     """ValueError unless the energy method applies to ``plant``: revolute, prismatic and
     weld joints only (no floating base) and, with ``actuated``, one actuator per velocity
-    (what tracking needs)."""
+    (what tracking needs).
+
+    Args:
+        plant: a finalized MultibodyPlant.
+        who: what the error message names (e.g. the option that gave the robot).
+        actuated: require one actuator per velocity too.
+    """
     for index in plant.GetJointIndices():
         joint = plant.get_joint(index)
         kind = joint.type_name()
@@ -220,7 +234,19 @@ def check_robot_plant(plant, *, who: str = "robot", actuated: bool = True) -> No
 
 
 def add_robot(builder, config: RobotConfig, *, scene_graph: bool = True, time_step: float = 0.0):
-    """Adds the robot of ``config`` to ``builder``; returns the finalized plant."""
+    """Adds the robot of ``config`` to ``builder``; returns the finalized plant.
+
+    Args:
+        builder: a DiagramBuilder.
+        config: the :class:`RobotConfig`.
+        scene_graph: add a SceneGraph too (for visualization), connected to the plant.
+        time_step: the plant's time step (s); 0, the default, for a continuous plant
+            (what the energy balance needs).
+
+    Raises:
+        ValueError: a bad config, or a robot the method does not apply to (see
+            :func:`check_robot_plant`).
+    """
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 
     from drake_fdi.arm import add_two_link_arm
@@ -240,7 +266,14 @@ def add_robot(builder, config: RobotConfig, *, scene_graph: bool = True, time_st
 
 def robot_plant(config: RobotConfig):
     """A standalone finalized continuous plant of ``config`` (for a monitor or a log:
-    joints without an actuator are allowed, e.g. a passive finger)."""
+    joints without an actuator are allowed, e.g. a passive finger).
+
+    Args:
+        config: the :class:`RobotConfig` (``RobotConfig()``: the paper's arm).
+
+    Raises:
+        ValueError: a bad config, or a robot the method does not apply to.
+    """
     from pydrake.multibody.plant import MultibodyPlant
 
     config.validate()

@@ -242,6 +242,15 @@ def relative_uncertainty_bounds(
 
     ΔG is traced through Drake's symbolic MultibodyPlant (``plant.ToSymbolic()``).
 
+    Args:
+        plant: a finalized MultibodyPlant with nq = nv.
+        friction: the monitor's friction model, or an :class:`~drake_fdi.model.
+            EnergyModel` (its friction and inertias).
+        mass_error: the bound on the inertias' relative error, ≥ 0.
+        friction_error: the bound on the friction's relative error, ≥ 0.
+        plant_context: a context of ``plant`` with the model's inertias (with a friction
+            model; default the plant's own).
+
     Returns:
         keyword arguments ``mass_bound``, ``gravity_bound``, ``friction_bound`` for
         :class:`EnergyThreshold`.

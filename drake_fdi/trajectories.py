@@ -68,7 +68,19 @@ class Waypoints:
 
 
 def reference(spec, plant, q0=None):
-    """q(t) (a PiecewisePolynomial of the plant's positions) of a trajectory spec."""
+    """q(t) (a PiecewisePolynomial of the plant's positions) of a trajectory spec.
+
+    Args:
+        spec: a :class:`PaperTrajectory`, :class:`Waypoints` or
+            :class:`~drake_fdi.excitation.ExcitationConfig`.
+        plant: the finalized MultibodyPlant whose positions the reference gives.
+        q0: the home pose an excitation moves around (nq,); default 0 (the other specs
+            do not use it).
+
+    Raises:
+        ValueError: a spec of another type, or one that does not fit the plant (sizes,
+            joint limits).
+    """
     from pydrake.trajectories import PiecewisePolynomial
 
     from drake_fdi.arm import ARM_INITIAL_POSITION, paper_trajectory

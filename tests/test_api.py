@@ -1,14 +1,16 @@
 """The public API: what the package exports, what examples import, what it leaves alone,
 and the rules every public callable keeps (python-control's project-wide checks):
-unknown keywords are refused by name.
+unknown keywords are refused by name, docstrings name every parameter (Drake's style).
 """
 
 import ast
 import dataclasses
+import enum
 import functools
 import importlib
 import inspect
 import pkgutil
+import re
 import subprocess
 import sys
 import typing
@@ -37,7 +39,7 @@ PUBLIC_MODULES = ["drake_fdi"] + [
 def public_callables() -> dict:
     """{qualified name: object} of every public function and class of the package (the
     ``__all__`` of each public module, which the package's lazy exports are drawn from)
-    and of the public methods those classes define themselves."""
+    and of the public methods of those classes (their own and their drake_fdi bases')."""
     found = {}
     for name in PUBLIC_MODULES:
         module = importlib.import_module(name)
@@ -47,11 +49,14 @@ def public_callables() -> dict:
                 continue  # a constant, or a name of another library
             if inspect.isclass(obj):
                 found[f"{obj.__module__}.{obj.__qualname__}"] = obj
-                for key, member in vars(obj).items():
-                    if isinstance(member, staticmethod | classmethod):
-                        member = member.__func__
-                    if not key.startswith("_") and inspect.isfunction(member):
-                        found[f"{obj.__module__}.{member.__qualname__}"] = member
+                for base in obj.__mro__:  # its own methods and those of drake_fdi bases
+                    if not base.__module__.startswith("drake_fdi"):
+                        continue
+                    for key, member in vars(base).items():
+                        if isinstance(member, staticmethod | classmethod):
+                            member = member.__func__
+                        if not key.startswith("_") and inspect.isfunction(member):
+                            found[f"{member.__module__}.{member.__qualname__}"] = member
             elif inspect.isfunction(obj):
                 found[f"{obj.__module__}.{obj.__qualname__}"] = obj
     return found
@@ -300,3 +305,210 @@ def test_plotting_leaves_the_matplotlib_backend_alone(tmp_path):
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     assert out.strip() == "svg" and (tmp_path / "r.png").read_bytes()[:4] == b"\x89PNG"
+
+
+# --- docstrings: Args names every parameter (Drake's style) --------------------------
+
+
+def documented(doc, headers=("Args:",)) -> set | None:
+    """The names a docstring's ``Args:`` section (or another of ``headers``) documents;
+    None without one. An entry is ``name: ...``, ``name (type): ...`` or ``a, b: ...``
+    (``*args`` and ``**options`` by their names)."""
+    lines = inspect.cleandoc(doc or "").splitlines()
+    for i, line in enumerate(lines):
+        if line.strip() not in headers:
+            continue
+        indent, entry, names = len(line) - len(line.lstrip()), None, set()
+        for text in lines[i + 1 :]:
+            depth = len(text) - len(text.lstrip())
+            if not text.strip():
+                continue
+            if depth <= indent:
+                break
+            entry = depth if entry is None else entry
+            match = re.match(r"\s*([\w*][\w*, ]*?)(?: \([^)]*\))?:", text)
+            if depth == entry and match:
+                names |= {n.strip().lstrip("*") for n in match.group(1).split(",")}
+        return names
+    return None
+
+
+def overrides_drake(name: str) -> bool:
+    """Whether a public method ``Class.method`` overrides a pydrake base class's (one it
+    has, or a ``Do*`` virtual that pydrake's trampolines look up by name)."""
+    owner, _, method = name.rpartition(".")
+    cls = public_callables().get(owner)
+    bases = (
+        [] if cls is None else [b for b in cls.__mro__[1:] if b.__module__.startswith("pydrake")]
+    )
+    return any(hasattr(base, method) for base in bases) or (bool(bases) and method.startswith("Do"))
+
+
+def parameters_and_docs(name: str, obj):
+    """(parameter names, the names its docstrings document or None), or None when the rule
+    does not apply: an Enum (its constructor looks a member up), an exception or a
+    SimpleNamespace record (no signature of their own), a pydrake override (Drake
+    documents the method)."""
+    if inspect.isclass(obj):
+        if issubclass(obj, enum.Enum | BaseException | SimpleNamespace):
+            return None
+        headers = ("Args:", "Attributes:") if dataclasses.is_dataclass(obj) else ("Args:",)
+        found = [documented(obj.__doc__, headers)]
+        if "__init__" in vars(obj):
+            found.append(documented(obj.__init__.__doc__, headers))
+        found = [d for d in found if d is not None]
+        docs = set().union(*found) if found else None
+    elif overrides_drake(name):
+        return None
+    else:
+        docs = documented(obj.__doc__)
+    params = [p for p in inspect.signature(obj).parameters if p not in ("self", "cls")]
+    return params, docs
+
+
+def undocumented() -> dict:
+    """{name: what is missing} over every public callable with parameters."""
+    problems = {}
+    for name, obj in public_callables().items():
+        found = parameters_and_docs(name, obj)
+        if found is None or not found[0]:
+            continue
+        params, docs = found
+        if docs is None:
+            problems[name] = "no Args section"
+        elif missing := [p for p in params if p not in docs]:
+            problems[name] = f"Args lacks {missing}"
+    return problems
+
+
+#: The callables still without Args, all in modules outside issue 17's docstring pass
+#: (edited meanwhile by their owner: kernel, sampled, monitor, isolation, observer,
+#: experiment, scenario, paper, parallel, offline, metrics, sensing, the campaign
+#: package, the simulate/paper/campaign commands). Strict both ways: a new undocumented
+#: callable fails the test, and so does one of these once documented (delete it here).
+NOT_YET_DOCUMENTED = {
+    "drake_fdi.campaign.config.campaign_identity",
+    "drake_fdi.campaign.config.check_campaign",
+    "drake_fdi.campaign.config.load_campaign",
+    "drake_fdi.campaign.config.loads_campaign",
+    "drake_fdi.campaign.config.run_cost",
+    "drake_fdi.campaign.cost.RunCost.check",
+    "drake_fdi.campaign.cost.check_total",
+    "drake_fdi.campaign.cost.format_bytes",
+    "drake_fdi.campaign.cost.format_seconds",
+    "drake_fdi.campaign.draws.run_spec",
+    "drake_fdi.campaign.executors.DaskExecutor",
+    "drake_fdi.campaign.executors.DaskExecutor.poll",
+    "drake_fdi.campaign.executors.DaskExecutor.submit",
+    "drake_fdi.campaign.executors.Executor.poll",
+    "drake_fdi.campaign.executors.Executor.submit",
+    "drake_fdi.campaign.executors.PoolExecutor",
+    "drake_fdi.campaign.executors.PoolExecutor.poll",
+    "drake_fdi.campaign.executors.PoolExecutor.submit",
+    "drake_fdi.campaign.executors.exit_with_parent",
+    "drake_fdi.campaign.executors.open_executor",
+    "drake_fdi.campaign.executors.probe_scheduler",
+    "drake_fdi.campaign.executors.process_pool",
+    "drake_fdi.campaign.folder.CampaignFolder.read",
+    "drake_fdi.campaign.folder.CampaignFolder.unlock",
+    "drake_fdi.campaign.folder.CampaignFolder.write",
+    "drake_fdi.campaign.folder.CampaignFolder.write_text",
+    "drake_fdi.campaign.progress.Progress.update",
+    "drake_fdi.campaign.progress.Progress.warn",
+    "drake_fdi.campaign.records.RunRecord.from_dict",
+    "drake_fdi.campaign.records.RunRecord.from_json",
+    "drake_fdi.campaign.report.write_metrics",
+    "drake_fdi.campaign.worker.simulate_run",
+    "drake_fdi.cli.campaign.add_parser",
+    "drake_fdi.cli.campaign.run",
+    "drake_fdi.cli.main",
+    "drake_fdi.cli.paper.add_parser",
+    "drake_fdi.cli.paper.run",
+    "drake_fdi.cli.simulate.add_parser",
+    "drake_fdi.cli.simulate.parse_fault",
+    "drake_fdi.cli.simulate.run",
+    "drake_fdi.experiment.ExperimentDiagram.collect",
+    "drake_fdi.experiment.ExperimentDiagram.create_simulator",
+    "drake_fdi.experiment.ExperimentDiagram.simulate",
+    "drake_fdi.experiment.add_controller",
+    "drake_fdi.isolation.FaultIsolator.diagnose",
+    "drake_fdi.kernel.KernelRun.signals",
+    "drake_fdi.kernel.MonitorKernel.diagnosis",
+    "drake_fdi.kernel.MonitorKernel.health",
+    "drake_fdi.kernel.MonitorKernel.last_time",
+    "drake_fdi.kernel.MonitorKernel.observer_diagnosis",
+    "drake_fdi.kernel.MonitorKernel.outputs",
+    "drake_fdi.kernel.MonitorKernel.run",
+    "drake_fdi.kernel.ThresholdModel.integrand",
+    "drake_fdi.kernel.ThresholdModel.kinetic_bound",
+    "drake_fdi.metrics.compute_metrics",
+    "drake_fdi.metrics.confusion_label",
+    "drake_fdi.metrics.method_view",
+    "drake_fdi.metrics.metrics_markdown",
+    "drake_fdi.metrics.roc_curve",
+    "drake_fdi.monitor.EnergyMonitor.diagnose",
+    "drake_fdi.monitor.EnergyMonitor.diagnose_observer",
+    "drake_fdi.monitor.EnergyMonitor.port",
+    "drake_fdi.observer.MomentumObserver.health",
+    "drake_fdi.observer.ObserverConfig.thresholds",
+    "drake_fdi.observer.ObserverDiagnoser",
+    "drake_fdi.observer.ObserverDiagnoser.diagnose",
+    "drake_fdi.observer.add_momentum_observer",
+    "drake_fdi.offline.monitor_of_log",
+    "drake_fdi.paper.fault_spec",
+    "drake_fdi.paper.reproduce",
+    "drake_fdi.parallel.run_case",
+    "drake_fdi.sampled.MonitorFeed.advance",
+    "drake_fdi.sampled.MonitorFeed.diagnose",
+    "drake_fdi.sampled.MonitorFeed.diagnose_observer",
+    "drake_fdi.sampled.MonitorFeed.logged_signals",
+    "drake_fdi.sampled.MonitorFeed.state",
+    "drake_fdi.sampled.SampledMonitor.diagnose",
+    "drake_fdi.sampled.SampledMonitor.diagnose_observer",
+    "drake_fdi.sampled.SampledMonitor.kernel_state",
+    "drake_fdi.scenario.FrictionConfig.model",
+    "drake_fdi.scenario.ModelConfig.load",
+    "drake_fdi.scenario.dump_scenario",
+    "drake_fdi.scenario.load_scenario",
+    "drake_fdi.scenario.loads_scenario",
+    "drake_fdi.scenario.scenario_diagram",
+    "drake_fdi.scenario.simulate_scenario",
+    "drake_fdi.sensing.Sensing",
+    "drake_fdi.sensing.Sensing.initialize",
+}
+
+
+def test_every_public_callable_documents_its_parameters():
+    problems = undocumented()
+    new = {k: v for k, v in problems.items() if k not in NOT_YET_DOCUMENTED}
+    assert not new, "\n".join(f"{k}: {v}" for k, v in sorted(new.items()))
+    fixed = sorted(set(NOT_YET_DOCUMENTED) - set(problems))
+    assert not fixed, f"documented now, remove from NOT_YET_DOCUMENTED: {fixed}"
+
+
+def test_args_sections_name_only_parameters():
+    """An Args entry that names no parameter is stale text (a renamed or removed one)."""
+    stale = {}
+    for name, obj in public_callables().items():
+        if inspect.isclass(obj):
+            continue  # a class's Args may document its attributes too
+        found = parameters_and_docs(name, obj)
+        if found and found[1] is not None and (extra := found[1] - set(found[0])):
+            stale[name] = sorted(extra)
+    assert not stale, stale
+
+
+def test_the_docstring_parser_reads_google_style_args():
+    doc = """Summary.
+
+    Args:
+        plant: a plant.
+        t, x (N, nx): a log
+            over several lines: not an entry.
+        **options: more.
+
+    Returns:
+        value: not an argument.
+    """
+    assert documented(doc) == {"plant", "t", "x", "options"}
+    assert documented("Summary only.") is None

@@ -25,6 +25,11 @@ OUTPUTS = ("analysis.npz", "residual.png", "isolation.png")
 
 
 def add_parser(sub) -> None:
+    """Adds the ``analyze`` subcommand.
+
+    Args:
+        sub: the ``drake-fdi`` parser's subparsers (``add_subparsers()``).
+    """
     analyze = sub.add_parser(
         NAME,
         help="run the monitor on a log: detection, isolation, magnitudes",
@@ -69,6 +74,11 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> None:
+    """Runs the subcommand; CliError (one line) for a bad argument or input file.
+
+    Args:
+        args: the parsed command line (``argparse.Namespace``).
+    """
     window = number("--window", args.window, low=0)
     margin = number("--margin", args.margin, low=1, low_open=False)
     threshold = None if args.threshold is None else number("--threshold", args.threshold, low=0)

@@ -25,6 +25,11 @@ OUTPUTS = ("model.json", "identification.json", "identification.png")
 
 
 def add_parser(sub) -> None:
+    """Adds the ``identify`` subcommand.
+
+    Args:
+        sub: the ``drake-fdi`` parser's subparsers (``add_subparsers()``).
+    """
     ident = sub.add_parser(
         NAME,
         help="identify the monitor's model from a nominal log",
@@ -62,6 +67,11 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> None:
+    """Runs the subcommand; CliError (one line) for a bad argument or input file.
+
+    Args:
+        args: the parsed command line (``argparse.Namespace``).
+    """
     window = number("--window", args.window, low=0)
     block = number("--block", args.block, low=0)
     mass_error = number("--prior-mass-error", args.prior_mass_error, low=-1, high=1)
