@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from drake_fdi.diagnosis import Status
 from drake_fdi.faults import describe_pattern
 
 __all__ = [
@@ -54,10 +55,12 @@ def _onsets(result) -> list[float]:
 
 
 def _detection_time(result):
-    if "detection_time" not in result:
-        return None
-    t = float(result["detection_time"][-1, 0])
-    return t if np.isfinite(t) else None
+    """t_F: the logged detection_time signal, else the diagnosis's (None: no detection)."""
+    if "detection_time" in result:
+        t = float(result["detection_time"][-1, 0])
+        return t if np.isfinite(t) else None
+    diagnosis = result.diagnosis
+    return None if diagnosis is None else diagnosis.detection_time
 
 
 def _mark_events(ax, result, *, label: bool):
@@ -244,12 +247,28 @@ def plot_observer(result, path=None, *, title: str | None = None) -> Figure | No
     return _save(fig, path)
 
 
+def _verdict(diagnosis) -> str:
+    """What the monitor concluded, for a figure's title."""
+    if diagnosis is None or diagnosis.status is None:
+        return ""
+    if diagnosis.status == Status.ISOLATED:
+        text = "isolated " + ", ".join(diagnosis.isolated_faults)
+    elif diagnosis.status == Status.UNKNOWN:
+        text = f"unknown fault (best fit R² = {diagnosis.fit_quality:.3f})"
+    else:
+        text = diagnosis.status.label
+    return text + (" [partial: the run ended within the horizon]" if diagnosis.partial else "")
+
+
 def plot_isolation(result, path=None, *, title: str | None = None) -> Figure | None:
     """Residual evolution since t_F against the isolated patterns, and σ per pattern.
 
     Uses the logged ``fault_energy``, ``pattern_energy`` (the isolator's) and its final
-    outputs; pattern labels come from ``result.pattern_labels``. Returns None (and
-    writes nothing) when no fault was detected.
+    outputs; pattern labels come from ``result.pattern_labels``. The title ends with
+    what the monitor concluded (``result.diagnosis``): the isolated patterns, or, when
+    the verdict is *unknown*, "unknown fault" and the R² of the best fit, whose patterns
+    (the non-negative least-squares magnitudes over all patterns) are drawn instead.
+    Returns None (and writes nothing) when no fault was detected.
 
     Args:
         result: a :class:`~drake_fdi.results.SimulationResult` (of a simulation or of
@@ -265,6 +284,14 @@ def plot_isolation(result, path=None, *, title: str | None = None) -> Figure | N
     sigma = result["correlation"][-1]
     isolated = result["isolated"][-1] > 0.5
     magnitude = result["magnitude"][-1]
+    diagnosis = result.diagnosis
+    unknown = diagnosis is not None and diagnosis.status == Status.UNKNOWN
+    if unknown:  # nothing is isolated: show what the monitor thinks, the best fit
+        magnitude = np.zeros(len(labels))
+        magnitude[: len(diagnosis.best_fit)] = diagnosis.best_fit
+        shown, kind = magnitude > 0, "best fit: "
+    else:
+        shown, kind = isolated, ""
     fig = Figure(figsize=(11, 4.4))
     ax, bars = fig.subplots(1, 2, gridspec_kw={"width_ratios": [2, 1]})
     after = t >= t_f
@@ -279,28 +306,42 @@ def plot_isolation(result, path=None, *, title: str | None = None) -> Figure | N
     e = result["pattern_energy"]
     total = np.zeros(after.sum())
     for j, label in enumerate(labels):
-        if isolated[j]:
+        if shown[j]:
             part = magnitude[j] * (e[after, j] - np.interp(t_f, t, e[:, j]))
             total += part
-            name = f"{label} ({describe_pattern(label)}), K = {magnitude[j]:.4g}"
+            name = f"{kind}{label} ({describe_pattern(label)}), K = {magnitude[j]:.4g}"
             ax.plot(t[after], part, lw=1.2, ls="--", label=name)
-    if isolated.sum() > 1:
+    if unknown:
+        ax.plot(
+            t[after],
+            total,
+            color="tab:red",
+            lw=1,
+            ls=":",
+            label=f"sum of the best fit: R² = {diagnosis.fit_quality:.3f} of the residual",
+        )
+    elif shown.sum() > 1:
         ax.plot(t[after], total, color="tab:red", lw=1, ls=":", label="sum of the patterns")
     ax.axvline(t_f, color="tab:red", lw=1, label=f"detected at {t_f:.3f} s")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("energy since detection (J)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
-    colors = ["tab:red" if i else "0.6" for i in isolated]
+    colors = [
+        "tab:red" if i else "tab:orange" if unknown and s else "0.6"
+        for i, s in zip(isolated, shown, strict=True)
+    ]
     bars.bar(range(len(labels)), sigma, color=colors)
     bars.set_xticks(range(len(labels)), labels, rotation=30 if len(labels) > 4 else 0, fontsize=8)
     bars.axhline(0, color="k", lw=0.8)
     bars.set_ylim(-1, 1.05)
     bars.set_ylabel("correlation σ (eq. 23)")
-    bars.set_title("red: isolated; f1 resistance, f2 efficiency", fontsize=9)
+    legend = "orange: the best fit (none isolated)" if unknown else "red: isolated"
+    bars.set_title(f"{legend}\nf1 resistance, f2 efficiency", fontsize=9)
     bars.grid(alpha=0.3, axis="y")
-    status = result.diagnosis.status.label if result.diagnosis else ""
-    fig.suptitle(title or f"Fault isolation ({status})")
+    verdict = _verdict(diagnosis)
+    heading = title or "Fault isolation"
+    fig.suptitle(f"{heading} — concluded: {verdict}" if verdict else heading)
     return _save(fig, path)
 
 

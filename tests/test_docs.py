@@ -1,5 +1,6 @@
-"""The package's text is true: the figures it quotes come from somewhere that can be
-checked, the modules it calls pure are, its module table names its modules."""
+"""The package's text is true: the figures its docstrings quote come from somewhere that
+can be checked, the modules it calls pure are, its module table names its modules, and
+its figures and commands say what the monitor used and concluded."""
 
 import ast
 import json
@@ -9,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import drake_fdi
@@ -155,3 +157,70 @@ def test_the_module_table_names_every_module():
     table |= set(re.findall(r";\s*``(\w+)``", drake_fdi.__doc__))  # "...; ``cli`` the ..."
     public = {m.name for m in pkgutil.iter_modules(drake_fdi.__path__) if m.name[0] != "_"}
     assert table == public, (sorted(public - table), sorted(table - public))
+
+
+# --- what the figures and the commands say ---------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def arm_logs(tmp_path_factory):
+    """The arm's 6 s log without a simulation (tests/synthetic_logs.py), and the same
+    log with a fault from 3 s on: the command logged is 1.1 × what J2's actuator
+    delivers (a loss of efficiency, K = 1/11: isolated), or J1's actuator delivers
+    2 sin(7t) N m less than commanded (a vibration, outside the default patterns:
+    unknown). Also written as .npz files for the commands."""
+    from synthetic_logs import arm_log, arm_plant_from_urdf, write_npz
+
+    plant = arm_plant_from_urdf()
+    t, x, u = arm_log(plant, duration=6.0)
+    after = t >= 3.0
+    efficiency, vibration = u.copy(), u.copy()
+    efficiency[after, 1] *= 1.1
+    vibration[after, 0] += 2.0 * np.sin(7.0 * t[after])
+    folder = tmp_path_factory.mktemp("logs")
+    logs = {"nominal": u, "efficiency": efficiency, "vibration": vibration}
+    files = {name: write_npz(folder / f"{name}.npz", t, x, v) for name, v in logs.items()}
+    return plant, t, x, logs, files
+
+
+def analyzed(arm_logs, name):
+    from drake_fdi.arm import PAPER_FRICTION
+    from drake_fdi.offline import analyze_log
+
+    plant, t, x, logs, _ = arm_logs
+    return analyze_log(plant, t, x, logs[name], model=PAPER_FRICTION.for_plant(plant))
+
+
+def lines_of(ax) -> dict:
+    return {line.get_label(): line for line in ax.get_lines()}
+
+
+def test_an_unknown_verdict_is_titled_so_and_shows_the_best_fit(arm_logs):
+    from drake_fdi.diagnosis import Status
+    from drake_fdi.faults import describe_pattern
+    from drake_fdi.plotting import plot_isolation
+
+    result = analyzed(arm_logs, "vibration")
+    diagnosis = result.diagnosis
+    assert diagnosis.status == Status.UNKNOWN and diagnosis.best_fit_faults
+    fig = plot_isolation(result, title="Fault isolation (J1-f4)")  # simulate's title
+    assert [t.get_text() for t in fig.texts] == [
+        f"Fault isolation (J1-f4) — concluded: unknown fault (best fit R² = "
+        f"{diagnosis.fit_quality:.3f})"
+    ]
+    drawn = lines_of(fig.axes[0])
+    for label, k in diagnosis.best_fit_faults.items():
+        name = f"best fit: {label} ({describe_pattern(label)}), K = {k:.4g}"
+        assert np.any(drawn[name].get_ydata() != 0), sorted(drawn)
+    assert f"sum of the best fit: R² = {diagnosis.fit_quality:.3f} of the residual" in drawn
+
+
+def test_an_isolated_verdict_names_what_was_isolated(arm_logs):
+    from drake_fdi.plotting import plot_isolation
+
+    result = analyzed(arm_logs, "efficiency")
+    assert list(result.diagnosis.isolated_faults) == ["J2-f2"]
+    fig = plot_isolation(result)
+    assert [t.get_text() for t in fig.texts] == ["Fault isolation — concluded: isolated J2-f2"]
+    k = result.diagnosis.isolated_faults["J2-f2"]
+    assert f"J2-f2 (J2: loss of efficiency), K = {k:.4g}" in lines_of(fig.axes[0])
