@@ -224,3 +224,39 @@ def test_an_isolated_verdict_names_what_was_isolated(arm_logs):
     assert [t.get_text() for t in fig.texts] == ["Fault isolation — concluded: isolated J2-f2"]
     k = result.diagnosis.isolated_faults["J2-f2"]
     assert f"J2-f2 (J2: loss of efficiency), K = {k:.4g}" in lines_of(fig.axes[0])
+
+
+def test_analyze_prints_the_threshold_and_draws_the_detection(arm_logs, tmp_path, capsys):
+    from drake_fdi.calibration import calibrate_threshold
+    from drake_fdi.cli import main
+    from drake_fdi.plotting import plot_residual
+    from drake_fdi.results import SimulationResult
+
+    plant, t, x, logs, files = arm_logs
+    log = str(files["efficiency"])
+    assert main(["analyze", log, "--out", str(tmp_path / "default")]) == 0
+    assert capsys.readouterr().out.splitlines()[-2] == (
+        "threshold: th = 0.02 J (constant, the default: --threshold TH or --calibrate "
+        "NOMINAL sets it)"
+    )
+    assert main(["analyze", log, "--threshold", "0.5", "--out", str(tmp_path / "constant")]) == 0
+    assert capsys.readouterr().out.splitlines()[-2] == (
+        "threshold: th = 0.5 J (constant, --threshold)"
+    )
+    nominal = str(files["nominal"])
+    argv = ["analyze", log, "--calibrate", nominal, "--out", str(tmp_path / "calibrated")]
+    assert main(argv) == 0
+    from drake_fdi.arm import PAPER_FRICTION
+
+    band = calibrate_threshold(plant, t, x, logs["nominal"], model=PAPER_FRICTION.for_plant(plant))
+    assert capsys.readouterr().out.splitlines()[-2] == (
+        f"threshold: calibrated on {nominal}: th = 1.5 × max |r_E| {band.covered:.4g} J = "
+        f"{band.floor:.4g} J"
+    )
+    # residual.png marks the detection, from the saved analysis (a recorded log has no
+    # known onset); a result without the signal falls back on its diagnosis.
+    result = SimulationResult.load(tmp_path / "calibrated" / "analysis.npz")
+    t_d = result.diagnosis.detection_time
+    del result.data["detection_time"]
+    for ax in plot_residual(result).axes[1:]:
+        assert lines_of(ax)[f"detected at {t_d:.3f} s"].get_xdata()[0] == t_d

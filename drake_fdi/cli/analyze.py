@@ -22,6 +22,8 @@ __all__ = ["add_parser", "run"]
 NAME = "analyze"
 #: The files it writes into --out.
 OUTPUTS = ("analysis.npz", "residual.png", "isolation.png")
+#: The constant threshold (J) without --threshold or --calibrate.
+DEFAULT_THRESHOLD = 0.02
 
 
 def add_parser(sub) -> None:
@@ -36,7 +38,7 @@ def add_parser(sub) -> None:
         description="Runs residual -> threshold -> detection -> isolation -> "
         "identification on a log with the blocks' kernels. Writes DIR/analysis.npz (every "
         "signal, as drake_fdi.SimulationResult), DIR/residual.png and, once a fault was "
-        "detected, DIR/isolation.png; prints the diagnosis.",
+        "detected, DIR/isolation.png; prints the threshold it used and the diagnosis.",
         epilog=LOG_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -49,7 +51,10 @@ def add_parser(sub) -> None:
         help="without --model: the friction model (as for identify)",
     )
     analyze.add_argument(
-        "--threshold", default=None, metavar="TH", help="constant threshold (J), default 0.02"
+        "--threshold",
+        default=None,
+        metavar="TH",
+        help=f"constant threshold (J), default {DEFAULT_THRESHOLD:g}",
     )
     analyze.add_argument(
         "--calibrate",
@@ -135,6 +140,15 @@ def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
         except ValueError as e:  # name the file, not the function
             message = str(e).removeprefix("calibrate_threshold: ")
             raise CliError(f"--calibrate {args.calibrate!r}: {message}") from None
+        band = _calibrated_band(threshold, args.calibrate)
+    elif threshold is not None:
+        band = f"threshold: th = {threshold:g} J (constant, --threshold)"
+    else:
+        threshold = DEFAULT_THRESHOLD
+        band = (
+            f"threshold: th = {threshold:g} J (constant, the default: --threshold TH or "
+            "--calibrate NOMINAL sets it)"
+        )
     try:
         isolator = IsolatorConfig() if horizon is None else IsolatorConfig(horizon=horizon)
         isolator.validate()
@@ -149,7 +163,7 @@ def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
             u,
             model=model,
             window=window,
-            threshold=0.02 if threshold is None else threshold,
+            threshold=threshold,
             isolator=isolator,
             invalid="skip" if args.skip_invalid else "raise",
         )
@@ -167,4 +181,18 @@ def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
         f"{', '.join(str(folder.path / w) for w in written)}"
         + (f"; not written: {', '.join(skipped)}" if skipped else "")
     )
+    print(band)
     print(result.diagnosis.summary())
+
+
+def _calibrated_band(calibration, path) -> str:
+    """The line that says what threshold --calibrate found."""
+    covered = "max |r_E|" if calibration.quantile == 1.0 else f"{calibration.quantile:g}-quantile"
+    line = (
+        f"threshold: calibrated on {path}: th = {calibration.margin:g} × {covered} "
+        f"{calibration.covered:.4g} J = {calibration.floor:.4g} J"
+    )
+    if any(calibration.speed_gain):
+        gains = ", ".join(f"{k:.4g}" for k in calibration.speed_gain)
+        line += f" + ∫|q̇|ᵀk over the window, k = [{gains}] J/rad"
+    return line
