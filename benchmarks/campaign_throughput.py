@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -32,6 +30,8 @@ import time
 from dataclasses import replace
 from multiprocessing import get_context
 from pathlib import Path
+
+from _environment import environment
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -142,7 +142,7 @@ def run(*, repeats: int, runs: int) -> dict:
         "cluster_startup_s_median": statistics.median(startup),
         "logging_ratio_default_over_campaign": medians["run_default_logging"]
         / medians["run_campaign_logging"],
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        **environment(),
     }
 
 

@@ -31,14 +31,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from _environment import environment
 
 import drake_fdi
 from drake_fdi import DetectorConfig, MonitorConfig
@@ -189,26 +188,15 @@ def run(*, repeats: int, duration: float) -> dict:
             "samples": variants,
         }
     kernels = {name: kernel_cost(build, duration) for name, build in builders.items()}
-    import pydrake
-
     return {
         "scenario": f"paper arm, {duration:g} s, no fault, log period 1/1024 s, RK3 at 1e-5",
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores (shared), "
-        f"Python {platform.python_version()}",
-        "drake": pydrake.__version__ if hasattr(pydrake, "__version__") else _drake_version(),
-        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        **environment(),
         "repeats": repeats,
         "arm": arm,
         "arm_samples": samples,
         "scaling": scale,
         "kernel": kernels,
     }
-
-
-def _drake_version() -> str:
-    from importlib.metadata import version
-
-    return version("drake")
 
 
 def main():

@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from _environment import environment
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "examples"))
@@ -100,9 +99,7 @@ def run(*, repeats: int) -> dict:
     median = {name: statistics.median(v) for name, v in times.items()}
     throughput = {name: n / median[name] for name, (_, n) in work.items() if n}
     return {
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores (shared), "
-        f"Python {platform.python_version()}",
-        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        **environment(),
         "repeats": repeats,
         "times_s": times,
         "median_s": median,

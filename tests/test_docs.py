@@ -260,3 +260,46 @@ def test_analyze_prints_the_threshold_and_draws_the_detection(arm_logs, tmp_path
     del result.data["detection_time"]
     for ax in plot_residual(result).axes[1:]:
         assert lines_of(ax)[f"detected at {t_d:.3f} s"].get_xdata()[0] == t_d
+
+
+# --- what the benchmarks record --------------------------------------------------------
+
+BENCHMARKS = ROOT / "benchmarks"
+
+
+def test_every_benchmark_records_its_environment():
+    """Each script's result holds ``**environment()`` (issue 17: results said
+    ``"drake": "unknown"``); the benchmarks are too slow to run here, so this reads them."""
+    scripts = sorted(p for p in BENCHMARKS.glob("*.py") if not p.name.startswith("_"))
+    assert len(scripts) >= 3
+    for path in scripts:
+        tree = ast.parse(path.read_text())
+        imports = [
+            node
+            for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom) and node.module == "_environment"
+        ]
+        spread = [
+            value
+            for node in ast.walk(tree)
+            if isinstance(node, ast.Dict)
+            for key, value in zip(node.keys, node.values, strict=True)
+            if key is None and isinstance(value, ast.Call) and ast.unparse(value) == "environment()"
+        ]
+        assert imports and spread, f"{path.name} does not record **environment()"
+        assert "unknown" not in path.read_text(), path.name
+
+
+@pytest.mark.sim  # runs git for the checkout's commit
+def test_the_environment_names_the_installed_drake():
+    import importlib.util
+    from importlib.metadata import version
+
+    spec = importlib.util.spec_from_file_location("_environment", BENCHMARKS / "_environment.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    recorded = module.environment()
+    assert recorded["drake"] == version("drake") and recorded["drake"][0].isdigit()
+    assert recorded["drake_fdi"] == drake_fdi.__version__
+    assert recorded["commit"] is None or re.fullmatch(r"[0-9a-f]{12}\+?", recorded["commit"])
+    json.dumps(recorded)  # it goes into the results file as it is
