@@ -262,6 +262,34 @@ def test_analyze_prints_the_threshold_and_draws_the_detection(arm_logs, tmp_path
         assert lines_of(ax)[f"detected at {t_d:.3f} s"].get_xdata()[0] == t_d
 
 
+def test_identify_starts_from_the_prior_and_prints_what_it_found(arm_logs, tmp_path, capsys):
+    """The prior is EnergyModel.prior of the flags (its report says so); the command
+    prints the report's fit, held-out figures and excitation rank beside the folds."""
+    from drake_fdi.cli import main
+
+    out = tmp_path / "model"
+    argv = ["identify", str(arm_logs[4]["nominal"]), "--out", str(out)]
+    assert main([*argv, "--prior-mass-error", "0.05", "--prior-friction-error", "0.2"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    report = json.loads((out / "identification.json").read_text())
+    assert report["prior_model"] == {"kind": "prior", "mass_error": 0.05, "friction_error": 0.2}
+    fit, prior, heldout = report["fit"], report["prior"], report["heldout"]
+    excitation = report["excitation"]
+    assert lines[2:5] == [
+        f"fit: residual std {fit['std']:.3g} J, max {fit['max']:.3g} J over "
+        f"{fit['windows']} windows (prior model: std {prior['std']:.3g} J, max "
+        f"{prior['max']:.3g} J)",
+        f"held out: residual std {heldout['std']:.3g} J, max {heldout['max']:.3g} J over "
+        f"{heldout['windows']} windows (each fold fitted on the other's blocks: what to "
+        "expect on new data of this motion)",
+        f"excitation: rank {excitation['rank']} of {excitation['parameters']} parameters "
+        f"(condition number {excitation['condition_number']:.3g})",
+    ]
+    assert [line.split(":")[0] for line in lines[5:]] == ["fold 0", "fold 1"]
+    assert 0 < excitation["rank"] < excitation["parameters"]  # a planar arm: not all
+    assert prior["std"] > 10 * heldout["std"]  # the errors of the prior are found
+
+
 # --- what the benchmarks record --------------------------------------------------------
 
 BENCHMARKS = ROOT / "benchmarks"

@@ -96,21 +96,22 @@ def _identify(args, folder, *, window, block, mass_error, friction_error) -> Non
     from drake_fdi.calibration import require_motion
     from drake_fdi.energy import EnergyBalance
     from drake_fdi.identification import identify_energy_model
-    from drake_fdi.model import EnergyModel, scaled_inertia_context
+    from drake_fdi.model import EnergyModel
     from drake_fdi.plotting import plot_identification
 
     plant, is_arm = robot(args)
-    friction = friction_model(args.friction, plant, is_arm=is_arm)
-    friction = friction.scaled(1.0 + friction_error)
-    prior = scaled_inertia_context(plant, 1.0 + mass_error)
+    prior = EnergyModel.prior(
+        plant,
+        friction_model(args.friction, plant, is_arm=is_arm),
+        mass_error=mass_error,
+        friction_error=friction_error,
+    )
     t, x, u, info = read_log(args.log, plant, args)
     try:
         t, x, u = as_log(t, x, u, nx=x.shape[1], nu=u.shape[1])
         # identify_energy_model itself fails obscurely on a log at rest: check it here
         require_motion(t, x, plant.num_positions(), who=f"LOG {args.log!r}", what="the log")
-        model = identify_energy_model(
-            plant, t, x, u, friction=friction, prior=prior, window=window, block=block
-        )
+        model = identify_energy_model(plant, t, x, u, prior=prior, window=window, block=block)
     except ValueError as e:
         raise log_error("LOG", args.log, e) from None
     model.save(folder.file("model.json"))
@@ -118,18 +119,34 @@ def _identify(args, folder, *, window, block, mass_error, friction_error) -> Non
         json.dumps(model.report, indent=2, default=float) + "\n"
     )
     residuals = {
-        "prior": EnergyBalance(plant, EnergyModel.of_plant(plant, friction, prior)).residual(
-            t, x, u, window=window
-        ),
+        "prior": EnergyBalance(plant, prior).residual(t, x, u, window=window),
         "identified": EnergyBalance(plant, model).residual(t, x, u, window=window),
     }
     plot_identification(t, residuals, block=block, path=folder.file("identification.png"))
     written = folder.commit(command=command_line(NAME))
     print(describe_log(args.log, info))
     print(f"wrote {', '.join(str(folder.path / w) for w in written)}")
+    print("\n".join(_summary(model.report)))
     for k, fold in enumerate(model.report["folds"]):
         print(
             f"fold {k}: held-out residual std {fold['heldout_std']:.3g} J, max "
             f"{fold['heldout_max']:.3g} J (prior model: std {fold['prior_heldout_std']:.3g} J, "
             f"max {fold['prior_heldout_max']:.3g} J)"
         )
+
+
+def _summary(report) -> list[str]:
+    """What the identification found: its residual on the log, on held-out data, and
+    how many parameter directions the log excited."""
+    fit, prior, heldout = report["fit"], report["prior"], report["heldout"]
+    excitation = report["excitation"]
+    return [
+        f"fit: residual std {fit['std']:.3g} J, max {fit['max']:.3g} J over "
+        f"{fit['windows']} windows (prior model: std {prior['std']:.3g} J, max "
+        f"{prior['max']:.3g} J)",
+        f"held out: residual std {heldout['std']:.3g} J, max {heldout['max']:.3g} J over "
+        f"{heldout['windows']} windows (each fold fitted on the other's blocks: what to "
+        "expect on new data of this motion)",
+        f"excitation: rank {excitation['rank']} of {excitation['parameters']} parameters "
+        f"(condition number {excitation['condition_number']:.3g})",
+    ]
