@@ -72,18 +72,19 @@ def test_benchmark_references_name_existing_results():
 
 
 #: A cost quoted as a number: a time per operation, a rate, a speed-up.
-COST = re.compile(r"\d\s*(µs|samples/s)|\d\s*× (slower|faster|the wall time)")
+COST = re.compile(r"\d[\d.]*(?:e-?\d+)?\s*(?:µs|samples/s|× (?:slower|faster|the wall time))")
 #: What makes a quoted cost checkable: the benchmark result it comes from, or the
 #: release it was measured with (a design fact: why a choice was made, not a promise).
 SOURCE = re.compile(r"benchmarks/results/|drake_fdi 0\.\d")
 #: Costs quoted without their source, in modules outside issue 17's docstring pass
-#: (edited meanwhile by their owner): (module, the paragraph's first line). Strict both
-#: ways: a new one fails the test, and so does one of these once it says its source.
+#: (edited meanwhile by their owner): (module, the cost as quoted). Strict both ways: a
+#: new one fails the test, and so does one of these once it says its source.
 COSTS_WITHOUT_SOURCE = {
-    ("kernel.py", 62),
-    ("sampled.py", 1),
-    ("sampled.py", 43),
-    ("sensing.py", 1),
+    ("kernel.py", "5 µs"),  # PLANT_CALLS_UP_TO: plant calls and the batched regressor
+    ("kernel.py", "150 µs"),
+    ("sampled.py", "2 µs"),  # the module docstring: the continuous supplied energy
+    ("sampled.py", "27 µs"),  # READ_PERIOD: the kernel per sample by batch size
+    ("sensing.py", "14× the wall time"),  # the module docstring: continuous filters
 }
 
 
@@ -93,11 +94,11 @@ def test_quoted_costs_say_where_they_come_from():
     result or the release it was measured with."""
     unsourced, quoted = set(), 0
     for path, text in sources().items():
-        for line, paragraph in documentation(text):
-            if COST.search(paragraph):
-                quoted += 1
-                if not SOURCE.search(paragraph):
-                    unsourced.add((path, line))
+        for _, paragraph in documentation(text):
+            costs = [m.group(0) for m in COST.finditer(paragraph)]
+            quoted += len(costs)
+            if not SOURCE.search(paragraph):
+                unsourced |= {(path, cost) for cost in costs}
     assert quoted >= 5  # the rule has something to check
     new = sorted(unsourced - COSTS_WITHOUT_SOURCE)
     assert not new, f"costs quoted without a benchmark key or a release: {new}"
@@ -156,7 +157,8 @@ def test_the_module_table_names_every_module():
     table = set(re.findall(r"^``(\w+)``\s", drake_fdi.__doc__, flags=re.M))
     table |= set(re.findall(r";\s*``(\w+)``", drake_fdi.__doc__))  # "...; ``cli`` the ..."
     public = {m.name for m in pkgutil.iter_modules(drake_fdi.__path__) if m.name[0] != "_"}
-    assert table == public, (sorted(public - table), sorted(table - public))
+    assert not public - table, f"not in drake_fdi's module table: {sorted(public - table)}"
+    assert not table - public, f"in the module table, not modules: {sorted(table - public)}"
 
 
 # --- what the figures and the commands say ---------------------------------------------
