@@ -29,7 +29,6 @@ import argparse
 import gc
 import json
 import os
-import platform
 import statistics
 import sys
 import time
@@ -39,6 +38,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "examples"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _environment import environment  # noqa: E402
 
 DATA = Path(
     os.environ.get("DRAKE_FDI_PANDA_DATA", ROOT.parent / "shared" / "data" / "franka_panda_gaz2019")
@@ -214,7 +215,7 @@ def main():
             "kernel_amortized_us_per_sample": 50.0,
         },
         "load_average_1_5_15": load,
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        **environment(),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     temporary = args.out.with_suffix(".json.tmp")

@@ -19,7 +19,11 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import Demultiplexer, DiscreteTimeDelay
 
 from drake_fdi._signals import window_start_value
-from drake_fdi._validation import check_finite_positive, check_window
+from drake_fdi.config import (  # re-exported: the delay lines' limits live with the configs
+    DEFAULT_SAMPLE_PERIOD,
+    DEFAULT_WINDOW_SAMPLE_PERIOD,
+    check_window_samples,
+)
 
 __all__ = [
     "DEFAULT_SAMPLE_PERIOD",
@@ -29,48 +33,6 @@ __all__ = [
     "add_window",
     "check_window_samples",
 ]
-
-#: Default sampling period of the monitor's decisions and isolation (s), binary-exact.
-#: Every decision is a Drake discrete update (event handling plus the Python that
-#: evaluates the residual, ~70-150 µs on this machine), so deciding at 1 kHz added
-#: ~1.3 s to the paper's 20 s run; at 1/128 s it costs ~0.2 s, the decision lags the
-#: crossing by at most 7.8 ms and the detection instant is still located to ~1e-5 s by
-#: interpolation between the decisions (see FaultDetector).
-DEFAULT_SAMPLE_PERIOD = 1.0 / 128.0
-
-#: Default sampling period of the window delay lines (s). The simulator copies the
-#: whole discrete state at every update, so a 1 s window sampled at 1 kHz (2 × 1024
-#: samples a block) made the monitored run 3× slower; at 1/64 s the lines hold 64
-#: samples. W is smooth, so the linear interpolation between samples errs by at most
-#: h²/8 · max|dP_f/dt| (≈ 3e-5 J per W/s of fault-power rate), and nothing without a
-#: fault (W ≡ 0).
-DEFAULT_WINDOW_SAMPLE_PERIOD = 1.0 / 64.0
-
-
-#: Most samples a window's delay line may hold: each holds a few floats and the
-#: simulator copies every delay line at each update (2**16 samples of 1/64 s: a 17 min
-#: window).
-MAX_WINDOW_SAMPLES = 2**16
-
-
-def check_window_samples(window, sample_period) -> int:
-    """T/h, validated: ``window`` a multiple of ``sample_period``, ≥ 2 and at most
-    :data:`MAX_WINDOW_SAMPLES` samples."""
-    check_finite_positive("window", window)
-    check_finite_positive("sample_period", sample_period)
-    if window / sample_period > MAX_WINDOW_SAMPLES:
-        raise ValueError(
-            f"window must span at most {MAX_WINDOW_SAMPLES} samples of {sample_period!r} s "
-            f"({MAX_WINDOW_SAMPLES * sample_period:g} s; the delay line holds every sample "
-            f"and is copied at each update), got {window!r} s"
-        )
-    m = check_window("window", window, sample_period)
-    if m < 2:
-        raise ValueError(
-            f"window must span at least 2 sample periods ({2 * sample_period!r} s), "
-            f"got {window!r} s"
-        )
-    return m
 
 
 class WindowedCore(LeafSystem):

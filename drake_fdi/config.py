@@ -1,13 +1,14 @@
 """The monitor's options as plain dataclasses (pure Python: the command line and YAML
 read them without building anything).
 
+- :class:`DetectorConfig` — how the detector locates the crossing |r_E| = th;
 - :class:`IsolatorConfig` — the one isolation rule after a detection (horizon, the
   paper's correlation threshold, significance, fit threshold, noise window), shared by
   the energy isolator and the momentum observer's diagnoser, and the energy isolator's
   sampling;
 - :class:`ObserverConfig` — the momentum observer (gain, period, per-joint thresholds);
 - :class:`MonitorConfig` — the whole monitor: window, floor, model-error bounds, the
-  detector's :class:`~drake_fdi.detection.DetectorConfig`, the two above, and how it runs
+  detector's :class:`DetectorConfig`, the two above, and how it runs
   (sampled or continuous).
 
 No ``from __future__ import annotations`` here: pydrake's ``yaml_load_typed`` reads the
@@ -25,16 +26,16 @@ from drake_fdi._validation import (
     check_finite_positive,
     check_open_fraction,
     check_range,
+    check_window,
     configured,
 )
-from drake_fdi._window import (
-    DEFAULT_SAMPLE_PERIOD,
-    DEFAULT_WINDOW_SAMPLE_PERIOD,
-    check_window_samples,
-)
-from drake_fdi.detection import DetectorConfig
 
 __all__ = [
+    "DEFAULT_SAMPLE_PERIOD",
+    "DEFAULT_WINDOW_SAMPLE_PERIOD",
+    "MAX_WINDOW_SAMPLES",
+    "DetectorConfig",
+    "check_window_samples",
     "DEFAULT_BATCH_PERIOD",
     "DEFAULT_MONITOR_SAMPLE_PERIOD",
     "DEFAULT_OBSERVER_PERIOD",
@@ -43,6 +44,73 @@ __all__ = [
     "MonitorConfig",
     "ObserverConfig",
 ]
+
+#: Default sampling period of the monitor's decisions and isolation (s), binary-exact.
+#: Every decision of the continuous chain is a Drake discrete update (event handling
+#: plus the Python that evaluates the residual), so its cost grows with the rate
+#: (measured with drake_fdi 0.1 on the paper's 20 s run: deciding at 1 kHz added
+#: ~1.3 s, at 1/128 s ~0.2 s). At 1/128 s the decision lags the crossing by at most
+#: 7.8 ms and the detection instant is still located to ~1e-5 s by interpolation
+#: between the decisions (see FaultDetector).
+DEFAULT_SAMPLE_PERIOD = 1.0 / 128.0
+
+#: Default sampling period of the window delay lines (s). The simulator copies the whole
+#: discrete state at every update, so a 1 s window sampled at 1 kHz (2 × 1024 samples a
+#: block) made the monitored run 3× slower (drake_fdi 0.1); at 1/64 s the lines hold 64
+#: samples. W is smooth, so the linear interpolation between samples errs by at most
+#: h²/8 · max|dP_f/dt| (≈ 3e-5 J per W/s of fault-power rate), and nothing without a
+#: fault (W ≡ 0).
+DEFAULT_WINDOW_SAMPLE_PERIOD = 1.0 / 64.0
+
+
+#: Most samples a window's delay line may hold: each holds a few floats and the
+#: simulator copies every delay line at each update (2**16 samples of 1/64 s: a 17 min
+#: window).
+MAX_WINDOW_SAMPLES = 2**16
+
+
+def check_window_samples(window, sample_period) -> int:
+    """T/h, validated: ``window`` a multiple of ``sample_period``, ≥ 2 and at most
+    :data:`MAX_WINDOW_SAMPLES` samples."""
+    check_finite_positive("window", window)
+    check_finite_positive("sample_period", sample_period)
+    if window / sample_period > MAX_WINDOW_SAMPLES:
+        raise ValueError(
+            f"window must span at most {MAX_WINDOW_SAMPLES} samples of {sample_period!r} s "
+            f"({MAX_WINDOW_SAMPLES * sample_period:g} s; the delay line holds every sample "
+            f"and is copied at each update), got {window!r} s"
+        )
+    m = check_window("window", window, sample_period)
+    if m < 2:
+        raise ValueError(
+            f"window must span at least 2 sample periods ({2 * sample_period!r} s), "
+            f"got {window!r} s"
+        )
+    return m
+
+
+_LOCALIZATIONS = ("witness", "sampled")
+
+
+@dataclass
+class DetectorConfig:
+    """Options of :class:`FaultDetector` (the one place their defaults live).
+
+    Args:
+        localization: how the crossing |r_E| = th is located: ``"witness"`` (a Drake
+            witness function, exact to the integrator's accuracy) or ``"sampled"``
+            (decisions every ``sample_period``, interpolated; cheaper).
+        sample_period: period (s) of the decisions with ``"sampled"``.
+    """
+
+    localization: str = "witness"
+    sample_period: float = DEFAULT_SAMPLE_PERIOD
+
+    def validate(self) -> None:
+        """ValueError naming the first bad field."""
+        check_choice("localization", self.localization, _LOCALIZATIONS)
+        self.sample_period = check_finite_positive("sample_period", self.sample_period)
+
 
 _COMPARISONS = ("increments", "cumulative")
 

@@ -1,7 +1,6 @@
 """The detection decision, paper eq. (17): d_E = 1 once |r_E(t)| > th."""
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.framework import (
@@ -10,32 +9,10 @@ from pydrake.systems.framework import (
     WitnessFunctionDirection,
 )
 
-from drake_fdi._validation import check_choice, check_finite_positive, configured
-from drake_fdi._window import DEFAULT_SAMPLE_PERIOD
+from drake_fdi._validation import check_finite_positive, configured
+from drake_fdi.config import DetectorConfig
 
 __all__ = ["DetectorConfig", "FaultDetector", "crossing_time"]
-
-_LOCALIZATIONS = ("witness", "sampled")
-
-
-@dataclass
-class DetectorConfig:
-    """Options of :class:`FaultDetector` (the one place their defaults live).
-
-    Args:
-        localization: how the crossing |r_E| = th is located: ``"witness"`` (a Drake
-            witness function, exact to the integrator's accuracy) or ``"sampled"``
-            (decisions every ``sample_period``, interpolated; cheaper).
-        sample_period: period (s) of the decisions with ``"sampled"``.
-    """
-
-    localization: str = "witness"
-    sample_period: float = DEFAULT_SAMPLE_PERIOD
-
-    def validate(self) -> None:
-        """ValueError naming the first bad field."""
-        check_choice("localization", self.localization, _LOCALIZATIONS)
-        self.sample_period = check_finite_positive("sample_period", self.sample_period)
 
 
 def crossing_time(times, margins) -> float:
@@ -45,6 +22,14 @@ def crossing_time(times, margins) -> float:
     through the last three samples (error O(h³) for smooth signals), or the line
     through the last two when only two exist or the quadratic has no root in the
     interval. Offline and in :class:`FaultDetector` alike.
+
+    Args:
+        times: the decision instants (k,), k ≥ 2, increasing.
+        margins: g at those instants (k,); g[-2] ≤ 0 < g[-1] locates the crossing between
+            the last two (otherwise the last instant is returned).
+
+    Raises:
+        ValueError: arrays of other shapes or fewer than two samples.
     """
     t = np.asarray(times, dtype=float)
     g = np.asarray(margins, dtype=float)
@@ -97,8 +82,11 @@ class FaultDetector(LeafSystem):
       ``simulator.get_mutable_context().SetAccuracy(accuracy)`` (or use
       :meth:`~drake_fdi.experiment.ExperimentDiagram.create_simulator`). The guard is
       evaluated at the end of every integrator step (and memoized for the start of the
-      next): one residual evaluation per step, ~20 µs on the paper's arm (+0.46 s on its
-      20 s run, 20 480 steps). After the detection the witness is withdrawn.
+      next): one residual evaluation per step (20 480 steps on the paper's 20 s run; the
+      cost, with the continuous chain:
+      ``benchmarks/results/monitor_overhead.json["median_s"]["monitored"]`` against
+      ``benchmarks/results/monitor_overhead.json["median_s"]["monitored_sampled"]``).
+      After the detection the witness is withdrawn.
     - ``"sampled"``: the decision is taken every ``sample_period`` by a periodic event
       and the instant is interpolated between the last samples (:func:`crossing_time`).
       Cheaper when nothing else evaluates the residual, but off by up to a fraction of

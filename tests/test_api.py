@@ -1,26 +1,74 @@
-"""The public API: what the package exports, what examples import, what it leaves alone."""
+"""The public API: what the package exports, what examples import, what it leaves alone,
+and the rules every public callable keeps (python-control's project-wide checks):
+unknown keywords are refused by name, docstrings name every parameter (Drake's style).
+"""
 
 import ast
+import dataclasses
+import enum
+import functools
 import importlib
+import inspect
 import pkgutil
+import re
 import subprocess
 import sys
+import typing
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
 import drake_fdi
 
 ROOT = Path(__file__).resolve().parent.parent
-MODULES = sorted(m.name for m in pkgutil.iter_modules(drake_fdi.__path__) if not m.ispkg)
+#: Every module of the package, subpackages' included (``drake_fdi.cli.__main__`` runs
+#: the command when imported: it has nothing to export).
+MODULES = sorted(
+    m.name
+    for m in pkgutil.walk_packages(drake_fdi.__path__, "drake_fdi.")
+    if m.name != "drake_fdi.cli.__main__"
+)
+#: The modules whose names do not start with an underscore, and the package itself.
+PUBLIC_MODULES = ["drake_fdi"] + [
+    name for name in MODULES if not any(p.startswith("_") for p in name.split(".")[1:])
+]
+
+
+@functools.cache
+def public_callables() -> dict:
+    """{qualified name: object} of every public function and class of the package (the
+    ``__all__`` of each public module, which the package's lazy exports are drawn from)
+    and of the public methods of those classes (their own and their drake_fdi bases')."""
+    found = {}
+    for name in PUBLIC_MODULES:
+        module = importlib.import_module(name)
+        for attribute in module.__all__:
+            obj = getattr(module, attribute)
+            if not getattr(obj, "__module__", "").startswith("drake_fdi"):
+                continue  # a constant, or a name of another library
+            if inspect.isclass(obj):
+                found[f"{obj.__module__}.{obj.__qualname__}"] = obj
+                for base in obj.__mro__:  # its own methods and those of drake_fdi bases
+                    if not base.__module__.startswith("drake_fdi"):
+                        continue
+                    for key, member in vars(base).items():
+                        if isinstance(member, staticmethod | classmethod):
+                            member = member.__func__
+                        if not key.startswith("_") and inspect.isfunction(member):
+                            found[f"{member.__module__}.{member.__qualname__}"] = member
+            elif inspect.isfunction(obj):
+                found[f"{obj.__module__}.{obj.__qualname__}"] = obj
+    return found
 
 
 def test_every_module_declares_what_it_exports():
     for name in MODULES:
-        module = importlib.import_module(f"drake_fdi.{name}")
+        module = importlib.import_module(name)
         assert hasattr(module, "__all__"), name
         missing = [n for n in module.__all__ if not hasattr(module, n)]
         assert not missing, (name, missing)
+        assert len(set(module.__all__)) == len(module.__all__), (name, "a name twice")
 
 
 def test_package_exports_blocks_configs_and_entry_points_only():
@@ -40,13 +88,197 @@ def test_package_exports_blocks_configs_and_entry_points_only():
     assert "PAPER_FRICTION" not in dir(drake_fdi) or "PAPER_FRICTION" not in drake_fdi.__all__
 
 
+def test_the_type_checking_imports_name_the_lazy_exports():
+    """What type checkers and IDEs see (the ``TYPE_CHECKING`` block) is what ``__getattr__``
+    imports (``_EXPORTS``): the same names from the same modules."""
+    tree = ast.parse((ROOT / "drake_fdi" / "__init__.py").read_text())
+    (block,) = [
+        node
+        for node in tree.body
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING"
+    ]
+    imported = {}
+    for node in block.body:
+        assert isinstance(node, ast.ImportFrom), ast.unparse(node)
+        for alias in node.names:
+            assert alias.asname is None and alias.name not in imported, alias.name
+            imported[alias.name] = node.module
+    assert imported == {k: f"drake_fdi.{v}" for k, v in drake_fdi._EXPORTS.items()}
+    assert drake_fdi.__all__ == sorted(drake_fdi._EXPORTS)
+
+
+def test_every_export_is_its_modules_object():
+    for name, module in drake_fdi._EXPORTS.items():
+        defining = importlib.import_module(f"drake_fdi.{module}")
+        assert name in defining.__all__, (name, module)
+        assert getattr(drake_fdi, name) is getattr(defining, name)
+
+
+#: Names issue 17 found missing from the package (the newer entry points, records and
+#: the string/file twins of the loaders).
+NEEDED = {
+    "loads_campaign",
+    "write_metrics",
+    "loads_scenario",
+    "ExcitationConfig",
+    "design_excitation",
+    "Excitation",
+    "RobotConfig",
+    "InverseDynamicsGains",
+    "PidGains",
+    "MonitorKernel",
+    "ThresholdModel",
+    "SampledMonitor",
+    "MonitorFeed",
+    "RunRecord",
+    "KernelRun",
+}
+
+
+def test_what_a_user_needs_is_exported():
+    assert set(drake_fdi.__all__) >= NEEDED, sorted(NEEDED - set(drake_fdi.__all__))
+
+    # A config is filled from the package: the drake_fdi types its fields take are
+    # exported too (a Scenario's trajectory, controller, robot, friction, model, ...).
+    def drake_fdi_types(hint):
+        found = (
+            {hint} if inspect.isclass(hint) and hint.__module__.startswith("drake_fdi") else set()
+        )
+        for argument in typing.get_args(hint):
+            found |= drake_fdi_types(argument)
+        return found
+
+    todo = [
+        getattr(drake_fdi, n) for n in drake_fdi.__all__ if n.endswith("Config") or n == "Scenario"
+    ]
+    assert all(dataclasses.is_dataclass(c) for c in todo)
+    seen, missing = set(), set()
+    while todo:
+        config = todo.pop()
+        if config in seen or not dataclasses.is_dataclass(config):
+            continue
+        seen.add(config)
+        for hint in typing.get_type_hints(config).values():
+            for cls in drake_fdi_types(hint):
+                todo.append(cls)
+                if cls.__name__ not in drake_fdi.__all__:
+                    missing.add(f"{cls.__module__}.{cls.__name__}")
+    assert not missing, sorted(missing)
+    # A loader comes with its twins: load_x (a file), loads_x (a text), dump_x.
+    for name in [n for n in drake_fdi.__all__ if n.startswith("load_")]:
+        module = importlib.import_module(f"drake_fdi.{drake_fdi._EXPORTS[name]}")
+        for twin in ("loads_", "dump_"):
+            other = twin + name.removeprefix("load_")
+            assert other not in module.__all__ or other in drake_fdi.__all__, other
+
+
 @pytest.mark.sim
 def test_import_is_light_and_lazy():
-    code = "import sys, drake_fdi; print(any(m.startswith('pydrake') for m in sys.modules))"
+    """``import drake_fdi`` (and listing it) loads no Drake; nor do its pure exports."""
+    code = (
+        "import sys, drake_fdi; dir(drake_fdi)\n"
+        "drake_fdi.Diagnosis, drake_fdi.Status, drake_fdi.SimulationResult\n"
+        "drake_fdi.make_fault, drake_fdi.CoulombViscousFriction, drake_fdi.compute_metrics\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'pydrake', 'matplotlib'}))"
+    )
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
-    assert out.strip() == "False"
+    assert out.strip() == "[]"
+
+
+# --- unknown keywords (python-control's test_kwargs) -----------------------------------
+
+
+def takes_any_keyword(obj) -> bool:
+    """Whether ``obj`` has a ``**kwargs`` parameter (a SimpleNamespace record takes any
+    keyword, an exception none)."""
+    try:
+        signature = inspect.signature(obj)
+    except ValueError:  # a class whose constructor is a builtin's
+        if issubclass(obj, SimpleNamespace):
+            return True
+        if issubclass(obj, BaseException):
+            return False
+        raise
+    return any(p.kind is p.VAR_KEYWORD for p in signature.parameters.values())
+
+
+def _arm_friction():
+    from drake_fdi.arm import PAPER_FRICTION
+
+    return PAPER_FRICTION
+
+
+#: How to call each public callable that takes ``**options``: (plant, tmp_path) ->
+#: (args, kwargs) of a valid call; the test adds a keyword it must refuse by name (before
+#: any simulation: the fast lane's guard fails a test that advances a Simulator).
+KEYWORD_CALLS = {
+    "drake_fdi.detection.FaultDetector": lambda plant, tmp: ((), {}),
+    "drake_fdi.isolation.FaultIsolator": lambda plant, tmp: (
+        (plant, drake_fdi.FaultPatterns(plant, model=_arm_friction())),
+        {},
+    ),
+    "drake_fdi.observer.ObserverDiagnoser": lambda plant, tmp: (
+        (drake_fdi.MomentumObserver(plant, _arm_friction()),),
+        {},
+    ),
+    "drake_fdi.faults.make_fault": lambda plant, tmp: (
+        ("efficiency",),
+        {"actuator": 0, "fraction": 0.1, "start": 1.0},
+    ),
+    "drake_fdi.experiment.build_arm_diagram": lambda plant, tmp: ((), {}),
+    "drake_fdi.experiment.simulate_arm": lambda plant, tmp: ((), {"duration": 0.1}),
+    "drake_fdi.campaign.report.write_metrics": lambda plant, tmp: (([], tmp), {"deadline": 1.0}),
+}
+#: Known defects: the callables that still accept any keyword (strict: when one is fixed
+#: the test fails until its entry is removed).
+KEYWORD_DEFECTS = {
+    "drake_fdi.campaign.report.write_metrics": "its **throughput keys go into metrics.json "
+    "unchecked (a misspelt wall_time= leaves runs_per_minute None): campaign package",
+}
+#: The callables whose keywords are data, not options.
+FREE_KEYWORDS = {
+    "drake_fdi.experiment.ExperimentDiagram.collect": "the keywords are the run's metadata",
+    "drake_fdi.kernel.KernelRun": "a record MonitorKernel.run fills (SimpleNamespace)",
+    "drake_fdi.kernel.Batch": "a record MonitorKernel.update fills (SimpleNamespace)",
+}
+
+
+def test_every_callable_taking_keywords_is_checked():
+    """Each public ``**kwargs`` is called below with a bogus keyword, or listed as data."""
+    takers = {name for name, obj in public_callables().items() if takes_any_keyword(obj)}
+    assert takers == set(KEYWORD_CALLS) | set(FREE_KEYWORDS), (
+        f"new: {sorted(takers - set(KEYWORD_CALLS) - set(FREE_KEYWORDS))}; "
+        f"gone: {sorted(set(KEYWORD_CALLS) | set(FREE_KEYWORDS) - takers)}"
+    )
+    assert set(KEYWORD_DEFECTS) <= set(KEYWORD_CALLS)
+
+
+@pytest.fixture(scope="module")
+def robot_plant():
+    from drake_fdi.robot import RobotConfig, robot_plant
+
+    return robot_plant(RobotConfig())
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(
+            name,
+            marks=pytest.mark.xfail(strict=True, reason=KEYWORD_DEFECTS[name])
+            if name in KEYWORD_DEFECTS
+            else (),
+        )
+        for name in sorted(KEYWORD_CALLS)
+    ],
+)
+def test_an_unknown_keyword_is_refused_by_name(name, robot_plant, tmp_path):
+    args, kwargs = KEYWORD_CALLS[name](robot_plant, tmp_path)
+    function = public_callables()[name]
+    with pytest.raises((TypeError, ValueError), match=r"\bbogus_option\b"):
+        function(*args, **kwargs, bogus_option=1)
 
 
 def test_examples_and_benchmarks_import_no_private_module():
@@ -73,3 +305,242 @@ def test_plotting_leaves_the_matplotlib_backend_alone(tmp_path):
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     assert out.strip() == "svg" and (tmp_path / "r.png").read_bytes()[:4] == b"\x89PNG"
+
+
+# --- docstrings: Args names every parameter (Drake's style) --------------------------
+
+
+def documented(doc, headers=("Args:",)) -> set | None:
+    """The names a docstring's ``Args:`` section (or another of ``headers``) documents;
+    None without one. An entry is ``name: ...``, ``name (type): ...`` or ``a, b: ...``
+    (``*args`` and ``**options`` by their names)."""
+    lines = inspect.cleandoc(doc or "").splitlines()
+    for i, line in enumerate(lines):
+        if line.strip() not in headers:
+            continue
+        indent, entry, names = len(line) - len(line.lstrip()), None, set()
+        for text in lines[i + 1 :]:
+            depth = len(text) - len(text.lstrip())
+            if not text.strip():
+                continue
+            if depth <= indent:
+                break
+            entry = depth if entry is None else entry
+            match = re.match(r"\s*([\w*][\w*, ]*?)(?: \([^)]*\))?:", text)
+            if depth == entry and match:
+                names |= {n.strip().lstrip("*") for n in match.group(1).split(",")}
+        return names
+    return None
+
+
+def overrides_drake(name: str) -> bool:
+    """Whether a public method ``Class.method`` overrides a pydrake base class's (one it
+    has, or a ``Do*`` virtual that pydrake's trampolines look up by name)."""
+    owner, _, method = name.rpartition(".")
+    cls = public_callables().get(owner)
+    bases = (
+        [] if cls is None else [b for b in cls.__mro__[1:] if b.__module__.startswith("pydrake")]
+    )
+    return any(hasattr(base, method) for base in bases) or (bool(bases) and method.startswith("Do"))
+
+
+def parameters_and_docs(name: str, obj):
+    """(parameter names, the names its docstrings document or None), or None when the rule
+    does not apply: an Enum (its constructor looks a member up), an exception or a
+    SimpleNamespace record (no signature of their own), a pydrake override (Drake
+    documents the method)."""
+    if inspect.isclass(obj):
+        if issubclass(obj, enum.Enum | BaseException | SimpleNamespace):
+            return None
+        headers = ("Args:", "Attributes:") if dataclasses.is_dataclass(obj) else ("Args:",)
+        found = [documented(obj.__doc__, headers)]
+        if "__init__" in vars(obj):
+            found.append(documented(obj.__init__.__doc__, headers))
+        found = [d for d in found if d is not None]
+        docs = set().union(*found) if found else None
+    elif overrides_drake(name):
+        return None
+    else:
+        docs = documented(obj.__doc__)
+    params = [p for p in inspect.signature(obj).parameters if p not in ("self", "cls")]
+    return params, docs
+
+
+def undocumented() -> dict:
+    """{name: what is missing} over every public callable with parameters."""
+    problems = {}
+    for name, obj in public_callables().items():
+        found = parameters_and_docs(name, obj)
+        if found is None or not found[0]:
+            continue
+        params, docs = found
+        if docs is None:
+            problems[name] = "no Args section"
+        elif missing := [p for p in params if p not in docs]:
+            problems[name] = f"Args lacks {missing}"
+    return problems
+
+
+#: The callables still without Args, all in modules outside issue 17's docstring pass
+#: (edited meanwhile by their owner: kernel, sampled, monitor, isolation, observer,
+#: experiment, scenario, paper, parallel, offline, metrics, sensing, the campaign
+#: package, the simulate/paper/campaign commands). Strict both ways: a new undocumented
+#: callable fails the test, and so does one of these once documented (delete it here).
+NOT_YET_DOCUMENTED = {
+    "drake_fdi.calibration.ThresholdCalibration.from_dict",
+    "drake_fdi.calibration.ThresholdCalibration.load",
+    "drake_fdi.calibration.ThresholdCalibration.save",
+    "drake_fdi.campaign.config.NominalRun.validate",
+    "drake_fdi.campaign.config.campaign_identity",
+    "drake_fdi.campaign.config.check_campaign",
+    "drake_fdi.campaign.config.load_campaign",
+    "drake_fdi.campaign.config.loads_campaign",
+    "drake_fdi.campaign.config.run_cost",
+    "drake_fdi.campaign.cost.RunCost.check",
+    "drake_fdi.campaign.cost.check_total",
+    "drake_fdi.campaign.cost.format_bytes",
+    "drake_fdi.campaign.cost.format_seconds",
+    "drake_fdi.campaign.draws.actuator_choices",
+    "drake_fdi.campaign.draws.num_actuators",
+    "drake_fdi.campaign.draws.run_spec",
+    "drake_fdi.campaign.executors.DaskExecutor",
+    "drake_fdi.campaign.executors.DaskExecutor.poll",
+    "drake_fdi.campaign.executors.DaskExecutor.submit",
+    "drake_fdi.campaign.executors.Executor.poll",
+    "drake_fdi.campaign.executors.Executor.submit",
+    "drake_fdi.campaign.executors.PoolExecutor",
+    "drake_fdi.campaign.executors.PoolExecutor.poll",
+    "drake_fdi.campaign.executors.PoolExecutor.submit",
+    "drake_fdi.campaign.executors.exit_with_parent",
+    "drake_fdi.campaign.executors.open_executor",
+    "drake_fdi.campaign.executors.probe_scheduler",
+    "drake_fdi.campaign.executors.process_pool",
+    "drake_fdi.campaign.folder.CampaignFolder.read",
+    "drake_fdi.campaign.folder.CampaignFolder.unlock",
+    "drake_fdi.campaign.folder.CampaignFolder.write",
+    "drake_fdi.campaign.folder.CampaignFolder.write_text",
+    "drake_fdi.campaign.progress.Progress.update",
+    "drake_fdi.campaign.progress.Progress.warn",
+    "drake_fdi.campaign.records.RunRecord.from_dict",
+    "drake_fdi.campaign.records.RunRecord.from_json",
+    "drake_fdi.campaign.report.write_metrics",
+    "drake_fdi.campaign.worker.simulate_run",
+    "drake_fdi.cli.campaign.add_parser",
+    "drake_fdi.cli.campaign.run",
+    "drake_fdi.cli.main",
+    "drake_fdi.cli.monitor.add_parser",
+    "drake_fdi.cli.monitor.run",
+    "drake_fdi.cli.paper.add_parser",
+    "drake_fdi.cli.paper.run",
+    "drake_fdi.cli.play.add_parser",
+    "drake_fdi.cli.play.run",
+    "drake_fdi.cli.simulate.add_parser",
+    "drake_fdi.cli.simulate.parse_fault",
+    "drake_fdi.cli.simulate.run",
+    "drake_fdi.config.ObserverConfig.thresholds",
+    "drake_fdi.config.check_window_samples",
+    "drake_fdi.experiment.ExperimentDiagram.collect",
+    "drake_fdi.experiment.ExperimentDiagram.create_simulator",
+    "drake_fdi.experiment.ExperimentDiagram.simulate",
+    "drake_fdi.experiment.add_controller",
+    "drake_fdi.isolation.FaultIsolator.diagnose",
+    "drake_fdi.kernel.KernelRun.signals",
+    "drake_fdi.kernel.MonitorKernel.diagnosis",
+    "drake_fdi.kernel.MonitorKernel.health",
+    "drake_fdi.kernel.MonitorKernel.last_time",
+    "drake_fdi.kernel.MonitorKernel.observer_diagnosis",
+    "drake_fdi.kernel.MonitorKernel.outputs",
+    "drake_fdi.kernel.MonitorKernel.run",
+    "drake_fdi.kernel.ThresholdModel.integrand",
+    "drake_fdi.kernel.ThresholdModel.kinetic_bound",
+    "drake_fdi.lcm_messages.JointMap.check_num_joints",
+    "drake_fdi.lcm_messages.JointMap.message_arrays",
+    "drake_fdi.lcm_messages.JointMap.samples",
+    "drake_fdi.lcm_messages.StatusCodec.arrays",
+    "drake_fdi.lcm_messages.StatusCodec.decode",
+    "drake_fdi.lcm_messages.StatusCodec.encode",
+    "drake_fdi.lcm_messages.StatusCodec.header",
+    "drake_fdi.lcm_messages.check_lcm_url",
+    "drake_fdi.lcm_messages.open_lcm",
+    "drake_fdi.lcm_messages.status_format",
+    "drake_fdi.lcm_messages.verdict_coordinates",
+    "drake_fdi.lcm_messages.verdict_message",
+    "drake_fdi.live.LiveMonitor.handle",
+    "drake_fdi.live.LiveMonitor.poll",
+    "drake_fdi.live.LiveMonitor.subscribe",
+    "drake_fdi.live.LiveMonitor.tick",
+    "drake_fdi.live.StreamStats",
+    "drake_fdi.metrics.compute_metrics",
+    "drake_fdi.metrics.confusion_label",
+    "drake_fdi.metrics.method_view",
+    "drake_fdi.metrics.metrics_markdown",
+    "drake_fdi.metrics.roc_curve",
+    "drake_fdi.monitor.EnergyMonitor.diagnose",
+    "drake_fdi.monitor.EnergyMonitor.diagnose_observer",
+    "drake_fdi.monitor.EnergyMonitor.port",
+    "drake_fdi.observer.MomentumObserver.health",
+    "drake_fdi.observer.ObserverDiagnoser.diagnose",
+    "drake_fdi.observer.add_momentum_observer",
+    "drake_fdi.offline.monitor_of_log",
+    "drake_fdi.paper.fault_spec",
+    "drake_fdi.paper.reproduce",
+    "drake_fdi.paper.scenario",
+    "drake_fdi.parallel.run_case",
+    "drake_fdi.parallel.scenario_of_case",
+    "drake_fdi.player.InjectedFault.apply",
+    "drake_fdi.player.InjectedFault.describe",
+    "drake_fdi.player.parse_injection",
+    "drake_fdi.sampled.MonitorFeed.advance",
+    "drake_fdi.sampled.MonitorFeed.diagnose",
+    "drake_fdi.sampled.MonitorFeed.diagnose_observer",
+    "drake_fdi.sampled.MonitorFeed.logged_signals",
+    "drake_fdi.sampled.MonitorFeed.state",
+    "drake_fdi.sampled.SampledMonitor.diagnose",
+    "drake_fdi.sampled.SampledMonitor.diagnose_observer",
+    "drake_fdi.sampled.SampledMonitor.kernel_state",
+    "drake_fdi.scenario.FrictionConfig.model",
+    "drake_fdi.scenario.ModelConfig.load",
+    "drake_fdi.scenario.dump_scenario",
+    "drake_fdi.scenario.load_scenario",
+    "drake_fdi.scenario.loads_scenario",
+    "drake_fdi.scenario.scenario_diagram",
+    "drake_fdi.scenario.simulate_scenario",
+    "drake_fdi.sensing.Sensing",
+    "drake_fdi.sensing.Sensing.initialize",
+}
+
+
+def test_every_public_callable_documents_its_parameters():
+    problems = undocumented()
+    new = {k: v for k, v in problems.items() if k not in NOT_YET_DOCUMENTED}
+    assert not new, "\n".join(f"{k}: {v}" for k, v in sorted(new.items()))
+    fixed = sorted(set(NOT_YET_DOCUMENTED) - set(problems))
+    assert not fixed, f"documented now, remove from NOT_YET_DOCUMENTED: {fixed}"
+
+
+def test_args_sections_name_only_parameters():
+    """An Args entry that names no parameter is stale text (a renamed or removed one)."""
+    stale = {}
+    for name, obj in public_callables().items():
+        if inspect.isclass(obj):
+            continue  # a class's Args may document its attributes too
+        found = parameters_and_docs(name, obj)
+        if found and found[1] is not None and (extra := found[1] - set(found[0])):
+            stale[name] = sorted(extra)
+    assert not stale, stale
+
+
+def test_the_docstring_parser_reads_google_style_args():
+    doc = """Summary.
+
+    Args:
+        plant: a plant.
+        t, x (N, nx): a log
+            over several lines: not an entry.
+        **options: more.
+
+    Returns:
+        value: not an argument.
+    """
+    assert documented(doc) == {"plant", "t", "x", "options"}
+    assert documented("Summary only.") is None
