@@ -149,6 +149,20 @@ def test_identify_then_analyze_on_the_command_line(tmp_path, capsys):
     assert last.startswith("fault detected at 5.0") and "J2-f2" in last
     result = drake_fdi.SimulationResult.load(tmp_path / "analysis" / "analysis.npz")
     assert result.diagnosis.isolated_faults == pytest.approx({"J2-f2": 0.05}, rel=0.02)
+    # the same threshold from a calibration file (what a campaign's commissioning saves)
+    plant = drake_fdi.build_arm_diagram(monitor=False).plant
+    model = drake_fdi.EnergyModel.load(tmp_path / "model" / "model.json", plant)
+    t, x, u = drake_fdi.SimulationResult.load(nominal / "log.npz").monitor_log()
+    drake_fdi.calibrate_threshold(plant, t, x, u, model=model).save(tmp_path / "cal.json")
+    argv = ["analyze", str(faulty / "log.npz"), "--model", str(tmp_path / "model" / "model.json")]
+    out = str(tmp_path / "analysis2")
+    assert main([*argv, "--threshold", str(tmp_path / "cal.json"), "--out", out]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[-1] == last
+    assert any(
+        line.startswith(f"threshold: --threshold {tmp_path / 'cal.json'}: th = 1.5")
+        for line in lines
+    )
 
 
 @pytest.mark.parametrize(
@@ -160,6 +174,10 @@ def test_identify_then_analyze_on_the_command_line(tmp_path, capsys):
             "--threshold and --calibrate: give one of them",
         ),
         (["identify", "{log}", "--urdf", "no.urdf", "--out", "o"], "--urdf: cannot read"),
+        (
+            ["analyze", "{log}", "--threshold", "no.json", "--out", "o"],
+            "--threshold 'no.json' is not a file",
+        ),
         (["identify", "{log}", "--window", "-1", "--out", "o"], r"--window must be in \(0"),
     ],
 )

@@ -54,7 +54,8 @@ def add_parser(sub) -> None:
         "--threshold",
         default=None,
         metavar="TH",
-        help=f"constant threshold (J), default {DEFAULT_THRESHOLD:g}",
+        help=f"constant threshold (J), default {DEFAULT_THRESHOLD:g}; or a calibration "
+        "file (calibration.json, as drake-fdi campaign's commissioning writes)",
     )
     analyze.add_argument(
         "--calibrate",
@@ -86,7 +87,7 @@ def run(args) -> None:
     """
     window = number("--window", args.window, low=0)
     margin = number("--margin", args.margin, low=1, low_open=False)
-    threshold = None if args.threshold is None else number("--threshold", args.threshold, low=0)
+    threshold = _threshold(args.threshold)
     horizon = None if args.horizon is None else number("--horizon", args.horizon, low=0)
     if threshold is not None and args.calibrate is not None:
         raise CliError("--threshold and --calibrate: give one of them")
@@ -101,7 +102,8 @@ def run(args) -> None:
             raise CliError(f"{flag} {value!r} is not a file")
     folder = output_folder(
         args.out,
-        inputs=[v for v in (args.log, args.model, args.calibrate) if v],
+        inputs=[v for v in (args.log, args.model, args.calibrate) if v]
+        + ([args.threshold] if not isinstance(threshold, float | None) else []),
         outputs=OUTPUTS,
     )
     use_file_backend()
@@ -117,7 +119,7 @@ def run(args) -> None:
 
 
 def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
-    from drake_fdi.calibration import calibrate_threshold
+    from drake_fdi.calibration import ThresholdCalibration, calibrate_threshold
     from drake_fdi.isolation import IsolatorConfig
     from drake_fdi.model import EnergyModel
     from drake_fdi.offline import analyze_log
@@ -141,6 +143,10 @@ def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
             message = str(e).removeprefix("calibrate_threshold: ")
             raise CliError(f"--calibrate {args.calibrate!r}: {message}") from None
         band = _calibrated_band(threshold, args.calibrate)
+    elif isinstance(threshold, ThresholdCalibration):
+        band = _calibrated_band(threshold, args.threshold).replace(
+            "threshold: calibrated on", "threshold: --threshold", 1
+        )
     elif threshold is not None:
         band = f"threshold: th = {threshold:g} J (constant, --threshold)"
     else:
@@ -183,6 +189,22 @@ def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
     )
     print(band)
     print(result.diagnosis.summary())
+
+
+def _threshold(text):
+    """None, a number (J) or a calibration file's :class:`ThresholdCalibration`."""
+    if text is None:
+        return None
+    if text.endswith(".json") or Path(text).is_file():
+        from drake_fdi.calibration import ThresholdCalibration
+
+        if not Path(text).is_file():
+            raise CliError(f"--threshold {text!r} is not a file")
+        try:
+            return ThresholdCalibration.load(text)
+        except ValueError as e:
+            raise CliError(f"--threshold {text!r}: {e}") from None
+    return number("--threshold", text, low=0)
 
 
 def _calibrated_band(calibration, path) -> str:

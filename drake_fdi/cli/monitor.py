@@ -283,9 +283,7 @@ def _offline_command(args, monitor, threshold, window, horizon) -> str | None:
     if args.friction is not None:
         parts += ["--friction", args.friction]
     if isinstance(threshold, ThresholdCalibration):
-        if any(threshold.speed_gain):
-            return None  # analyze takes a constant threshold only
-        parts += ["--threshold", repr(threshold.floor)]
+        parts += ["--threshold", str(args.threshold)]  # the calibration file
     else:
         parts += ["--threshold", repr(threshold)]
     if window != 1.0:

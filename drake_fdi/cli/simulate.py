@@ -233,10 +233,8 @@ def run(args) -> None:
         options = _options(args)
     inputs = [args.scenario] if args.scenario else []
     folder = output_folder(args.out, inputs=inputs)
-    try:
+    with folder:  # a failed run (a full disk among them) leaves --out as it was
         _simulate(args, options, folder)
-    finally:
-        folder.discard()  # no-op after a commit
 
 
 def _simulate(args, options, folder) -> None:
