@@ -83,7 +83,9 @@ _EXPORTS = {
     "FaultIsolator": "isolation",
     "IsolatorConfig": "config",
     "isolability": "isolation",
+    "CombinedDiagnosis": "diagnosis",
     "Diagnosis": "diagnosis",
+    "combine_diagnoses": "diagnosis",
     "Status": "diagnosis",
     "KernelRun": "kernel",
     "MonitorKernel": "kernel",
@@ -179,7 +181,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are laz
     )
     from drake_fdi.config import DetectorConfig, IsolatorConfig, MonitorConfig, ObserverConfig
     from drake_fdi.detection import FaultDetector
-    from drake_fdi.diagnosis import Diagnosis, Status
+    from drake_fdi.diagnosis import CombinedDiagnosis, Diagnosis, Status, combine_diagnoses
     from drake_fdi.energy import EnergyBalance, EnergyResidual
     from drake_fdi.excitation import Excitation, ExcitationConfig, design_excitation
     from drake_fdi.experiment import (

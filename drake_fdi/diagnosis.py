@@ -7,12 +7,12 @@ diagnosis without building a diagram.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from enum import IntEnum
 
 from drake_fdi.faults import describe_pattern
 
-__all__ = ["Diagnosis", "Status"]
+__all__ = ["CombinedDiagnosis", "Diagnosis", "Status", "combine_diagnoses"]
 
 
 class Status(IntEnum):
@@ -170,3 +170,83 @@ class Diagnosis:
         t = data.get("detection_time")
         data["detection_time"] = None if t is None or not math.isfinite(t) else float(t)
         return cls(**data)
+
+
+@dataclass(frozen=True)
+class CombinedDiagnosis:
+    """The energy monitor and the momentum observer on one run, by one rule
+    (:func:`combine_diagnoses`).
+
+    Args:
+        diagnosis: the combined verdict: the first detection of the two, the isolation of
+            ``isolated_by``.
+        detected_by: ``"energy"``, ``"observer"``, ``"both"`` (at the same instant) or
+            None (neither detected).
+        isolated_by: the monitor whose isolation the verdict takes (``"observer"``,
+            ``"energy"``) or None (neither isolated).
+        disagreement: when both isolated different faults, what each concluded (e.g.
+            ``"energy: J1-f2 (K = 0.05); observer: J2-f2 (K = 0.05)"``); None otherwise.
+    """
+
+    diagnosis: Diagnosis
+    detected_by: str | None = None
+    isolated_by: str | None = None
+    disagreement: str | None = None
+
+    def summary(self) -> str:
+        """One line: the combined verdict, who detected and isolated, any disagreement."""
+        text = self.diagnosis.summary()
+        names = {"energy": "energy monitor", "observer": "observer", "both": "both monitors"}
+        if self.detected_by:
+            text += f" [detected by the {names[self.detected_by]}"
+            text += f"; isolated by the {names[self.isolated_by]}]" if self.isolated_by else "]"
+        if self.disagreement:
+            text += f" [they disagree: {self.disagreement}]"
+        return text
+
+
+def combine_diagnoses(energy: Diagnosis, observer: Diagnosis) -> CombinedDiagnosis:
+    """The one rule that combines the energy monitor's and the observer's verdicts.
+
+    Detection: the first of the two (t_F the earlier). Isolation: the observer's where it
+    isolated (one residual per joint tells joints apart), otherwise the energy monitor's
+    where it isolated, otherwise the conclusion of the monitor that detected first (e.g.
+    *unknown*). When both isolated, and different faults, the verdict still takes the
+    observer's and ``disagreement`` says what each concluded.
+
+    Args:
+        energy: the energy monitor's diagnosis.
+        observer: the momentum observer's, on the same run (same pattern labels).
+    """
+    detected = [
+        (d.detection_time, name)
+        for name, d in (("energy", energy), ("observer", observer))
+        if d.detected
+    ]
+    if not detected:
+        return CombinedDiagnosis(replace(observer, detection_time=None, status=Status.NO_FAULT))
+    first = min(t for t, _ in detected)
+    by = [name for t, name in detected if t == first]
+    detected_by = by[0] if len(by) == 1 else "both"
+    isolated = {
+        name: d for name, d in (("observer", observer), ("energy", energy)) if d.isolated_faults
+    }
+    if isolated:
+        isolated_by = next(iter(isolated))  # the observer first
+        chosen = isolated[isolated_by]
+    else:
+        isolated_by = None
+        chosen = energy if detected_by in ("energy", "both") else observer
+    disagreement = None
+    if len(isolated) == 2 and set(energy.isolated_faults) != set(observer.isolated_faults):
+
+        def said(d):
+            return ", ".join(f"{k} (K = {v:.3g})" for k, v in d.isolated_faults.items())
+
+        disagreement = f"energy: {said(energy)}; observer: {said(observer)}"
+    return CombinedDiagnosis(
+        replace(chosen, detection_time=first),
+        detected_by=detected_by,
+        isolated_by=isolated_by,
+        disagreement=disagreement,
+    )

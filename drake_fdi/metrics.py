@@ -31,12 +31,12 @@ from __future__ import annotations
 
 import math
 from collections import Counter, defaultdict
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from drake_fdi.campaign.records import RunRecord
-from drake_fdi.diagnosis import Diagnosis, Status
+from drake_fdi.diagnosis import Diagnosis, Status, combine_diagnoses
 
 __all__ = [
     "METHODS",
@@ -216,18 +216,10 @@ def method_view(records, method: str) -> list[MethodView]:
 
 
 def _combined(record: RunRecord, time) -> MethodView:
-    """Both monitors on one run: the alarm of whichever detects first, the isolation of
-    the observer where it isolated, else the energy monitor's."""
-    energy, observer = record.diagnosis, record.observer_diagnosis
-    detected = [d for d in (observer, energy) if _detection(d) is not None]
-    if any(observer.isolated) or not detected:
-        chosen = observer
-    else:  # the energy monitor's conclusion where it detected, else the observer's
-        chosen = energy if any(d is energy for d in detected) else observer
-    times = [d.detection_time for d in detected]
-    diagnosis = replace(chosen, detection_time=min(times) if times else None)
-    if not times:
-        diagnosis = replace(diagnosis, status=Status.NO_FAULT)
+    """Both monitors on one run, by :func:`~drake_fdi.diagnosis.combine_diagnoses`: the
+    alarm of whichever detects first, the isolation of the observer where it isolated,
+    else the energy monitor's."""
+    diagnosis = combine_diagnoses(record.diagnosis, record.observer_diagnosis).diagnosis
     # the ROC of "either alarms": each residual over its own threshold, the larger
     r_e = np.abs(np.asarray(record.residual, dtype=float))
     th_e = np.asarray(record.threshold or [1.0] * len(r_e), dtype=float)

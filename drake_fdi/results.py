@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drake_fdi.diagnosis import Diagnosis
+from drake_fdi.diagnosis import CombinedDiagnosis, Diagnosis, combine_diagnoses
 
 __all__ = ["SimulationError", "SimulationResult"]
 
@@ -61,6 +61,15 @@ class SimulationResult:
         """The momentum observer's verdict (None when the run had no observer)."""
         data = self.metadata.get("observer_diagnosis")
         return None if data is None else Diagnosis.from_dict(data)
+
+    @property
+    def combined_diagnosis(self) -> CombinedDiagnosis | None:
+        """Both monitors' verdicts by :func:`~drake_fdi.diagnosis.combine_diagnoses`
+        (None unless the run had the energy monitor and the observer)."""
+        energy, observer = self.diagnosis, self.observer_diagnosis
+        if energy is None or observer is None:
+            return None
+        return combine_diagnoses(energy, observer)
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:

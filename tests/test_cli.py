@@ -207,9 +207,11 @@ def test_simulate_with_the_observer_plots_both_residuals(tmp_path, capsys):
     out = capsys.readouterr().out.splitlines()
     assert status == 0
     assert (tmp_path / "observer.png").is_file()
-    assert out[-2].startswith("fault detected at 1.0")
-    assert out[-1].startswith("momentum observer: fault detected at 1.00")
-    assert "J2-f2" in out[-1]
+    assert out[-3].startswith("fault detected at 1.0")
+    assert out[-2].startswith("momentum observer: fault detected at 1.00")
+    assert "J2-f2" in out[-2]
+    assert out[-1].startswith("combined: fault detected at 1.00") and "J2-f2" in out[-1]
+    assert "[detected by the observer; isolated by the observer]" in out[-1]
     log = np.load(tmp_path / "log.npz")
     assert log["observer_residual"].shape == (len(log["time"]), 2)
     status = main(["simulate", "--observer", "--no-monitor", "--out", str(tmp_path / "x")])

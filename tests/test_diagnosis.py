@@ -2,7 +2,7 @@
 
 import pytest
 
-from drake_fdi.diagnosis import Diagnosis, Status
+from drake_fdi.diagnosis import Diagnosis, Status, combine_diagnoses
 
 LABELS = ("J1-f1", "J1-f2", "J2-f1", "J2-f2")
 
@@ -37,3 +37,42 @@ def test_status_labels_round_trip():
         assert Status[status.label.upper().replace(" ", "_")] is status
     with pytest.raises(KeyError):
         Diagnosis.from_dict({"status": "broken"})
+
+
+def verdict(t, isolated=None, status=Status.ISOLATED):
+    """A diagnosis detected at ``t`` (None: not detected) isolating {label: K}."""
+    isolated = isolated or {}
+    return Diagnosis(
+        detection_time=t,
+        status=Status.NO_FAULT if t is None else status,
+        horizon=2.0,
+        labels=LABELS,
+        isolated=tuple(lab in isolated for lab in LABELS),
+        magnitude=tuple(isolated.get(lab, 0.0) for lab in LABELS),
+    )
+
+
+def test_combined_diagnosis_first_detection_observer_isolation_and_disagreement():
+    energy = verdict(10.2, {"J1-f2": 0.05})
+    observer = verdict(10.1, {"J2-f2": 0.04})
+    both = combine_diagnoses(energy, observer)
+    assert both.diagnosis.detection_time == 10.1 and both.detected_by == "observer"
+    assert both.isolated_by == "observer" and both.diagnosis.isolated_faults == {"J2-f2": 0.04}
+    assert both.disagreement == "energy: J1-f2 (K = 0.05); observer: J2-f2 (K = 0.04)"
+    assert both.summary().endswith(
+        "[detected by the observer; isolated by the observer] [they disagree: energy: "
+        "J1-f2 (K = 0.05); observer: J2-f2 (K = 0.04)]"
+    )
+    # the observer unknown: the energy monitor's isolation, the earlier detection
+    unknown = verdict(10.1, status=Status.UNKNOWN)
+    mixed = combine_diagnoses(energy, unknown)
+    assert mixed.diagnosis.isolated_faults == {"J1-f2": 0.05} and mixed.isolated_by == "energy"
+    assert mixed.diagnosis.detection_time == 10.1 and mixed.disagreement is None
+    # only the energy monitor detected, nothing isolated: its own conclusion
+    alone = combine_diagnoses(verdict(3.0, status=Status.UNKNOWN), verdict(None))
+    assert alone.detected_by == "energy" and alone.isolated_by is None
+    assert alone.diagnosis.status == Status.UNKNOWN and alone.diagnosis.detection_time == 3.0
+    # neither: no fault
+    none = combine_diagnoses(verdict(None), verdict(None))
+    assert none.diagnosis.status == Status.NO_FAULT and none.detected_by is None
+    assert not none.diagnosis.detected

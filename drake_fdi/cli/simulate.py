@@ -321,3 +321,5 @@ def _simulate(args, options, folder) -> None:
         print(result.diagnosis.summary())
     if result.observer_diagnosis is not None:
         print("momentum observer: " + result.observer_diagnosis.summary())
+        if result.diagnosis is not None:
+            print("combined: " + result.combined_diagnosis.summary())
