@@ -7,9 +7,10 @@ metrics read a run through :func:`method_view`: its diagnosis and the series the
 thresholds (the energy residual, or a normalized margin). Definitions, with the
 deadline D (1 s by default):
 
-- **false-alarm rate**: the share of nominal (fault-free) runs with an alarm; **false
-  alarms per hour**: alarms raised while no fault was active (nominal runs, and faulty
-  runs before their onset) per hour of such operation.
+- **false-alarm rate**: the share of nominal (fault-free) runs with an alarm, with its
+  exact one-sided 95 % upper confidence bound (Clopper–Pearson: 0 of 100 runs bounds
+  the rate at 2.95 %); **false alarms per hour**: alarms raised while no fault was
+  active (nominal runs, and faulty runs before their onset) per hour of such operation.
 - **detection rate**: the share of faulty runs detected in [onset, onset + D];
   **missed-detection rate** = 1 − detection rate (an alarm before the onset is a false
   alarm, not a detection). Also per fault kind, actuator and magnitude bin.
@@ -289,7 +290,11 @@ def compute_metrics(
         "nominal_runs": len(nominal),
         "faulty_runs": len(faulty),
         "deadline": deadline,
+        "nominal_alarms": alarms_nominal,
         "false_alarm_rate": alarms_nominal / len(nominal) if nominal else None,
+        "false_alarm_rate_upper_95": (
+            clopper_pearson_upper(alarms_nominal, len(nominal)) if nominal else None
+        ),
         "false_alarms": false_alarms,
         "false_alarms_per_hour": false_alarms / fault_free_hours if fault_free_hours else None,
         "detection_rate": detection_rate,
@@ -313,6 +318,32 @@ def _actuator(fault) -> str:
     """ "INDEX (NAME)": the actuator's index and the name its pattern labels give it."""
     name = fault.label.rsplit("-", 1)[0] if fault.label and "-" in fault.label else ""
     return f"{fault.actuator} ({name})" if name else str(fault.actuator)
+
+
+def clopper_pearson_upper(alarms: int, runs: int, *, confidence: float = 0.95) -> float:
+    """The one-sided upper confidence bound of a false-alarm rate (Clopper–Pearson,
+    exact): the rate p for which seeing at most ``alarms`` alarms in ``runs`` runs has
+    probability 1 − ``confidence``. 0 alarms in 100 runs: 2.95 %.
+
+    Args:
+        alarms: the runs that alarmed, 0 ≤ alarms ≤ runs.
+        runs: the nominal runs, ≥ 1.
+        confidence: in (0, 1).
+    """
+    from scipy.stats import beta
+
+    if not (isinstance(runs, int) and runs >= 1 and isinstance(alarms, int)) or not (
+        0 <= alarms <= runs
+    ):
+        raise ValueError(
+            "alarms and runs must be integers with 0 <= alarms <= runs and runs >= 1, got "
+            f"{alarms!r}, {runs!r}"
+        )
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    if alarms == runs:
+        return 1.0
+    return float(beta.ppf(confidence, alarms + 1, runs - alarms))
 
 
 def _bin(magnitude, bins) -> str:
@@ -344,7 +375,9 @@ def metrics_markdown(m: dict, *, title: str = "Campaign metrics") -> str:
         "",
         "| metric | value |",
         "|---|---|",
-        f"| false-alarm rate (nominal runs with an alarm) | {pct(m['false_alarm_rate'])} |",
+        f"| false-alarm rate (nominal runs with an alarm) | {pct(m['false_alarm_rate'])} "
+        f"({m['nominal_alarms']} of {m['nominal_runs']}; 95 % upper bound "
+        f"{pct(m['false_alarm_rate_upper_95'])}) |",
         f"| false alarms per hour of fault-free operation | {per_hour} |",
         f"| detection rate within {m['deadline']:g} s | {pct(m['detection_rate'])} |",
         f"| missed-detection rate | {pct(m['missed_detection_rate'])} |",

@@ -84,7 +84,9 @@ def test_metrics_on_synthetic_records():
     ]
     m = compute_metrics(records, deadline=1.0)
     assert (m["runs"], m["failed"], m["nominal_runs"], m["faulty_runs"]) == (9, 1, 4, 4)
-    assert m["false_alarm_rate"] == 0.25
+    assert m["false_alarm_rate"] == 0.25 and m["nominal_alarms"] == 1
+    assert m["false_alarm_rate_upper_95"] == pytest.approx(0.7514, abs=1e-4)  # 1 of 4
+    assert "| 25.0 % (1 of 4; 95 % upper bound 75.1 %) |" in metrics_markdown(m)
     hours = (4 * 20.0 + 5.0 + 8.0 * 3) / 3600
     assert m["false_alarms_per_hour"] == pytest.approx(1 / hours)
     assert m["detection_rate"] == 0.5  # two of four within 1 s
@@ -212,3 +214,19 @@ def test_report_says_no_detection_and_lists_failed_runs(tmp_path):
     detected = compute_metrics([record(fault("J1-f2", 5.0, 0.05), 5.2, ("J1-f2",), 0.05)])
     assert len(plot_delays(detected).axes[0].texts) == 0
     assert "No detection" not in metrics_markdown(detected)
+
+
+def test_the_false_alarm_rate_comes_with_its_clopper_pearson_bound():
+    from drake_fdi.metrics import clopper_pearson_upper
+
+    # 0 alarms in n runs: 1 - 0.05 ** (1 / n), the "rule of three" ~3/n
+    assert clopper_pearson_upper(0, 100) == pytest.approx(1 - 0.05 ** (1 / 100), rel=1e-9)
+    assert clopper_pearson_upper(0, 96) == pytest.approx(0.0307, abs=1e-4)
+    # 2 of 96 (the noisy profile's observer): the binomial tail at the bound is 5 %
+    from scipy.stats import binom
+
+    p = clopper_pearson_upper(2, 96)
+    assert binom.cdf(2, 96, p) == pytest.approx(0.05, rel=1e-6)
+    assert clopper_pearson_upper(5, 5) == 1.0
+    with pytest.raises(ValueError, match=r"alarms and runs must be integers with 0 <= alarms"):
+        clopper_pearson_upper(3, 2)
