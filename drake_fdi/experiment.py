@@ -236,7 +236,9 @@ class ExperimentDiagram:
         q0 = self.trajectory.value(self.trajectory.start_time()).ravel()
         self.plant.SetPositions(self.plant.GetMyMutableContextFromRoot(context), q0)
         if self.sensing is not None:
-            self.sensing.initialize(context, q0, self.plant.num_velocities())
+            self.sensing.initialize(
+                context, q0, self.plant.num_velocities(), _holding(self.plant, context)
+            )
         return simulator
 
     def logged_values(self) -> int:
@@ -619,3 +621,12 @@ def simulate_arm(
     duration = check_range("duration", duration, 0.0, 1e7)
     handles = build_arm_diagram(faults, **build_options)
     return handles.simulate(duration, simulator_config=simulator_config, progress=progress)
+
+
+def _holding(plant, root_context) -> np.ndarray:
+    """The actuation u with Bu = −τ_g(q) at the plant's positions in ``root_context``:
+    what holds the robot at rest against gravity (least squares for a non-square B)."""
+    context = plant.GetMyContextFromRoot(root_context)
+    gravity = plant.CalcGravityGeneralizedForces(context)
+    b = plant.MakeActuationMatrix()
+    return np.linalg.lstsq(b, -gravity, rcond=None)[0]

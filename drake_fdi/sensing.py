@@ -123,11 +123,27 @@ class Sensing:
     commanded_actuation: object
     systems: dict
 
-    def initialize(self, root_context, q0, nv: int) -> None:
-        """Starts the filters, the hold and the differentiator at rest at ``q0`` (else
-        their zero initial states read as a jump that the monitor sees as energy)."""
+    def initialize(self, root_context, q0, nv: int, u0=None) -> None:
+        """Starts the filters, the holds and the differentiator at rest at ``q0`` (else
+        their zero initial states read as a jump that the monitor sees as energy).
+
+        Args:
+            root_context: the diagram's context.
+            q0: the initial positions (nq).
+            nv: the number of generalized velocities.
+            u0: the actuation holding the robot at rest at ``q0`` (its gravity torque;
+                None: zeros, right for the paper's arm hanging down). The command hold
+                and the monitor's torque filter start there: a torque filter starting at
+                0 under a 30 N m gravity torque reads as a 30 N m step, which the
+                momentum observer sees as a fault.
+        """
         q0 = np.asarray(q0, dtype=float)
         s = self.systems
+        nu = s["command_hold"].get_input_port().size()
+        u0 = np.zeros(nu) if u0 is None else np.asarray(u0, dtype=float).reshape(nu)
+        s["command_hold"].SetVectorState(
+            s["command_hold"].GetMyMutableContextFromRoot(root_context), u0
+        )
         s["position_hold"].SetVectorState(
             s["position_hold"].GetMyMutableContextFromRoot(root_context), q0
         )
@@ -138,9 +154,8 @@ class Sensing:
             np.zeros(nv)
         )
         if "monitor_filter" in s:
-            nu = s["monitor_filter"].get_input_port().size() - len(q0) - nv
             s["monitor_filter"].GetMyMutableContextFromRoot(root_context).SetDiscreteState(
-                np.concatenate([q0, np.zeros(nv + nu)])
+                np.concatenate([q0, np.zeros(nv), u0])
             )
 
 
@@ -192,7 +207,7 @@ def add_sensing(
     controller_state = add("controller_state", Multiplexer([nq, nv]))
     builder.Connect(q_meas, controller_state.get_input_port(0))
     builder.Connect(controller_filter.get_output_port(), controller_state.get_input_port(1))
-    command_hold = add("command_hold", ZeroOrderHold(h, nu))
+    command_hold = systems["command_hold"] = add("command_hold", ZeroOrderHold(h, nu))
     builder.Connect(command, command_hold.get_input_port())
     u_meas = command_hold.get_output_port()
     if config.torque_noise > 0:

@@ -133,6 +133,22 @@ def test_the_monitor_log_of_a_run_is_what_its_robot_measures():
         exact.monitor_log("estimated")
 
 
+@pytest.mark.sim
+def test_sensing_starts_holding_the_robot_against_gravity(ur5_folder):
+    """The command hold and the monitor's torque filter start at the gravity torque of
+    q0: from 0 they read as a 30 N m step on the UR5's shoulder, which the observer took
+    for a fault (10 N m at 16 ms, thresholds calibrated at 15 N m)."""
+    scenario = load_scenario(ur5_folder / "run.yaml")
+    scenario.faults, scenario.duration = [], 0.5
+    scenario.sensing = SensingConfig(position_noise=1e-5, torque_noise=0.1, monitor_cutoff=10.0)
+    scenario.monitor = drake_fdi.MonitorConfig(observe=True)
+    result = simulate_scenario(scenario)
+    u0 = result["actuation_measured"][0]
+    assert abs(u0[1]) > 25.0  # N m: the shoulder lift holds the arm at t = 0
+    np.testing.assert_allclose(u0, result["commanded_actuation"][1], atol=2.0)
+    assert np.abs(result["observer_residual"]).max() < 1.0  # N m, was 10
+
+
 def test_sensing_aligns_the_integrator_with_the_sensors():
     scenario = Scenario(sensing=SensingConfig(rate=500.0))
     assert scenario.simulator_config().max_step_size == pytest.approx(1 / 500)
