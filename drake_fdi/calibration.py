@@ -32,7 +32,9 @@ MIN_RMS_SPEED = 0.01
 __all__ = [
     "CALIBRATION_FORMAT",
     "MIN_RMS_SPEED",
+    "ObserverBands",
     "ThresholdCalibration",
+    "calibrate_observer_bands",
     "calibrate_observer_thresholds",
     "calibrate_threshold",
     "require_motion",
@@ -276,11 +278,21 @@ def calibrate_observer_thresholds(
         ValueError: a bad log, a log in which the robot does not move (RMS joint speed
             below :data:`MIN_RMS_SPEED`), or a residual that is 0 on the whole log.
     """
+    quantile = check_range("quantile", quantile, 0.0, 1.0)
+    margin = check_range("margin", margin, 1.0, 1e3, low_open=False)
+    _, _, _, r = _observer_log(
+        plant, t, x, u, model, gain, sample_period, who="calibrate_observer_thresholds"
+    )
+    thresholds = [float(margin * np.quantile(r[:, i], quantile)) for i in range(r.shape[1])]
+    return thresholds
+
+
+def _observer_log(plant, t, x, u, model, gain, sample_period, *, who):
+    """The log resampled at the observer's period: (ts, xs, us, |r|) with r the offline
+    observer's residual; ValueError for a log that calibrates nothing."""
     from drake_fdi.momentum import MomentumBalance
     from drake_fdi.observer import ObserverConfig
 
-    quantile = check_range("quantile", quantile, 0.0, 1.0)
-    margin = check_range("margin", margin, 1.0, 1e3, low_open=False)
     observer = ObserverConfig()
     observer.gain = observer.gain if gain is None else gain
     observer.sample_period = observer.sample_period if sample_period is None else sample_period
@@ -288,7 +300,7 @@ def calibrate_observer_thresholds(
     gain, sample_period = observer.gain, observer.sample_period
     balance = MomentumBalance(plant, model)
     t, x, u = as_log(t, x, u, nx=balance.nq + balance.nv, nu=balance.nu)
-    require_motion(t, x, balance.nq, who="calibrate_observer_thresholds")
+    require_motion(t, x, balance.nq, who=who)
     count = int((t[-1] - t[0]) / sample_period) + 1
     if count < 3:
         raise ValueError(
@@ -303,11 +315,103 @@ def calibrate_observer_thresholds(
     xs = np.stack([np.interp(ts, t, x[:, i]) for i in range(x.shape[1])], axis=1)
     us = np.stack([np.interp(ts, t, u[:, i]) for i in range(u.shape[1])], axis=1)
     r = np.abs(balance.observer_residual(ts, xs, us, gain=gain))
-    thresholds = [float(margin * np.quantile(r[:, i], quantile)) for i in range(r.shape[1])]
-    for i, th in enumerate(thresholds):
-        if not th > 0.0:
+    for i in range(r.shape[1]):
+        if not np.nanmax(r[:, i]) > 0.0:
             raise ValueError(
                 f"the observer's |r_{i}| is 0 on the whole log: a nominal log must "
                 "move the robot (a constant log calibrates nothing)"
             )
-    return thresholds
+    return ts, xs, us @ balance.actuation_matrix.T, r  # Bu: torque per velocity
+
+
+@dataclass(frozen=True)
+class ObserverBands:
+    """The momentum observer's band per joint, th_i(t) = th_i + a_i |q̇_i| + b_i |(Bu)_i|
+    (:func:`calibrate_observer_bands`), as :class:`~drake_fdi.observer.ObserverConfig`'s
+    ``joint_thresholds``, ``speed_gains`` and ``torque_gains``.
+
+    Args:
+        thresholds: th_i (N m or N), > 0.
+        speed_gains: a_i ≥ 0 (N m per rad/s).
+        torque_gains: b_i ≥ 0.
+        margin: the factor the envelope was multiplied by.
+    """
+
+    thresholds: tuple[float, ...]
+    speed_gains: tuple[float, ...]
+    torque_gains: tuple[float, ...]
+    margin: float = 1.5
+
+    def observer_fields(self) -> dict:
+        """The fields of :class:`~drake_fdi.observer.ObserverConfig` they set."""
+        return {
+            "joint_thresholds": list(self.thresholds),
+            "speed_gains": list(self.speed_gains),
+            "torque_gains": list(self.torque_gains),
+        }
+
+
+def calibrate_observer_bands(
+    plant,
+    t,
+    x,
+    u,
+    *,
+    model,
+    gain: float | None = None,
+    sample_period: float | None = None,
+    margin: float = 1.5,
+) -> ObserverBands:
+    """The observer's per-joint bands that follow the motion, from nominal data.
+
+    For each joint i, the tightest envelope th_i + a_i |q̇_i| + b_i |(Bu)_i| ≥ |r_i| at
+    every instant of the offline observer on the log (a linear program: the smallest
+    mean band over the log with th_i, a_i, b_i ≥ 0), times ``margin``. At rest only th_i
+    and the torque holding the robot remain: the band is tight where the noise is low (a
+    loss of efficiency at rest, r ≈ −K u, is seen as soon as K u leaves it), and wide in
+    the motion phases where the model's errors and the velocity noise grow. As for
+    :func:`calibrate_threshold`, calibrate on data the model was not fitted to.
+
+    Args:
+        plant, t, x, u: the nominal log (as for :func:`~drake_fdi.offline.analyze_log`).
+        model: the monitor's model (an EnergyModel or a friction model).
+        gain: the observer's K_O (1/s); default ObserverConfig's.
+        sample_period: the observer's period (s); default ObserverConfig's.
+        margin: ≥ 1, the factor on the envelope.
+
+    Raises:
+        ValueError: as :func:`calibrate_observer_thresholds`.
+    """
+    from scipy.optimize import linprog
+
+    margin = check_range("margin", margin, 1.0, 1e3, low_open=False)
+    _, xs, torques, r = _observer_log(
+        plant, t, x, u, model, gain, sample_period, who="calibrate_observer_bands"
+    )
+    nq = xs.shape[1] - r.shape[1]
+    rows = []
+    for i in range(r.shape[1]):
+        keep = np.isfinite(r[:, i])
+        features = np.column_stack(
+            [np.ones(keep.sum()), np.abs(xs[keep, nq + i]), np.abs(torques[keep, i])]
+        )
+        scale = np.maximum(features.max(axis=0), 1e-12)  # a well-scaled LP
+        a = features / scale
+        floor = 1e-3 * float(r[keep, i].max())  # th_i > 0
+        fit = linprog(
+            a.mean(axis=0),
+            A_ub=-a,
+            b_ub=-r[keep, i],
+            bounds=[(floor, None), (0.0, None), (0.0, None)],
+            method="highs",
+        )
+        if fit.status != 0:  # not expected: a constant band is always feasible
+            raise ValueError(f"calibrate_observer_bands: joint {i}: {fit.message}")
+        rows.append(margin * fit.x / scale)
+    c, speed, torque = np.array(rows).T
+    return ObserverBands(
+        thresholds=tuple(float(v) for v in c),
+        speed_gains=tuple(float(v) for v in speed),
+        torque_gains=tuple(float(v) for v in torque),
+        margin=margin,
+    )

@@ -186,6 +186,14 @@ class ObserverConfig:
         threshold: th (N m or N) on every |r_i|.
         joint_thresholds: one th_i per generalized velocity, overriding ``threshold``
             (empty: all ``threshold``).
+        speed_gains: a_i ≥ 0 per generalized velocity (N m per rad/s, or N per m/s):
+            the band of |r_i| grows by a_i |q̇_i| (empty: 0).
+        torque_gains: b_i ≥ 0 per generalized velocity (dimensionless): the band grows
+            by b_i |(Bu)_i| too (empty: 0). With them the band follows the motion,
+            th_i(t) = th_i + a_i |q̇_i(t)| + b_i |(Bu)_i(t)|: tight at rest, wide where
+            the model's errors and the noise grow with speed and torque
+            (:func:`~drake_fdi.calibration.calibrate_observer_bands` fits them); the
+            sampled monitor only.
 
     The isolation after a detection follows the monitor's one rule,
     :class:`IsolatorConfig` (horizon, correlation threshold, significance, fit threshold,
@@ -197,6 +205,8 @@ class ObserverConfig:
     sample_period: float = DEFAULT_OBSERVER_PERIOD
     threshold: float = 0.1
     joint_thresholds: list[float] = field(default_factory=list)
+    speed_gains: list[float] = field(default_factory=list)
+    torque_gains: list[float] = field(default_factory=list)
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
@@ -217,6 +227,32 @@ class ObserverConfig:
             check_finite_positive(f"joint_thresholds[{i}]", th)
             for i, th in enumerate(self.joint_thresholds)
         ]
+        for name in ("speed_gains", "torque_gains"):
+            values = getattr(self, name)
+            if not isinstance(values, (list, tuple)):
+                raise ValueError(f"{name} must be a list of gains >= 0, got {values!r}")
+            setattr(
+                self,
+                name,
+                [check_finite_nonnegative(f"{name}[{i}]", g) for i, g in enumerate(values)],
+            )
+
+    @property
+    def follows_motion(self) -> bool:
+        """True when the band grows with speed or torque (some gain > 0)."""
+        return any(self.speed_gains) or any(self.torque_gains)
+
+    def gains(self, nv: int) -> tuple[np.ndarray, np.ndarray]:
+        """(a_i, b_i) per generalized velocity (zeros where not given).
+
+        Args:
+            nv: the plant's number of generalized velocities.
+        """
+        out = []
+        for name in ("speed_gains", "torque_gains"):
+            values = getattr(self, name)
+            out.append(as_finite_vector(name, values, nv) if values else np.zeros(nv))
+        return out[0], out[1]
 
     def thresholds(self, nv: int) -> np.ndarray:
         """th_i per generalized velocity."""
@@ -251,6 +287,11 @@ class MonitorConfig:
             (eqs. 18–19 via :func:`~drake_fdi.threshold.relative_uncertainty_bounds`).
             0: the model is exact.
         friction_error_bound: the same for the friction coefficients.
+        speed_gains: k_i ≥ 0 per generalized velocity (J per rad or m of motion): the
+            band grows by Σ k_i ∫|q̇_i| over the window (empty: 0) — a band that follows
+            the motion, for the model errors and noise that grow with it
+            (:func:`~drake_fdi.calibration.calibrate_threshold` with ``grow_with_speed``
+            fits them; its ``speed_gain``).
         detector: the :class:`~drake_fdi.detection.DetectorConfig`.
         isolate: add the :class:`~drake_fdi.isolation.FaultIsolator` with the default
             patterns (f1, f2 per actuator).
@@ -286,6 +327,7 @@ class MonitorConfig:
     floor: float = 0.02
     mass_error_bound: float = 0.0
     friction_error_bound: float = 0.0
+    speed_gains: list[float] = field(default_factory=list)
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     isolate: bool = True
     isolator: IsolatorConfig = field(default_factory=IsolatorConfig)
@@ -313,6 +355,11 @@ class MonitorConfig:
         check_window_samples(self.window, self.window_sample_period)
         for name in ("floor", "mass_error_bound", "friction_error_bound"):
             setattr(self, name, check_finite_nonnegative(name, getattr(self, name)))
+        if not isinstance(self.speed_gains, (list, tuple)):
+            raise ValueError(f"speed_gains must be a list of gains >= 0, got {self.speed_gains!r}")
+        self.speed_gains = [
+            check_finite_nonnegative(f"speed_gains[{i}]", k) for i, k in enumerate(self.speed_gains)
+        ]
         self.detector = configured(DetectorConfig, self.detector, {}, who="MonitorConfig.detector")
         self.isolator = configured(IsolatorConfig, self.isolator, {}, who="MonitorConfig.isolator")
         self.observer = configured(ObserverConfig, self.observer, {}, who="MonitorConfig.observer")

@@ -142,8 +142,9 @@ class KernelRun(SimpleNamespace):
     Attributes:
         time: the sample times (N,).
         fault_energy, residual, threshold, valid: W, r_E, th and validity at every sample.
-        observer_time, observer_residual: with the observer, its instants (K,) and r at
-            them (K, nv) (NaN where it paused on invalid data).
+        observer_time, observer_residual, observer_threshold: with the observer, its
+            instants (K,), r at them (K, nv) (NaN where it paused on invalid data) and
+            the band th_i(t) its detection compared |r_i| with.
         decision_time: the end of each batch (B,); ``decisions``: the monitor's outputs
             after each batch (B, k), in ``sizes``'s order.
         sizes: {signal name: size} of the outputs (:meth:`MonitorKernel.output_sizes`).
@@ -167,9 +168,13 @@ class KernelRun(SimpleNamespace):
         observer_time = getattr(self, "observer_time", None)
         if observer_time is not None:
             at = np.searchsorted(observer_time, time + 1e-12, side="right") - 1
-            values = self.observer_residual[np.maximum(at, 0)].reshape(len(time), -1).copy()
-            values[at < 0] = np.nan
-            out["observer_residual"] = values
+            for name in ("observer_residual", "observer_threshold"):
+                values = getattr(self, name, None)
+                if values is None:
+                    continue
+                values = values[np.maximum(at, 0)].reshape(len(time), -1).copy()
+                values[at < 0] = np.nan
+                out[name] = values
         index = np.searchsorted(self.decision_time, time + 1e-12, side="right") - 1
         at = 0
         for name, size in self.sizes.items():
@@ -227,10 +232,16 @@ class MonitorKernel:
         self.lagrangian = Lagrangian(plant, b.context)
         if threshold is not None and not isinstance(threshold, ThresholdModel):
             raise ValueError(f"threshold must be a ThresholdModel, got {type(threshold).__name__}")
+        if config.speed_gains and len(config.speed_gains) not in (1, b.nv):
+            raise ValueError(
+                f"speed_gains must have 1 or {b.nv} entries (one per generalized velocity), "
+                f"got {len(config.speed_gains)}"
+            )
         self.threshold = threshold or ThresholdModel(
             floor=config.floor,
             mass_error=config.mass_error_bound,
             friction_error=config.friction_error_bound,
+            speed_gain=config.speed_gains,
         )
         if patterns is None:
             eps = getattr(b.friction, "velocity_tolerance", DEFAULT_VELOCITY_TOLERANCE)
@@ -330,7 +341,7 @@ class MonitorKernel:
         cuts = np.searchsorted(t, period * np.arange(first, last + 1) + 1e-12, side="right")
         cuts = np.unique(np.concatenate([cuts, [len(t)]]))
         parts = {"fault_energy": [], "residual": [], "threshold": [], "valid": []}
-        observer = {"observer_time": [], "observer_residual": []}
+        observer = {"observer_time": [], "observer_residual": [], "observer_threshold": []}
         decision_time, decisions, start = [], [], 0
         for stop in cuts.tolist():
             if stop <= start:
@@ -351,6 +362,7 @@ class MonitorKernel:
             if hasattr(batch, "observer_times"):
                 observer["observer_time"].append(batch.observer_times)
                 observer["observer_residual"].append(batch.observer_residual)
+                observer["observer_threshold"].append(batch.observer_threshold)
             decision_time.append(t[stop - 1])
             decisions.append(self.outputs(state))
             start = stop
@@ -415,8 +427,8 @@ class MonitorKernel:
             self._isolate(s, smp)
         if self.observe:
             observed = self._observe(s, smp)
-            if detail or report_times is not None:  # r at each observer instant
-                out.observer_times, out.observer_residual = observed
+            if detail or report_times is not None:  # r and its band at each instant
+                out.observer_times, out.observer_residual, out.observer_threshold = observed
         self._keep_recent(s, smp)
         s.clock[0], s.clock[2] = t[-1], float(smp.valid[-1])
         s.clock[1] += len(t)
@@ -474,7 +486,7 @@ class MonitorKernel:
             values = [getattr(p, name) for p in parts if hasattr(p, name)]
             if values:
                 setattr(out, name, np.concatenate(values))
-        for name in ("observer_times", "observer_residual"):
+        for name in ("observer_times", "observer_residual", "observer_threshold"):
             values = [getattr(p, name) for p in parts if hasattr(p, name)]
             if values:
                 setattr(out, name, np.concatenate(values))
@@ -948,6 +960,9 @@ class MonitorKernel:
         )
         self._obs_th = obs.thresholds(nv)
         self._obs_columns = self.patterns.actuation_columns / self._obs_th[:, None]
+        # the band th_i + a_i |q̇_i| + b_i |(Bu)_i| of the detection (the isolation keeps
+        # the constant th_i as its weights), None when it is constant
+        self._obs_gains = obs.gains(nv) if obs.follows_motion else None
         # the one isolation rule (the energy isolator's), with least squares for one
         # pattern: the observer's residual and patterns change sign
         iso = self.config.isolator
@@ -1010,18 +1025,30 @@ class MonitorKernel:
         s.obs_cumulative[:], s.obs_rates[:] = cumulative[-1], rates[-1]
         times = _instants(smp.t, self.observer_period)
         if not len(times):
-            return times, np.empty((0, nv))
+            return times, np.empty((0, nv)), np.empty((0, nv))
         a, b, wb = self._brackets(smp.t, times)
         ok = smp.valid[a] & smp.valid[b]
         if smp.segment is not None:
             ok &= smp.segment[a] == smp.segment[b]
         states = smp.x[a] + wb[:, None] * (smp.x[b] - smp.x[a])
         ints = cumulative[a] + wb[:, None] * (cumulative[b] - cumulative[a])
+        scale = None  # band_i(t) / th_i at the instants, when the band follows the motion
+        if self._obs_gains is not None:
+            with np.errstate(invalid="ignore"):
+                u_at = smp.u[a] + wb[:, None] * (smp.u[b] - smp.u[a])
+                speed, torque = self._obs_gains
+                band = (
+                    self._obs_th
+                    + speed * np.abs(states[:, self.nq :])
+                    + torque * np.abs(u_at @ self.balance.actuation_matrix.T)
+                )
+                scale = band / self._obs_th
+        bands = np.broadcast_to(self._obs_th, (len(times), nv)) if scale is None else band
         if ok.any():
             p_all, part_all = self._momentum_terms(states[ok])
         flags, hist, h = s.obs_flags, s.obs_hist.reshape(3, nv), self.observer_period
         if ok.all() and flags[0] > 0.5 and flags[1] >= 3 and s.dia_flags[0] != s.dia_flags[0]:
-            return times, self._observe_steady(s, times, p_all, part_all, ints)
+            return times, self._observe_steady(s, times, p_all, part_all, ints, scale), bands
         k = 0
         residuals = np.empty((len(times), nv))
         for j, t_j in enumerate(times.tolist()):
@@ -1048,7 +1075,7 @@ class MonitorKernel:
                 s.obs_r[:] = 0.0
                 s.obs_y[:] = 0.0
                 residuals[j] = 0.0
-                self._diagnose_instant(s, t_j)
+                self._diagnose_instant(s, t_j, None if scale is None else scale[j])
                 continue
             count = int(min(flags[1], 3.0))
             window = np.vstack([hist[3 - count :], part[None, :]])
@@ -1063,10 +1090,10 @@ class MonitorKernel:
             hist[:2] = hist[1:].copy()
             hist[2] = part
             residuals[j] = s.obs_r
-            self._diagnose_instant(s, t_j)
-        return times, residuals
+            self._diagnose_instant(s, t_j, None if scale is None else scale[j])
+        return times, residuals, bands
 
-    def _observe_steady(self, s, times, p, part, ints):
+    def _observe_steady(self, s, times, p, part, ints, scale=None):
         """The usual batch of observer instants, at once: live, no invalid data, no
         detection yet (the same arithmetic as the per-instant path); returns r at
         them."""
@@ -1096,7 +1123,8 @@ class MonitorKernel:
         s.obs_flags[2] = times[-1]
         # the diagnoser before a detection: margins, the noise, the reference
         normalized = r / self._obs_th
-        margins = np.max(np.abs(normalized), axis=1) - 1.0
+        bounded = normalized if scale is None else normalized / scale
+        margins = np.max(np.abs(bounded), axis=1) - 1.0
         above = np.flatnonzero(margins > 0.0)
         stop = int(above[0]) if len(above) else k
         quiet = slice(0, stop)
@@ -1117,11 +1145,11 @@ class MonitorKernel:
         # a crossing: the per-instant path from there (its first step locates t_F)
         s.obs_r[:], s.obs_y[:] = r[stop], y[stop]
         s.obs_flags[2] = times[stop]
-        self._diagnose_instant(s, float(times[stop]))
+        self._diagnose_instant(s, float(times[stop]), None if scale is None else scale[stop])
         for j in range(stop + 1, k):
             s.obs_r[:], s.obs_y[:] = r[j], y[j]
             s.obs_flags[2] = times[j]
-            self._diagnose_instant(s, float(times[j]))
+            self._diagnose_instant(s, float(times[j]), None if scale is None else scale[j])
         s.obs_r[:], s.obs_y[:] = r[-1], y[-1]
         return r
 
@@ -1140,8 +1168,9 @@ class MonitorKernel:
         p, ct_v, tau_g = balance.terms(states)
         return np.atleast_2d(p), np.atleast_2d(ct_v + tau_g)
 
-    def _diagnose_instant(self, s, t_k):
-        """ObserverDiagnoser's step at one observer instant."""
+    def _diagnose_instant(self, s, t_k, scale=None):
+        """ObserverDiagnoser's step at one observer instant (``scale``: the band over
+        th_i there, when it follows the motion)."""
         flags = s.dia_flags
         if flags[1] > 0.5:
             return
@@ -1151,7 +1180,7 @@ class MonitorKernel:
         t_f = flags[0]
         if t_f != t_f:
             hist = s.dia_hist
-            margin = float(np.max(np.abs(r))) - 1.0
+            margin = float(np.max(np.abs(r if scale is None else r / scale))) - 1.0
             hist[:4] = hist[2:].copy()
             hist[4], hist[5] = t_k, margin
             if margin <= 0.0:

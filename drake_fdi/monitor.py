@@ -3,6 +3,8 @@ isolator, wired into a user's DiagramBuilder by :func:`add_energy_monitor`."""
 
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from drake_fdi._validation import configured
 from drake_fdi.config import MonitorConfig
 from drake_fdi.detection import FaultDetector
@@ -211,6 +213,14 @@ def add_energy_monitor(
             mass_error=config.mass_error_bound,
             friction_error=config.friction_error_bound,
             plant_context=plant_context,
+        )
+    if config.speed_gains:  # Δτ_F per joint: Σ k_i ∫|q̇_i| over the window
+        gains = np.broadcast_to(
+            np.asarray(config.speed_gains, dtype=float), (plant.num_velocities(),)
+        )
+        previous = bounds.get("friction_bound")
+        bounds["friction_bound"] = (
+            gains if previous is None else (lambda v, f=previous, k=gains: f(v) + k)
         )
     threshold = builder.AddNamedSystem(
         "energy_threshold",

@@ -315,6 +315,11 @@ class ObserverDiagnoser(LeafSystem):
                     f"got {options[name]!r}"
                 )
         config = replace(config, gain=observer.gain, sample_period=observer.sample_period)
+        if config.follows_motion:
+            raise ValueError(
+                "ObserverDiagnoser: speed_gains and torque_gains (a band that follows the "
+                "motion) need the sampled monitor (MonitorConfig(implementation='sampled'))"
+            )
         nv, m = observer.balance.nv, len(observer.labels)
         self.config, self.labels = config, observer.labels
         self._nv, self._m = nv, m

@@ -215,9 +215,13 @@ def plot_observer(result, path=None, *, title: str | None = None) -> Figure | No
     r = result["observer_residual"]
     names = _names(result, "position_names", r.shape[1], "q")
     thresholds = result.metadata.get("observer_thresholds") or []
+    bands = result.data.get("observer_threshold")  # None without the sampled monitor
     for j, name in enumerate(names):
         bottom.plot(t, r[:, j], color=_color(j), lw=1.1, label=f"observer $r_{{{name}}}$")
-        if len(thresholds) == r.shape[1]:
+        if bands is not None:  # the band th_i(t), which may follow the motion
+            bottom.plot(t, bands[:, j], color=_color(j), lw=0.8, ls="--", alpha=0.6)
+            bottom.plot(t, -bands[:, j], color=_color(j), lw=0.8, ls="--", alpha=0.6)
+        elif len(thresholds) == r.shape[1]:
             bottom.axhline(thresholds[j], color=_color(j), lw=0.8, ls="--", alpha=0.6)
             bottom.axhline(-thresholds[j], color=_color(j), lw=0.8, ls="--", alpha=0.6)
     actuated = list(result.metadata.get("actuator_names", []))
@@ -365,7 +369,8 @@ def plot_identification(
         block: the cross-validation's block length (s).
         path: a PNG file to write, or None.
         title: the figure's title (default: what it shows).
-        band: the threshold (J) to draw as ±band, or None.
+        band: the threshold (J) to draw as ±band: a number, or one per sample (a band
+            that follows the motion); None: none.
     """
     t = np.asarray(t)
     fig = Figure(figsize=(9, 4.2))
@@ -386,13 +391,16 @@ def plot_identification(
         )
     ax.axhline(0, color="k", lw=0.6)
     if band is not None:
+        band = np.broadcast_to(np.asarray(band, dtype=float), t.shape)
+        what = f"±{band[0]:.3g} J" if np.all(band == band[0]) else "following the motion"
         for sign in (1, -1):
-            ax.axhline(
+            ax.plot(
+                t,
                 sign * band,
                 color="k",
                 ls="--",
                 lw=0.8,
-                label=f"band ±{band:.3g} J" if sign > 0 else None,
+                label=f"band {what}" if sign > 0 else None,
             )
     ax.set_xlabel("time (s)")
     ax.set_ylabel("residual $r_E$ (J)")

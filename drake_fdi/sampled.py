@@ -365,7 +365,9 @@ class MonitorFeed:
                 )
             )
             if self.observes:
-                self._observed.append((batch.observer_times, batch.observer_residual))
+                self._observed.append(
+                    (batch.observer_times, batch.observer_residual, batch.observer_threshold)
+                )
             self._decisions.append((t[-1], self.kernel.outputs(self._state)))
 
     def state(self, root_context) -> np.ndarray:
@@ -408,11 +410,15 @@ class MonitorFeed:
         if self._observed:
             run.observer_time = np.concatenate([o[0] for o in self._observed])
             run.observer_residual = np.concatenate([o[1] for o in self._observed])
+            run.observer_threshold = np.concatenate([o[2] for o in self._observed])
         return run.signals(time)
 
     def logged_values(self) -> int:
         """Values the result holds per log instant for this monitor (its signals)."""
-        return sum(self.kernel.output_sizes().values()) if self._record else 0
+        if not self._record:
+            return 0
+        band = self.kernel.nv if self.kernel.observe else 0  # observer_threshold
+        return sum(self.kernel.output_sizes().values()) + band
 
 
 def _add_supplied_energy(builder, kernel):

@@ -117,3 +117,29 @@ def test_lost_samples_do_not_count_toward_the_motion(moving):
         ValueError, match=r"^test: the robot must move in .*: its RMS joint speed is 0"
     ):
         require_motion(t, lost, 2, who="test", what="the log")
+
+
+def test_observer_bands_envelope_the_residual_and_follow_the_motion(plant, friction, moving):
+    """A model with 10 % too much inertia and friction: r_i grows with the torque and the
+    speed. The band is the tightest th + a|q̇| + b|Bu| above |r| (× the margin), so it
+    holds on the log, is tighter than the constant threshold on average, and at its
+    tightest is far below it."""
+    from drake_fdi.calibration import _observer_log, calibrate_observer_bands
+    from drake_fdi.model import EnergyModel
+
+    wrong = EnergyModel.prior(plant, friction, mass_error=0.1, friction_error=0.1)
+    bands = calibrate_observer_bands(plant, *moving, model=wrong, margin=1.5)
+    constant = np.array(calibrate_observer_thresholds(plant, *moving, model=wrong, margin=1.5))
+    _, xs, torque, r = _observer_log(plant, *moving, wrong, None, None, who="test")
+    band = (
+        np.array(bands.thresholds)
+        + np.array(bands.speed_gains) * np.abs(xs[:, 2:])
+        + np.array(bands.torque_gains) * np.abs(torque)
+    )
+    assert np.all(band >= 1.5 * r - 1e-9)  # the envelope, with the margin
+    assert np.all(band.max(axis=0) <= constant * 1.02)  # at most the constant, here
+    # measured: mean 0.80 / 0.71 and least 0.28 / 0.45 of the constant thresholds
+    assert np.all(band.mean(axis=0) < 0.85 * constant)
+    assert np.all(band.min(axis=0) < 0.5 * constant)
+    assert any(bands.speed_gains) or any(bands.torque_gains)
+    assert bands.observer_fields()["joint_thresholds"] == list(bands.thresholds)

@@ -126,6 +126,10 @@ def test_commissioning_fields_are_checked():
     assert refused(base.replace("prior_mass_error: 0.05", "prior_mass_error: 1.0")) == (
         "campaign: commissioning.prior_mass_error must be in (-1, 1), got 1.0"
     )
+    wide = base.replace("prior_friction_error: 0.2", "prior_friction_error: 0.2\n  bands: wide")
+    assert refused(wide) == (
+        "campaign: commissioning.bands must be one of ('constant', 'motion'), got 'wide'"
+    )
     assert refused(base.replace("seed: 300", "seed: -3")) == (
         "campaign: commissioning.calibration.seed must be an integer in [0, 2**32), got -3"
     )
@@ -135,8 +139,8 @@ def test_commissioning_fields_are_checked():
     )
     assert refused(base.replace("prior_friction_error: 0.2", "prior_friction: 0.2")) == (
         "campaign: commissioning: unknown field(s) ['prior_friction']; expected some of "
-        "['calibration', 'identification', 'identify', 'margin', 'prior_friction_error', "
-        "'prior_mass_error']"
+        "['bands', 'calibration', 'identification', 'identify', 'margin', "
+        "'prior_friction_error', 'prior_mass_error']"
     )
 
 
@@ -183,3 +187,22 @@ def test_a_campaign_on_a_ur5_is_commissioned_and_names_its_joints(tmp_path, monk
     assert list(metrics["detection_by"]["actuator"]) == ["1 (shoulder_lift_joint)"]
     model = json.loads((tmp_path / "camp" / "commissioning" / "model.json").read_text())
     assert "shoulder_link" in model["bodies"]
+
+
+@pytest.mark.sim
+def test_commissioned_bands_that_follow_the_motion_reach_the_runs(tmp_path, monkeypatch):
+    in_process(monkeypatch)
+    text = arm(1).replace("prior_friction_error: 0.2", "prior_friction_error: 0.2\n  bands: motion")
+    run_campaign(loads_campaign(text), tmp_path, progress=False)
+    record = json.loads((tmp_path / "commissioning" / "commissioning.json").read_text())
+    assert record["bands"] == "motion" and len(record["speed_gains"]) == 2
+    assert len(record["observer_speed_gains"]) == len(record["observer_torque_gains"]) == 2
+    assert any(record["observer_speed_gains"] + record["observer_torque_gains"])
+    (run,) = records(tmp_path)
+    monitor = loads_scenario(run.scenario).monitor
+    assert monitor.speed_gains == record["speed_gains"]
+    assert monitor.observer.speed_gains == record["observer_speed_gains"]
+    assert monitor.observer.torque_gains == record["observer_torque_gains"]
+    onset = run.fault.start if run.fault else run.duration
+    before = np.asarray(run.residual_time) < onset
+    assert run.ok and np.nanmax(np.asarray(run.observer_margin)[before]) < 1.0  # inside

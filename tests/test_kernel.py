@@ -261,3 +261,26 @@ def test_sampled_monitor_options_are_checked():
     ]:
         with pytest.raises(ValueError, match=message):
             MonitorConfig(**kwargs).validate()
+
+
+@pytest.mark.sim
+def test_the_observer_band_follows_the_motion():
+    observer = ObserverConfig(
+        joint_thresholds=[0.3, 0.2], speed_gains=[0.5, 0.0], torque_gains=[0.0, 0.1]
+    )
+    result = drake_fdi.simulate_arm(
+        duration=2.0, monitor_config=MonitorConfig(observe=True, observer=observer)
+    )
+    t, band = result.time, result["observer_threshold"]
+    at = np.flatnonzero(np.abs(t * 256 - np.round(t * 256)) < 1e-9)  # observer instants
+    expected = np.array([0.3, 0.2]) + np.abs(result["v"][at]) * [0.5, 0.0]
+    expected += np.abs(result["commanded_actuation"][at]) * [0.0, 0.1]  # B = I
+    np.testing.assert_allclose(band[at], expected, rtol=1e-12)
+    assert band[:, 0].max() > 0.3 + 0.5 * 0.5  # it moved: a band, not a constant
+    assert not result.observer_diagnosis.detected
+    with pytest.raises(ValueError, match=r"speed_gains and torque_gains .* need the sampled"):
+        drake_fdi.build_arm_diagram(
+            monitor_config=MonitorConfig(
+                implementation="continuous", observe=True, observer=observer
+            )
+        )

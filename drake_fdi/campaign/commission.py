@@ -72,10 +72,17 @@ def _commissioned(config, record: dict, model_text: str, where) -> CampaignConfi
         base.model = dataclasses.replace(
             base.model, identified=str(where / "model.json"), identified_data=model_text
         )
-    monitor = dataclasses.replace(base.monitor, floor=float(record["floor"]))
+    monitor = dataclasses.replace(
+        base.monitor,
+        floor=float(record["floor"]),
+        speed_gains=[float(k) for k in record.get("speed_gains", [])],
+    )
     if record.get("observer_thresholds"):
         monitor.observer = dataclasses.replace(
-            monitor.observer, joint_thresholds=[float(v) for v in record["observer_thresholds"]]
+            monitor.observer,
+            joint_thresholds=[float(v) for v in record["observer_thresholds"]],
+            speed_gains=[float(v) for v in record.get("observer_speed_gains", [])],
+            torque_gains=[float(v) for v in record.get("observer_torque_gains", [])],
         )
     base.monitor = monitor
     return dataclasses.replace(config, base=base, commissioning=None)
@@ -121,7 +128,11 @@ def _record_run(config, run: NominalRun, what: str, say):
 def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
     """Commissions the monitor; writes ``where``; returns (record, model text)."""
     from drake_fdi._outputs import write_atomically
-    from drake_fdi.calibration import calibrate_observer_thresholds, calibrate_threshold
+    from drake_fdi.calibration import (
+        calibrate_observer_bands,
+        calibrate_observer_thresholds,
+        calibrate_threshold,
+    )
     from drake_fdi.energy import EnergyBalance
     from drake_fdi.identification import identify_energy_model
     from drake_fdi.model import EnergyModel
@@ -175,38 +186,53 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
         )
     plant, scenario, t, x, u, signals = _record_run(config, spec.calibration, "calibration", say)
     model = _model(config, plant, scenario, model_text)
+    motion = spec.bands == "motion"
+    observer = {
+        "model": model,
+        "gain": monitor.observer.gain,
+        "sample_period": monitor.observer.sample_period,
+        "margin": spec.margin,
+    }
+    speed_gains, torque_gains = [], []
     try:
         calibration = calibrate_threshold(
-            plant, t, x, u, model=model, window=monitor.window, margin=spec.margin
+            plant,
+            t,
+            x,
+            u,
+            model=model,
+            window=monitor.window,
+            margin=spec.margin,
+            grow_with_speed=motion,
         )
-        thresholds = (
-            calibrate_observer_thresholds(
-                plant,
-                t,
-                x,
-                u,
-                model=model,
-                gain=monitor.observer.gain,
-                sample_period=monitor.observer.sample_period,
-                margin=spec.margin,
-            )
-            if monitor.observe
-            else []
-        )
+        if not monitor.observe:
+            thresholds = []
+        elif motion:
+            bands = calibrate_observer_bands(plant, t, x, u, **observer)
+            thresholds = list(bands.thresholds)
+            speed_gains, torque_gains = list(bands.speed_gains), list(bands.torque_gains)
+        else:
+            thresholds = calibrate_observer_thresholds(plant, t, x, u, **observer)
     except ValueError as e:
         raise ValueError(f"commissioning.calibration: {e}") from None
     calibration.save(where / "calibration.json")
     residual = EnergyBalance(plant, model).residual(t, x, u, window=monitor.window)
+    band = calibration.on_log(t, x, plant.num_positions())  # floor (+ speed gains)
     plot_identification(
         t,
         {"commissioned model": residual},
         block=float(scenario.duration),
         path=where / "calibration.png",
-        band=calibration.floor,
-        title=f"Calibration run: floor {calibration.floor:.3g} J = {spec.margin:g} x max |r_E|",
+        band=band,
+        title=f"Calibration run: floor {calibration.floor:.3g} J = {spec.margin:g} x max |r_E|"
+        + (" + speed gains" if any(calibration.speed_gain) else ""),
     )
     record.update(
+        bands=spec.bands,
         floor=calibration.floor,
+        speed_gains=list(calibration.speed_gain) if any(calibration.speed_gain) else [],
+        observer_speed_gains=speed_gains,
+        observer_torque_gains=torque_gains,
         calibration={"signals": signals, "max_residual": calibration.covered},
         observer_thresholds=list(thresholds),
         margin=spec.margin,

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from pydrake.common.yaml import yaml_dump_typed
 
-from drake_fdi._validation import check_finite, check_range
+from drake_fdi._validation import check_choice, check_finite, check_range
 from drake_fdi._yaml import loads_typed
 from drake_fdi.campaign._yaml import check_types, read_tree
 from drake_fdi.campaign.cost import RunCost
@@ -37,6 +37,10 @@ __all__ = [
     "loads_campaign",
     "run_cost",
 ]
+
+
+#: The kinds of bands a commissioning calibrates (CommissioningConfig.bands).
+BANDS = ("constant", "motion")
 
 
 @dataclass
@@ -96,6 +100,12 @@ class CommissioningConfig:
         calibration: the nominal run the thresholds are calibrated on (another seed:
             calibrate on data the model was not fitted to).
         margin: the factor (≥ 1) on the largest fault-free residual.
+        bands: ``"constant"`` (a floor and constant per-joint thresholds) or
+            ``"motion"``: bands that follow the motion, fitted on the calibration run —
+            the energy floor plus Σ k_i ∫|q̇_i| over the window
+            (:func:`~drake_fdi.calibration.calibrate_threshold` with ``grow_with_speed``)
+            and the observer's th_i + a_i |q̇_i| + b_i |(Bu)_i|
+            (:func:`~drake_fdi.calibration.calibrate_observer_bands`).
     """
 
     identify: bool = True
@@ -104,8 +114,10 @@ class CommissioningConfig:
     prior_friction_error: float = 0.0
     calibration: NominalRun = field(default_factory=lambda: NominalRun(seed=300))
     margin: float = 1.5
+    bands: str = "constant"
 
     def validate(self) -> None:
+        check_choice("commissioning.bands", self.bands, BANDS)
         if not isinstance(self.identify, bool):
             raise ValueError(f"commissioning.identify must be true or false, got {self.identify!r}")
         self.identification.validate("commissioning.identification")

@@ -40,6 +40,8 @@ def simulate_run(config_text: str, index: int, base_directory: str = "") -> RunR
         margin = observer = None
         if "observer_diagnosis" in result.metadata:
             thresholds = np.asarray(result.metadata["observer_thresholds"], dtype=float)
+            if "observer_threshold" in result:  # the band, which may follow the motion
+                thresholds = result["observer_threshold"]
             # NaN where the observer paused on invalid data (a whole row)
             margin = np.max(np.abs(result["observer_residual"]) / thresholds, axis=1)
             margin = tuple(np.round(margin, 7).tolist())
