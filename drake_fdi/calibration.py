@@ -107,7 +107,15 @@ class ThresholdCalibration:
 
     @classmethod
     def from_dict(cls, data: dict) -> ThresholdCalibration:
-        """The inverse of :meth:`to_dict`; ValueError for a missing or bad field."""
+        """The inverse of :meth:`to_dict`; ValueError for a missing or bad field.
+
+        Args:
+            data: a dict as :meth:`to_dict` gives, or as read from a calibration file
+                (its ``format`` entry is ignored): ``floor`` (J, finite, ≥ 0) is needed;
+                ``speed_gain`` (finite, ≥ 0 each), ``window`` (s, finite, > 0),
+                ``quantile``, ``margin`` and ``covered`` default to the field defaults.
+                Another key is an error.
+        """
         if not isinstance(data, dict) or "floor" not in data:
             raise ValueError("a threshold calibration needs a 'floor' (J)")
         known = {"floor", "speed_gain", "window", "quantile", "margin", "covered"}
@@ -131,14 +139,26 @@ class ThresholdCalibration:
         return cls(**fields)
 
     def save(self, path) -> None:
-        """Writes the calibration as JSON (``drake-fdi monitor --threshold FILE``)."""
+        """Writes the calibration as JSON (``drake-fdi monitor --threshold FILE``).
+
+        Args:
+            path: the file to write (str or Path), replaced if it exists; its folder must
+                exist. It holds :meth:`to_dict` and ``"format":``
+                :data:`CALIBRATION_FORMAT`.
+        """
         Path(path).write_text(
             json.dumps({"format": CALIBRATION_FORMAT, **self.to_dict()}, indent=2) + "\n"
         )
 
     @classmethod
     def load(cls, path) -> ThresholdCalibration:
-        """The calibration :meth:`save` wrote; ValueError naming the file otherwise."""
+        """The calibration :meth:`save` wrote; ValueError naming the file otherwise.
+
+        Args:
+            path: a JSON file (str or Path) whose ``format`` is
+                :data:`CALIBRATION_FORMAT`; an unreadable file, one that is not JSON, of
+                another format or with a bad field is a ValueError naming it.
+        """
         where = f"the calibration file {str(path)!r}"
         try:
             data = json.loads(Path(path).read_text())

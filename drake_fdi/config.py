@@ -71,7 +71,15 @@ MAX_WINDOW_SAMPLES = 2**16
 
 def check_window_samples(window, sample_period) -> int:
     """T/h, validated: ``window`` a multiple of ``sample_period``, ≥ 2 and at most
-    :data:`MAX_WINDOW_SAMPLES` samples."""
+    :data:`MAX_WINDOW_SAMPLES` samples.
+
+    Args:
+        window: T (s), finite and > 0.
+        sample_period: h (s), finite and > 0, of the window's delay line.
+
+    Raises:
+        ValueError: naming ``window`` or ``sample_period``.
+    """
     check_finite_positive("window", window)
     check_finite_positive("sample_period", sample_period)
     if window / sample_period > MAX_WINDOW_SAMPLES:
@@ -219,7 +227,13 @@ class ObserverConfig:
         ]
 
     def thresholds(self, nv: int) -> np.ndarray:
-        """th_i per generalized velocity."""
+        """th_i per generalized velocity.
+
+        Args:
+            nv: the plant's number of generalized velocities: the length
+                ``joint_thresholds`` must have when it is given (ValueError otherwise);
+                without it, ``threshold`` is repeated nv times.
+        """
         if not self.joint_thresholds:
             return np.full(nv, self.threshold)
         if not isinstance(self.joint_thresholds, (list, tuple, np.ndarray)):

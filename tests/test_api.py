@@ -387,9 +387,6 @@ def undocumented() -> dict:
 #: package, the simulate/paper/campaign commands). Strict both ways: a new undocumented
 #: callable fails the test, and so does one of these once documented (delete it here).
 NOT_YET_DOCUMENTED = {
-    "drake_fdi.calibration.ThresholdCalibration.from_dict",
-    "drake_fdi.calibration.ThresholdCalibration.load",
-    "drake_fdi.calibration.ThresholdCalibration.save",
     "drake_fdi.campaign.config.NominalRun.validate",
     "drake_fdi.campaign.config.campaign_identity",
     "drake_fdi.campaign.config.check_campaign",
@@ -437,8 +434,6 @@ NOT_YET_DOCUMENTED = {
     "drake_fdi.cli.simulate.add_parser",
     "drake_fdi.cli.simulate.parse_fault",
     "drake_fdi.cli.simulate.run",
-    "drake_fdi.config.ObserverConfig.thresholds",
-    "drake_fdi.config.check_window_samples",
     "drake_fdi.experiment.ExperimentDiagram.collect",
     "drake_fdi.experiment.ExperimentDiagram.create_simulator",
     "drake_fdi.experiment.ExperimentDiagram.simulate",
