@@ -56,6 +56,12 @@ class NominalRun:
     trajectory: PaperTrajectory | Waypoints | ExcitationConfig | None = None
 
     def validate(self, name: str) -> None:
+        """ValueError naming the first bad field.
+
+        Args:
+            name: where the run is in the config, which the errors name before the field
+                (e.g. ``"commissioning.identification"``).
+        """
         if (
             isinstance(self.seed, bool)
             or not isinstance(self.seed, int)
@@ -326,7 +332,15 @@ def _model_path(config: CampaignConfig) -> Path | None:
 def campaign_identity(config: CampaignConfig) -> str:
     """The campaign's identity: a hash of its config minus ``runs`` (more runs extend a
     campaign) and of its identified model file's bytes. Two configs that would draw or
-    run anything differently have different identities."""
+    run anything differently have different identities.
+
+    Args:
+        config: the campaign as loaded (:func:`load_campaign`): its robot's and its
+            identified model's text are inside it, so its YAML covers them.
+
+    Returns:
+        16 hexadecimal digits of the SHA-256 of that YAML (with ``runs`` set to 1).
+    """
     # the config carries its robot's and its identified model's text (read when it was
     # loaded): hashing its YAML covers them
     digest = hashlib.sha256(yaml_dump_typed(replace(config, runs=1)).encode())
@@ -334,7 +348,14 @@ def campaign_identity(config: CampaignConfig) -> str:
 
 
 def run_cost(config: CampaignConfig, *, logged_values: int) -> RunCost:
-    """The estimated cost of one run of ``config`` (see :mod:`~drake_fdi.campaign.cost`)."""
+    """The estimated cost of one run of ``config`` (see :mod:`~drake_fdi.campaign.cost`).
+
+    Args:
+        config: the campaign: a run simulates ``config.base.duration`` and logs at
+            :data:`~drake_fdi.campaign.draws.RESIDUAL_PERIOD`.
+        logged_values: the values a run's diagram logs per sample (all signals; its
+            handles' ``logged_values()``).
+    """
     from drake_fdi.campaign.draws import RESIDUAL_PERIOD
 
     return RunCost(
@@ -347,7 +368,12 @@ def run_cost(config: CampaignConfig, *, logged_values: int) -> RunCost:
 def check_campaign(config: CampaignConfig) -> RunCost:
     """Everything a run would check, before any runs (ValueError naming the field):
     the fields, the identified model file (exists and loads), every run's drawn Scenario,
-    the diagram of run 0, and the estimated cost of a run. Returns that cost."""
+    the diagram of run 0, and the estimated cost of a run. Returns that cost.
+
+    Args:
+        config: the campaign as parsed (relative paths resolved, the files they name
+            read); it is validated in place (:meth:`CampaignConfig.validate`).
+    """
     from drake_fdi.campaign.draws import num_actuators, run_spec
     from drake_fdi.scenario import scenario_diagram
 
@@ -421,7 +447,12 @@ def _resolve_base(config: CampaignConfig, directory) -> None:
 def load_campaign(path) -> CampaignConfig:
     """The CampaignConfig of a YAML file, checked whole (see :func:`check_campaign`;
     ValueError naming the file and what is wrong). Relative paths in it are read from
-    its folder."""
+    its folder.
+
+    Args:
+        path: the YAML file (str or Path), UTF-8 text; one that cannot be read, is not
+            text or not a valid campaign is a ValueError naming it.
+    """
     path = Path(path)
     source = f"campaign {str(path)!r}"
     text = read_config_text(path, "campaign")
@@ -435,7 +466,14 @@ def load_campaign(path) -> CampaignConfig:
 
 def loads_campaign(text: str, *, base_directory: str = "") -> CampaignConfig:
     """The CampaignConfig of a YAML text, checked whole (see :func:`load_campaign`);
-    relative paths in it are read from ``base_directory`` (default: the working folder)."""
+    relative paths in it are read from ``base_directory`` (default: the working folder).
+
+    Args:
+        text: the campaign's YAML (as :data:`EXAMPLE_CONFIG`); errors start with
+            ``campaign:``.
+        base_directory: the folder relative paths in ``text`` are read from; empty: the
+            working folder.
+    """
     config = _parse_campaign(text, base_directory=base_directory)
     try:
         check_campaign(config)

@@ -77,7 +77,12 @@ class RunCost:
 
     def check(self, *, what: str = "base.duration") -> None:
         """ValueError with the estimate and how to lower it, if a run exceeds the limits
-        (:data:`MAX_RUN_MEMORY`, :data:`MAX_RUN_WALL`)."""
+        (:data:`MAX_RUN_MEMORY`, :data:`MAX_RUN_WALL`).
+
+        Args:
+            what: the field the message names and says to lower (``"duration"`` for a
+                Scenario's own check).
+        """
         if self.memory <= MAX_RUN_MEMORY and self.wall <= MAX_RUN_WALL:
             return
         per_second = (self.memory - WORKER_MEMORY) / self.duration
@@ -97,7 +102,15 @@ class RunCost:
 
 def check_total(cost: RunCost, runs: int, workers: int, max_hours: float) -> None:
     """ValueError if ``runs`` runs of ``cost`` on ``workers`` workers would take longer
-    than ``max_hours`` (an estimate), saying how to lower it."""
+    than ``max_hours`` (an estimate), saying how to lower it.
+
+    Args:
+        cost: the estimate of one run (:attr:`RunCost.wall` each).
+        runs: the runs left to run; ≤ 0: nothing to check.
+        workers: the workers running them side by side (fewer than 1 counts as 1); the
+            estimate is ⌈runs / workers⌉ × one run's wall time.
+        max_hours: the limit (h), ``--max-hours``.
+    """
     if runs <= 0:
         return
     total = cost.wall * math.ceil(runs / max(1, workers))
@@ -113,6 +126,12 @@ def check_total(cost: RunCost, runs: int, workers: int, max_hours: float) -> Non
 
 
 def format_bytes(n: float) -> str:
+    """``n`` bytes to 3 significant digits in GiB, MiB or KiB (binary units), or in whole
+    bytes below 1 KiB, for messages.
+
+    Args:
+        n: a number of bytes, ≥ 0.
+    """
     for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
         if n >= size:
             return f"{n / size:.3g} {unit}"
@@ -120,6 +139,12 @@ def format_bytes(n: float) -> str:
 
 
 def format_seconds(s: float) -> str:
+    """``s`` seconds to 3 significant digits in days, h, min or s (the largest unit it
+    reaches), for messages.
+
+    Args:
+        s: a duration (s), ≥ 0.
+    """
     if s >= 86400.0:
         days = s / 86400.0
         return "1 day" if f"{days:.3g}" == "1" else f"{days:.3g} days"

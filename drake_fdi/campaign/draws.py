@@ -16,7 +16,12 @@ RESIDUAL_PERIOD = 1.0 / 64.0
 
 def actuator_choices(config) -> list[int]:
     """The actuators a fault of ``config`` may hit: ``config.actuators``, or every one of
-    the robot's."""
+    the robot's.
+
+    Args:
+        config: a :class:`~drake_fdi.campaign.CampaignConfig` (its ``actuators``, and
+            ``base.robot`` when they are empty).
+    """
     if config.actuators:
         return list(config.actuators)
     return list(range(num_actuators(config.base.robot)))
@@ -24,7 +29,13 @@ def actuator_choices(config) -> list[int]:
 
 def num_actuators(robot) -> int:
     """The number of actuators of the :class:`~drake_fdi.robot.RobotConfig` ``robot``
-    (one per tracked joint; its plant is built once per process)."""
+    (one per tracked joint; its plant is built once per process).
+
+    Args:
+        robot: the robot config: the paper's arm is counted without a plant; another
+            robot's plant is built from its ``model``, ``model_data``, ``base`` and
+            ``joints`` (the last 8 counts are cached).
+    """
     return _num_actuators(robot.model, robot.model_data, robot.base, tuple(robot.joints))
 
 
@@ -42,7 +53,14 @@ def _num_actuators(model, model_data, base, joints) -> int:
 
 def run_spec(config, index: int) -> Scenario:
     """The Scenario of run ``index`` of the :class:`~drake_fdi.campaign.CampaignConfig`
-    ``config``: the base with this run's draws (reproducible)."""
+    ``config``: the base with this run's draws (reproducible).
+
+    Args:
+        config: the campaign, validated.
+        index: the run's index, ≥ 0: its draws (nominal or not, fault kind, actuator,
+            size, onset, model errors, noise seed) come from
+            ``numpy.random.default_rng([config.seed, index])`` alone.
+    """
     rng = np.random.default_rng([config.seed, index])
     nominal = rng.random() < config.nominal_share
     kinds = sorted(config.faults)

@@ -45,7 +45,13 @@ CLUSTER_START_TIMEOUT = 120.0
 
 def exit_with_parent(parent: int, period: float = 0.25) -> None:
     """Worker initializer: the worker ends itself as soon as its parent process is gone
-    (a SIGKILLed campaign or ``drake-fdi paper`` must not leave workers simulating on)."""
+    (a SIGKILLed campaign or ``drake-fdi paper`` must not leave workers simulating on).
+
+    Args:
+        parent: the pid of the parent process; the worker ends (``os._exit(1)``) once
+            its ``os.getppid()`` differs.
+        period: how often (s) a daemon thread of the worker checks.
+    """
 
     def watch():
         while True:
@@ -57,7 +63,12 @@ def exit_with_parent(parent: int, period: float = 0.25) -> None:
 
 
 def process_pool(workers: int):
-    """A ProcessPoolExecutor of ``workers`` spawned processes that end with this one."""
+    """A ProcessPoolExecutor of ``workers`` spawned processes that end with this one.
+
+    Args:
+        workers: the number of processes (``max_workers``), ≥ 1; each is started with
+            the ``spawn`` method and :func:`exit_with_parent` of this process.
+    """
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
 
@@ -79,11 +90,27 @@ class Executor:
     name = ""
 
     def submit(self, function, text: str, todo, base: str) -> None:
+        """Starts ``function(text, index, base)`` for each index of ``todo``; returns at
+        once (:meth:`poll` collects the results).
+
+        Args:
+            function: a picklable function of (text, index, base) returning a result,
+                :func:`~drake_fdi.campaign.worker.simulate_run`.
+            text: the campaign's YAML, passed to every call.
+            todo: the run indices, an iterable of ints.
+            base: the folder relative paths in ``text`` are read from, passed to every
+                call (empty: the worker's working folder).
+        """
         raise NotImplementedError
 
     def poll(self, timeout: float) -> list:
         """The (index, result) completed within ``timeout`` s (perhaps none); a result
-        is what the function returned, or the exception that ended its worker."""
+        is what the function returned, or the exception that ended its worker.
+
+        Args:
+            timeout: the longest wait (s) for a run to complete; it returns as soon as
+                one has, with every run completed by then.
+        """
         raise NotImplementedError
 
     @property
@@ -104,7 +131,11 @@ class Executor:
 
 
 class PoolExecutor(Executor):
-    """A local process pool (without Dask)."""
+    """A local process pool (without Dask).
+
+    Args:
+        workers: the pool's processes (:func:`process_pool`), ≥ 1.
+    """
 
     def __init__(self, workers: int):
         self.name = f"a local process pool of {workers} worker(s)"
@@ -114,10 +145,20 @@ class PoolExecutor(Executor):
         self._seen: dict = {}
 
     def submit(self, function, text, todo, base):
+        """As :meth:`Executor.submit`: one pool task per index.
+
+        Args:
+            function, text, todo, base: as for :meth:`Executor.submit`.
+        """
         for i in todo:
             self._futures[self._pool.submit(function, text, i, base)] = i
 
     def poll(self, timeout):
+        """As :meth:`Executor.poll`; the exception of a run is its result.
+
+        Args:
+            timeout: as for :meth:`Executor.poll` (s).
+        """
         from concurrent.futures import FIRST_COMPLETED, wait
 
         done, _ = wait(list(self._futures), timeout=timeout, return_when=FIRST_COMPLETED)
@@ -154,7 +195,14 @@ class PoolExecutor(Executor):
 
 
 class DaskExecutor(Executor):
-    """A Dask client: of a LocalCluster it owns, or of an existing scheduler."""
+    """A Dask client: of a LocalCluster it owns, or of an existing scheduler.
+
+    Args:
+        client: a ``dask.distributed.Client``, closed by :meth:`close`.
+        cluster: the ``LocalCluster`` it owns, closed by :meth:`close` too; None for an
+            existing scheduler (left running).
+        name: what runs the runs, for messages.
+    """
 
     def __init__(self, client, cluster=None, *, name: str):
         from dask.distributed import as_completed
@@ -169,6 +217,13 @@ class DaskExecutor(Executor):
         self._token = uuid.uuid4().hex[:8]
 
     def submit(self, function, text, todo, base):
+        """As :meth:`Executor.submit`: one Dask task per index, its key
+        ``run-NNNNN-TOKEN`` (TOKEN: random, this executor's own, so that no two
+        executors on one scheduler name a task alike).
+
+        Args:
+            function, text, todo, base: as for :meth:`Executor.submit`.
+        """
         todo = list(todo)
         keys = [f"run-{i:05d}-{self._token}" for i in todo]
         futures = self.client.map(
@@ -179,6 +234,12 @@ class DaskExecutor(Executor):
             self._completed.add(future)
 
     def poll(self, timeout):
+        """As :meth:`Executor.poll`; a task that failed (its worker killed, KilledWorker)
+        gives its exception as its result.
+
+        Args:
+            timeout: as for :meth:`Executor.poll` (s).
+        """
         deadline = time.monotonic() + timeout
         while not self._completed.has_ready() and time.monotonic() < deadline:
             time.sleep(min(0.05, timeout))
@@ -235,6 +296,16 @@ def open_executor(
 ) -> Executor:
     """The executor of a campaign: a LocalCluster of ``workers`` single-threaded worker
     processes, the scheduler at ``scheduler``, or (no Dask) a process pool.
+
+    Args:
+        workers: the processes of the local cluster or pool, ≥ 1 (unused with
+            ``scheduler``).
+        scheduler: the address of a running Dask scheduler (``tcp://host:8786``), or
+            None for a local cluster (:data:`CLUSTER_START_TIMEOUT` s to start).
+        connect_timeout: bound (s) on reaching ``scheduler``: the probe
+            (:func:`probe_scheduler`), then the Dask handshake (given 5 s more).
+        notify: called with a one-line message (that Dask is not installed and a
+            process pool runs instead).
 
     Raises:
         ValueError: the scheduler cannot be reached in ``connect_timeout`` s, or is not a
@@ -334,7 +405,13 @@ def _looks_like_dask(data: bytes) -> bool:
 def probe_scheduler(address: str, *, timeout: float = 30.0) -> None:
     """Checks that a Dask scheduler answers at ``address`` (``tcp://host:port``) within
     ``timeout`` s; ValueError naming the address and what answered otherwise. Other
-    schemes (``tls://``, ``ucx://``) are not probed."""
+    schemes (``tls://``, ``ucx://``) are not probed.
+
+    Args:
+        address: ``tcp://HOST:PORT`` or ``HOST:PORT`` (another form of a TCP address is
+            a ValueError); an address of another scheme returns at once.
+        timeout: bound (s) on the connection and on the answer to it.
+    """
     target = _split_address(address)
     if target is None:
         return

@@ -183,7 +183,12 @@ class CampaignFolder:
         self._write_holder()
 
     def unlock(self, *, remove: bool = True) -> None:
-        """Releases the lock (removing the lock file first, while still holding it)."""
+        """Releases the lock (removing the lock file first, while still holding it).
+
+        Args:
+            remove: remove the lock file; False leaves it (and its holder's record) in
+                place, as :meth:`lock` does when another host's campaign holds it.
+        """
         if self._fd is None:
             return
         if remove:
@@ -293,11 +298,22 @@ class CampaignFolder:
 
     def write(self, record: RunRecord) -> None:
         """Writes ``record`` atomically; a one-line ValueError if it cannot (a full disk:
-        no temporary file is left)."""
+        no temporary file is left).
+
+        Args:
+            record: the :class:`~drake_fdi.campaign.records.RunRecord`, written as JSON to
+                ``DIR/runs/run-NNNNN.json`` of its index (replacing one there).
+        """
         self.write_text(f"runs/{record_name(record.index)}", record.to_json())
 
     def write_text(self, name: str, text: str) -> None:
-        """Writes DIR/``name`` atomically (ValueError naming it if it cannot)."""
+        """Writes DIR/``name`` atomically (ValueError naming it if it cannot).
+
+        Args:
+            name: the file's path relative to DIR (its folder must exist), e.g.
+                ``"campaign.yaml"``.
+            text: its whole content.
+        """
         try:
             write_atomically(self.path / name, text)
         except OSError as e:
@@ -307,7 +323,12 @@ class CampaignFolder:
             ) from None
 
     def read(self, index: int) -> RunRecord:
-        """The record of run ``index`` (written by this process or read by :meth:`scan`)."""
+        """The record of run ``index`` (written by this process or read by :meth:`scan`).
+
+        Args:
+            index: the run's index; a record that is missing, cannot be read or is not a
+                valid record is a ValueError (naming the folder, or the record's file).
+        """
         name = record_name(index)
         try:
             return RunRecord.from_json((self.runs / name).read_bytes(), source=name)

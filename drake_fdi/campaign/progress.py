@@ -58,7 +58,12 @@ class Progress:
         )
 
     def update(self, record) -> None:
-        """A run completed."""
+        """A run completed.
+
+        Args:
+            record: its :class:`~drake_fdi.campaign.records.RunRecord` (counted as
+                failed unless ``record.ok``).
+        """
         self.done += 1
         self.failed += not record.ok
         if not self.show:
@@ -80,7 +85,11 @@ class Progress:
             self._print(self.line())
 
     def warn(self, message: str) -> None:
-        """A line of its own (a warning), on a terminal below the progress line."""
+        """A line of its own (a warning), on a terminal below the progress line.
+
+        Args:
+            message: the line, without its newline; written even with ``show`` False.
+        """
         if self._open_line:
             self.stream.write("\n")
             self._open_line = False

@@ -120,6 +120,12 @@ class RunRecord:
     def from_dict(cls, data, *, source: str = "record") -> RunRecord:
         """The record of plain data (:meth:`to_dict`'s, or drake_fdi 0.2.0's dict).
 
+        Args:
+            data: a dict with ``"schema"`` :data:`SCHEMA` and the fields by name, or one
+                without ``"schema"`` (drake_fdi 0.2.0's, converted); another schema is
+                refused (saying whether it is newer).
+            source: what the errors start with (the record's file name).
+
         Raises:
             ValueError: naming ``source`` and the first field that is missing or wrong.
         """
@@ -146,7 +152,12 @@ class RunRecord:
 
     @classmethod
     def from_json(cls, text, *, source: str = "record") -> RunRecord:
-        """The record of its JSON text (see :meth:`from_dict`)."""
+        """The record of its JSON text (see :meth:`from_dict`).
+
+        Args:
+            text: the JSON, as str or bytes (a file's content as read).
+            source: what the errors start with, as for :meth:`from_dict`.
+        """
         try:
             data = json.loads(text)
         except (ValueError, TypeError) as e:  # JSONDecodeError, UnicodeDecodeError

@@ -25,7 +25,15 @@ def _campaign(config_text: str, base_directory: str):
 
 def simulate_run(config_text: str, index: int, base_directory: str = "") -> RunRecord:
     """Run ``index`` of a campaign (its YAML text; relative paths in it from
-    ``base_directory``). Never raises: a failure is recorded with its error."""
+    ``base_directory``). Never raises: a failure is recorded with its error.
+
+    Args:
+        config_text: the campaign's YAML (parsed once per worker process: the last 4
+            with their ``base_directory`` are cached, with their identity).
+        index: the run's index (:func:`~drake_fdi.campaign.draws.run_spec`).
+        base_directory: the folder relative paths in ``config_text`` are read from;
+            empty: the worker's working folder.
+    """
     start = time.perf_counter()
     identity, scenario_text = "", None
     try:
