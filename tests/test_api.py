@@ -9,6 +9,7 @@ import enum
 import functools
 import importlib
 import inspect
+import json
 import pkgutil
 import re
 import subprocess
@@ -229,14 +230,11 @@ KEYWORD_CALLS = {
     ),
     "drake_fdi.experiment.build_arm_diagram": lambda plant, tmp: ((), {}),
     "drake_fdi.experiment.simulate_arm": lambda plant, tmp: ((), {"duration": 0.1}),
-    "drake_fdi.campaign.report.write_metrics": lambda plant, tmp: (([], tmp), {"deadline": 1.0}),
 }
 #: Known defects: the callables that still accept any keyword (strict: when one is fixed
-#: the test fails until its entry is removed).
-KEYWORD_DEFECTS = {
-    "drake_fdi.campaign.report.write_metrics": "its **throughput keys go into metrics.json "
-    "unchecked (a misspelt wall_time= leaves runs_per_minute None): campaign package",
-}
+#: the test fails until its entry is removed). None now: write_metrics, the last one,
+#: names its options (test_write_metrics_refuses_a_misspelt_option).
+KEYWORD_DEFECTS: dict[str, str] = {}
 #: The callables whose keywords are data, not options.
 FREE_KEYWORDS = {
     "drake_fdi.experiment.ExperimentDiagram.collect": "the keywords are the run's metadata",
@@ -279,6 +277,26 @@ def test_an_unknown_keyword_is_refused_by_name(name, robot_plant, tmp_path):
     function = public_callables()[name]
     with pytest.raises((TypeError, ValueError), match=r"\bbogus_option\b"):
         function(*args, **kwargs, bogus_option=1)
+
+
+def test_write_metrics_refuses_a_misspelt_option(tmp_path):
+    """write_metrics took ``**throughput`` into metrics.json unchecked: a misspelt
+    ``wall_time=`` left ``runs_per_minute`` None without a word. Its options are
+    keyword-only parameters now (and it left KEYWORD_CALLS: it takes no ``**kwargs``)."""
+    from campaign_fakes import SHORT, fake_run
+
+    from drake_fdi.campaign.report import write_metrics
+
+    text = SHORT.format(runs=2)
+    records = [fake_run(text, i, "") for i in range(2)]
+    with pytest.raises(TypeError, match=r"\bwall_tme\b"):
+        write_metrics(records, tmp_path, deadline=1.0, wall_tme=30.0, new_runs=2)
+    assert not (tmp_path / "metrics.json").exists()
+    metrics = write_metrics(records, tmp_path, deadline=1.0, wall_time=30.0, new_runs=2)
+    throughput = json.loads((tmp_path / "metrics.json").read_text())["throughput"]
+    assert throughput == metrics["throughput"]
+    assert throughput["runs_per_minute"] == 4.0 and "workers" not in throughput
+    assert (throughput["wall_time"], throughput["new_runs"]) == (30.0, 2)
 
 
 def test_examples_and_benchmarks_import_no_private_module():
@@ -387,7 +405,6 @@ def undocumented() -> dict:
 #: package, the simulate/paper/campaign commands). Strict both ways: a new undocumented
 #: callable fails the test, and so does one of these once documented (delete it here).
 NOT_YET_DOCUMENTED = {
-    "drake_fdi.campaign.report.write_metrics",
     "drake_fdi.cli.campaign.add_parser",
     "drake_fdi.cli.campaign.run",
     "drake_fdi.cli.main",

@@ -11,10 +11,39 @@ from drake_fdi.campaign.records import RunRecord
 __all__ = ["write_metrics"]
 
 
-def write_metrics(records, out, *, deadline: float, **throughput) -> dict:
+def write_metrics(
+    records,
+    out,
+    *,
+    deadline: float,
+    wall_time: float | None = None,
+    new_runs: int | None = None,
+    workers: int | None = None,
+) -> dict:
     """metrics.json, metrics.md and the figures of ``records`` (RunRecords) into ``out``,
     for the energy monitor, and in ``out/observer``, ``out/combined`` when every run
-    carries the observer."""
+    carries the observer.
+
+    Args:
+        records: the campaign's runs: :class:`~drake_fdi.campaign.records.RunRecord`
+            objects, or their :meth:`~drake_fdi.campaign.records.RunRecord.to_dict` dicts.
+        out: the folder (str or Path) to write into; it must exist (``observer/`` and
+            ``combined/`` are created in it).
+        deadline: a detection counts within this time (s) after the onset
+            (:func:`~drake_fdi.metrics.compute_metrics`).
+        wall_time: the wall time (s) the campaign's new runs took, stored in
+            ``metrics["throughput"]``; None: not stored.
+        new_runs: how many runs this call's campaign ran (not those read back on
+            resume), stored likewise; ``runs_per_minute`` is 60 × ``new_runs`` /
+            ``wall_time`` when both are given and non-zero, else None.
+        workers: the local workers that ran them, stored likewise; None (a Dask
+            scheduler's, whose count varies): not stored.
+
+    Returns:
+        The metrics as written to ``out/metrics.json``, with ``"throughput"`` (and
+        ``"observer"`` and ``"combined"``, their headline metrics, when every completed
+        run carries the observer).
+    """
     from drake_fdi.metrics import compute_metrics, metrics_markdown
     from drake_fdi.plotting import plot_confusion, plot_delays, plot_roc
 
@@ -23,11 +52,10 @@ def write_metrics(records, out, *, deadline: float, **throughput) -> dict:
     metrics = compute_metrics(records, deadline=deadline)
     ok = [r for r in records if r.ok]
     sim = [r.simulation_time for r in ok]
+    given = {"wall_time": wall_time, "new_runs": new_runs, "workers": workers}
     metrics["throughput"] = {
-        **{k: v for k, v in throughput.items() if v is not None},
-        "runs_per_minute": 60.0 * throughput.get("new_runs", 0) / throughput["wall_time"]
-        if throughput.get("wall_time") and throughput.get("new_runs")
-        else None,
+        **{k: v for k, v in given.items() if v is not None},
+        "runs_per_minute": 60.0 * new_runs / wall_time if wall_time and new_runs else None,
         "simulation_s_per_run_median": float(np.median(sim)) if sim else None,
         "overhead_s_per_run_median": float(np.median([r.wall_time - r.simulation_time for r in ok]))
         if ok
