@@ -405,18 +405,6 @@ def undocumented() -> dict:
 #: package, the simulate/paper/campaign commands). Strict both ways: a new undocumented
 #: callable fails the test, and so does one of these once documented (delete it here).
 NOT_YET_DOCUMENTED = {
-    "drake_fdi.cli.campaign.add_parser",
-    "drake_fdi.cli.campaign.run",
-    "drake_fdi.cli.main",
-    "drake_fdi.cli.monitor.add_parser",
-    "drake_fdi.cli.monitor.run",
-    "drake_fdi.cli.paper.add_parser",
-    "drake_fdi.cli.paper.run",
-    "drake_fdi.cli.play.add_parser",
-    "drake_fdi.cli.play.run",
-    "drake_fdi.cli.simulate.add_parser",
-    "drake_fdi.cli.simulate.parse_fault",
-    "drake_fdi.cli.simulate.run",
     "drake_fdi.experiment.ExperimentDiagram.collect",
     "drake_fdi.experiment.ExperimentDiagram.create_simulator",
     "drake_fdi.experiment.ExperimentDiagram.simulate",

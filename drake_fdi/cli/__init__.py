@@ -41,7 +41,18 @@ def make_parser() -> Parser:
 
 
 def main(argv=None) -> int:
-    """Entry point of ``drake-fdi``; returns the exit status."""
+    """Entry point of ``drake-fdi``; returns the exit status.
+
+    Args:
+        argv: the arguments after the program's name (a list of str); None:
+            ``sys.argv[1:]``.
+
+    Returns:
+        0, or 2 after printing one line ``drake-fdi: error: ...`` on stderr (a CliError
+        or ValueError: a bad argument, input or config). ``--help`` and ``--version``
+        exit through SystemExit(0), as argparse does, and ``campaign`` through
+        SystemExit(1) when runs failed and SystemExit(130) on Ctrl-C.
+    """
     try:
         args = make_parser().parse_args(argv)
         _COMMANDS[args.command].run(args)

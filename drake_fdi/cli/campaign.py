@@ -24,6 +24,11 @@ INTERRUPTED = 130
 
 
 def add_parser(sub) -> None:
+    """Adds the ``campaign`` subcommand.
+
+    Args:
+        sub: the ``drake-fdi`` parser's subparsers (``add_subparsers()``).
+    """
     camp = sub.add_parser(
         NAME,
         help="Monte Carlo campaign of randomized runs with FDI metrics",
@@ -81,6 +86,13 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> None:
+    """Runs the subcommand; CliError (one line) for a bad argument, config or folder;
+    SystemExit(:data:`RUNS_FAILED`) when some runs failed (unless
+    ``--accept-failures``), SystemExit(:data:`INTERRUPTED`) on Ctrl-C.
+
+    Args:
+        args: the parsed command line (``argparse.Namespace``).
+    """
     workers = number("--workers", args.workers, low=1, low_open=False, integer=True)
     runs = (
         None

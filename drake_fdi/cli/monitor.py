@@ -34,6 +34,11 @@ file:///PATH.lcmlog (an LCM log, e.g. of drake-fdi play).
 
 
 def add_parser(sub) -> None:
+    """Adds the ``monitor`` subcommand.
+
+    Args:
+        sub: the ``drake-fdi`` parser's subparsers (``add_subparsers()``).
+    """
     p = sub.add_parser(
         NAME,
         help="watch a robot's LCM status stream: live detection and isolation",
@@ -102,6 +107,11 @@ def _positive(flag, text):
 
 
 def run(args) -> None:
+    """Runs the subcommand; CliError (one line) for a bad argument or input file (or LCM URL).
+
+    Args:
+        args: the parsed command line (``argparse.Namespace``).
+    """
     from drake_fdi.lcm_messages import STATUS_FORMATS, TORQUES, check_lcm_url
 
     window = number("--window", args.window, low=0)

@@ -13,6 +13,11 @@ NAME = "paper"
 
 
 def add_parser(sub) -> None:
+    """Adds the ``paper`` subcommand.
+
+    Args:
+        sub: the ``drake-fdi`` parser's subparsers (``add_subparsers()``).
+    """
     paper = sub.add_parser(
         NAME,
         help="reproduce the paper's Figs. 1-3 and Table I",
@@ -29,6 +34,12 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> None:
+    """Runs the subcommand; CliError (one line) for a bad argument or output folder, or
+    an experiment whose simulation failed.
+
+    Args:
+        args: the parsed command line (``argparse.Namespace``).
+    """
     processes = number("--processes", args.processes, low=1, low_open=False, integer=True)
     output_folder(args.out).discard()  # checked before the runs
     use_file_backend()

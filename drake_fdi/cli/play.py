@@ -29,6 +29,11 @@ reads it), memq:// (one process), udpm://GROUP:PORT?ttl=N (a network).
 
 
 def add_parser(sub) -> None:
+    """Adds the ``play`` subcommand.
+
+    Args:
+        sub: the ``drake-fdi`` parser's subparsers (``add_subparsers()``).
+    """
     p = sub.add_parser(
         NAME,
         help="publish a recorded log as a robot's LCM status messages",
@@ -54,6 +59,11 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> None:
+    """Runs the subcommand; CliError (one line) for a bad argument or input file (or LCM URL).
+
+    Args:
+        args: the parsed command line (``argparse.Namespace``).
+    """
     from drake_fdi.lcm_messages import STATUS_FORMATS, check_lcm_url
 
     if args.message not in STATUS_FORMATS:

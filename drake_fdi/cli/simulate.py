@@ -61,7 +61,15 @@ _RUN_FLAGS = {
 def parse_fault(text: str, *, duration: float | None = None):
     """A fault object from ``KIND:joint=J:magnitude=K[:start=S][:end=E]...``.
 
-    ``duration``: the run's length; the onset must come before it.
+    Args:
+        text: the ``--fault`` value (:data:`FAULT_HELP`): a kind of
+            :data:`~drake_fdi.faults.FAULT_KINDS`, then ``FIELD=VALUE`` parts, each at
+            most once: ``joint=`` (or ``actuator=``) an arm joint, 0-based;
+            ``magnitude=`` the kind's size field (a locked joint has none);
+            ``start=`` (s) defaults to
+            :data:`~drake_fdi.arm.PAPER_FAULT_START`. CliError naming it otherwise.
+        duration: the run's length (s); the onset must come before it. None: not
+            checked.
     """
     prefix = f"--fault {text!r}"
     parts = text.split(":")
@@ -126,6 +134,11 @@ def parse_fault(text: str, *, duration: float | None = None):
 
 
 def add_parser(sub) -> None:
+    """Adds the ``simulate`` subcommand.
+
+    Args:
+        sub: the ``drake-fdi`` parser's subparsers (``add_subparsers()``).
+    """
     types = ", ".join(f"f{j} {name}" for j, name in FAULT_TYPES.items())
     sim = sub.add_parser(
         NAME,
@@ -216,6 +229,11 @@ def _options(args) -> dict:
 
 
 def run(args) -> None:
+    """Runs the subcommand; CliError (one line) for a bad argument or input file.
+
+    Args:
+        args: the parsed command line (``argparse.Namespace``).
+    """
     if args.observer and args.no_monitor:
         raise CliError("--observer runs beside the monitor: drop --no-monitor")
     if args.scenario is not None:
