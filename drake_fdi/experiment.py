@@ -110,7 +110,19 @@ def add_controller(builder, plant, gains, *, trajectory):
     """The tracking controller of ``gains`` (PidGains: Drake's PidController;
     InverseDynamicsGains: its InverseDynamicsController with the reference's
     acceleration) and the reference source; returns (controller, source, the
-    generalized-force port, the estimated-state input port)."""
+    generalized-force port, the estimated-state input port).
+
+    Args:
+        builder: the DiagramBuilder holding ``plant``; the source (``"reference"``) and
+            the controller (``"pid"``, or ``"inverse_dynamics"`` and
+            ``"reference_split"``) are added to it, the reference connected.
+        plant: the finalized MultibodyPlant; the InverseDynamicsController models it.
+        gains: :class:`PidGains` or :class:`InverseDynamicsGains`, each gain one value
+            for every joint or one per generalized velocity (ValueError otherwise, or
+            for another type).
+        trajectory: the reference q_d(t), a PiecewisePolynomial of the positions; the
+            source outputs [q_d; q̇_d] (and q̈_d, fed forward, with inverse dynamics).
+    """
     from pydrake.systems.controllers import InverseDynamicsController
     from pydrake.systems.primitives import Demultiplexer
 
@@ -209,6 +221,10 @@ class ExperimentDiagram:
         throws instead of crawling. A vibration fault faster than the steps can follow
         (fewer than :data:`STEPS_PER_VIBRATION_PERIOD` steps per period at
         ``max_step_size``) is refused with a ValueError.
+
+        Args:
+            config: the SimulatorConfig (integrator, accuracy, ``max_step_size``, error
+                control); None: :func:`default_simulator_config`.
         """
         config = config or default_simulator_config()
         for fault in self.injector.faults:
@@ -249,7 +265,13 @@ class ExperimentDiagram:
 
     def collect(self, context, **metadata) -> SimulationResult:
         """The logged signals of a finished simulation in ``context``, its metadata and
-        (with a monitor) the diagnosis."""
+        (with a monitor) the diagnosis.
+
+        Args:
+            context: the root context of the simulation of ``diagram`` (the Simulator's).
+            **metadata: entries of the result's metadata, over the diagram's own
+                (:meth:`simulate` gives ``wall_time`` and ``duration``); plain data.
+        """
         data, time = {}, None
         for name, (logger, index) in self.signals.items():
             log = logger.FindLog(context)
@@ -277,6 +299,16 @@ class ExperimentDiagram:
 
         ``progress(t, duration)`` is called as the simulation advances;
         ``result.metadata["wall_time"]`` is the time spent in the simulator (s).
+
+        Args:
+            duration: simulated time (s), in (0, 1e7].
+            simulator_config: as for :meth:`create_simulator` (None: its default).
+            progress: called with the simulated time reached and ``duration`` every
+                1 % of ``duration`` (at least 0.05 s of simulated time apart) and at the
+                end; None: not called.
+
+        Raises:
+            SimulationError: the integrator failed, saying when and the likely cause.
         """
         duration = check_range("duration", duration, 0.0, 1e7)
         simulator = self.create_simulator(simulator_config)

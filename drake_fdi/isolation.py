@@ -330,6 +330,10 @@ class FaultIsolator(Diagram):
 
         After the horizon: the final outputs. Before it (the run stopped early): the
         final rule applied to the sums seen so far, marked ``partial``.
+
+        Args:
+            root_context: the context of the whole diagram holding this block (e.g.
+                ``simulator.get_context()``).
         """
         context = self._core.GetMyContextFromRoot(root_context)
         return self._core.diagnose(context, self.labels)

@@ -92,7 +92,12 @@ class EnergyMonitor:
 
     def port(self, name: str):
         """The output port of the monitor signal ``name`` (see :meth:`output_ports`);
-        ValueError naming the signals there are."""
+        ValueError naming the signals there are.
+
+        Args:
+            name: a key of :meth:`output_ports`, e.g. ``"residual"`` or
+                ``"observer_detected"``.
+        """
         ports = self.output_ports()
         if name not in ports:
             raise ValueError(
@@ -102,7 +107,11 @@ class EnergyMonitor:
 
     def diagnose_observer(self, root_context) -> Diagnosis | None:
         """The momentum observer's verdict (None without the observer), with its record
-        of invalid measurements."""
+        of invalid measurements.
+
+        Args:
+            root_context: the whole diagram's context (e.g. ``simulator.get_context()``).
+        """
         sampled = self.sampled or self.feed
         if sampled is not None:
             return sampled.diagnose_observer(root_context)
@@ -115,7 +124,11 @@ class EnergyMonitor:
     def diagnose(self, root_context) -> Diagnosis:
         """The monitor's verdict in ``root_context`` (the whole diagram's context, e.g.
         ``simulator.get_context()``), partial if the isolation horizon has not ended, with
-        the record of invalid measurements."""
+        the record of invalid measurements.
+
+        Args:
+            root_context: the whole diagram's context (e.g. ``simulator.get_context()``).
+        """
         sampled = self.sampled or self.feed
         if sampled is not None:
             return sampled.diagnose(root_context)

@@ -250,7 +250,12 @@ class MomentumObserver(Diagram):
 
     def health(self, root_context) -> dict:
         """``live``, ``interruptions``, ``invalid_time``, ``restarted`` in
-        ``root_context`` (as :meth:`EnergyResidual.health`)."""
+        ``root_context`` (as :meth:`EnergyResidual.health`).
+
+        Args:
+            root_context: the context of the whole diagram holding this block (e.g.
+                ``simulator.get_context()``).
+        """
         return self._core.health(self._core.GetMyContextFromRoot(root_context))
 
 
@@ -416,7 +421,12 @@ class ObserverDiagnoser(LeafSystem):
 
     def diagnose(self, root_context) -> Diagnosis:
         """The verdict in ``root_context`` (the whole diagram's), partial if the horizon
-        has not ended (the final rule on the samples seen)."""
+        has not ended (the final rule on the samples seen).
+
+        Args:
+            root_context: the context of the whole diagram holding this block (e.g.
+                ``simulator.get_context()``).
+        """
         context = self.GetMyContextFromRoot(root_context)
         flags = context.get_discrete_state(self._flags).value()
         common = dict(horizon=self._horizon, labels=tuple(self.labels))
@@ -460,7 +470,23 @@ def add_momentum_observer(
 ):
     """Adds a :class:`MomentumObserver` and its :class:`ObserverDiagnoser` to
     ``builder``, wired to ``state`` and ``commanded_actuation`` (output ports); returns
-    (observer, diagnoser)."""
+    (observer, diagnoser).
+
+    Args:
+        builder: the DiagramBuilder holding ``plant``; the blocks are added as
+            ``"momentum_observer"`` and ``"observer_diagnoser"``.
+        plant: as for :class:`MomentumObserver`.
+        friction: as for :class:`MomentumObserver` (a friction model or an
+            :class:`~drake_fdi.model.EnergyModel`).
+        state: the output port of [q; v] the observer reads (the plant's, or measured).
+        commanded_actuation: the output port of the commanded u (size nu).
+        config: the :class:`ObserverConfig` (gain, sample period, thresholds),
+            validated; None: its defaults.
+        rule: the isolation rule, as for :class:`ObserverDiagnoser`; None: the
+            :class:`~drake_fdi.config.IsolatorConfig` defaults.
+        plant_context: as for :class:`MomentumObserver`.
+        allow_discrete_plant: as for :class:`MomentumObserver`.
+    """
     config = configured(ObserverConfig, config, {}, who="add_momentum_observer")
     observer = builder.AddNamedSystem(
         "momentum_observer",

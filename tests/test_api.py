@@ -405,11 +405,6 @@ def undocumented() -> dict:
 #: package, the simulate/paper/campaign commands). Strict both ways: a new undocumented
 #: callable fails the test, and so does one of these once documented (delete it here).
 NOT_YET_DOCUMENTED = {
-    "drake_fdi.experiment.ExperimentDiagram.collect",
-    "drake_fdi.experiment.ExperimentDiagram.create_simulator",
-    "drake_fdi.experiment.ExperimentDiagram.simulate",
-    "drake_fdi.experiment.add_controller",
-    "drake_fdi.isolation.FaultIsolator.diagnose",
     "drake_fdi.kernel.KernelRun.signals",
     "drake_fdi.kernel.MonitorKernel.diagnosis",
     "drake_fdi.kernel.MonitorKernel.health",
@@ -441,12 +436,6 @@ NOT_YET_DOCUMENTED = {
     "drake_fdi.metrics.method_view",
     "drake_fdi.metrics.metrics_markdown",
     "drake_fdi.metrics.roc_curve",
-    "drake_fdi.monitor.EnergyMonitor.diagnose",
-    "drake_fdi.monitor.EnergyMonitor.diagnose_observer",
-    "drake_fdi.monitor.EnergyMonitor.port",
-    "drake_fdi.observer.MomentumObserver.health",
-    "drake_fdi.observer.ObserverDiagnoser.diagnose",
-    "drake_fdi.observer.add_momentum_observer",
     "drake_fdi.offline.monitor_of_log",
     "drake_fdi.paper.fault_spec",
     "drake_fdi.paper.reproduce",
