@@ -37,8 +37,24 @@ def monitor_of_log(
     config=None,
 ) -> MonitorKernel:
     """The :class:`~drake_fdi.kernel.MonitorKernel` :func:`analyze_log` runs (its
-    arguments; ``config`` a :class:`~drake_fdi.monitor.MonitorConfig` whose window,
-    detector period and isolator the other arguments replace when given)."""
+    arguments; ``config`` a :class:`~drake_fdi.monitor.MonitorConfig` whose window and
+    detector period ``window`` and ``detection_period`` always replace, their defaults
+    too, and whose isolator ``isolator`` replaces when given).
+
+    Args:
+        plant: the robot's finalized MultibodyPlant (nq = nv).
+        model: the monitor's model, as for :func:`analyze_log`.
+        window: T (s) of the residual, finite and > 0.
+        threshold: a constant th (J, finite and > 0), a
+            :class:`~drake_fdi.calibration.ThresholdCalibration` (for this ``window``:
+            ValueError otherwise) or a :class:`~drake_fdi.kernel.ThresholdModel`.
+        patterns: the pattern set, made for ``plant`` (default: f1 and f2 per actuator,
+            with the model's friction).
+        isolator: the isolation options; None: ``config``'s.
+        detection_period: the decisions' period (s), finite and > 0.
+        config: a :class:`~drake_fdi.monitor.MonitorConfig` for everything else; None:
+            its defaults.
+    """
     from drake_fdi.monitor import MonitorConfig
 
     config = replace(configured(MonitorConfig, config, {}, who="analyze_log: config"))

@@ -57,7 +57,14 @@ EFFICIENCY_LOSS = 0.05
 
 
 def fault_spec(label: str, max_torque) -> dict:
-    """Plain data of the paper's fault ``label`` (e.g. "J2-f1") starting at 10 s."""
+    """Plain data of the paper's fault ``label`` (e.g. "J2-f1") starting at 10 s.
+
+    Args:
+        label: one of :data:`PAPER_LABELS` (ValueError otherwise).
+        max_torque: the nominal run's largest |u| per actuator (N m); a resistance (f1)
+            is :data:`RESISTANCE_SHARE` × that of its joint (unused for an f2, a loss of
+            efficiency of :data:`EFFICIENCY_LOSS`).
+    """
     if label not in PAPER_LABELS:
         raise ValueError(f"label must be one of {PAPER_LABELS}, got {label!r}")
     actuator = int(label[1]) - 1
@@ -140,6 +147,13 @@ def reproduce(
     The files appear in ``out`` together when all runs are done, listed in
     ``out/manifest.json`` (see :mod:`drake_fdi._outputs`); a failed or killed run leaves
     ``out`` as it was. Returns the results dict (as written to ``out/results.json``).
+
+    Args:
+        out: the output folder (str or Path), checked before any simulation.
+        processes: the worker processes of the 8 fault runs (below 1 counts as 1); the
+            nominal run goes first, in this process.
+        progress: called with a one-line message at each step (the nominal run, each
+            run done, the end); None: silent.
     """
     from drake_fdi._outputs import OutputFolder
 
@@ -151,7 +165,12 @@ def reproduce(
 
 def scenario(faults=()):
     """The paper's run as a Scenario: the arm, its trajectory and PID, ``faults``, the
-    isolation horizon of 9.5 s."""
+    isolation horizon of 9.5 s.
+
+    Args:
+        faults: the fault objects (:mod:`drake_fdi.faults`) to inject, an iterable;
+            empty: the nominal run.
+    """
     from drake_fdi.config import IsolatorConfig, MonitorConfig
     from drake_fdi.scenario import Scenario
 

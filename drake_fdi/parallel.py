@@ -19,7 +19,17 @@ CASE_KEYS = ("faults", "monitor", "duration", "model_mass_error", "model_frictio
 
 def scenario_of_case(case: dict, *, extra: Sequence[str] = ("labels",)):
     """The Scenario of a 0.2 case dict (``{"faults": [...], "monitor": {...},
-    "duration": s, "model_mass_error": e, "model_friction_error": e}``)."""
+    "duration": s, "model_mass_error": e, "model_friction_error": e}``).
+
+    Args:
+        case: the case, keys of :data:`CASE_KEYS`, each optional: ``faults`` a list of
+            :func:`~drake_fdi.faults.make_fault` keyword dicts, ``monitor`` plain data of
+            a :class:`~drake_fdi.config.MonitorConfig`, ``duration`` (s, default the
+            Scenario's), ``model_mass_error`` and ``model_friction_error`` the
+            monitor's model errors (:class:`~drake_fdi.scenario.ModelConfig`'s).
+        extra: other keys the case may carry for the caller (ignored); any other key is
+            a ValueError.
+    """
     from drake_fdi._validation import from_plain
     from drake_fdi.config import MonitorConfig
     from drake_fdi.faults import make_fault
@@ -42,7 +52,11 @@ def scenario_of_case(case: dict, *, extra: Sequence[str] = ("labels",)):
 
 
 def run_case(case: dict, *, extra: Sequence[str] = ("labels",)):
-    """Deprecated: ``simulate_scenario(scenario_of_case(case))``."""
+    """Deprecated: ``simulate_scenario(scenario_of_case(case))``.
+
+    Args:
+        case, extra: as for :func:`scenario_of_case`.
+    """
     from drake_fdi.scenario import simulate_scenario
 
     warn_renamed("drake_fdi.parallel.run_case", "drake_fdi.simulate_scenario(Scenario(...))")

@@ -204,6 +204,12 @@ class InjectedFault:
         check_range("velocity_tolerance", self.velocity_tolerance, 0.0, 1e3)
 
     def describe(self, joint_names=None) -> str:
+        """One line saying what is injected, where and when (for the command's output).
+
+        Args:
+            joint_names: the message's joint names, to name ``joint`` beside its index;
+                None (or too short): the index alone.
+        """
         name = f"joint {self.joint}"
         if joint_names is not None and self.joint < len(joint_names):
             name += f" ({joint_names[self.joint]})"
@@ -217,7 +223,13 @@ class InjectedFault:
         return f"{what} on {name} from t = {self.start:g} s{until}"
 
     def apply(self, recording: Recording) -> Recording:
-        """The recording with the commanded torque changed (a new Recording)."""
+        """The recording with the commanded torque changed (a new Recording).
+
+        Args:
+            recording: the :class:`Recording` played; ``joint`` must be one of its
+                joints (ValueError otherwise). Its samples at t ≥ ``start`` (and
+                < ``end``) are changed; it is not modified itself.
+        """
         if self.joint >= recording.num_joints:
             raise ValueError(
                 f"joint must be < {recording.num_joints} (the recording's joints: "
@@ -240,7 +252,18 @@ class InjectedFault:
 def parse_injection(text: str, joint_names=(), *, flag: str = "--inject") -> InjectedFault:
     """An :class:`InjectedFault` from ``KIND:joint=J:magnitude=K[:start=S][:end=E]``
     (``joint``: a 0-based index, as ``drake-fdi simulate --fault``, or a joint's name;
-    ``fraction=`` is ``magnitude=`` for ``efficiency``)."""
+    ``fraction=`` is ``magnitude=`` for ``efficiency``).
+
+    Args:
+        text: the injection, ``KIND`` (``efficiency`` or ``resistance``) then
+            ``FIELD=VALUE`` parts, each at most once: ``joint`` and ``magnitude`` are
+            needed, ``start``, ``end`` (and ``velocity_tolerance`` for ``resistance``)
+            optional (:class:`InjectedFault`).
+        joint_names: the recording's joint names: ``joint=`` may name one, and an index
+            must be one of theirs; empty: any index (checked by
+            :meth:`InjectedFault.apply`).
+        flag: what the errors name first (with ``text``).
+    """
     where = f"{flag} {text!r}"
     parts = [p.strip() for p in str(text).split(":")]
     kind = parts[0]
