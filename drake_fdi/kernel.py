@@ -62,7 +62,7 @@ __all__ = ["Batch", "KernelRun", "MonitorKernel", "ThresholdModel"]
 
 #: Up to this many states per call, E comes from plant calls (~5 µs each on the arm);
 #: beyond, from the batched regressor (~150 µs per call on the arm, nearly whatever the
-#: number of rows up to a few hundred).
+#: number of rows up to a few hundred; measured with drake_fdi 0.3.0).
 PLANT_CALLS_UP_TO = 24
 
 
@@ -96,7 +96,15 @@ class ThresholdModel:
         self.integral = self.mass_error > 0 or self.friction_error > 0 or bool(gain.any())
 
     def integrand(self, kernel, x, friction_torque) -> np.ndarray:
-        """b at valid states x (N, nx), with τ̂_F(q̇) evaluated."""
+        """b at valid states x (N, nx), with τ̂_F(q̇) evaluated.
+
+        Args:
+            kernel: the :class:`MonitorKernel` (its ``nq``, ``nv`` and model: Ĝ(q) from
+                its Lagrangian with a mass error).
+            x: valid states [q; q̇] (N, nx).
+            friction_torque: the model's τ̂_F(q̇) at them (N, nv); only its magnitude
+                counts.
+        """
         speed = np.abs(x[:, kernel.nq :])
         b = np.zeros(len(x))
         if self.mass_error > 0:
@@ -109,7 +117,13 @@ class ThresholdModel:
         return b
 
     def kinetic_bound(self, kernel, x) -> np.ndarray:
-        """κ = Δσ(q)|q̇|² at states x (N, nx) (zeros without a mass error)."""
+        """κ = Δσ(q)|q̇|² at states x (N, nx) (zeros without a mass error).
+
+        Args:
+            kernel: the :class:`MonitorKernel` (its ``nq`` and model: λ_max(M̂(q)) from
+                its Lagrangian).
+            x: valid states [q; q̇] (N, nx).
+        """
         if not self.kinetic or not len(x):
             return np.zeros(len(x))
         largest = np.linalg.eigvalsh(kernel.lagrangian.mass_matrix(x[:, : kernel.nq]))[:, -1]
@@ -155,7 +169,13 @@ class KernelRun(SimpleNamespace):
         """Every monitor signal on ``time`` (default the samples' times), as (len, k)
         arrays: W, r_E, th and valid interpolated from the samples; the observer's r held
         from its last instant (its output is sampled; NaN before the first); the
-        decisions held at their values after each batch (what the monitor outputs)."""
+        decisions held at their values after each batch (what the monitor outputs).
+
+        Args:
+            time: the times (s) to give the signals at, any order (e.g. a result's log
+                instants); before the first sample W, r_E and th are NaN and valid 0,
+                after the last they keep its values. None: the samples' times.
+        """
         time = self.time if time is None else np.asarray(time, dtype=float)
         out = {
             "fault_energy": np.interp(time, self.time, self.fault_energy, left=np.nan),
@@ -320,7 +340,17 @@ class MonitorKernel:
     def run(self, t, x, u, *, supplied_energy=None, batch_period=None) -> KernelRun:
         """A whole log through the kernel from its initial state, in batches of
         ``batch_period`` (default the config's) — the decisions a monitor with that
-        batch period would have held — with W, r_E and th at every sample."""
+        batch period would have held — with W, r_E and th at every sample.
+
+        Args:
+            t, x, u: the log: times (N,), increasing; states (N, nx); commanded
+                actuations (N, nu), as arrays (invalid rows are skipped, as by
+                :meth:`update`).
+            supplied_energy: as for :meth:`update`, at the samples (N,); None: the
+                trapezoid of the samples.
+            batch_period: the batches' period (s), finite and > 0: a batch ends at each
+                multiple of it; None: ``config.batch_period``.
+        """
         t = np.asarray(t, dtype=float).ravel()
         period = self.config.batch_period if batch_period is None else batch_period
         period = check_finite_positive("batch_period", period)
@@ -368,7 +398,13 @@ class MonitorKernel:
         )
 
     def last_time(self, state) -> float:
-        """The time of the last sample fed (-inf before any)."""
+        """The time of the last sample fed (-inf before any).
+
+        Args:
+            state: the kernel's state vector (:meth:`initial_state` fed by
+                :meth:`update`, :attr:`KernelRun.state`, or a Drake block's discrete
+                state); it is not changed.
+        """
         return float(self.layout.view(state).clock[0])
 
     # -- the batch --------------------------------------------------------------------
@@ -1191,7 +1227,13 @@ class MonitorKernel:
     # -- what it concluded ------------------------------------------------------------
     def health(self, state) -> dict:
         """``live``, ``interruptions`` (stretches of invalid samples), ``invalid_time``
-        (s) and ``restarted`` (the last (re)start, s) in ``state``."""
+        (s) and ``restarted`` (the last (re)start, s) in ``state``.
+
+        Args:
+            state: the kernel's state vector (:meth:`initial_state` fed by
+                :meth:`update`, :attr:`KernelRun.state`, or a Drake block's discrete
+                state); it is not changed.
+        """
         res = self.layout.view(state).residual
         return {
             "live": bool(res[0] > 0.5),
@@ -1203,7 +1245,13 @@ class MonitorKernel:
     def diagnosis(self, state) -> Diagnosis:
         """The energy monitor's verdict in ``state`` (``partial`` if the isolation horizon
         has not ended: the final rule on what was seen), with its record of invalid
-        measurements."""
+        measurements.
+
+        Args:
+            state: the kernel's state vector (:meth:`initial_state` fed by
+                :meth:`update`, :attr:`KernelRun.state`, or a Drake block's discrete
+                state); it is not changed.
+        """
         s = self.layout.view(state)
         t_f = float(s.detector[1])
         health = self.health(state)
@@ -1239,7 +1287,13 @@ class MonitorKernel:
         return _with_health(diagnosis, health)
 
     def observer_diagnosis(self, state) -> Diagnosis | None:
-        """The momentum observer's verdict in ``state`` (None without the observer)."""
+        """The momentum observer's verdict in ``state`` (None without the observer).
+
+        Args:
+            state: the kernel's state vector (:meth:`initial_state` fed by
+                :meth:`update`, :attr:`KernelRun.state`, or a Drake block's discrete
+                state); it is not changed.
+        """
         if not self.observe:
             return None
         s = self.layout.view(state)
@@ -1312,7 +1366,13 @@ class MonitorKernel:
     def outputs(self, state) -> np.ndarray:
         """The monitor's signals in ``state``, concatenated in :meth:`output_sizes`'s
         order (what its Drake block outputs): held at their values at the last
-        decision instant."""
+        decision instant.
+
+        Args:
+            state: the kernel's state vector (:meth:`initial_state` fed by
+                :meth:`update`, :attr:`KernelRun.state`, or a Drake block's discrete
+                state); it is not changed.
+        """
         s = self.layout.view(state)
         m = self.m
         _, w, r, th, valid = s.outputs

@@ -17,8 +17,9 @@ keeps its whole state in the core's discrete state, so the block is an ordinary 
 system (any number of contexts, simulations restarted from a context). Its outputs are
 state outputs (held between batches; a logger reads them without running Python). With
 ``supplied_energy="continuous"`` the supplied energy ∫q̇ᵀ(Bu − τ_F − Dq̇) is integrated
-in C++ by the simulator (exact to its accuracy, at ~2 µs per derivative evaluation) and
-collected with the samples; by default it is the trapezoid of the samples, as offline.
+in C++ by the simulator (exact to its accuracy, at ~2 µs per derivative evaluation,
+measured with drake_fdi 0.3.0) and collected with the samples; by default it is the
+trapezoid of the samples, as offline.
 """
 
 from __future__ import annotations
@@ -42,8 +43,9 @@ __all__ = ["READ_PERIOD", "MonitorFeed", "SampledMonitor"]
 _SUPPLIED = ("samples", "continuous")
 
 #: How often (s of simulated time) a simulation reads the log feeding its monitor, at
-#: least: larger batches amortize numpy's per-call cost (measured on the paper's arm:
-#: the kernel costs ~27 µs per sample in batches of 16, ~3 in batches of 256).
+#: least: larger batches amortize numpy's per-call cost (measured on the paper's arm
+#: with drake_fdi 0.3.0: the kernel costs ~27 µs per sample in batches of 16, ~3 in
+#: batches of 256).
 READ_PERIOD = 0.25
 
 
@@ -232,15 +234,30 @@ class SampledMonitor(Diagram):
 
     def kernel_state(self, root_context) -> np.ndarray:
         """The kernel's state at the end of what ``root_context`` has seen (a copy),
-        the samples since the last batch included."""
+        the samples since the last batch included.
+
+        Args:
+            root_context: the whole diagram's context (e.g. ``simulator.get_context()``);
+                it is not changed.
+        """
         return self._core.final_state(self._core.GetMyContextFromRoot(root_context))
 
     def diagnose(self, root_context) -> Diagnosis:
-        """The energy monitor's verdict in ``root_context`` (the whole diagram's)."""
+        """The energy monitor's verdict in ``root_context`` (the whole diagram's).
+
+        Args:
+            root_context: the whole diagram's context (e.g. ``simulator.get_context()``);
+                it is not changed.
+        """
         return self.kernel.diagnosis(self.kernel_state(root_context))
 
     def diagnose_observer(self, root_context) -> Diagnosis | None:
-        """The momentum observer's verdict (None without the observer)."""
+        """The momentum observer's verdict (None without the observer).
+
+        Args:
+            root_context: the whole diagram's context (e.g. ``simulator.get_context()``);
+                it is not changed.
+        """
         return self.kernel.observer_diagnosis(self.kernel_state(root_context))
 
 
@@ -328,7 +345,12 @@ class MonitorFeed:
         self._decisions: list = []  # (t, outputs) after each read
 
     def advance(self, root_context) -> None:
-        """Feeds the samples logged since the last call (and clears them from the log)."""
+        """Feeds the samples logged since the last call (and clears them from the log).
+
+        Args:
+            root_context: the root context of the simulation (of the Simulator created
+                last, after :meth:`reset`): its log of samples is read and cleared.
+        """
         log = self._logger.FindMutableLog(root_context)
         if not log.num_samples():
             return
@@ -369,23 +391,46 @@ class MonitorFeed:
             self._decisions.append((t[-1], self.kernel.outputs(self._state)))
 
     def state(self, root_context) -> np.ndarray:
-        """The kernel's state after feeding everything logged so far."""
+        """The kernel's state after feeding everything logged so far (:meth:`advance`;
+        the feed's own vector, not a copy).
+
+        Args:
+            root_context: the root context of the simulation (of the Simulator created
+                last, after :meth:`reset`): its log of samples is read and cleared.
+        """
         self.advance(root_context)
         return self._state
 
     def diagnose(self, root_context) -> Diagnosis:
-        """The energy monitor's verdict on everything simulated so far."""
+        """The energy monitor's verdict on everything simulated so far.
+
+        Args:
+            root_context: the root context of the simulation (of the Simulator created
+                last, after :meth:`reset`): its log of samples is read and cleared.
+        """
         return self.kernel.diagnosis(self.state(root_context))
 
     def diagnose_observer(self, root_context) -> Diagnosis | None:
-        """The momentum observer's verdict (None without the observer)."""
+        """The momentum observer's verdict (None without the observer).
+
+        Args:
+            root_context: the root context of the simulation (of the Simulator created
+                last, after :meth:`reset`): its log of samples is read and cleared.
+        """
         return self.kernel.observer_diagnosis(self.state(root_context))
 
     def logged_signals(self, root_context, time) -> dict:
         """The monitor's signals on the times ``time`` (the result's log instants): W,
         r_E, th and valid computed there by the kernel as it ran, the observer's r held
         from its last instant; the decisions (detection, isolation, the observer's) held
-        at their values after each read of the samples (every ``read_period``)."""
+        at their values after each read of the samples (every ``read_period``).
+
+        Args:
+            root_context: as for :meth:`advance` (what is logged is fed first).
+            time: the times (s) to give the signals at: the result's log instants
+                (every ``report_period``), where W, r_E and th were computed. Without
+                ``record`` (or before any sample) the result is empty.
+        """
         from drake_fdi.kernel import KernelRun
 
         self.advance(root_context)

@@ -80,10 +80,6 @@ SOURCE = re.compile(r"benchmarks/results/|drake_fdi 0\.\d")
 #: (edited meanwhile by their owner): (module, the cost as quoted). Strict both ways: a
 #: new one fails the test, and so does one of these once it says its source.
 COSTS_WITHOUT_SOURCE = {
-    ("kernel.py", "5 µs"),  # PLANT_CALLS_UP_TO: plant calls and the batched regressor
-    ("kernel.py", "150 µs"),
-    ("sampled.py", "2 µs"),  # the module docstring: the continuous supplied energy
-    ("sampled.py", "27 µs"),  # READ_PERIOD: the kernel per sample by batch size
     ("sensing.py", "14× the wall time"),  # the module docstring: continuous filters
 }
 
