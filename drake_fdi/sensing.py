@@ -19,7 +19,8 @@ What each reader sees:
 The filters are discrete, at the sensors' rate, as a robot's would be (a ``LinearSystem``
 with period h: y_k = a y_{k−1} + (1 − a) u_k, a = exp(−2π f_c h)). Measured: continuous
 ``FirstOrderLowPassFilter``s fed by 1 kHz holds made the error-controlled integrator take
-six times the steps and cost 14× the wall time of the noise-free run. Measured by an
+six times the steps and cost 14× the wall time of the noise-free run (measured with
+drake_fdi 0.2.0). Measured by an
 earlier study (exact model, offline, 1 s window, σ = 1e-5 rad): a filter on the velocity
 alone leaves a floor of 0.31–0.54 J, mostly from its lag against q and u; the aligned
 filter 0.09 J at 10 Hz.
@@ -115,7 +116,21 @@ class SensingConfig:
 
 @dataclass
 class Sensing:
-    """The output ports of :func:`add_sensing` and its filters (to initialize)."""
+    """The output ports of :func:`add_sensing` and its filters (to initialize).
+
+    Attributes:
+        controller_state: the output port of [q_meas; v̂ low-passed at
+            ``controller_cutoff``] (nq + nv), for the controller's estimated state.
+        monitor_state: the output port of [q_meas; v̂] (nq + nv) the monitor reads,
+            through the aligned filter when ``monitor_cutoff`` > 0.
+        monitor_actuation: the output port of u_meas (nu), the command held at ``rate``
+            plus torque noise, through the same filter.
+        commanded_actuation: the output port of the command held at ``rate`` (nu), for
+            the actuators.
+        systems: the blocks :meth:`initialize` sets, by role: ``"position_hold"``,
+            ``"velocity"``, ``"controller_filter"`` and, with ``monitor_cutoff`` > 0,
+            ``"monitor_filter"``.
+    """
 
     controller_state: object
     monitor_state: object
@@ -125,7 +140,14 @@ class Sensing:
 
     def initialize(self, root_context, q0, nv: int) -> None:
         """Starts the filters, the hold and the differentiator at rest at ``q0`` (else
-        their zero initial states read as a jump that the monitor sees as energy)."""
+        their zero initial states read as a jump that the monitor sees as energy).
+
+        Args:
+            root_context: the root context of the diagram holding the sensing (the
+                Simulator's), changed in place.
+            q0: the initial positions (nq,), where the plant starts.
+            nv: the plant's number of velocities (the filtered v̂ starts at 0).
+        """
         q0 = np.asarray(q0, dtype=float)
         s = self.systems
         s["position_hold"].SetVectorState(

@@ -434,8 +434,6 @@ NOT_YET_DOCUMENTED = {
     "drake_fdi.scenario.loads_scenario",
     "drake_fdi.scenario.scenario_diagram",
     "drake_fdi.scenario.simulate_scenario",
-    "drake_fdi.sensing.Sensing",
-    "drake_fdi.sensing.Sensing.initialize",
 }
 
 

@@ -76,12 +76,6 @@ COST = re.compile(r"\d[\d.]*(?:e-?\d+)?\s*(?:µs|samples/s|× (?:slower|faster|t
 #: What makes a quoted cost checkable: the benchmark result it comes from, or the
 #: release it was measured with (a design fact: why a choice was made, not a promise).
 SOURCE = re.compile(r"benchmarks/results/|drake_fdi 0\.\d")
-#: Costs quoted without their source, in modules outside issue 17's docstring pass
-#: (edited meanwhile by their owner): (module, the cost as quoted). Strict both ways: a
-#: new one fails the test, and so does one of these once it says its source.
-COSTS_WITHOUT_SOURCE = {
-    ("sensing.py", "14× the wall time"),  # the module docstring: continuous filters
-}
 
 
 def test_quoted_costs_say_where_they_come_from():
@@ -96,10 +90,7 @@ def test_quoted_costs_say_where_they_come_from():
             if not SOURCE.search(paragraph):
                 unsourced |= {(path, cost) for cost in costs}
     assert quoted >= 5  # the rule has something to check
-    new = sorted(unsourced - COSTS_WITHOUT_SOURCE)
-    assert not new, f"costs quoted without a benchmark key or a release: {new}"
-    fixed = sorted(COSTS_WITHOUT_SOURCE - unsourced)
-    assert not fixed, f"sourced now, remove from COSTS_WITHOUT_SOURCE: {fixed}"
+    assert not unsourced, f"costs quoted without a benchmark key or a release: {sorted(unsourced)}"
 
 
 def test_the_cost_rule_reads_docstrings_and_constant_comments():
