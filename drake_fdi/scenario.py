@@ -84,7 +84,13 @@ class FrictionConfig:
     velocity_tolerance: float = 0.01
 
     def model(self, n: int | None = None) -> CoulombViscousFriction:
-        """The friction model (sized to ``n`` joints when given)."""
+        """The friction model (sized to ``n`` joints when given).
+
+        Args:
+            n: the number of joints: ``coulomb`` and ``viscous`` must each have 1 value
+                (every joint's) or n (ValueError naming the field otherwise); None: the
+                model as given, unsized.
+        """
 
         def values(name, value):
             value = list(value) if isinstance(value, list | tuple) else [value]
@@ -144,7 +150,13 @@ class ModelConfig:
 
     def load(self, directory) -> None:
         """Resolves ``identified`` against ``directory`` and reads the file's content
-        (nothing to do when the content is there already: it travelled with the run)."""
+        (nothing to do when the content is there already: it travelled with the run).
+
+        Args:
+            directory: the folder a relative ``identified`` path is read from (the YAML
+                file's); a file that cannot be read or is not text is a ValueError
+                naming it.
+        """
         if not self.identified or self.identified_data:
             return
         path = Path(self.identified)
@@ -291,7 +303,11 @@ def _check_simulator(config: SimulatorConfig, faults) -> None:
 def load_scenario(path) -> Scenario:
     """The Scenario of a YAML file, its relative paths (the robot's model, an identified
     model) resolved against the file's folder and those files read into it; ValueError
-    naming the file and what is wrong."""
+    naming the file and what is wrong.
+
+    Args:
+        path: the YAML file (str or Path).
+    """
     path = Path(path)
     text = read_text(path, "scenario")
     return loads_scenario(text, directory=path.resolve().parent, what=f"scenario {str(path)!r}")
@@ -299,7 +315,15 @@ def load_scenario(path) -> Scenario:
 
 def loads_scenario(text: str, *, directory=None, what: str = "scenario") -> Scenario:
     """The Scenario of a YAML text; relative paths resolved against ``directory``
-    (default: the current folder)."""
+    (default: the current folder).
+
+    Args:
+        text: the Scenario's YAML (:func:`dump_scenario`'s, or written by hand), checked
+            strictly and validated.
+        directory: the folder relative paths in it are resolved against (str or Path);
+            None: the current folder.
+        what: what the errors start with (:func:`load_scenario` gives the file).
+    """
     directory = Path.cwd() if directory is None else Path(directory)
     return loads_typed(
         Scenario, text, what, prepare=lambda scenario: resolve_paths(scenario, directory)
@@ -316,14 +340,27 @@ def resolve_paths(scenario: Scenario, directory) -> Scenario:
 
 
 def dump_scenario(scenario: Scenario) -> str:
-    """The YAML text of ``scenario`` (loads back to an equal Scenario)."""
+    """The YAML text of ``scenario`` (loads back to an equal Scenario).
+
+    Args:
+        scenario: the :class:`Scenario`; the files it names should have been read into
+            it (as :func:`load_scenario` does) for the text to run anywhere.
+    """
     return yaml_dump_typed(scenario)
 
 
 def scenario_diagram(scenario: Scenario, *, check_cost: bool = True):
     """The :class:`~drake_fdi.experiment.ExperimentDiagram` of ``scenario``; with
     ``check_cost``, a run whose estimated memory or wall time exceeds the limits of
-    :mod:`drake_fdi.campaign.cost` is refused (ValueError with the estimate)."""
+    :mod:`drake_fdi.campaign.cost` is refused (ValueError with the estimate).
+
+    Args:
+        scenario: the run; it is validated (:meth:`Scenario.validate`), then checked
+            against its robot (each fault's actuator exists, the identified model
+            fits the plant): ValueError naming the field otherwise.
+        check_cost: estimate the run's memory and wall time and refuse it past the
+            limits; False: build it whatever its cost (a campaign checks its own).
+    """
     from pydrake.systems.framework import DiagramBuilder
 
     from drake_fdi.experiment import build_tracking_diagram
@@ -386,7 +423,16 @@ def scenario_diagram(scenario: Scenario, *, check_cost: bool = True):
 
 def simulate_scenario(scenario: Scenario, *, progress=None):
     """Simulates ``scenario``; returns its :class:`~drake_fdi.results.SimulationResult`
-    (the scenario's YAML in ``result.metadata["scenario"]``)."""
+    (the scenario's YAML in ``result.metadata["scenario"]``).
+
+    Args:
+        scenario: the run, built by :func:`scenario_diagram` (its checks and cost
+            limits) and simulated for its ``duration`` with its
+            :meth:`~Scenario.simulator_config`.
+        progress: called as ``progress(t, duration)`` as the simulation advances (as
+            for :meth:`~drake_fdi.experiment.ExperimentDiagram.simulate`); None: not
+            called.
+    """
     handles = scenario_diagram(scenario)
     result = handles.simulate(
         scenario.duration, simulator_config=scenario.simulator_config(), progress=progress

@@ -427,13 +427,6 @@ NOT_YET_DOCUMENTED = {
     "drake_fdi.metrics.method_view",
     "drake_fdi.metrics.metrics_markdown",
     "drake_fdi.metrics.roc_curve",
-    "drake_fdi.scenario.FrictionConfig.model",
-    "drake_fdi.scenario.ModelConfig.load",
-    "drake_fdi.scenario.dump_scenario",
-    "drake_fdi.scenario.load_scenario",
-    "drake_fdi.scenario.loads_scenario",
-    "drake_fdi.scenario.scenario_diagram",
-    "drake_fdi.scenario.simulate_scenario",
 }
 
 
