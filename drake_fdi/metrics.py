@@ -111,7 +111,13 @@ def _detection(diagnosis: Diagnosis | None):
 def confusion_label(run) -> str:
     """What the monitor concluded on a run (a RunRecord, read for the energy monitor, or
     a MethodView): the isolated set, ``unknown``, ``not detected`` (or ``false alarm``
-    for a detection before the onset)."""
+    for a detection before the onset).
+
+    Args:
+        run: a :class:`~drake_fdi.campaign.records.RunRecord` or its dict (the energy
+            monitor's verdict), or a :class:`MethodView` of any method; a failed run is
+            ``not detected``.
+    """
     view = run if isinstance(run, MethodView) else method_view([run], "energy")[0]
     d = view.diagnosis
     t_d = _detection(d)
@@ -141,7 +147,18 @@ def _quantiles(values) -> dict:
 def roc_curve(runs, *, deadline: float = 1.0, thresholds=None) -> dict:
     """(threshold, false-alarm rate, detection rate) from the stored series of ``runs``
     (RunRecords, read for the energy monitor, or the MethodViews of a method). Runs whose
-    series is incomplete are left out and listed in ``incomplete_runs``."""
+    series is incomplete are left out and listed in ``incomplete_runs``.
+
+    Args:
+        runs: RunRecords (or their dicts), or the :class:`MethodView` objects of one
+            method (:func:`method_view`), not a mix; failed runs are left out.
+        deadline: D (s): at a threshold th a faulty run counts as detected when its
+            series exceeds th in [onset, onset + D] and not before the onset.
+        thresholds: the constant thresholds swept, in the series' units (J for
+            ``"energy"``, a factor on the thresholds for the others); None: 60
+            log-spaced from half the smallest to twice the largest positive peak of the
+            series (1e-3 to 1 when there is none).
+    """
     views = [v for v in _views(runs) if v.record.ok]
     incomplete = sorted(v.record.index for v in views if not v.complete)
     views = [v for v in views if v.complete]
@@ -187,6 +204,11 @@ def method_view(records, method: str) -> list[MethodView]:
     per-joint thresholds) or ``"combined"`` (an alarm when either detects, the
     observer's isolation where it isolated, else the energy monitor's; the ROC sweeps a
     common factor on both thresholds: the larger of r_E/th and the observer's margin).
+
+    Args:
+        records: RunRecords or their dicts, an iterable (one record alone is a
+            TypeError).
+        method: one of :data:`METHODS`.
 
     Raises:
         ValueError: ``method`` is unknown, or a completed run has no observer for
@@ -245,7 +267,18 @@ def compute_metrics(
     method: str = "energy",
 ) -> dict:
     """The metrics of the module docstring over ``records`` (RunRecords; failed runs are
-    counted and left out of the rates), for ``method`` (see :func:`method_view`)."""
+    counted and left out of the rates), for ``method`` (see :func:`method_view`).
+
+    Args:
+        records: the runs, as for :func:`method_view`.
+        deadline: D (s) of the module docstring: a detection counts within
+            [onset, onset + D]; the ROC's too.
+        magnitude_bins: increasing edges of the fault-size bins of
+            ``detection_by["magnitude"]``, each bin [lo, hi) (open-ended below the first
+            edge and above the last); None: one bin per size (to 3 significant digits).
+        thresholds: the ROC's thresholds, as for :func:`roc_curve`.
+        method: ``"energy"``, ``"observer"`` or ``"combined"`` (:func:`method_view`).
+    """
     views = method_view(records, method)
     ok = [v for v in views if v.record.ok]
     nominal = [v for v in ok if v.record.fault is None]
@@ -334,7 +367,13 @@ def _bin(magnitude, bins) -> str:
 
 
 def metrics_markdown(m: dict, *, title: str = "Campaign metrics") -> str:
-    """A report of :func:`compute_metrics`'s result."""
+    """A report of :func:`compute_metrics`'s result.
+
+    Args:
+        m: the dict :func:`compute_metrics` returns (or ``metrics.json`` read back).
+        title: the report's heading (a campaign names the method's in ``observer/``
+            and ``combined/``).
+    """
 
     def pct(x):
         return "—" if x is None else f"{100 * x:.1f} %"

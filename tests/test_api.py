@@ -422,11 +422,6 @@ NOT_YET_DOCUMENTED = {
     "drake_fdi.live.LiveMonitor.subscribe",
     "drake_fdi.live.LiveMonitor.tick",
     "drake_fdi.live.StreamStats",
-    "drake_fdi.metrics.compute_metrics",
-    "drake_fdi.metrics.confusion_label",
-    "drake_fdi.metrics.method_view",
-    "drake_fdi.metrics.metrics_markdown",
-    "drake_fdi.metrics.roc_curve",
 }
 
 
