@@ -138,7 +138,12 @@ STATUS_FORMATS = {
 
 
 def status_format(message) -> StatusFormat:
-    """The :class:`StatusFormat` named ``message`` (or ``message`` itself)."""
+    """The :class:`StatusFormat` named ``message`` (or ``message`` itself).
+
+    Args:
+        message: a key of :data:`STATUS_FORMATS` (``"panda"``, ``"iiwa"``; another is a
+            ValueError), or a :class:`StatusFormat`, returned as it is.
+    """
     if isinstance(message, StatusFormat):
         return message
     if message not in STATUS_FORMATS:
@@ -182,7 +187,13 @@ class StatusCodec:
     @staticmethod
     def header(message, buffer: bytes) -> tuple[int, int]:
         """(utime, num_joints) of one encoded message of type ``message``; ValueError for
-        bytes that are not one (another type's fingerprint, too short)."""
+        bytes that are not one (another type's fingerprint, too short).
+
+        Args:
+            message: the message type, a :class:`StatusFormat` or its name.
+            buffer: the encoded message (bytes, bytearray or memoryview), of any joint
+                count.
+        """
         fmt = status_format(message)
         fingerprint = fmt.lcm_type._get_packed_fingerprint()
         if not isinstance(buffer, bytes | bytearray | memoryview):
@@ -198,7 +209,11 @@ class StatusCodec:
 
     def decode(self, buffers) -> np.ndarray:
         """The record array of encoded messages ``buffers`` (each of :attr:`size` bytes);
-        ValueError naming the first that is not a message of this type and joint count."""
+        ValueError naming the first that is not a message of this type and joint count.
+
+        Args:
+            buffers: a sequence of encoded messages (bytes), e.g. as LCM handed them.
+        """
         data = np.frombuffer(b"".join(buffers), dtype=self.dtype)
         if len(data) != len(buffers):
             raise ValueError(f"messages must be {self.size} bytes each")
@@ -215,7 +230,13 @@ class StatusCodec:
 
     def arrays(self, data, torque: str = "commanded") -> tuple:
         """(utime (N,) int64, position, velocity, torque (N, num_joints) float) of a
-        record array, in Drake's sign conventions."""
+        record array, in Drake's sign conventions.
+
+        Args:
+            data: a record array of :meth:`decode`.
+            torque: which torque field to read, one of :data:`TORQUES`: ``"commanded"``
+                or ``"measured"``.
+        """
         fmt = self.format
         utime = data["utime"].astype(np.int64)
         position = data[fmt.position].astype(float)
@@ -227,7 +248,15 @@ class StatusCodec:
 
     def encode(self, utime, position, velocity, commanded, measured=None) -> list[bytes]:
         """Encoded messages, one per row of the arrays (Drake's sign conventions; the
-        other fields as :attr:`StatusFormat.fill` says)."""
+        other fields as :attr:`StatusFormat.fill` says).
+
+        Args:
+            utime: the messages' ``utime`` (µs), (N,) integers.
+            position, velocity: the joint positions and velocities (N, num_joints), or
+                values that broadcast to that shape.
+            commanded: the commanded torques (N m), likewise.
+            measured: the measured torques, likewise; None: ``commanded``.
+        """
         fmt = self.format
         utime = np.asarray(utime, dtype=np.int64).ravel()
         n = len(utime)
@@ -351,7 +380,13 @@ class JointMap:
         self._driven = np.flatnonzero(self.actuator_column >= 0)
 
     def check_num_joints(self, num_joints: int, *, where: str = "the message") -> None:
-        """ValueError unless the message's joint count is the map's."""
+        """ValueError unless the message's joint count is the map's.
+
+        Args:
+            num_joints: the message's ``num_joints``.
+            where: what the error says has that count (e.g. ``"the first message on
+                PANDA_STATUS"``).
+        """
         if num_joints != self.num_joints:
             raise ValueError(
                 f"{where} has num_joints = {num_joints}; the monitor maps "
@@ -362,7 +397,12 @@ class JointMap:
 
     def samples(self, position, velocity, torque) -> tuple[np.ndarray, np.ndarray]:
         """(x, u) of the message arrays (N, num_joints): x = [q; v] (N, nq + nv) with
-        the joints not in the message at rest, u (N, nu) in the plant's actuator order."""
+        the joints not in the message at rest, u (N, nu) in the plant's actuator order.
+
+        Args:
+            position, velocity, torque: (N, num_joints) arrays in the message's joint
+                order and Drake's sign conventions (:meth:`StatusCodec.arrays`).
+        """
         n = len(position)
         x = np.zeros((n, self.nx))
         x[:, self.q_index] = position
@@ -373,7 +413,12 @@ class JointMap:
 
     def message_arrays(self, x, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position, velocity, torque) (N, num_joints) of the plant's samples: the
-        inverse of :meth:`samples` (a joint without an actuator gets torque 0)."""
+        inverse of :meth:`samples` (a joint without an actuator gets torque 0).
+
+        Args:
+            x: the plant's states [q; v] (N, nq + nv).
+            u: its actuations (N, nu), in actuator order.
+        """
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float)
         torque = np.zeros((len(x), self.num_joints))
@@ -416,7 +461,12 @@ VERDICT_HEAD = (
 
 def verdict_coordinates(labels) -> list[str]:
     """The ``coord`` names of the verdict message, in order: :data:`VERDICT_HEAD`, then
-    ``isolated:<label>`` and ``magnitude:<label>`` for each pattern label."""
+    ``isolated:<label>`` and ``magnitude:<label>`` for each pattern label.
+
+    Args:
+        labels: the monitor's pattern labels, in its order (e.g. ``"J1-f1"``); empty
+            without an isolator.
+    """
     labels = list(labels)
     return [*VERDICT_HEAD, *(f"isolated:{lab}" for lab in labels)] + [
         f"magnitude:{lab}" for lab in labels
@@ -425,7 +475,13 @@ def verdict_coordinates(labels) -> list[str]:
 
 def verdict_message(coordinates, values, timestamp_ms: int):
     """A ``drake.lcmt_drake_signal`` with ``coord`` = ``coordinates``, ``val`` =
-    ``values`` and ``timestamp`` (ms)."""
+    ``values`` and ``timestamp`` (ms).
+
+    Args:
+        coordinates: the names, :func:`verdict_coordinates`'s.
+        values: one number per coordinate (ValueError otherwise).
+        timestamp_ms: the message's ``timestamp`` (ms), taken as an integer.
+    """
     from drake import lcmt_drake_signal
 
     values = [float(v) for v in values]
@@ -448,6 +504,10 @@ def check_lcm_url(url: str, *, flag: str = "lcm_url") -> str:
     process), ``udpm://GROUP:PORT?ttl=N`` (a robot's network), ``file:///PATH`` (an
     LCM log: read, or written with ``?mode=w``; a folder that exists, a file that can
     be read).
+
+    Args:
+        url: the LCM URL; ``file://`` takes ``?mode=r`` (the default), ``w`` or ``a``.
+        flag: what the errors name it by (e.g. ``--lcm-url``).
     """
     if not isinstance(url, str) or not url:
         raise ValueError(
@@ -485,7 +545,11 @@ def check_lcm_url(url: str, *, flag: str = "lcm_url") -> str:
 
 
 def open_lcm(url: str, *, flag: str = "lcm_url"):
-    """A ``pydrake.lcm.DrakeLcm`` on a checked URL (:func:`check_lcm_url`)."""
+    """A ``pydrake.lcm.DrakeLcm`` on a checked URL (:func:`check_lcm_url`).
+
+    Args:
+        url, flag: as for :func:`check_lcm_url`.
+    """
     from pydrake.lcm import DrakeLcm
 
     return DrakeLcm(check_lcm_url(url, flag=flag))

@@ -405,18 +405,6 @@ def undocumented() -> dict:
 #: package, the simulate/paper/campaign commands). Strict both ways: a new undocumented
 #: callable fails the test, and so does one of these once documented (delete it here).
 NOT_YET_DOCUMENTED = {
-    "drake_fdi.lcm_messages.JointMap.check_num_joints",
-    "drake_fdi.lcm_messages.JointMap.message_arrays",
-    "drake_fdi.lcm_messages.JointMap.samples",
-    "drake_fdi.lcm_messages.StatusCodec.arrays",
-    "drake_fdi.lcm_messages.StatusCodec.decode",
-    "drake_fdi.lcm_messages.StatusCodec.encode",
-    "drake_fdi.lcm_messages.StatusCodec.header",
-    "drake_fdi.lcm_messages.check_lcm_url",
-    "drake_fdi.lcm_messages.open_lcm",
-    "drake_fdi.lcm_messages.status_format",
-    "drake_fdi.lcm_messages.verdict_coordinates",
-    "drake_fdi.lcm_messages.verdict_message",
     "drake_fdi.live.LiveMonitor.handle",
     "drake_fdi.live.LiveMonitor.poll",
     "drake_fdi.live.LiveMonitor.subscribe",
