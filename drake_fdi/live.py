@@ -141,10 +141,12 @@ class StreamStats:
         duplicates: messages with the ``utime`` of the last accepted one (discarded).
         out_of_order: messages with an earlier ``utime`` (discarded).
         malformed: messages that are not the expected type or joint count (dropped).
-        gaps: steps longer than ``gap`` × h; ``lost``: the messages they lost (estimated
-            as step / h − 1); ``lost_time``: their duration (s).
-        restarts: robot restarts (``utime`` back); ``new_runs``: runs started after a
-            long pause.
+        gaps: steps longer than ``gap`` × h.
+        lost: the messages the gaps lost (estimated as step / h − 1, at least 1 each).
+        lost_time: the gaps' duration (s).
+        restarts: robot restarts (``utime`` back by more than ``restart_jump``).
+        new_runs: runs started after a long pause (``utime`` ahead by more than
+            ``new_run_after``).
         stale: times the stream fell silent for ``stale_after`` s.
         max_backlog: the most samples queued when a batch started.
         batches: kernel updates.
@@ -338,7 +340,12 @@ class LiveMonitor:
 
     # -- input -----------------------------------------------------------------------
     def subscribe(self, lcm) -> None:
-        """Subscribes to :attr:`channel` on ``lcm`` (a DrakeLcm; once per object)."""
+        """Subscribes to :attr:`channel` on ``lcm`` (a DrakeLcm; once per object).
+
+        Args:
+            lcm: the ``pydrake.lcm.DrakeLcm`` to receive on; a second call with the same
+                object does nothing.
+        """
         if id(lcm) in self._subscribed:
             return
         lcm.Subscribe(self.channel, self._on_message)
@@ -351,7 +358,14 @@ class LiveMonitor:
 
     def handle(self, message) -> None:
         """Queues one status message: its encoded bytes, or a decoded ``lcmt_*_status``.
-        :meth:`process` (or :meth:`poll`) feeds what is queued to the kernel."""
+        :meth:`process` (or :meth:`poll`) feeds what is queued to the kernel.
+
+        Args:
+            message: the encoded bytes of a status message of the monitor's ``message``
+                type (as LCM hands them), or that type's decoded object (e.g. a
+                ``drake.lcmt_panda_status``). One that does not fit is dropped as
+                malformed when processed (the first one: a ValueError).
+        """
         self._queue.append(message)
         self._receipts.append(time.perf_counter_ns())
 
@@ -368,7 +382,15 @@ class LiveMonitor:
 
     def poll(self, lcm, timeout: float = 0.0) -> int:
         """Receives on ``lcm`` for up to ``timeout`` s, processing messages as they come
-        and publishing the verdict when due; returns the samples processed."""
+        and publishing the verdict when due; returns the samples processed.
+
+        Args:
+            lcm: the ``pydrake.lcm.DrakeLcm`` to receive on (subscribed at the first
+                call, :meth:`subscribe`) and to publish the verdict on; :meth:`close`
+                publishes the last verdict there too.
+            timeout: how long to receive (s of wall clock), finite and ≥ 0; 0: one pass
+                over what has arrived.
+        """
         timeout = float(timeout)
         if not timeout >= 0 or not math.isfinite(timeout):
             raise ValueError(f"timeout must be a finite number >= 0, got {timeout!r}")
@@ -774,7 +796,13 @@ class LiveMonitor:
 
     def tick(self, lcm=None) -> None:
         """Stale or not; publishes the verdict on ``lcm`` when it is due (every
-        ``publish_period`` and at each change of verdict)."""
+        ``publish_period`` and at each change of verdict).
+
+        Args:
+            lcm: the ``pydrake.lcm.DrakeLcm`` to publish on (with ``publish``); None:
+                nothing is published, only the staleness is updated and the record
+                flushed when due.
+        """
         now = time.monotonic()
         stale = self._last_receipt is None or now - self._last_receipt > self.stream.stale_after
         if stale != self._stale:

@@ -399,26 +399,9 @@ def undocumented() -> dict:
     return problems
 
 
-#: The callables still without Args, all in modules outside issue 17's docstring pass
-#: (edited meanwhile by their owner: kernel, sampled, monitor, isolation, observer,
-#: experiment, scenario, paper, parallel, offline, metrics, sensing, the campaign
-#: package, the simulate/paper/campaign commands). Strict both ways: a new undocumented
-#: callable fails the test, and so does one of these once documented (delete it here).
-NOT_YET_DOCUMENTED = {
-    "drake_fdi.live.LiveMonitor.handle",
-    "drake_fdi.live.LiveMonitor.poll",
-    "drake_fdi.live.LiveMonitor.subscribe",
-    "drake_fdi.live.LiveMonitor.tick",
-    "drake_fdi.live.StreamStats",
-}
-
-
 def test_every_public_callable_documents_its_parameters():
     problems = undocumented()
-    new = {k: v for k, v in problems.items() if k not in NOT_YET_DOCUMENTED}
-    assert not new, "\n".join(f"{k}: {v}" for k, v in sorted(new.items()))
-    fixed = sorted(set(NOT_YET_DOCUMENTED) - set(problems))
-    assert not fixed, f"documented now, remove from NOT_YET_DOCUMENTED: {fixed}"
+    assert not problems, "\n".join(f"{k}: {v}" for k, v in sorted(problems.items()))
 
 
 def test_args_sections_name_only_parameters():
