@@ -9,6 +9,7 @@ import enum
 import functools
 import importlib
 import inspect
+import json
 import pkgutil
 import re
 import subprocess
@@ -229,14 +230,11 @@ KEYWORD_CALLS = {
     ),
     "drake_fdi.experiment.build_arm_diagram": lambda plant, tmp: ((), {}),
     "drake_fdi.experiment.simulate_arm": lambda plant, tmp: ((), {"duration": 0.1}),
-    "drake_fdi.campaign.report.write_metrics": lambda plant, tmp: (([], tmp), {"deadline": 1.0}),
 }
 #: Known defects: the callables that still accept any keyword (strict: when one is fixed
-#: the test fails until its entry is removed).
-KEYWORD_DEFECTS = {
-    "drake_fdi.campaign.report.write_metrics": "its **throughput keys go into metrics.json "
-    "unchecked (a misspelt wall_time= leaves runs_per_minute None): campaign package",
-}
+#: the test fails until its entry is removed). None now: write_metrics, the last one,
+#: names its options (test_write_metrics_refuses_a_misspelt_option).
+KEYWORD_DEFECTS: dict[str, str] = {}
 #: The callables whose keywords are data, not options.
 FREE_KEYWORDS = {
     "drake_fdi.experiment.ExperimentDiagram.collect": "the keywords are the run's metadata",
@@ -279,6 +277,26 @@ def test_an_unknown_keyword_is_refused_by_name(name, robot_plant, tmp_path):
     function = public_callables()[name]
     with pytest.raises((TypeError, ValueError), match=r"\bbogus_option\b"):
         function(*args, **kwargs, bogus_option=1)
+
+
+def test_write_metrics_refuses_a_misspelt_option(tmp_path):
+    """write_metrics took ``**throughput`` into metrics.json unchecked: a misspelt
+    ``wall_time=`` left ``runs_per_minute`` None without a word. Its options are
+    keyword-only parameters now (and it left KEYWORD_CALLS: it takes no ``**kwargs``)."""
+    from campaign_fakes import SHORT, fake_run
+
+    from drake_fdi.campaign.report import write_metrics
+
+    text = SHORT.format(runs=2)
+    records = [fake_run(text, i, "") for i in range(2)]
+    with pytest.raises(TypeError, match=r"\bwall_tme\b"):
+        write_metrics(records, tmp_path, deadline=1.0, wall_tme=30.0, new_runs=2)
+    assert not (tmp_path / "metrics.json").exists()
+    metrics = write_metrics(records, tmp_path, deadline=1.0, wall_time=30.0, new_runs=2)
+    throughput = json.loads((tmp_path / "metrics.json").read_text())["throughput"]
+    assert throughput == metrics["throughput"]
+    assert throughput["runs_per_minute"] == 4.0 and "workers" not in throughput
+    assert (throughput["wall_time"], throughput["new_runs"]) == (30.0, 2)
 
 
 def test_examples_and_benchmarks_import_no_private_module():
@@ -381,140 +399,9 @@ def undocumented() -> dict:
     return problems
 
 
-#: The callables still without Args, all in modules outside issue 17's docstring pass
-#: (edited meanwhile by their owner: kernel, sampled, monitor, isolation, observer,
-#: experiment, scenario, paper, parallel, offline, metrics, sensing, the campaign
-#: package, the simulate/paper/campaign commands). Strict both ways: a new undocumented
-#: callable fails the test, and so does one of these once documented (delete it here).
-NOT_YET_DOCUMENTED = {
-    "drake_fdi.calibration.ThresholdCalibration.from_dict",
-    "drake_fdi.calibration.ThresholdCalibration.load",
-    "drake_fdi.calibration.ThresholdCalibration.save",
-    "drake_fdi.campaign.config.NominalRun.validate",
-    "drake_fdi.campaign.config.campaign_identity",
-    "drake_fdi.campaign.config.check_campaign",
-    "drake_fdi.campaign.config.load_campaign",
-    "drake_fdi.campaign.config.loads_campaign",
-    "drake_fdi.campaign.config.run_cost",
-    "drake_fdi.campaign.cost.RunCost.check",
-    "drake_fdi.campaign.cost.check_total",
-    "drake_fdi.campaign.cost.format_bytes",
-    "drake_fdi.campaign.cost.format_seconds",
-    "drake_fdi.campaign.draws.actuator_choices",
-    "drake_fdi.campaign.draws.num_actuators",
-    "drake_fdi.campaign.draws.run_spec",
-    "drake_fdi.campaign.executors.DaskExecutor",
-    "drake_fdi.campaign.executors.DaskExecutor.poll",
-    "drake_fdi.campaign.executors.DaskExecutor.submit",
-    "drake_fdi.campaign.executors.Executor.poll",
-    "drake_fdi.campaign.executors.Executor.submit",
-    "drake_fdi.campaign.executors.PoolExecutor",
-    "drake_fdi.campaign.executors.PoolExecutor.poll",
-    "drake_fdi.campaign.executors.PoolExecutor.submit",
-    "drake_fdi.campaign.executors.exit_with_parent",
-    "drake_fdi.campaign.executors.open_executor",
-    "drake_fdi.campaign.executors.probe_scheduler",
-    "drake_fdi.campaign.executors.process_pool",
-    "drake_fdi.campaign.folder.CampaignFolder.read",
-    "drake_fdi.campaign.folder.CampaignFolder.unlock",
-    "drake_fdi.campaign.folder.CampaignFolder.write",
-    "drake_fdi.campaign.folder.CampaignFolder.write_text",
-    "drake_fdi.campaign.progress.Progress.update",
-    "drake_fdi.campaign.progress.Progress.warn",
-    "drake_fdi.campaign.records.RunRecord.from_dict",
-    "drake_fdi.campaign.records.RunRecord.from_json",
-    "drake_fdi.campaign.report.write_metrics",
-    "drake_fdi.campaign.worker.simulate_run",
-    "drake_fdi.cli.campaign.add_parser",
-    "drake_fdi.cli.campaign.run",
-    "drake_fdi.cli.main",
-    "drake_fdi.cli.monitor.add_parser",
-    "drake_fdi.cli.monitor.run",
-    "drake_fdi.cli.paper.add_parser",
-    "drake_fdi.cli.paper.run",
-    "drake_fdi.cli.play.add_parser",
-    "drake_fdi.cli.play.run",
-    "drake_fdi.cli.simulate.add_parser",
-    "drake_fdi.cli.simulate.parse_fault",
-    "drake_fdi.cli.simulate.run",
-    "drake_fdi.config.ObserverConfig.thresholds",
-    "drake_fdi.config.check_window_samples",
-    "drake_fdi.experiment.ExperimentDiagram.collect",
-    "drake_fdi.experiment.ExperimentDiagram.create_simulator",
-    "drake_fdi.experiment.ExperimentDiagram.simulate",
-    "drake_fdi.experiment.add_controller",
-    "drake_fdi.isolation.FaultIsolator.diagnose",
-    "drake_fdi.kernel.KernelRun.signals",
-    "drake_fdi.kernel.MonitorKernel.diagnosis",
-    "drake_fdi.kernel.MonitorKernel.health",
-    "drake_fdi.kernel.MonitorKernel.last_time",
-    "drake_fdi.kernel.MonitorKernel.observer_diagnosis",
-    "drake_fdi.kernel.MonitorKernel.outputs",
-    "drake_fdi.kernel.MonitorKernel.run",
-    "drake_fdi.kernel.ThresholdModel.integrand",
-    "drake_fdi.kernel.ThresholdModel.kinetic_bound",
-    "drake_fdi.lcm_messages.JointMap.check_num_joints",
-    "drake_fdi.lcm_messages.JointMap.message_arrays",
-    "drake_fdi.lcm_messages.JointMap.samples",
-    "drake_fdi.lcm_messages.StatusCodec.arrays",
-    "drake_fdi.lcm_messages.StatusCodec.decode",
-    "drake_fdi.lcm_messages.StatusCodec.encode",
-    "drake_fdi.lcm_messages.StatusCodec.header",
-    "drake_fdi.lcm_messages.check_lcm_url",
-    "drake_fdi.lcm_messages.open_lcm",
-    "drake_fdi.lcm_messages.status_format",
-    "drake_fdi.lcm_messages.verdict_coordinates",
-    "drake_fdi.lcm_messages.verdict_message",
-    "drake_fdi.live.LiveMonitor.handle",
-    "drake_fdi.live.LiveMonitor.poll",
-    "drake_fdi.live.LiveMonitor.subscribe",
-    "drake_fdi.live.LiveMonitor.tick",
-    "drake_fdi.live.StreamStats",
-    "drake_fdi.metrics.compute_metrics",
-    "drake_fdi.metrics.confusion_label",
-    "drake_fdi.metrics.method_view",
-    "drake_fdi.metrics.metrics_markdown",
-    "drake_fdi.metrics.roc_curve",
-    "drake_fdi.monitor.EnergyMonitor.diagnose",
-    "drake_fdi.monitor.EnergyMonitor.diagnose_observer",
-    "drake_fdi.monitor.EnergyMonitor.port",
-    "drake_fdi.observer.MomentumObserver.health",
-    "drake_fdi.observer.ObserverDiagnoser.diagnose",
-    "drake_fdi.observer.add_momentum_observer",
-    "drake_fdi.offline.monitor_of_log",
-    "drake_fdi.paper.fault_spec",
-    "drake_fdi.paper.reproduce",
-    "drake_fdi.paper.scenario",
-    "drake_fdi.parallel.run_case",
-    "drake_fdi.parallel.scenario_of_case",
-    "drake_fdi.player.InjectedFault.apply",
-    "drake_fdi.player.InjectedFault.describe",
-    "drake_fdi.player.parse_injection",
-    "drake_fdi.sampled.MonitorFeed.advance",
-    "drake_fdi.sampled.MonitorFeed.diagnose",
-    "drake_fdi.sampled.MonitorFeed.diagnose_observer",
-    "drake_fdi.sampled.MonitorFeed.logged_signals",
-    "drake_fdi.sampled.MonitorFeed.state",
-    "drake_fdi.sampled.SampledMonitor.diagnose",
-    "drake_fdi.sampled.SampledMonitor.diagnose_observer",
-    "drake_fdi.sampled.SampledMonitor.kernel_state",
-    "drake_fdi.scenario.FrictionConfig.model",
-    "drake_fdi.scenario.ModelConfig.load",
-    "drake_fdi.scenario.dump_scenario",
-    "drake_fdi.scenario.load_scenario",
-    "drake_fdi.scenario.loads_scenario",
-    "drake_fdi.scenario.scenario_diagram",
-    "drake_fdi.scenario.simulate_scenario",
-    "drake_fdi.sensing.Sensing",
-}
-
-
 def test_every_public_callable_documents_its_parameters():
     problems = undocumented()
-    new = {k: v for k, v in problems.items() if k not in NOT_YET_DOCUMENTED}
-    assert not new, "\n".join(f"{k}: {v}" for k, v in sorted(new.items()))
-    fixed = sorted(set(NOT_YET_DOCUMENTED) - set(problems))
-    assert not fixed, f"documented now, remove from NOT_YET_DOCUMENTED: {fixed}"
+    assert not problems, "\n".join(f"{k}: {v}" for k, v in sorted(problems.items()))
 
 
 def test_args_sections_name_only_parameters():
