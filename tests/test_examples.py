@@ -1,42 +1,14 @@
-"""The README's snippet and the examples run and say what they claim."""
+"""The examples run and say what they claim (the README's and the docs' code blocks:
+tests/test_docs_pages.py)."""
 
-import contextlib
-import io
-import re
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 import drake_fdi
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def run_readme_block(index: int) -> str:
-    """Runs the README's ``index``-th python block; returns what it printed."""
-    readme = (ROOT / "README.md").read_text()
-    code = re.findall(r"```python\n(.*?)```", readme, flags=re.S)[index]
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        exec(compile(code, "README.md", "exec"), {"__name__": "readme"})
-    return out.getvalue().strip()
-
-
-@pytest.mark.sim
-def test_readme_diagram_snippet_runs_and_identifies_the_fault():
-    first, second = run_readme_block(0).splitlines()
-    magnitudes = np.array(first.strip("[]").split(), dtype=float)
-    np.testing.assert_allclose(magnitudes, [0, 0, 0, 0.05], atol=1e-4)
-    assert second.startswith("fault detected at 3.5") and "isolated: J2-f2" in second
-
-
-@pytest.mark.sim
-def test_readme_any_plant_snippet_isolates_on_the_acrobot():
-    line = run_readme_block(1)
-    assert line.startswith("fault detected at 3.0"), line
-    assert line.endswith("isolated: elbow-f1 (elbow: increased resistance, K = 0.5)"), line
 
 
 @pytest.mark.sim
