@@ -502,10 +502,14 @@ def help_of(arguments: list[str]) -> str:
     """What ``drake-fdi ARGUMENTS --help`` prints; fails unless it exits 0."""
     from drake_fdi.cli import main
 
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out), pytest.raises(SystemExit) as exit:
-        main([*arguments, "--help"])
-    assert exit.value.code == 0, f"drake-fdi {' '.join(arguments)} --help exits {exit.value.code}"
+    out, errors = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(errors):
+        try:
+            status = main([*arguments, "--help"])  # an error: the status, without exiting
+        except SystemExit as e:  # --help exits
+            status = e.code
+    command = " ".join(["drake-fdi", *arguments, "--help"])
+    assert status == 0, f"{command} exits {status}: {errors.getvalue().strip()}"
     return out.getvalue()
 
 
@@ -532,7 +536,7 @@ def test_every_command_names_a_subcommand_and_flags_it_has():
         if sub not in helps:
             try:
                 helps[sub] = help_of([sub])
-            except BaseException as e:  # argparse exits 2 for an unknown subcommand
+            except AssertionError as e:
                 wrong.append(f"{where}: {command}: no subcommand {sub!r} ({e})")
                 helps[sub] = None
                 continue
@@ -731,19 +735,40 @@ COST = re.compile(
 )
 #: What makes it checkable: a benchmark result, a release, or a page that measured it.
 SOURCE = re.compile(r"benchmarks/results/|drake_fdi\s+0\.\d")
-#: Pages owned by their own work (the live monitor, identification) whose costs sit in
-#: sections that say how they were measured: (page, the cost as quoted).
-COSTS_WITHOUT_SOURCE = {("live.md", "7× slower")}
+#: Costs quoted without their source, in pages owned by their own work (the live
+#: monitor's): (page, the cost as quoted). Strict both ways: a new one fails the test,
+#: and so does one of these once it says its source.
+COSTS_WITHOUT_SOURCE = {
+    ("live.md", "7× slower"),  # Limits: a Python thread beside HandleSubscriptions
+    ("live.md", "115\nµs"),  # Speed: a sample's time at 1 kHz, measured in a tight loop
+    ("live.md", "53 µs"),
+    ("live.md", "600 µs"),
+    ("live.md", "10 µs"),  # what a scalar path would leave (an estimate)
+}
+
+
+def paragraphs(page: Path) -> list[str]:
+    """The page's paragraphs; a code block is one paragraph (its blank lines kept)."""
+    text, out = page.read_text(), []
+    for i, part in enumerate(re.split(r"(```.*?```)", text, flags=re.S)):
+        out += [part] if i % 2 else [p for p in re.split(r"\n\s*\n", part) if p.strip()]
+    return out
 
 
 def test_quoted_costs_say_where_they_come_from():
+    """A cost is sourced in its paragraph; a table's or a list's may be in the paragraph
+    that introduces it."""
     unsourced, quoted = set(), 0
     for page in PAGES:
-        for section in sections(page):
-            costs = COST.findall(section)
+        before = ""
+        for paragraph in paragraphs(page):
+            costs = COST.findall(paragraph)
             quoted += len(costs)
-            if costs and not SOURCE.search(section):
+            introduced = paragraph.lstrip().startswith(("|", "- ", "* ")) and SOURCE.search(before)
+            if costs and not (SOURCE.search(paragraph) or introduced):
                 unsourced |= {(page.name, cost) for cost in costs}
+            if not paragraph.lstrip().startswith(("|", "- ", "* ")):
+                before = paragraph
     assert quoted >= 10
     new = sorted(unsourced - COSTS_WITHOUT_SOURCE)
     assert not new, f"costs quoted without a benchmark key or a release: {new}"
