@@ -34,6 +34,7 @@ __all__ = [
     "MIN_RMS_SPEED",
     "ObserverBands",
     "ThresholdCalibration",
+    "calibrate_isolator_noise",
     "calibrate_observer_bands",
     "calibrate_observer_thresholds",
     "calibrate_threshold",
@@ -435,3 +436,62 @@ def calibrate_observer_bands(
         torque_gains=tuple(float(v) for v in torque),
         margin=margin,
     )
+
+
+def calibrate_isolator_noise(
+    plant,
+    t,
+    x,
+    u,
+    *,
+    model,
+    window: float = 1.0,
+    sample_period: float | None = None,
+    span: float = 2.0,
+    quantile: float = 1.0,
+) -> float:
+    """The energy isolator's noise floor ν_0 (J² per increment) from nominal data: the
+    ``quantile`` over the log of the mean square increment ΔW² of the fault energy W at
+    the isolator's instants, averaged over ``span`` seconds — the noise an isolation
+    starting anywhere in the motion may meet (for :class:`~drake_fdi.config.
+    IsolatorConfig`'s ``noise_floor``).
+
+    On the paper's arm under good encoders the 2 s means differ 20× along the trajectory
+    (1.2e-5 to 2.4e-4 J²) and hardly between noise seeds: the increments carry the
+    model's error and the filters' distortion along the motion, not only white noise,
+    so the estimate in the 2 s before a detection misjudges what follows it.
+
+    Args:
+        plant, t, x, u: the nominal log (as for :func:`~drake_fdi.offline.analyze_log`).
+        model: the monitor's model (an EnergyModel or a friction model).
+        window: T (s) of the residual.
+        sample_period: the isolator's period (s); default IsolatorConfig's.
+        span: the averaging span (s), > 0: the isolation horizon's order.
+        quantile: in (0, 1], of the span means.
+
+    Raises:
+        ValueError: a bad log, a log in which the robot does not move, or one shorter
+            than ``span``.
+    """
+    from drake_fdi.config import IsolatorConfig
+    from drake_fdi.offline import monitor_of_log
+
+    quantile = check_range("quantile", quantile, 0.0, 1.0)
+    span = check_range("span", span, 0.0, 1e6)
+    h = IsolatorConfig().sample_period if sample_period is None else sample_period
+    h = check_range("sample_period", h, 0.0, 1.0)
+    kernel = monitor_of_log(plant, model=model, window=window)
+    t, x, u = as_log(t, x, u, nx=kernel.nx, nu=kernel.nu)
+    require_motion(t, x, kernel.nq, who="calibrate_isolator_noise")
+    if t[-1] - t[0] < span + h:
+        raise ValueError(
+            f"calibrate_isolator_noise: the log spans {t[-1] - t[0]:g} s, shorter than "
+            f"span = {span:g} s"
+        )
+    run = kernel.run(t, x, u)
+    instants = np.arange(t[0] + h, t[-1], h)
+    w = np.interp(instants, run.time, run.fault_energy)
+    squares = np.diff(w) ** 2
+    per_span = max(1, int(round(span / h)))
+    means = np.convolve(squares, np.full(per_span, 1.0 / per_span), mode="valid")
+    return float(np.quantile(means, quantile))

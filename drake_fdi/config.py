@@ -142,6 +142,12 @@ class IsolatorConfig:
             residual's noise (sensor noise and model error) that the final fit sets
             aside (see :func:`~drake_fdi._statistics.isolate_from_sums`); 0: assume
             noise-free data. Increments only.
+        noise_floor: ν_0 ≥ 0 (J² per increment of ``sample_period``): the residual's
+            noise calibrated on nominal data (:func:`~drake_fdi.calibration.
+            calibrate_isolator_noise`); the energy isolator sets aside the larger of it
+            and the running estimate before the detection — which underestimates the
+            noise when the fault starts in a phase of the motion noisier than the 2 s
+            before it. 0: the estimate alone.
     """
 
     horizon: float = 2.0
@@ -151,10 +157,12 @@ class IsolatorConfig:
     sample_period: float = DEFAULT_SAMPLE_PERIOD
     comparison: str = "increments"
     noise_window: float = 2.0
+    noise_floor: float = 0.0
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
         self.horizon = check_finite_positive("horizon", self.horizon)
+        self.noise_floor = check_finite_nonnegative("noise_floor", self.noise_floor)
         self.noise_window = check_range("noise_window", self.noise_window, 0.0, 1e6, low_open=False)
         for name in ("correlation_threshold", "significance", "fit_threshold"):
             setattr(self, name, check_open_fraction(name, getattr(self, name)))

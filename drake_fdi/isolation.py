@@ -184,7 +184,8 @@ class _IsolatorCore(LeafSystem):
             discrete_state.get_mutable_vector(self._groups[name]).SetFromVector(value)
 
     def _noise_level(self, context) -> float:
-        return running_mean(context.get_discrete_state(self._noise).value())
+        estimate = running_mean(context.get_discrete_state(self._noise).value())
+        return max(estimate, self._config.noise_floor)
 
     def diagnose(self, context, labels) -> Diagnosis:
         """The diagnosis from this core's ``context`` (see FaultIsolator.diagnose)."""

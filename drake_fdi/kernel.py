@@ -278,6 +278,7 @@ class MonitorKernel:
         self.isolator_period = config.isolator.sample_period
         iso = config.isolator
         self._horizon, self._rule = iso.horizon, iso.rule()
+        self._noise_floor = iso.noise_floor
         self._increments = iso.comparison == "increments"
         self._noise_decay = (
             math.exp(-iso.sample_period / iso.noise_window)
@@ -958,7 +959,10 @@ class MonitorKernel:
         if phase[0] < -0.5:
             return
         d = isolate_from_sums(
-            *unpack(s.iso_sums, m), final=final, noise=running_mean(s.iso_noise), **self._rule
+            *unpack(s.iso_sums, m),
+            final=final,
+            noise=max(running_mean(s.iso_noise), self._noise_floor),
+            **self._rule,
         )
         if final:
             phase[0] = 1.0
@@ -1297,7 +1301,10 @@ class MonitorKernel:
             best, status, quality = o[3 * m : 4 * m], Status(int(o[4 * m])), o[4 * m + 1]
         else:
             d = isolate_from_sums(
-                *unpack(s.iso_sums, m), final=True, noise=running_mean(s.iso_noise), **self._rule
+                *unpack(s.iso_sums, m),
+                final=True,
+                noise=max(running_mean(s.iso_noise), self._noise_floor),
+                **self._rule,
             )
             sigma, isolated, magnitude, best = d.sigma, d.isolated, d.magnitude, d.best_fit
             status, quality = d.status, d.fit_quality

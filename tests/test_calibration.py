@@ -143,3 +143,26 @@ def test_observer_bands_envelope_the_residual_and_follow_the_motion(plant, frict
     assert np.all(band.min(axis=0) < 0.5 * constant)
     assert any(bands.speed_gains) or any(bands.torque_gains)
     assert bands.observer_fields()["joint_thresholds"] == list(bands.thresholds)
+
+
+def test_the_isolator_noise_floor_is_the_largest_span_mean_square_increment(plant, friction):
+    """With a model 10 % off, the fault energy W drifts along the motion: the floor is
+    the largest 1 s mean of ΔW² at the isolator's 1/128 s instants, recomputed here from
+    the kernel's W, and grows with the model's error."""
+    from drake_fdi.calibration import calibrate_isolator_noise
+    from drake_fdi.model import EnergyModel
+    from drake_fdi.offline import monitor_of_log
+
+    log = arm_log(plant, duration=3.0)
+    wrong = EnergyModel.prior(plant, friction, mass_error=0.1, friction_error=0.1)
+    floor = calibrate_isolator_noise(plant, *log, model=wrong, span=1.0)
+    run = monitor_of_log(plant, model=wrong).run(*log)
+    h = 1 / 128
+    instants = np.arange(log[0][0] + h, log[0][-1], h)
+    squares = np.diff(np.interp(instants, run.time, run.fault_energy)) ** 2
+    means = np.convolve(squares, np.full(128, 1 / 128), mode="valid")
+    assert floor == pytest.approx(means.max(), rel=1e-12) and floor > 0
+    smaller = EnergyModel.prior(plant, friction, mass_error=0.02, friction_error=0.02)
+    assert calibrate_isolator_noise(plant, *log, model=smaller, span=1.0) < 0.2 * floor
+    with pytest.raises(ValueError, match=r"the log spans 2.999 s, shorter than span = 5 s"):
+        calibrate_isolator_noise(plant, *log, model=wrong, span=5.0)

@@ -86,6 +86,7 @@ def test_commissioning_identifies_calibrates_and_the_runs_use_it(tmp_path, monke
     assert record["floor"] == pytest.approx(1.5 * largest, rel=1e-9)
     assert 0.01 < record["floor"] < 0.5  # J: ~0.14 measured; the exact model's noise floor
     assert len(record["observer_thresholds"]) == 2
+    assert 0.0 < record["isolator_noise_floor"] < 1e-2  # J² per 1/128 s increment
     # every run's monitor is the commissioned one: its scenario carries model and bands
     identity = campaign_identity(config)
     for run in records(out):
@@ -97,6 +98,7 @@ def test_commissioning_identifies_calibrates_and_the_runs_use_it(tmp_path, monke
             (where / "model.json").read_text()
         )
         assert scenario.model.mass_error == scenario.model.friction_error == 0.0
+        assert scenario.monitor.isolator.noise_floor == record["isolator_noise_floor"]
 
 
 @pytest.mark.sim

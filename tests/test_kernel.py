@@ -284,3 +284,20 @@ def test_the_observer_band_follows_the_motion():
                 implementation="continuous", observe=True, observer=observer
             )
         )
+
+
+@pytest.mark.sim
+def test_the_isolator_sets_aside_the_larger_of_its_noise_floor_and_estimate(on_samples, arm_plant):
+    """A floor far above the residual's increments (1e3 J² against ~1e-9) leaves no
+    pattern significant: the same samples end *unknown*; a floor of 0 keeps the
+    estimate's verdict."""
+    t, x, u = log_of(on_samples)
+    verdicts = {}
+    for floor in (0.0, 1e3):
+        config = MonitorConfig(isolator=drake_fdi.IsolatorConfig(noise_floor=floor))
+        kernel = MonitorKernel(arm_plant, PAPER_FRICTION, config=config)
+        state = kernel.initial_state()
+        kernel.update(state, t, x, u)
+        verdicts[floor] = kernel.diagnosis(state)
+    assert verdicts[0.0].isolated_faults == pytest.approx({"J1-f1": 10.0}, rel=1e-3)
+    assert verdicts[1e3].status == Status.UNKNOWN and verdicts[1e3].detected

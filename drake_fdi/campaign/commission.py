@@ -13,7 +13,8 @@ Files:
 - ``model.json``: the identified model (:meth:`~drake_fdi.model.EnergyModel.save`);
 - ``calibration.json``: the energy threshold (:class:`~drake_fdi.calibration.
   ThresholdCalibration`);
-- ``commissioning.json``: what the runs use (floor, observer thresholds) and the reports
+- ``commissioning.json``: what the runs use (the energy floor and speed gains, the
+  observer's thresholds and gains, the isolator's noise floor) and the reports
   (identification fit and held-out figures, the residuals' maxima, wall time), written
   last: its presence says the commissioning is complete;
 - ``identification.png`` (the identification run's residual under the prior and the
@@ -84,6 +85,10 @@ def _commissioned(config, record: dict, model_text: str, where) -> CampaignConfi
             speed_gains=[float(v) for v in record.get("observer_speed_gains", [])],
             torque_gains=[float(v) for v in record.get("observer_torque_gains", [])],
         )
+    if record.get("isolator_noise_floor"):
+        monitor.isolator = dataclasses.replace(
+            monitor.isolator, noise_floor=float(record["isolator_noise_floor"])
+        )
     base.monitor = monitor
     return dataclasses.replace(config, base=base, commissioning=None)
 
@@ -129,6 +134,7 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
     """Commissions the monitor; writes ``where``; returns (record, model text)."""
     from drake_fdi._outputs import write_atomically
     from drake_fdi.calibration import (
+        calibrate_isolator_noise,
         calibrate_observer_bands,
         calibrate_observer_thresholds,
         calibrate_threshold,
@@ -205,6 +211,16 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
             margin=spec.margin,
             grow_with_speed=motion,
         )
+        noise_floor = calibrate_isolator_noise(
+            plant,
+            t,
+            x,
+            u,
+            model=model,
+            window=monitor.window,
+            sample_period=monitor.isolator.sample_period,
+            span=min(monitor.isolator.horizon, 0.5 * float(t[-1] - t[0])),
+        )
         if not monitor.observe:
             thresholds = []
         elif motion:
@@ -235,6 +251,7 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
         observer_torque_gains=torque_gains,
         calibration={"signals": signals, "max_residual": calibration.covered},
         observer_thresholds=list(thresholds),
+        isolator_noise_floor=noise_floor,
         margin=spec.margin,
         wall_time=time.perf_counter() - start,
     )
@@ -242,7 +259,8 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
     say(
         f"campaign: commissioning: floor {calibration.floor:.3g} J"
         + (f", observer thresholds [{joints}]" if monitor.observe else "")
-        + f" ({record['wall_time']:.1f} s; saved in {where})"
+        + f", isolator noise {noise_floor:.3g} J² ({record['wall_time']:.1f} s; saved in "
+        f"{where})"
     )
     write_atomically(where / RECORD, json.dumps(record, indent=1, default=float) + "\n")
     return record, model_text

@@ -93,7 +93,10 @@ class CommissioningConfig:
     2. The energy floor is ``margin`` × the largest fault-free |r_E| of the
        ``calibration`` run (:func:`~drake_fdi.calibration.calibrate_threshold`), and with
        ``base.monitor.observe`` the observer's per-joint thresholds likewise
-       (:func:`~drake_fdi.calibration.calibrate_observer_thresholds`).
+       (:func:`~drake_fdi.calibration.calibrate_observer_thresholds`); the energy
+       isolator's noise floor is the largest mean square increment of the fault energy
+       over a horizon of that run (:func:`~drake_fdi.calibration.
+       calibrate_isolator_noise`).
 
     What it computes is saved in ``DIR/commissioning/`` (``model.json``,
     ``commissioning.json``, figures) and reused when the campaign resumes; every run's
