@@ -70,7 +70,19 @@ class EnergyMonitor:
         """Every monitor signal by name: ``fault_energy``, ``residual``, ``valid``,
         ``threshold``, ``detected``, ``detection_time``, the isolator's outputs and, with
         the observer, ``observer_residual``, ``observer_valid``, ``observer_detected``,
-        ``observer_detection_time`` and ``observer_status`` (for loggers)."""
+        ``observer_detection_time`` and ``observer_status`` (for loggers).
+
+        Raises:
+            ValueError: for the harness's default monitor (a
+                :class:`~drake_fdi.sampled.MonitorFeed`, fed from a log): it has no ports.
+        """
+        if self.feed is not None:
+            raise ValueError(
+                "this monitor is fed from a log (the harness's default MonitorFeed) and has "
+                "no ports: build the diagram with monitor_block=True (a SampledMonitor "
+                "block) or MonitorConfig(implementation='continuous') for ports, or read "
+                "the result's logged signals"
+            )
         if self.sampled is not None:
             return {name: self.sampled.GetOutputPort(name) for name in self.sampled.output_sizes}
         ports = {
@@ -99,6 +111,10 @@ class EnergyMonitor:
         Args:
             name: a key of :meth:`output_ports`, e.g. ``"residual"`` or
                 ``"observer_detected"``.
+
+        Raises:
+            ValueError: for an unknown name, or for the harness's log-fed monitor (see
+                :meth:`output_ports`).
         """
         ports = self.output_ports()
         if name not in ports:

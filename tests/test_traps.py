@@ -86,6 +86,21 @@ def test_sampled_detector_works_with_drakes_default_simulator():
     assert t_f == pytest.approx(reference.diagnosis.detection_time, abs=2e-3)
 
 
+def test_the_harness_monitor_has_no_ports_and_says_which_monitor_has():
+    """build_arm_diagram's default monitor is fed from a log: no ports, a clear error."""
+    monitor = drake_fdi.build_arm_diagram().monitor
+    with pytest.raises(
+        ValueError,
+        match=r"fed from a log.*no ports.*monitor_block=True.*implementation='continuous'",
+    ):
+        monitor.output_ports()
+    with pytest.raises(ValueError, match=r"fed from a log"):
+        monitor.port("residual")
+    block = drake_fdi.build_arm_diagram(monitor_block=True).monitor
+    assert block.port("residual").get_name() == "residual"
+    assert "observer_residual" not in block.output_ports()
+
+
 # --- 3. defaults that suit a generic run; partial diagnoses ------------------------------
 
 
