@@ -279,14 +279,13 @@ class LiveMonitor:
         record=None,
         report=None,
         stream: StreamConfig | None = None,
-        window: float = 1.0,
+        window: float | None = None,
         patterns=None,
         isolator=None,
         detection_period: float | None = None,
         config=None,
         record_latency: bool = False,
     ):
-        from drake_fdi._window import DEFAULT_SAMPLE_PERIOD
         from drake_fdi.offline import monitor_of_log
 
         self.format = status_format(message)
@@ -305,9 +304,7 @@ class LiveMonitor:
             threshold=threshold,
             patterns=patterns,
             isolator=isolator,
-            detection_period=DEFAULT_SAMPLE_PERIOD
-            if detection_period is None
-            else detection_period,
+            detection_period=detection_period,
             config=config,
         )
         self.plant = plant

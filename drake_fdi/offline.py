@@ -14,7 +14,6 @@ from dataclasses import replace
 
 from drake_fdi._plant import actuator_joint_names, position_names
 from drake_fdi._validation import as_log, check_choice, check_finite_positive, configured
-from drake_fdi._window import DEFAULT_SAMPLE_PERIOD
 from drake_fdi.calibration import ThresholdCalibration
 from drake_fdi.energy import invalid_stretches
 from drake_fdi.isolation import IsolatorConfig
@@ -29,40 +28,44 @@ def monitor_of_log(
     plant,
     *,
     model,
-    window: float = 1.0,
+    window: float | None = None,
     threshold=0.02,
     patterns: FaultPatterns | None = None,
     isolator: IsolatorConfig | None = None,
-    detection_period: float = DEFAULT_SAMPLE_PERIOD,
+    detection_period: float | None = None,
     config=None,
 ) -> MonitorKernel:
     """The :class:`~drake_fdi.kernel.MonitorKernel` :func:`analyze_log` runs (its
-    arguments; ``config`` a :class:`~drake_fdi.monitor.MonitorConfig` whose window and
-    detector period ``window`` and ``detection_period`` always replace, their defaults
-    too, and whose isolator ``isolator`` replaces when given).
+    arguments; ``config`` a :class:`~drake_fdi.monitor.MonitorConfig` whose window,
+    detector period and isolator ``window``, ``detection_period`` and ``isolator``
+    replace when given).
 
     Args:
         plant: the robot's finalized MultibodyPlant (nq = nv).
         model: the monitor's model, as for :func:`analyze_log`.
-        window: T (s) of the residual, finite and > 0.
+        window: T (s) of the residual, finite and > 0; None: ``config``'s (1 s by
+            default).
         threshold: a constant th (J, finite and > 0), a
             :class:`~drake_fdi.calibration.ThresholdCalibration` (for this ``window``:
             ValueError otherwise) or a :class:`~drake_fdi.kernel.ThresholdModel`.
         patterns: the pattern set, made for ``plant`` (default: f1 and f2 per actuator,
             with the model's friction).
         isolator: the isolation options; None: ``config``'s.
-        detection_period: the decisions' period (s), finite and > 0.
+        detection_period: the decisions' period (s), finite and > 0; None: ``config``'s
+            ``detector.sample_period`` (1/128 s by default).
         config: a :class:`~drake_fdi.monitor.MonitorConfig` for everything else; None:
             its defaults.
     """
     from drake_fdi.monitor import MonitorConfig
 
     config = replace(configured(MonitorConfig, config, {}, who="analyze_log: config"))
-    config.window = check_finite_positive("window", window)
-    config.detector = replace(
-        config.detector,
-        sample_period=check_finite_positive("detection_period", detection_period),
-    )
+    if window is not None:
+        config.window = check_finite_positive("window", window)
+    if detection_period is not None:
+        config.detector = replace(
+            config.detector,
+            sample_period=check_finite_positive("detection_period", detection_period),
+        )
     if isolator is not None:
         config.isolator = configured(IsolatorConfig, isolator, {}, who="analyze_log: isolator")
     config.validate()
@@ -90,11 +93,11 @@ def analyze_log(
     u,
     *,
     model,
-    window: float = 1.0,
+    window: float | None = None,
     threshold=0.02,
     patterns: FaultPatterns | None = None,
     isolator: IsolatorConfig | None = None,
-    detection_period: float = DEFAULT_SAMPLE_PERIOD,
+    detection_period: float | None = None,
     invalid: str = "raise",
     config=None,
 ) -> SimulationResult:
@@ -107,13 +110,15 @@ def analyze_log(
         u: the commanded actuation (N, nu).
         model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (e.g.
             identified) or a friction model (with the plant's own inertias).
-        window: T (s) of the residual.
+        window: T (s) of the residual; None: ``config``'s (1 s by default).
         threshold: a constant th (J), a :class:`~drake_fdi.calibration.
             ThresholdCalibration` or a :class:`~drake_fdi.kernel.ThresholdModel`.
         patterns: the pattern set (default: f1 and f2 per actuator, the plant's names).
-        isolator: the isolation options (default :class:`IsolatorConfig`).
+        isolator: the isolation options; None: ``config``'s (default
+            :class:`IsolatorConfig`).
         detection_period: the decisions' period (s); the detection instant is located
-            between the samples around the first decision above the threshold.
+            between the samples around the first decision above the threshold. None:
+            ``config``'s ``detector.sample_period`` (1/128 s by default).
         invalid: ``"raise"`` a ValueError naming the first NaN/inf sample, or ``"skip"``
             the invalid stretches (reported in the metadata) and analyse the rest.
         config: a :class:`~drake_fdi.monitor.MonitorConfig` for everything else (e.g.

@@ -513,6 +513,21 @@ def test_options_are_checked(plant):
         monitor.process()
 
 
+def test_the_configs_window_and_detection_period_hold_unless_given(plant):
+    from drake_fdi import DetectorConfig, MonitorConfig
+
+    config = MonitorConfig(window=2.0, detector=DetectorConfig(sample_period=1 / 64))
+    monitor = monitor_of(plant, config=config)
+    assert (monitor.kernel.window, monitor.kernel.detector_period) == (2.0, 1 / 64)
+    monitor.close()
+    monitor = monitor_of(plant, config=config, window=0.5, detection_period=1 / 32)
+    assert (monitor.kernel.window, monitor.kernel.detector_period) == (0.5, 1 / 32)
+    monitor.close()
+    monitor = monitor_of(plant)
+    assert (monitor.kernel.window, monitor.kernel.detector_period) == (1.0, 1 / 128)
+    monitor.close()
+
+
 # -- across processes, through an LCM log ---------------------------------------------
 def drake_fdi(*args, timeout=120):
     return subprocess.run(

@@ -66,6 +66,26 @@ def test_bad_logs_are_refused_naming_the_array_and_sample(faulty_run, arm_plant,
         analyze_log(arm_plant, *change(*log_of(faulty_run)), model=PAPER_FRICTION)
 
 
+def test_the_configs_window_and_detection_period_hold_unless_given(arm_plant):
+    from drake_fdi import DetectorConfig, MonitorConfig
+    from drake_fdi.offline import monitor_of_log
+
+    config = MonitorConfig(window=2.0, detector=DetectorConfig(sample_period=1 / 64))
+    kernel = monitor_of_log(arm_plant, model=PAPER_FRICTION, config=config)
+    assert (kernel.window, kernel.detector_period) == (2.0, 1 / 64)
+    given = monitor_of_log(
+        arm_plant, model=PAPER_FRICTION, config=config, window=0.5, detection_period=1 / 32
+    )
+    assert (given.window, given.detector_period) == (0.5, 1 / 32)
+    assert (config.window, config.detector.sample_period) == (2.0, 1 / 64)  # not changed
+    default = monitor_of_log(arm_plant, model=PAPER_FRICTION)
+    assert (default.window, default.detector_period) == (1.0, 1 / 128)
+    t = np.arange(0.0, 1.0, 1 / 1024)
+    x, u = np.zeros((len(t), 4)), np.zeros((len(t), 2))
+    result = analyze_log(arm_plant, t, x, u, model=PAPER_FRICTION, config=config)
+    assert result.metadata["window"] == 2.0
+
+
 def test_csv_logs_by_joint_name(tmp_path, faulty_run):
     plant = plant_from_urdf(two_link_arm_urdf())
     t, x, u = log_of(faulty_run)
