@@ -231,6 +231,10 @@ class ObserverConfig:
                 f"got {self.gain!r} × {self.sample_period!r}"
             )
         self.threshold = check_finite_positive("threshold", self.threshold)
+        if not isinstance(self.joint_thresholds, (list, tuple, np.ndarray)):
+            raise ValueError(
+                f"joint_thresholds must be a list of thresholds > 0, got {self.joint_thresholds!r}"
+            )
         self.joint_thresholds = [
             check_finite_positive(f"joint_thresholds[{i}]", th)
             for i, th in enumerate(self.joint_thresholds)
@@ -270,9 +274,10 @@ class ObserverConfig:
                 ``joint_thresholds`` must have when it is given (ValueError otherwise);
                 without it, ``threshold`` is repeated nv times.
         """
-        if not self.joint_thresholds:
+        sequence = isinstance(self.joint_thresholds, (list, tuple, np.ndarray))
+        if self.joint_thresholds is None or (sequence and np.size(self.joint_thresholds) == 0):
             return np.full(nv, self.threshold)
-        if not isinstance(self.joint_thresholds, (list, tuple, np.ndarray)):
+        if not sequence:
             raise ValueError(
                 f"joint_thresholds must be a list of {nv} thresholds, got {self.joint_thresholds!r}"
             )

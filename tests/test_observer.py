@@ -327,6 +327,25 @@ def test_bad_observer_options_are_rejected(arm):
         balance.observer_residual([0, 1], np.zeros((2, 4)), np.zeros((2, 2)), gain=0)
 
 
+def test_joint_thresholds_may_be_an_array():
+    """What calibrate_observer_thresholds returns, before and after validate()."""
+    config = ObserverConfig(joint_thresholds=np.array([0.2, 0.3]))
+    np.testing.assert_array_equal(config.thresholds(2), [0.2, 0.3])
+    config.validate()
+    assert config.joint_thresholds == [0.2, 0.3]
+    np.testing.assert_array_equal(config.thresholds(2), [0.2, 0.3])
+    empty = ObserverConfig(joint_thresholds=np.array([]))
+    np.testing.assert_array_equal(empty.thresholds(2), [0.1, 0.1])
+    empty.validate()
+    assert empty.joint_thresholds == []
+    with pytest.raises(ValueError, match=r"joint_thresholds must have length 2, got length 3"):
+        ObserverConfig(joint_thresholds=np.array([0.1, 0.1, 0.1])).thresholds(2)
+    with pytest.raises(ValueError, match=r"joint_thresholds\[1\] must be > 0"):
+        ObserverConfig(joint_thresholds=np.array([0.1, 0.0])).validate()
+    with pytest.raises(ValueError, match=r"joint_thresholds must be a list of thresholds > 0"):
+        ObserverConfig(joint_thresholds=0.5).validate()
+
+
 @pytest.mark.sim
 def test_observer_thresholds_from_nominal_data(arm):
     """Calibrated on one nominal run of a monitor whose masses are 5 % off: no alarm on
