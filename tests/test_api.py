@@ -72,6 +72,21 @@ def test_every_module_declares_what_it_exports():
         assert len(set(module.__all__)) == len(module.__all__), (name, "a name twice")
 
 
+def test_no_module_defines_a_name_twice():
+    """A second definition silently replaces the first (it hides which one is meant)."""
+    for path in sorted((ROOT / "drake_fdi").rglob("*.py")):
+        names = []
+        for node in ast.parse(path.read_text(encoding="utf-8")).body:
+            if isinstance(node, ast.Assign):
+                names += [t.id for t in node.targets if isinstance(t, ast.Name)]
+            elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+                names.append(node.target.id)
+            elif isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+                names.append(node.name)
+        twice = sorted({n for n in names if names.count(n) > 1})
+        assert not twice, (str(path.relative_to(ROOT)), twice)
+
+
 def test_package_exports_blocks_configs_and_entry_points_only():
     for name in drake_fdi.__all__:
         assert getattr(drake_fdi, name) is not None

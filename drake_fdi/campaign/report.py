@@ -98,21 +98,3 @@ _SUMMARY = (
     "delay_p95",
     "isolation_accuracy",
 )
-
-
-_TITLES = {
-    "observer": "momentum observer",
-    "combined": "first alarm of either, the observer's isolation",
-}
-
-#: The headline metrics (also of the observer, under ``metrics["observer"]``).
-_SUMMARY = (
-    "identification_error",
-    "runs",
-    "failed",
-    "false_alarm_rate",
-    "detection_rate",
-    "delay_median",
-    "delay_p95",
-    "isolation_accuracy",
-)
