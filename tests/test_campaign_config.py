@@ -160,6 +160,19 @@ def test_a_campaign_beyond_the_machine_is_refused_with_its_estimate(tmp_path, mo
     assert not list((tmp_path / "out" / "runs").iterdir())
 
 
+def test_a_run_beyond_the_wall_time_limit_alone_is_refused_without_logs():
+    cost = RunCost(duration=1.0e5, log_period=1 / 64, logged_values=0)
+    assert cost.memory < 4 * 2**30  # the memory is the worker's only
+    with pytest.raises(ValueError) as e:
+        cost.check()
+    assert str(e.value) == (
+        "base.duration 100000 s: a run would need ~180 MiB of memory (6400001 log samples x "
+        "0 values x 8 B x 3) and ~1.16 days of wall time (1 s per simulated second, an "
+        "estimate); the limits are 4 GiB and 1 day per run: lower base.duration to at most "
+        "8.64e+04 s"
+    )
+
+
 def test_run_campaign_checks_its_options_first(tmp_path):
     config = loads_campaign(SHORT.format(runs=1))
     for scheduler in (5, "", True):

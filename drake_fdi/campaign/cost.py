@@ -85,11 +85,10 @@ class RunCost:
         """
         if self.memory <= MAX_RUN_MEMORY and self.wall <= MAX_RUN_WALL:
             return
+        longest = MAX_RUN_WALL / WALL_PER_SIMULATED_SECOND
         per_second = (self.memory - WORKER_MEMORY) / self.duration
-        longest = min(
-            (MAX_RUN_MEMORY - WORKER_MEMORY) / per_second,
-            MAX_RUN_WALL / WALL_PER_SIMULATED_SECOND,
-        )
+        if per_second > 0:  # no logged values: the memory does not grow with duration
+            longest = min(longest, (MAX_RUN_MEMORY - WORKER_MEMORY) / per_second)
         raise ValueError(
             f"{what} {self.duration:g} s: a run would need ~{format_bytes(self.memory)} of "
             f"memory ({self.samples} log samples x {self.logged_values} values x 8 B x "
