@@ -214,9 +214,14 @@ class StatusCodec:
         Args:
             buffers: a sequence of encoded messages (bytes), e.g. as LCM handed them.
         """
+        size = self.size
+        for k, buffer in enumerate(buffers):
+            if len(buffer) != size:  # one message a buffer, however the bytes add up
+                raise ValueError(
+                    f"message {k} of the batch is {len(buffer)} bytes, not {size} (one "
+                    f"{self.format.type_name} with {self.num_joints} joints)"
+                )
         data = np.frombuffer(b"".join(buffers), dtype=self.dtype)
-        if len(data) != len(buffers):
-            raise ValueError(f"messages must be {self.size} bytes each")
         bad = np.flatnonzero(
             (data["fingerprint"] != self._fingerprint) | (data["num_joints"] != self.num_joints)
         )

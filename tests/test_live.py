@@ -441,6 +441,24 @@ def test_batch_codec_is_lcms_encoding(message, cls):
     np.testing.assert_array_equal(velocity, v)
 
 
+def test_a_badly_cut_batch_is_refused_naming_the_message():
+    codec = StatusCodec("panda", 3)
+    m0, m1 = codec.encode([10, 20], np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3)))
+    size = codec.size
+    for batch, k, length in (
+        ([m0 + m1, b""], 0, 2 * size),  # the right bytes, wrongly split
+        ([m0, m1[:-3]], 1, size - 3),  # truncated
+        ([m0, m1 + b"x"], 1, size + 1),
+    ):
+        with pytest.raises(ValueError) as e:
+            codec.decode(batch)
+        assert str(e.value) == (
+            f"message {k} of the batch is {length} bytes, not {size} (one lcmt_panda_status "
+            "with 3 joints)"
+        )
+    assert len(codec.decode([])) == 0 and len(codec.decode([m0, m1])) == 2
+
+
 def test_joint_maps_by_name_by_actuator_order_and_as_given(plant):
     sys.path.insert(0, str(ROOT / "examples"))
     try:
