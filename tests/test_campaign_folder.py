@@ -89,6 +89,38 @@ def test_a_stale_lock_is_taken_over_and_another_hosts_refused(tmp_path):
     assert (out / LOCK).exists()  # not ours to remove
 
 
+def test_an_unreadable_lock_is_refused_saying_so_and_how_to_remove_it(tmp_path):
+    """Its content is all that says which host holds it: nobody may take it over."""
+    import fcntl
+
+    out = tmp_path / "out"
+    (out / "runs").mkdir(parents=True)
+    lines, notify = notes()
+    for content, why in (
+        (b"\x00\x17{not json", "not JSON"),
+        (b"[1, 2]\n", "not a lock record"),
+        (b'{"pid": 7}\n', "not a lock record"),
+    ):
+        (out / LOCK).write_bytes(content)
+        with pytest.raises(ValueError) as refused:
+            CampaignFolder(out, "aaaa", notify=notify).lock()
+        assert str(refused.value) == (
+            f"--out {str(out)!r}: {LOCK} is unreadable ({why}): this host cannot tell which "
+            "campaign holds it, on which host, or whether it still runs; if none is writing "
+            f"here, remove {str(out / LOCK)!r}"
+        )
+        assert (out / LOCK).read_bytes() == content  # left as it is
+    with open(out / LOCK, "rb") as held:  # held by a live process on this host
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(ValueError) as refused:
+            CampaignFolder(out, "aaaa", notify=notify).lock()
+    assert str(refused.value) == (
+        f"--out {str(out)!r}: another campaign is writing here (its {LOCK} is unreadable: "
+        "not a lock record); wait for it to end, or use another --out"
+    )
+    assert lines == []
+
+
 def test_records_of_another_campaign_are_never_counted(tmp_path, monkeypatch):
     inline(monkeypatch)
     text = SHORT.format(runs=4)

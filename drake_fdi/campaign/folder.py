@@ -4,7 +4,8 @@
   DIR, and holding its pid, host, start time and campaign. A second writer is refused
   with one line naming the holder. A lock left by a process that is gone (``kill -9``)
   is taken over, saying so; one left by another host is refused (this host cannot tell
-  whether it still runs).
+  whether it still runs), and so is one whose content does not read (it is all that says
+  which host holds it).
 - ``DIR/campaign.yaml``: the config of the campaign (as given).
 - ``DIR/runs/run-NNNNN.json``: one :class:`~drake_fdi.campaign.records.RunRecord` a run,
   written atomically (a temporary file, then a rename), carrying its campaign's identity.
@@ -143,6 +144,13 @@ class CampaignFolder:
         self._fd = fd
         previous = _read_holder(fd)
         if previous:
+            if "unreadable" in previous:
+                self.unlock(remove=False)
+                raise ValueError(
+                    f"{self._where()}: {LOCK} is unreadable ({previous['unreadable']}): this "
+                    "host cannot tell which campaign holds it, on which host, or whether it "
+                    f"still runs; if none is writing here, remove {str(path)!r}"
+                )
             if previous.get("host") != socket.gethostname():
                 self.unlock(remove=False)
                 raise ValueError(
@@ -339,12 +347,21 @@ class CampaignFolder:
 
 
 def _read_holder(fd) -> dict | None:
+    """The holder the lock file records; None while it is empty (a holder that has not
+    written it yet); ``{"unreadable": why}`` for content that is not a lock record."""
     try:
         data = os.pread(fd, 4096, 0)
-        holder = json.loads(data) if data.strip() else None
-    except (OSError, ValueError):
-        return {"pid": "?", "host": "?", "started": "?"}
-    return holder if isinstance(holder, dict) else None
+    except OSError as e:
+        return {"unreadable": f"cannot be read: {e.strerror or e}"}
+    if not data.strip():
+        return None
+    try:
+        holder = json.loads(data)
+    except ValueError:
+        return {"unreadable": "not JSON"}
+    if not isinstance(holder, dict) or not isinstance(holder.get("host"), str):
+        return {"unreadable": "not a lock record"}
+    return holder
 
 
 def _read_holder_path(path: Path) -> dict | None:  # pragma: no cover - not POSIX
@@ -358,6 +375,8 @@ def _read_holder_path(path: Path) -> dict | None:  # pragma: no cover - not POSI
 def _describe(holder: dict | None) -> str:
     if not holder:
         return "a process that has not written its pid yet"
+    if "unreadable" in holder:
+        return f"its {LOCK} is unreadable: {holder['unreadable']}"
     campaign = f", campaign {holder['campaign']}" if holder.get("campaign") else ""
     return (
         f"pid {holder.get('pid', '?')} on {holder.get('host', '?')}, since "
