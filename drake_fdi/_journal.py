@@ -149,7 +149,7 @@ def write_atomic(path, text: str) -> None:
     """Writes ``path`` whole or not at all (a temporary file, fsynced, renamed)."""
     path = Path(path)
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(temporary, "w") as f:
+    with open(temporary, "w", encoding="utf-8") as f:
         f.write(text)
         f.flush()
         os.fsync(f.fileno())

@@ -129,7 +129,7 @@ def read_manifest(folder) -> dict | None:
     killed between its renames: the folder then holds files of two runs.
     """
     try:
-        entry = json.loads((Path(folder) / MANIFEST).read_text())
+        entry = json.loads((Path(folder) / MANIFEST).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
     if not isinstance(entry, dict) or entry.get("writer") != WRITER:
@@ -151,7 +151,7 @@ def read_manifest(folder) -> dict | None:
 def _legacy_manifest(path: Path) -> bool:
     """Whether ``path`` is a manifest of drake_fdi 0.3.0 (unsigned: replaced, not trusted)."""
     try:
-        entry = json.loads(path.read_text())
+        entry = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return False
     return (
@@ -203,7 +203,9 @@ class OutputFolder:
         try:
             self.path.mkdir(parents=True, exist_ok=True)
             self.stage = Path(tempfile.mkdtemp(prefix=f"{_STAGING}{os.getpid()}-", dir=self.path))
-            (self.stage / _STAGE_MARKER).write_text(f"{socket.gethostname()}\n{os.getpid()}\n")
+            (self.stage / _STAGE_MARKER).write_text(
+                f"{socket.gethostname()}\n{os.getpid()}\n", encoding="utf-8"
+            )
         except OSError as e:
             if getattr(self, "stage", None) is not None:
                 shutil.rmtree(self.stage, ignore_errors=True)
@@ -340,7 +342,7 @@ class OutputFolder:
         entry = {"writer": WRITER, "format": FORMAT, **fields}
         entry["signature"] = _signature(entry)
         path = self.stage / f"{_RESERVED}{kind}-{MANIFEST}"
-        with open(path, "w") as f:
+        with open(path, "w", encoding="utf-8") as f:
             f.write(json.dumps(entry, indent=2, default=str) + "\n")
             f.flush()
             os.fsync(f.fileno())
@@ -390,7 +392,7 @@ class OutputFolder:
         host = socket.gethostname()
         for stage in self.path.glob(f"{_STAGING}*"):
             try:
-                marker_host, pid = (stage / _STAGE_MARKER).read_text().split()
+                marker_host, pid = (stage / _STAGE_MARKER).read_text(encoding="utf-8").split()
                 pid = int(pid)
             except (OSError, ValueError):
                 continue  # not a staging folder of this program: not ours to remove
@@ -424,7 +426,7 @@ def write_atomically(path, text: str) -> None:
     path = Path(path)
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        with open(temporary, "w") as f:
+        with open(temporary, "w", encoding="utf-8") as f:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())

@@ -20,7 +20,7 @@ def read_text(path, what: str) -> str:
     (missing, a folder, not UTF-8 text)."""
     path = Path(path)
     try:
-        return path.read_text()
+        return path.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise ValueError(f"the {what} {str(path)!r} is not UTF-8 text (binary data?)") from None
     except OSError as e:

@@ -149,7 +149,8 @@ class ThresholdCalibration:
                 :data:`CALIBRATION_FORMAT`.
         """
         Path(path).write_text(
-            json.dumps({"format": CALIBRATION_FORMAT, **self.to_dict()}, indent=2) + "\n"
+            json.dumps({"format": CALIBRATION_FORMAT, **self.to_dict()}, indent=2) + "\n",
+            encoding="utf-8",
         )
 
     @classmethod
@@ -163,7 +164,7 @@ class ThresholdCalibration:
         """
         where = f"the calibration file {str(path)!r}"
         try:
-            data = json.loads(Path(path).read_text())
+            data = json.loads(Path(path).read_text(encoding="utf-8"))
         except OSError as e:
             raise ValueError(f"cannot read {where}: {e.strerror or e}") from None
         except ValueError as e:

@@ -178,7 +178,9 @@ class EnergyModel:
         """
         path = Path(path)
         temporary = path.with_name(f".{path.name}.tmp")
-        temporary.write_text(json.dumps(self.to_dict(), indent=2, default=float) + "\n")
+        temporary.write_text(
+            json.dumps(self.to_dict(), indent=2, default=float) + "\n", encoding="utf-8"
+        )
         temporary.replace(path)
 
     @classmethod
@@ -234,7 +236,7 @@ class EnergyModel:
             ValueError: naming the file and what is wrong in it (see :meth:`from_dict`).
         """
         try:
-            data = json.loads(Path(path).read_text())
+            data = json.loads(Path(path).read_text(encoding="utf-8"))
         except (OSError, ValueError) as e:
             raise ValueError(f"cannot read the model file {str(path)!r}: {e}") from None
         try:

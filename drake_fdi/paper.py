@@ -228,8 +228,8 @@ def _reproduce(folder, *, processes, progress) -> dict:
         folder.file("fig3_efficiency_j2.png"),
         title="Fig. 3 — loss of efficiency (f2) in joint 2",
     )
-    folder.file("table1.md").write_text(table_markdown(summary["pairs"]))
+    folder.file("table1.md").write_text(table_markdown(summary["pairs"]), encoding="utf-8")
     summary["run_time_s"] = elapsed()
-    folder.file("results.json").write_text(json.dumps(summary, indent=2) + "\n")
+    folder.file("results.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     say(f"done in {summary['run_time_s']:.1f} s; wrote {out}")
     return summary

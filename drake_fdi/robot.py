@@ -105,7 +105,7 @@ class RobotConfig:
         if not path.is_absolute():
             path = (Path(directory) / path).resolve()
         try:
-            data = path.read_text()
+            data = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as e:
             reason = getattr(e, "strerror", None) or "not UTF-8 text"
             raise ValueError(
@@ -131,7 +131,7 @@ def _model_text(model: str, data: str = "") -> tuple[str, str]:
     else:
         path = Path(model)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise ValueError(f"robot.model: cannot read {str(path)!r}: {e.strerror or e}") from None
     except UnicodeDecodeError:

@@ -164,7 +164,7 @@ class ModelConfig:
             path = (Path(directory) / path).resolve()
         self.identified = str(path)
         try:
-            self.identified_data = Path(path).read_text()
+            self.identified_data = Path(path).read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as e:
             reason = getattr(e, "strerror", None) or "not UTF-8 text"
             raise ValueError(

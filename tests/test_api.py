@@ -87,6 +87,49 @@ def test_no_module_defines_a_name_twice():
         assert not twice, (str(path.relative_to(ROOT)), twice)
 
 
+def text_io_without_encoding(tree) -> list[int]:
+    """Lines of ``tree`` that open, read or write text without naming its encoding
+    (``open``, ``os.fdopen``, ``Path.open``, ``read_text``, ``write_text``)."""
+    lines = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Call):
+            continue
+        func = node.func
+        name = func.id if isinstance(func, ast.Name) else getattr(func, "attr", None)
+        on_os = isinstance(func, ast.Attribute) and getattr(func.value, "id", None) == "os"
+        if on_os and name == "open":
+            continue  # a file descriptor: bytes
+        if name not in ("open", "fdopen", "read_text", "write_text"):
+            continue
+        if name in ("read_text", "write_text"):  # Path's: encoding is 1st, 2nd positional
+            if not isinstance(func, ast.Attribute) or len(node.args) > (name == "write_text"):
+                continue  # a function of ours, or the encoding given by position
+        else:
+            position = 0 if isinstance(func, ast.Attribute) and name == "open" else 1
+            modes = [k.value for k in node.keywords if k.arg == "mode"]
+            modes += [node.args[position]] if len(node.args) > position else []
+            mode = modes[0].value if modes and isinstance(modes[0], ast.Constant) else "r"
+            if "b" in mode:
+                continue
+        if not any(k.arg == "encoding" for k in node.keywords):
+            lines.append(node.lineno)
+    return lines
+
+
+def test_text_files_are_read_and_written_as_utf8():
+    """Not the locale's encoding: what the package writes reads back anywhere."""
+    sample = "open(p)\nopen(p, 'rb')\nos.open(p, 0)\np.read_text()\np.open('w')\n"
+    sample += "p.write_text(t, encoding='utf-8')\nos.fdopen(fd, 'w')\np.write_text(t)\n"
+    sample += "read_text(path, 'scenario')\nfolder.write_text(name, text)\n"
+    assert text_io_without_encoding(ast.parse(sample)) == [1, 4, 5, 7, 8]
+    found = {}
+    for path in sorted((ROOT / "drake_fdi").rglob("*.py")):
+        lines = text_io_without_encoding(ast.parse(path.read_text(encoding="utf-8")))
+        if lines:
+            found[str(path.relative_to(ROOT))] = lines
+    assert found == {}
+
+
 def test_package_exports_blocks_configs_and_entry_points_only():
     for name in drake_fdi.__all__:
         assert getattr(drake_fdi, name) is not None

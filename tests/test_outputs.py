@@ -401,3 +401,29 @@ def test_a_full_disk_in_a_command_is_one_line_and_leaves_nothing(tmp_path, capsy
     )
     assert list(out.iterdir()) == []
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == before
+
+
+@pytest.mark.sim  # not a simulation: a Python in an ASCII locale
+def test_text_is_utf8_whatever_the_locale(tmp_path):
+    """What the package writes is UTF-8 and what it reads is read as UTF-8, also where
+    the locale's encoding is another (here ASCII: LC_ALL=C without UTF-8 mode)."""
+    text = "# σ ≤ th₁, Δr — café\nwindow: 1.0\n"
+    (tmp_path / "given.yaml").write_bytes(text.encode("utf-8"))
+    script = textwrap.dedent(
+        """
+        import locale, sys
+        from pathlib import Path
+        from drake_fdi._outputs import write_atomically
+        from drake_fdi._yaml import read_text
+        assert locale.getpreferredencoding(False) != "UTF-8", locale.getpreferredencoding()
+        folder = Path(sys.argv[1])
+        text = read_text(folder / "given.yaml", "config")
+        write_atomically(folder / "written.yaml", text)
+        """
+    )
+    env = dict(os.environ, LC_ALL="C", PYTHONUTF8="0", PYTHONCOERCECLOCALE="0")
+    done = subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path)], env=env, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "written.yaml").read_bytes() == text.encode("utf-8")

@@ -232,7 +232,7 @@ def test_replay_that_fails_while_writing_leaves_no_temporary_file(arm_run, tmp_p
 
     class Full:
         def __init__(self, fd):
-            self.f = real_fdopen(fd, "w")
+            self.f = real_fdopen(fd, "w", encoding="utf-8")
 
         def __enter__(self):
             return self
@@ -244,7 +244,7 @@ def test_replay_that_fails_while_writing_leaves_no_temporary_file(arm_run, tmp_p
             self.f.write(text[:1000])
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    monkeypatch.setattr(replay.os, "fdopen", lambda fd, mode: Full(fd))
+    monkeypatch.setattr(replay.os, "fdopen", lambda fd, mode, **options: Full(fd))
     with pytest.raises(OSError, match="No space left on device"):
         write_replay(arm_run, tmp_path / "replay.html", fps=4)
     assert list(tmp_path.iterdir()) == []

@@ -53,8 +53,10 @@ def commission(config: CampaignConfig, folder, *, say=print) -> CampaignConfig:
     record_path = where / RECORD
     if record_path.is_file():
         try:
-            record = json.loads(record_path.read_text())
-            model_text = (where / "model.json").read_text() if record["identified"] else ""
+            record = json.loads(record_path.read_text(encoding="utf-8"))
+            model_text = (
+                (where / "model.json").read_text(encoding="utf-8") if record["identified"] else ""
+            )
         except (OSError, ValueError, KeyError) as e:
             raise ValueError(
                 f"--out {str(folder.path)!r}: {COMMISSIONING}/ cannot be read back ({e}); "
@@ -159,7 +161,7 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
         except ValueError as e:
             raise ValueError(f"commissioning.identification: {e}") from None
         model.save(where / "model.json")
-        model_text = (where / "model.json").read_text()
+        model_text = (where / "model.json").read_text(encoding="utf-8")
         fit, heldout = model.report["fit"], model.report["heldout"]
         record["identification"] = {
             "signals": signals,

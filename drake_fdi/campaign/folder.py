@@ -366,7 +366,7 @@ def _read_holder(fd) -> dict | None:
 
 def _read_holder_path(path: Path) -> dict | None:  # pragma: no cover - not POSIX
     try:
-        holder = json.loads(path.read_text())
+        holder = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
     return holder if isinstance(holder, dict) else None

@@ -157,7 +157,7 @@ def friction_model(text, plant, *, is_arm: bool):
     if text == "none":
         return CoulombViscousFriction(0.0, 0.0).for_plant(plant)
     try:
-        data = json.loads(Path(text).read_text())
+        data = json.loads(Path(text).read_text(encoding="utf-8"))
     except OSError as e:
         raise CliError(f"--friction {text!r}: cannot read it: {e.strerror or e}") from None
     except ValueError as e:

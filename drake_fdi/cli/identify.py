@@ -116,7 +116,7 @@ def _identify(args, folder, *, window, block, mass_error, friction_error) -> Non
         raise log_error("LOG", args.log, e) from None
     model.save(folder.file("model.json"))
     folder.file("identification.json").write_text(
-        json.dumps(model.report, indent=2, default=float) + "\n"
+        json.dumps(model.report, indent=2, default=float) + "\n", encoding="utf-8"
     )
     residuals = {
         "prior": EnergyBalance(plant, prior).residual(t, x, u, window=window),
