@@ -191,8 +191,11 @@ def test_the_cli_exit_status_says_runs_failed(tmp_path):
     )
     assert result.returncode == 1, result.stderr
     assert result.stdout.startswith("campaign: 2 runs (2 failed);")
-    assert result.stderr.startswith(
+    # under load a notice (no workers yet, a slow run) may come first: find the line
+    failed = [line for line in result.stderr.splitlines() if "runs failed" in line]
+    assert len(failed) == 1, result.stderr
+    assert failed[0].startswith(
         "campaign: 2 of 2 runs failed: first error (run 0): SimulationError: the simulation "
         "stopped at t = "
-    )
+    ), result.stderr
     assert "Traceback" not in result.stderr
