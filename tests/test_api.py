@@ -24,11 +24,13 @@ import drake_fdi
 
 ROOT = Path(__file__).resolve().parent.parent
 #: Every module of the package, subpackages' included (``drake_fdi.cli.__main__`` runs
-#: the command when imported: it has nothing to export).
+#: the command when imported: it has nothing to export; ``drake_fdi.models`` is the
+#: robot descriptions, data mapped from the top-level ``models/`` folder, which
+#: ``drake_fdi.__path__`` shows only in a non-editable install such as CI's).
 MODULES = sorted(
     m.name
     for m in pkgutil.walk_packages(drake_fdi.__path__, "drake_fdi.")
-    if m.name != "drake_fdi.cli.__main__"
+    if m.name not in ("drake_fdi.cli.__main__", "drake_fdi.models")
 )
 #: The modules whose names do not start with an underscore, and the package itself.
 PUBLIC_MODULES = ["drake_fdi"] + [

@@ -143,7 +143,12 @@ def test_the_module_table_names_every_module():
     """drake_fdi's docstring lists its modules in a table: every public one, no other."""
     table = set(re.findall(r"^``(\w+)``\s", drake_fdi.__doc__, flags=re.M))
     table |= set(re.findall(r";\s*``(\w+)``", drake_fdi.__doc__))  # "...; ``cli`` the ..."
-    public = {m.name for m in pkgutil.iter_modules(drake_fdi.__path__) if m.name[0] != "_"}
+    # ``models`` is data (the robot descriptions), listed only by a non-editable install.
+    public = {
+        m.name
+        for m in pkgutil.iter_modules(drake_fdi.__path__)
+        if m.name[0] != "_" and m.name != "models"
+    }
     assert not public - table, f"not in drake_fdi's module table: {sorted(public - table)}"
     assert not table - public, f"in the module table, not modules: {sorted(table - public)}"
 

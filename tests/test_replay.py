@@ -82,6 +82,7 @@ def test_replay_renders_in_a_headless_browser(arm_run, tmp_path):
     assert any("Uncaught ReferenceError" in line for line in console)
 
 
+@pytest.mark.sim
 def test_replay_of_another_plant(tmp_path):
     """Drake's Acrobot (its URDF has visuals): a fault on its only actuator, the elbow."""
     from pydrake.multibody.parsing import Parser
