@@ -10,7 +10,7 @@ config says how its monitor is commissioned (drake_fdi.campaign.CommissioningCon
 1. commissioning: a nominal run, as the monitor would see it (measured, filtered), and
    the monitor's model identified from it, starting from a prior with masses +5 % and
    friction +20 % off;
-2. calibration: a second nominal run (another noise seed) sets the energy threshold's
+2. calibration: three more nominal runs (other noise seeds) set the energy threshold's
    floor and the momentum observer's per-joint thresholds to 1.5 × their largest
    fault-free value;
 3. the runs: half nominal, half with one loss of efficiency on a random joint at a

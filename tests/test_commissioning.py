@@ -2,6 +2,7 @@
 thresholds calibrated on nominal runs, once before the runs, saved beside them, reused on
 resume; and a campaign on a robot other than the paper's arm."""
 
+import dataclasses
 import json
 import shutil
 
@@ -75,15 +76,23 @@ def test_commissioning_identifies_calibrates_and_the_runs_use_it(tmp_path, monke
     # windows ~25x better than the prior it started from (masses 5 %, friction 20 % off)
     assert identification["signals"] == record["calibration"]["signals"] == "measured"
     assert identification["heldout"]["std"] < 0.1 * identification["prior"]["std"]
-    # the floor is 1.5 x the calibration run's largest |r_E| under that model: recomputed
-    calibration = nominal_scenario(config, config.commissioning.calibration)
-    assert calibration.seed == 300 and calibration.duration == 8.0
-    assert not calibration.monitored and not calibration.faults
-    plant = scenario_diagram(calibration).plant
-    model = EnergyModel.load(where / "model.json", plant)
-    t, x, u = simulate_scenario(calibration).monitor_log()
-    largest = np.abs(EnergyBalance(plant, model).residual(t, x, u, window=1.0)).max()
-    assert record["floor"] == pytest.approx(1.5 * largest, rel=1e-9)
+    # the floor is 1.5 x the largest |r_E| under that model of the three calibration
+    # runs (seeds 300, 301, 302): recomputed
+    assert record["calibration"]["seeds"] == [300, 301, 302]
+    largest = []
+    for seed in (300, 301, 302):
+        run = dataclasses.replace(config.commissioning.calibration, seed=seed)
+        calibration = nominal_scenario(config, run)
+        assert calibration.seed == seed and calibration.duration == 8.0
+        assert not calibration.monitored and not calibration.faults
+        plant = scenario_diagram(calibration).plant
+        model = EnergyModel.load(where / "model.json", plant)
+        t, x, u = simulate_scenario(calibration).monitor_log()
+        largest.append(np.abs(EnergyBalance(plant, model).residual(t, x, u, window=1.0)).max())
+    assert record["calibration"]["max_residual_by_run"] == pytest.approx(largest, rel=1e-9)
+    assert record["floor"] == pytest.approx(1.5 * max(largest), rel=1e-9)
+    # one run's largest residual is one draw of it: the runs differ
+    assert max(largest) > 1.05 * min(largest)
     assert 0.01 < record["floor"] < 0.5  # J: ~0.14 measured; the exact model's noise floor
     assert len(record["observer_thresholds"]) == 2
     assert 0.0 < record["isolator_noise_floor"] < 1e-2  # J² per 1/128 s increment
@@ -125,6 +134,9 @@ def test_commissioning_fields_are_checked():
         return str(e.value)
 
     base = arm(1)
+    assert refused(
+        base.replace("prior_mass_error:", "calibration_runs: 0\n  prior_mass_error:")
+    ) == ("campaign: commissioning.calibration_runs must be an integer in [1, 100], got 0")
     assert refused(base.replace("prior_mass_error: 0.05", "prior_mass_error: 1.0")) == (
         "campaign: commissioning.prior_mass_error must be in (-1, 1), got 1.0"
     )
@@ -141,7 +153,7 @@ def test_commissioning_fields_are_checked():
     )
     assert refused(base.replace("prior_friction_error: 0.2", "prior_friction: 0.2")) == (
         "campaign: commissioning: unknown field(s) ['prior_friction']; expected some of "
-        "['bands', 'calibration', 'identification', 'identify', 'margin', "
+        "['bands', 'calibration', 'calibration_runs', 'identification', 'identify', 'margin', "
         "'prior_friction_error', 'prior_mass_error']"
     )
 

@@ -134,13 +134,9 @@ def _record_run(config, run: NominalRun, what: str, say):
 
 def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
     """Commissions the monitor; writes ``where``; returns (record, model text)."""
+    import numpy as np
+
     from drake_fdi._outputs import write_atomically
-    from drake_fdi.calibration import (
-        calibrate_isolator_noise,
-        calibrate_observer_bands,
-        calibrate_observer_thresholds,
-        calibrate_threshold,
-    )
     from drake_fdi.energy import EnergyBalance
     from drake_fdi.identification import identify_energy_model
     from drake_fdi.model import EnergyModel
@@ -192,8 +188,89 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
             f"{heldout['std']:.3g} J, max {heldout['max']:.3g} J; prior: std "
             f"{model.report['prior']['std']:.3g} J)"
         )
-    plant, scenario, t, x, u, signals = _record_run(config, spec.calibration, "calibration", say)
-    model = _model(config, plant, scenario, model_text)
+    motion = spec.bands == "motion"
+    runs = [
+        dataclasses.replace(spec.calibration, seed=(spec.calibration.seed + k) % 2**32)
+        for k in range(spec.calibration_runs)
+    ]
+    logs, calibrations, noise_floors, observers = [], [], [], []
+    for run in runs:
+        plant, scenario, t, x, u, signals = _record_run(config, run, "calibration", say)
+        model = _model(config, plant, scenario, model_text)
+        calibration, noise_floor, observer = _calibrate(plant, t, x, u, model, spec, monitor)
+        logs.append((t, x, u))
+        calibrations.append(calibration)
+        noise_floors.append(noise_floor)
+        observers.append(observer)
+    # Each band covers every calibration run: the largest floor, gain and threshold.
+    calibration = dataclasses.replace(
+        calibrations[0],
+        floor=max(c.floor for c in calibrations),
+        speed_gain=tuple(np.max([c.speed_gain for c in calibrations], axis=0).tolist()),
+        covered=max(c.covered for c in calibrations),
+    )
+    noise_floor = max(noise_floors)
+    observer = np.max(observers, axis=0) if monitor.observe else np.zeros((3, 0))
+    thresholds = observer[0].tolist()
+    speed_gains, torque_gains = (observer[1].tolist(), observer[2].tolist()) if motion else ([], [])
+    calibration.save(where / "calibration.json")
+    balance = EnergyBalance(plant, model)
+    residuals = {
+        f"seed {run.seed}": balance.residual(t, x, u, window=monitor.window)
+        for run, (t, x, u) in zip(runs, logs, strict=True)
+    }
+    t, x, _ = logs[0]
+    band = calibration.on_log(t, x, plant.num_positions())  # floor (+ speed gains)
+    plot_identification(
+        t,
+        residuals,
+        block=float(scenario.duration),
+        path=where / "calibration.png",
+        band=band,
+        title=f"Calibration runs: floor {calibration.floor:.3g} J = {spec.margin:g} x max |r_E|"
+        + (" + speed gains" if any(calibration.speed_gain) else ""),
+    )
+    record.update(
+        bands=spec.bands,
+        floor=calibration.floor,
+        speed_gains=list(calibration.speed_gain) if any(calibration.speed_gain) else [],
+        observer_speed_gains=speed_gains,
+        observer_torque_gains=torque_gains,
+        calibration={
+            "signals": signals,
+            "seeds": [run.seed for run in runs],
+            "max_residual": calibration.covered,
+            "max_residual_by_run": [c.covered for c in calibrations],
+            "floor_by_run": [c.floor for c in calibrations],
+        },
+        observer_thresholds=thresholds,
+        isolator_noise_floor=noise_floor,
+        margin=spec.margin,
+        wall_time=time.perf_counter() - start,
+    )
+    joints = ", ".join(f"{th:.3g}" for th in thresholds)
+    say(
+        f"campaign: commissioning: floor {calibration.floor:.3g} J"
+        + (f", observer thresholds [{joints}]" if monitor.observe else "")
+        + f", isolator noise {noise_floor:.3g} J² ({record['wall_time']:.1f} s; saved in "
+        f"{where})"
+    )
+    write_atomically(where / RECORD, json.dumps(record, indent=1, default=float) + "\n")
+    return record, model_text
+
+
+def _calibrate(plant, t, x, u, model, spec, monitor):
+    """One calibration run's (energy calibration, isolator noise floor, observer rows
+    [thresholds, speed gains, torque gains])."""
+    import numpy as np
+
+    from drake_fdi.calibration import (
+        calibrate_isolator_noise,
+        calibrate_observer_bands,
+        calibrate_observer_thresholds,
+        calibrate_threshold,
+    )
+
     motion = spec.bands == "motion"
     observer = {
         "model": model,
@@ -201,7 +278,6 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
         "sample_period": monitor.observer.sample_period,
         "margin": spec.margin,
     }
-    speed_gains, torque_gains = [], []
     try:
         calibration = calibrate_threshold(
             plant,
@@ -223,49 +299,18 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
             sample_period=monitor.isolator.sample_period,
             span=min(monitor.isolator.horizon, 0.5 * float(t[-1] - t[0])),
         )
+        nv = plant.num_velocities()
         if not monitor.observe:
-            thresholds = []
+            rows = np.zeros((3, 0))
         elif motion:
             bands = calibrate_observer_bands(plant, t, x, u, **observer)
-            thresholds = list(bands.thresholds)
-            speed_gains, torque_gains = list(bands.speed_gains), list(bands.torque_gains)
+            rows = np.array([bands.thresholds, bands.speed_gains, bands.torque_gains])
         else:
             thresholds = calibrate_observer_thresholds(plant, t, x, u, **observer)
+            rows = np.array([thresholds, np.zeros(nv), np.zeros(nv)])
     except ValueError as e:
         raise ValueError(f"commissioning.calibration: {e}") from None
-    calibration.save(where / "calibration.json")
-    residual = EnergyBalance(plant, model).residual(t, x, u, window=monitor.window)
-    band = calibration.on_log(t, x, plant.num_positions())  # floor (+ speed gains)
-    plot_identification(
-        t,
-        {"commissioned model": residual},
-        block=float(scenario.duration),
-        path=where / "calibration.png",
-        band=band,
-        title=f"Calibration run: floor {calibration.floor:.3g} J = {spec.margin:g} x max |r_E|"
-        + (" + speed gains" if any(calibration.speed_gain) else ""),
-    )
-    record.update(
-        bands=spec.bands,
-        floor=calibration.floor,
-        speed_gains=list(calibration.speed_gain) if any(calibration.speed_gain) else [],
-        observer_speed_gains=speed_gains,
-        observer_torque_gains=torque_gains,
-        calibration={"signals": signals, "max_residual": calibration.covered},
-        observer_thresholds=list(thresholds),
-        isolator_noise_floor=noise_floor,
-        margin=spec.margin,
-        wall_time=time.perf_counter() - start,
-    )
-    joints = ", ".join(f"{th:.3g}" for th in thresholds)
-    say(
-        f"campaign: commissioning: floor {calibration.floor:.3g} J"
-        + (f", observer thresholds [{joints}]" if monitor.observe else "")
-        + f", isolator noise {noise_floor:.3g} J² ({record['wall_time']:.1f} s; saved in "
-        f"{where})"
-    )
-    write_atomically(where / RECORD, json.dumps(record, indent=1, default=float) + "\n")
-    return record, model_text
+    return calibration, noise_floor, rows
 
 
 def _model(config, plant, scenario, model_text: str):

@@ -91,7 +91,8 @@ class CommissioningConfig:
        ``prior_mass_error``), its true friction × (1 + ``prior_friction_error``).
        Without, the monitor keeps the base's model (exact, or ``base.model.identified``).
     2. The energy floor is ``margin`` × the largest fault-free |r_E| of the
-       ``calibration`` run (:func:`~drake_fdi.calibration.calibrate_threshold`), and with
+       ``calibration`` runs (:func:`~drake_fdi.calibration.calibrate_threshold`; the
+       largest over ``calibration_runs`` runs, seeds ``calibration.seed`` + 0, 1, …), and with
        ``base.monitor.observe`` the observer's per-joint thresholds likewise
        (:func:`~drake_fdi.calibration.calibrate_observer_thresholds`); the energy
        isolator's noise floor is the largest mean square increment of the fault energy
@@ -108,6 +109,10 @@ class CommissioningConfig:
         prior_mass_error, prior_friction_error: the prior's errors, in (−1, 1).
         calibration: the nominal run the thresholds are calibrated on (another seed:
             calibrate on data the model was not fitted to).
+        calibration_runs: how many such runs (1–100; seeds ``calibration.seed`` + k):
+            every band is the largest of the runs' (floor, gains, thresholds). One run's
+            largest residual is one draw of it: on the UR5 of ``examples/your_robot`` a
+            floor from one run let 47 % of the nominal runs alarm.
         margin: the factor (≥ 1) on the largest fault-free residual.
         bands: ``"constant"`` (a floor and constant per-joint thresholds) or
             ``"motion"``: bands that follow the motion, fitted on the calibration run —
@@ -122,6 +127,7 @@ class CommissioningConfig:
     prior_mass_error: float = 0.0
     prior_friction_error: float = 0.0
     calibration: NominalRun = field(default_factory=lambda: NominalRun(seed=300))
+    calibration_runs: int = 3
     margin: float = 1.5
     bands: str = "constant"
 
@@ -131,6 +137,15 @@ class CommissioningConfig:
             raise ValueError(f"commissioning.identify must be true or false, got {self.identify!r}")
         self.identification.validate("commissioning.identification")
         self.calibration.validate("commissioning.calibration")
+        if (
+            isinstance(self.calibration_runs, bool)
+            or not isinstance(self.calibration_runs, int)
+            or not 1 <= self.calibration_runs <= 100
+        ):
+            raise ValueError(
+                "commissioning.calibration_runs must be an integer in [1, 100], got "
+                f"{self.calibration_runs!r}"
+            )
         for name in ("prior_mass_error", "prior_friction_error"):
             value = check_finite(f"commissioning.{name}", getattr(self, name))
             if not -1.0 < value < 1.0:
