@@ -1,6 +1,7 @@
 """How well does it work? The README's campaigns: two sensing profiles of the paper's arm.
 
     python examples/campaign_profiles.py --out out/profiles [--runs 200] [--workers 2]
+        [--bands constant|motion]
 
 For each profile (good encoders: 2^18 ticks/rev, σ = 1e-5 rad; noisy encoders: σ = 1e-4
 rad; both at 1 kHz with the velocity differenced from the measured positions and a
@@ -37,10 +38,12 @@ PROFILES = {
 }
 
 
-def config_text(profile: str, runs: int) -> str:
-    """The campaign of ``profile``: the good-encoder one is ``--print-config``'s."""
+def config_text(profile: str, runs: int, bands: str = "constant") -> str:
+    """The campaign of ``profile``: the good-encoder one with constant bands is
+    ``--print-config``'s."""
     p = PROFILES[profile]
     text = EXAMPLE_CONFIG.replace("runs: 200", f"runs: {runs}")
+    text = text.replace("bands: constant ", f"bands: {bands} ")
     text = text.replace("efficiency: [0.05, 0.05]", f"efficiency: {p['efficiency']}")
     return text.replace("position_noise: 1.0e-05", f"position_noise: {p['position_noise']:.1e}")
 
@@ -97,6 +100,12 @@ def main():
     parser.add_argument("--runs", type=int, default=200)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--profiles", nargs="*", default=list(PROFILES))
+    parser.add_argument(
+        "--bands",
+        choices=("constant", "motion"),
+        default="constant",
+        help="the commissioned bands: constant, or following the motion",
+    )
     args = parser.parse_args()
     import matplotlib
 
@@ -104,7 +113,7 @@ def main():
     for profile in args.profiles:
         folder = args.out / profile
         folder.mkdir(parents=True, exist_ok=True)
-        (folder / "campaign.yaml").write_text(config_text(profile, args.runs))
+        (folder / "campaign.yaml").write_text(config_text(profile, args.runs, args.bands))
         config = load_campaign(folder / "campaign.yaml")
         metrics = run_campaign(
             config, folder, workers=args.workers, config_text=(folder / "campaign.yaml").read_text()

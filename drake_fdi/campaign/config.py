@@ -546,8 +546,10 @@ commissioning:            # once, before the runs, saved in DIR/commissioning/
                                 # trajectory: !ExcitationConfig {duration: 20.0})
   prior_mass_error: 0.05        # the identification starts from inertias 5 % off
   prior_friction_error: 0.2     # and friction 20 % off
-  calibration: {seed: 300}      # a second nominal run sets the thresholds to
-  margin: 1.5                   # 1.5 x its largest fault-free residual
+  calibration: {seed: 300}      # 3 more nominal runs (seeds 300-302) set the
+  calibration_runs: 3           # thresholds to 1.5 x their largest fault-free
+  margin: 1.5                   # residual
+  bands: constant               # or motion: bands that follow the motion
 base:                     # the Scenario every run starts from
   duration: 20.0          # robot: the paper's arm (or robot: {model: my.urdf, ...})
   sensing:                # good encoders: 2^18 ticks/rev, 1e-5 rad noise, 1 kHz
