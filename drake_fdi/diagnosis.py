@@ -208,11 +208,14 @@ class CombinedDiagnosis:
 def combine_diagnoses(energy: Diagnosis, observer: Diagnosis) -> CombinedDiagnosis:
     """The one rule that combines the energy monitor's and the observer's verdicts.
 
-    Detection: the first of the two (t_F the earlier). Isolation: the observer's where it
-    isolated (one residual per joint tells joints apart), otherwise the energy monitor's
-    where it isolated, otherwise the conclusion of the monitor that detected first (e.g.
-    *unknown*). When both isolated, and different faults, the verdict still takes the
-    observer's and ``disagreement`` says what each concluded.
+    Detection: the first of the two (t_F the earlier). Isolation: where both isolated,
+    the simpler verdict — the one naming fewer faults — and on a tie the observer's (one
+    residual per joint tells joints apart); where one isolated, that one; otherwise the
+    conclusion of the monitor that detected first (e.g. *unknown*). The observer's
+    residuals are coupled through the model's mass matrix: with an identified model its
+    verdict on a UR5 named five or six faults for one loss of efficiency, while the energy
+    monitor named the one. When both isolated, and different faults, ``disagreement``
+    says what each concluded.
 
     Args:
         energy: the energy monitor's diagnosis.
@@ -232,7 +235,8 @@ def combine_diagnoses(energy: Diagnosis, observer: Diagnosis) -> CombinedDiagnos
         name: d for name, d in (("observer", observer), ("energy", energy)) if d.isolated_faults
     }
     if isolated:
-        isolated_by = next(iter(isolated))  # the observer first
+        # the fewest faults named; the observer first on a tie (min keeps the first)
+        isolated_by = min(isolated, key=lambda name: len(isolated[name].isolated_faults))
         chosen = isolated[isolated_by]
     else:
         isolated_by = None

@@ -202,8 +202,9 @@ def method_view(records, method: str) -> list[MethodView]:
     """``records`` as the metrics read them for ``method``: ``"energy"`` (the energy
     monitor's diagnosis and |r_E|), ``"observer"`` (the momentum observer's diagnosis
     and its normalized margin max_i |r_i|/th_i, so that the ROC sweeps a factor on the
-    per-joint thresholds) or ``"combined"`` (an alarm when either detects, the
-    observer's isolation where it isolated, else the energy monitor's; the ROC sweeps a
+    per-joint thresholds) or ``"combined"`` (an alarm when either detects, the isolation
+    of :func:`~drake_fdi.diagnosis.combine_diagnoses`: the simpler verdict of those that
+    isolated, the observer's on a tie; the ROC sweeps a
     common factor on both thresholds: the larger of r_E/th and the observer's margin).
 
     Args:

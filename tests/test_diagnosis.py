@@ -63,6 +63,15 @@ def test_combined_diagnosis_first_detection_observer_isolation_and_disagreement(
         "[detected by the observer; isolated by the observer] [they disagree: energy: "
         "J1-f2 (K = 0.05); observer: J2-f2 (K = 0.04)]"
     )
+    # both isolated, the observer several faults (its residuals coupled by model error):
+    # the simpler verdict, the energy monitor's one fault
+    coupled = verdict(10.1, {"J1-f2": 0.03, "J2-f2": 0.002})
+    simpler = combine_diagnoses(energy, coupled)
+    assert simpler.isolated_by == "energy" and simpler.diagnosis.isolated_faults == {"J1-f2": 0.05}
+    assert simpler.diagnosis.detection_time == 10.1 and simpler.detected_by == "observer"
+    assert simpler.disagreement == (
+        "energy: J1-f2 (K = 0.05); observer: J1-f2 (K = 0.03), J2-f2 (K = 0.002)"
+    )
     # the observer unknown: the energy monitor's isolation, the earlier detection
     unknown = verdict(10.1, status=Status.UNKNOWN)
     mixed = combine_diagnoses(energy, unknown)

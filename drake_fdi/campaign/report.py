@@ -84,7 +84,7 @@ def write_metrics(
 
 _TITLES = {
     "observer": "momentum observer",
-    "combined": "first alarm of either, the observer's isolation",
+    "combined": "first alarm of either, the simpler isolation",
 }
 
 #: The headline metrics (also of the observer, under ``metrics["observer"]``).
