@@ -247,6 +247,16 @@ def test_analyze_prints_the_threshold_and_draws_the_detection(arm_logs, tmp_path
         f"threshold: calibrated on {nominal}: th = 1.5 × max |r_E| {band.covered:.4g} J = "
         f"{band.floor:.4g} J"
     )
+    # the calibrated band is written for --threshold (and drake-fdi monitor): the same
+    # threshold line and verdict from the file
+    saved = tmp_path / "calibrated" / "calibration.json"
+    assert json.loads(saved.read_text())["floor"] == pytest.approx(band.floor, rel=1e-12)
+    argv = ["analyze", log, "--threshold", str(saved), "--out", str(tmp_path / "again")]
+    assert main(argv) == 0
+    again = capsys.readouterr().out.splitlines()
+    assert again[-2].startswith("threshold: --threshold") and again[-2].endswith(
+        f"{band.floor:.4g} J"
+    )
     # residual.png marks the detection, from the saved analysis (a recorded log has no
     # known onset); a result without the signal falls back on its diagnosis.
     result = SimulationResult.load(tmp_path / "calibrated" / "analysis.npz")

@@ -61,7 +61,8 @@ def add_parser(sub) -> None:
         "--calibrate",
         default=None,
         metavar="NOMINAL",
-        help="calibrate the threshold on this nominal log instead",
+        help="calibrate the threshold on this nominal log instead (written to "
+        "DIR/calibration.json, for --threshold here and in drake-fdi monitor)",
     )
     analyze.add_argument(
         "--margin",
@@ -143,6 +144,7 @@ def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
             message = str(e).removeprefix("calibrate_threshold: ")
             raise CliError(f"--calibrate {args.calibrate!r}: {message}") from None
         band = _calibrated_band(threshold, args.calibrate)
+        threshold.save(folder.file("calibration.json"))  # for --threshold, drake-fdi monitor
     elif isinstance(threshold, ThresholdCalibration):
         band = _calibrated_band(threshold, args.threshold).replace(
             "threshold: calibrated on", "threshold: --threshold", 1
