@@ -30,17 +30,18 @@ def warn_renamed(old: str, new: str, *, stacklevel: int = 3) -> None:
 
 def deprecated_keyword(old: str, new: str):
     """Decorator: the keyword argument ``old`` of the function is accepted as ``new``
-    with a warning (an error if both are given)."""
+    with a warning (an error if both are given). On a class's ``__init__`` the messages
+    name the class."""
 
     def wrap(function):
+        name = function.__qualname__.removesuffix(".__init__")
+
         @functools.wraps(function)
         def call(*args, **kwargs):
             if old in kwargs:
                 if new in kwargs:
-                    raise TypeError(
-                        f"{function.__name__}() got both {old}= (deprecated) and {new}="
-                    )
-                warn_renamed(f"{function.__name__}({old}=)", f"{new}=")
+                    raise TypeError(f"{name}() got both {old}= (deprecated) and {new}=")
+                warn_renamed(f"{name}({old}=)", f"{new}=")
                 kwargs[new] = kwargs.pop(old)
             return function(*args, **kwargs)
 

@@ -221,7 +221,9 @@ def calibrate_threshold(
 
     Args:
         plant, t, x, u: the nominal log (as for :func:`~drake_fdi.offline.analyze_log`).
-        model: the monitor's model (an EnergyModel or a friction model).
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias).
         window: T (s), the residual's window.
         quantile: in (0, 1], of |r_E| over the log.
         margin: ≥ 1, the factor on it.
@@ -289,7 +291,9 @@ def calibrate_observer_thresholds(
 
     Args:
         plant, t, x, u: the nominal log (as for :func:`~drake_fdi.offline.analyze_log`).
-        model: the monitor's model (an EnergyModel or a friction model).
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias).
         gain: the observer's K_O (1/s); default :class:`~drake_fdi.observer.
             ObserverConfig`'s.
         sample_period: the observer's period (s); default ObserverConfig's.
@@ -396,7 +400,9 @@ def calibrate_observer_bands(
 
     Args:
         plant, t, x, u: the nominal log (as for :func:`~drake_fdi.offline.analyze_log`).
-        model: the monitor's model (an EnergyModel or a friction model).
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias).
         gain: the observer's K_O (1/s); default ObserverConfig's.
         sample_period: the observer's period (s); default ObserverConfig's.
         margin: ≥ 1, the factor on the envelope.
@@ -464,7 +470,9 @@ def calibrate_isolator_noise(
 
     Args:
         plant, t, x, u: the nominal log (as for :func:`~drake_fdi.offline.analyze_log`).
-        model: the monitor's model (an EnergyModel or a friction model).
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias).
         window: T (s) of the residual.
         sample_period: the isolator's period (s); default IsolatorConfig's.
         span: the averaging span (s), > 0: the isolation horizon's order.

@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
+from drake_fdi._deprecation import deprecated_keyword
 from drake_fdi._numeric import VALID_LIMIT_SQUARED, as_array, tracing
 from drake_fdi._plant import (
     check_actuated,
@@ -37,7 +38,7 @@ from drake_fdi._window import (
     check_window_samples,
 )
 from drake_fdi.friction import CoulombViscousFriction
-from drake_fdi.model import PlantBalance
+from drake_fdi.model import EnergyModel, PlantBalance
 from drake_fdi.regressor import EnergyRegressor
 
 __all__ = ["EnergyBalance", "EnergyResidual", "invalid_stretches", "windowed_residual"]
@@ -71,16 +72,18 @@ class EnergyBalance(PlantBalance):
 
     Args:
         plant: a finalized MultibodyPlant with nq = nv (revolute/prismatic joints).
-        friction: the monitor's model of joint friction τ_F (eq. 2, or any friction model
-            such as :class:`~drake_fdi.friction.SigmoidFriction`), or an
-            :class:`~drake_fdi.model.EnergyModel` (its friction and inertias).
-        plant_context: a context of ``plant`` holding the model's parameters (e.g.
-            masses changed with ``SetSpatialInertiaInBodyFrame`` to model errors);
-            default ``plant.CreateDefaultContext()``. It is copied.
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias). Any friction model will do (e.g.
+            :class:`~drake_fdi.friction.SigmoidFriction`).
+        plant_context: with a friction model, a context of ``plant`` holding the model's
+            inertias (e.g. masses changed with ``SetSpatialInertiaInBodyFrame`` to model
+            errors); default ``plant.CreateDefaultContext()``. It is copied.
     """
 
-    def __init__(self, plant, friction: CoulombViscousFriction, *, plant_context=None):
-        super().__init__(plant, friction, plant_context, who="EnergyBalance")
+    @deprecated_keyword("friction", "model")
+    def __init__(self, plant, model: EnergyModel | CoulombViscousFriction, *, plant_context=None):
+        super().__init__(plant, model, plant_context, who="EnergyBalance")
         try:  # the batched, exact E = Y·π for logs (revolute, prismatic, weld joints)
             self._regressor = EnergyRegressor(plant)
             self._parameters = self._regressor.parameters(self.context)
@@ -303,19 +306,20 @@ class EnergyResidual(Diagram):
     Args:
         plant: a finalized MultibodyPlant with nq = nv (any number of revolute and
             prismatic joints, any actuation matrix B).
-        friction: the monitor's model of joint friction (eq. 2), or an
-            :class:`~drake_fdi.model.EnergyModel` (friction and inertias); the plant's
-            own joint damping is added to it.
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias). The plant's own joint damping is added to its friction.
         window: T (s), > 0, a multiple of ``sample_period`` spanning ≥ 2 samples.
         sample_period: h (s) of the window's delay line.
         plant_context: a context of ``plant`` with the monitor's model parameters.
         allow_discrete_plant: accept a plant with time_step > 0 (see above).
     """
 
+    @deprecated_keyword("friction", "model")
     def __init__(
         self,
         plant,
-        friction: CoulombViscousFriction,
+        model: EnergyModel | CoulombViscousFriction,
         *,
         window: float,
         sample_period: float = DEFAULT_WINDOW_SAMPLE_PERIOD,
@@ -323,7 +327,7 @@ class EnergyResidual(Diagram):
         allow_discrete_plant: bool = False,
     ):
         super().__init__()
-        self.balance = EnergyBalance(plant, friction, plant_context=plant_context)
+        self.balance = EnergyBalance(plant, model, plant_context=plant_context)
         check_actuated(plant, who="EnergyResidual")
         check_continuous_plant(plant, allow_discrete=allow_discrete_plant, who="EnergyResidual")
         b = self.balance

@@ -28,10 +28,10 @@ from drake_fdi._validation import (
     configured,
 )
 from drake_fdi.arm import PAPER_DURATION, PAPER_FRICTION, add_two_link_arm, paper_trajectory
-from drake_fdi.friction import check_friction
+from drake_fdi.friction import CoulombViscousFriction, check_friction
 from drake_fdi.injector import FaultInjector
 from drake_fdi.joint_friction import JointFriction
-from drake_fdi.model import scaled_inertia_context
+from drake_fdi.model import EnergyModel, scaled_inertia_context
 from drake_fdi.monitor import EnergyMonitor, MonitorConfig, add_energy_monitor
 from drake_fdi.results import SimulationError, SimulationResult
 from drake_fdi.sampled import MonitorFeed
@@ -380,7 +380,7 @@ def build_tracking_diagram(
     monitor_config: MonitorConfig | None = None,
     model_mass_error: float = 0.0,
     model_friction_error: float = 0.0,
-    monitor_model=None,
+    monitor_model: EnergyModel | CoulombViscousFriction | None = None,
     sensing: SensingConfig | None = None,
     seed: int = 0,
     log_period: float | None = None,
@@ -404,9 +404,13 @@ def build_tracking_diagram(
         model_friction_error: the monitor's friction is the plant's × (1 + this).
             The threshold always covers these errors: its relative bounds are at least
             |e| / (1 − |e|) (more if ``monitor_config`` asks for more).
-        monitor_model: the monitor's own :class:`~drake_fdi.model.EnergyModel` (e.g.
-            identified from a nominal run) instead of the plant's parameters with the
-            errors above (which must then be 0); its threshold is ``monitor_config``'s.
+        monitor_model: the monitor's own model, of the type of
+            :func:`~drake_fdi.monitor.add_energy_monitor`'s ``model``: an
+            :class:`~drake_fdi.model.EnergyModel` (inertias and friction, e.g. identified
+            from a nominal run) or a friction model (eq. 2; the plant's own inertias).
+            It replaces the plant's parameters with the errors above (which must then be
+            0); its threshold is ``monitor_config``'s. (Not ``model``: this function's
+            plant and ``friction`` are the true ones.)
         sensing: a :class:`~drake_fdi.sensing.SensingConfig`: encoders, noise, velocity
             estimated from the measured positions, sampling; the controller and the
             monitor then read the measured signals. None: both read the true state.
@@ -602,8 +606,9 @@ def build_arm_diagram(
         trajectory: reference q_d(t) (default: :func:`~drake_fdi.arm.paper_trajectory`).
         builder: an existing DiagramBuilder to add to (a new one by default).
         **options: the keyword options of :func:`build_tracking_diagram` (monitor,
-            monitor_config, model_mass_error, model_friction_error, monitor_model,
-            log_period, log_monitor).
+            monitor_config, model_mass_error, model_friction_error, log_period,
+            log_monitor, monitor_model: the monitor's model, of the type of
+            :func:`~drake_fdi.monitor.add_energy_monitor`'s ``model``).
     """
     if "scenario" in options:
         raise TypeError(
@@ -640,7 +645,8 @@ def simulate_arm(
         simulator_config: Drake SimulatorConfig (default: :func:`default_simulator_config`).
         progress: called as ``progress(t, duration)`` as the simulation advances.
         **build_options: passed to :func:`build_arm_diagram` (monitor, monitor_config,
-            friction, gains, model_mass_error, ...).
+            friction, gains, model_mass_error, ...; monitor_model is the monitor's model,
+            of the type of :func:`~drake_fdi.monitor.add_energy_monitor`'s ``model``).
 
     Returns:
         A :class:`~drake_fdi.results.SimulationResult`; ``result.diagnosis`` is the

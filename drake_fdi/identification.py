@@ -435,10 +435,10 @@ def _report(
     change = theta - data.theta0
     relative = np.abs(change) / np.maximum(np.abs(data.theta0), 1e-3)
     order = np.argsort(-relative)
-    returned = EnergyBalance(plant=data.regressor.plant, friction=model).residual(
+    returned = EnergyBalance(plant=data.regressor.plant, model=model).residual(
         t, x, u, window=window
     )[data.ends]
-    before = EnergyBalance(plant=data.regressor.plant, friction=prior).residual(
+    before = EnergyBalance(plant=data.regressor.plant, model=prior).residual(
         t, x, u, window=window
     )[data.ends]
     return {

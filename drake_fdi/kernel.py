@@ -217,7 +217,9 @@ class MonitorKernel:
 
     Args:
         plant: the monitored finalized MultibodyPlant (nq = nv, with actuators).
-        model: the monitor's friction model, or an :class:`~drake_fdi.model.EnergyModel`.
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias).
         config: a :class:`~drake_fdi.monitor.MonitorConfig` (window, floor, model-error
             bounds, the detector's, isolator's and observer's periods and rules).
         threshold: a :class:`ThresholdModel` instead of ``config``'s floor and bounds.

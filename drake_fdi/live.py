@@ -241,8 +241,9 @@ class LiveMonitor:
 
     Args:
         plant: the robot's finalized MultibodyPlant.
-        model: the monitor's model (an :class:`~drake_fdi.model.EnergyModel` or a
-            friction model), as for :func:`~drake_fdi.offline.analyze_log`.
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias).
         threshold: a constant th (J), a :class:`~drake_fdi.calibration.
             ThresholdCalibration` or a :class:`~drake_fdi.kernel.ThresholdModel`.
         message: ``"panda"`` or ``"iiwa"`` (:data:`~drake_fdi.lcm_messages.

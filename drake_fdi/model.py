@@ -1,8 +1,9 @@
 """The monitor's model of a plant: its inertial parameters (a plant context) and friction.
 
-Every monitor block takes the model either as a friction model plus a context of the
-monitored plant (``plant_context=``), or as one :class:`EnergyModel` in the friction's
-place (what :func:`~drake_fdi.identification.identify_energy_model` returns, or
+Every monitor block takes the model as its ``model`` argument: either a friction model
+(with the plant's own inertias, or those of a context of the monitored plant passed as
+``plant_context=``), or one :class:`EnergyModel` (what
+:func:`~drake_fdi.identification.identify_energy_model` returns, or
 :meth:`EnergyModel.prior`: the plant's own inertias and a friction model, with errors).
 
 A model file (:meth:`EnergyModel.save`, format ``drake_fdi.EnergyModel/2``) holds one
@@ -21,8 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_fdi._deprecation import deprecated_keyword
 from drake_fdi._validation import check_finite, check_finite_positive
-from drake_fdi.friction import check_friction, friction_from_dict, friction_to_dict
+from drake_fdi.friction import (
+    CoulombViscousFriction,
+    check_friction,
+    friction_from_dict,
+    friction_to_dict,
+)
 from drake_fdi.regressor import (
     PARAMETER_NAMES,
     EnergyRegressor,
@@ -314,14 +321,18 @@ def _groups_of_bodies(regressor, bodies: dict) -> list[np.ndarray]:
     return pis
 
 
-def resolve_model(plant, friction, plant_context=None, *, who: str):
-    """(friction, plant_context) from a friction model or an :class:`EnergyModel`.
+@deprecated_keyword("friction", "model")
+def resolve_model(
+    plant, model: EnergyModel | CoulombViscousFriction, plant_context=None, *, who: str
+):
+    """(friction, plant_context) from the monitor's model.
 
     Args:
         plant: the plant the blocks monitor.
-        friction: a friction model, or an :class:`EnergyModel` (of ``plant``, or of the
-            same robot parsed into another plant: its inertias are copied by rigid-group
-            name).
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias). An EnergyModel may be of ``plant`` or of the same robot parsed
+            into another plant (its inertias are copied by rigid-group name).
         plant_context: with a friction model, a context of ``plant`` with the model's
             inertias (None: the plant's own); not with an EnergyModel.
         who: what the error messages name (the caller).
@@ -330,13 +341,12 @@ def resolve_model(plant, friction, plant_context=None, *, who: str):
         ValueError: when an EnergyModel comes with a separate ``plant_context`` (which
             would it be?) or is of another plant's sizes or bodies.
     """
-    if isinstance(friction, EnergyModel):
+    if isinstance(model, EnergyModel):
         if plant_context is not None:
             raise ValueError(
                 f"{who}: pass either an EnergyModel or a friction model with "
                 "plant_context, not both"
             )
-        model = friction
         if (model.plant.num_positions(), model.plant.num_velocities()) != (
             plant.num_positions(),
             plant.num_velocities(),
@@ -345,8 +355,8 @@ def resolve_model(plant, friction, plant_context=None, *, who: str):
         if model.plant is plant:
             return model.friction, model.plant_context
         return model.friction, _copied_context(model, plant, who=who)
-    check_friction(friction)
-    return friction, plant_context
+    check_friction(model)
+    return model, plant_context
 
 
 def _copied_context(model: EnergyModel, plant, *, who: str):
@@ -377,11 +387,11 @@ class PlantBalance:
     actuators supply less friction, Bu − τ_F(q̇) − Dq̇.
     """
 
-    def __init__(self, plant, friction, plant_context, *, who: str):
+    def __init__(self, plant, model, plant_context, *, who: str):
         from drake_fdi._plant import check_plant_nq_equals_nv, joint_damping, one_dof_joint_mask
 
         check_plant_nq_equals_nv(plant)
-        friction, plant_context = resolve_model(plant, friction, plant_context, who=who)
+        friction, plant_context = resolve_model(plant, model, plant_context, who=who)
         self.plant = plant
         self.friction = friction.for_plant(plant)
         self.nq, self.nv, self.nu = (

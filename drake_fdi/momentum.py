@@ -46,8 +46,10 @@ import math
 
 import numpy as np
 
+from drake_fdi._deprecation import deprecated_keyword
 from drake_fdi._validation import as_log, check_finite_positive
-from drake_fdi.model import PlantBalance
+from drake_fdi.friction import CoulombViscousFriction
+from drake_fdi.model import EnergyModel, PlantBalance
 
 __all__ = ["MomentumBalance", "filter_coefficients", "filter_impulse", "momentum_increment"]
 
@@ -92,14 +94,16 @@ class MomentumBalance(PlantBalance):
 
     Args:
         plant: a finalized MultibodyPlant with nq = nv (revolute and prismatic joints).
-        friction: the monitor's joint friction model, or an
-            :class:`~drake_fdi.model.EnergyModel` (its friction and inertias).
-        plant_context: a context of ``plant`` with the model's parameters (copied);
-            default the plant's own.
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias).
+        plant_context: with a friction model, a context of ``plant`` with the model's
+            inertias (copied); default the plant's own.
     """
 
-    def __init__(self, plant, friction, *, plant_context=None):
-        super().__init__(plant, friction, plant_context, who="MomentumBalance")
+    @deprecated_keyword("friction", "model")
+    def __init__(self, plant, model: EnergyModel | CoulombViscousFriction, *, plant_context=None):
+        super().__init__(plant, model, plant_context, who="MomentumBalance")
         c = self.context
         self._set_state = lambda x: plant.SetPositionsAndVelocities(c, x)
         self._set_q = lambda q: plant.SetPositions(c, q)

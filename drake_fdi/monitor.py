@@ -5,14 +5,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from drake_fdi._deprecation import deprecated_keyword
 from drake_fdi._validation import configured
 from drake_fdi.config import MonitorConfig
 from drake_fdi.detection import FaultDetector
 from drake_fdi.diagnosis import Diagnosis
 from drake_fdi.energy import EnergyResidual
-from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE
+from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE, CoulombViscousFriction
 from drake_fdi.isolation import FaultIsolator
-from drake_fdi.model import resolve_model
+from drake_fdi.model import EnergyModel, resolve_model
 from drake_fdi.observer import (
     MomentumObserver,
     ObserverDiagnoser,
@@ -171,10 +172,11 @@ def _with_health(diagnosis: Diagnosis, health: dict) -> Diagnosis:
     )
 
 
+@deprecated_keyword("friction", "model")
 def add_energy_monitor(
     builder,
     plant,
-    friction,
+    model: EnergyModel | CoulombViscousFriction,
     *,
     state,
     commanded_actuation,
@@ -187,14 +189,15 @@ def add_energy_monitor(
     Args:
         builder: the DiagramBuilder holding the plant.
         plant: the monitored finalized MultibodyPlant (continuous, nq = nv).
-        friction: the monitor's friction model (eq. 2; e.g. CoulombViscousFriction), or an
-            :class:`~drake_fdi.model.EnergyModel` (friction and inertias, e.g. identified).
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias).
         state: the output port of the plant's state [q; v] (or of its measurement).
         commanded_actuation: the output port of the commanded actuation u (the
             controller's output, not the faulty actuators' delivery).
         config: a :class:`MonitorConfig` (default: its defaults).
-        plant_context: a context of ``plant`` holding the monitor's inertial model
-            (default: the plant's own parameters).
+        plant_context: with a friction model, a context of ``plant`` holding the
+            monitor's inertias (default: the plant's own); not with an EnergyModel.
         threshold: a :class:`~drake_fdi.kernel.ThresholdModel` (the sampled monitor's
             band, e.g. calibrated) instead of the config's floor and bounds.
 
@@ -203,9 +206,7 @@ def add_energy_monitor(
         simulation gives the verdict.
     """
     config = configured(MonitorConfig, config, {}, who="add_energy_monitor")
-    friction, plant_context = resolve_model(
-        plant, friction, plant_context, who="add_energy_monitor"
-    )
+    friction, plant_context = resolve_model(plant, model, plant_context, who="add_energy_monitor")
     if config.implementation == "sampled":
         from drake_fdi.sampled import SampledMonitor
 

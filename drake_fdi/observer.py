@@ -18,6 +18,7 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Demultiplexer
 
+from drake_fdi._deprecation import deprecated_keyword
 from drake_fdi._numeric import is_valid, tracing
 from drake_fdi._plant import check_actuated, check_continuous_plant
 from drake_fdi._statistics import (
@@ -35,7 +36,8 @@ from drake_fdi._validation import (
 from drake_fdi.config import DEFAULT_OBSERVER_PERIOD, IsolatorConfig, ObserverConfig
 from drake_fdi.detection import crossing_time
 from drake_fdi.diagnosis import Diagnosis, Status
-from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE
+from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE, CoulombViscousFriction
+from drake_fdi.model import EnergyModel
 from drake_fdi.momentum import MomentumBalance, filter_coefficients, momentum_increment
 from drake_fdi.patterns import FaultPatterns
 
@@ -182,8 +184,9 @@ class MomentumObserver(Diagram):
 
     Args:
         plant: a finalized continuous MultibodyPlant with nq = nv and actuators.
-        friction: the monitor's friction model, or an
-            :class:`~drake_fdi.model.EnergyModel` (friction and inertias).
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias).
         gain: K_O (1/s).
         sample_period: h (s); K_O·h ≤ 1.
         plant_context: a context of ``plant`` with the model's parameters.
@@ -192,10 +195,11 @@ class MomentumObserver(Diagram):
         allow_discrete_plant: accept a plant with time_step > 0.
     """
 
+    @deprecated_keyword("friction", "model")
     def __init__(
         self,
         plant,
-        friction,
+        model: EnergyModel | CoulombViscousFriction,
         *,
         gain: float = 50.0,
         sample_period: float = DEFAULT_OBSERVER_PERIOD,
@@ -205,7 +209,7 @@ class MomentumObserver(Diagram):
     ):
         super().__init__()
         ObserverConfig(gain=gain, sample_period=sample_period).validate()
-        self.balance = b = MomentumBalance(plant, friction, plant_context=plant_context)
+        self.balance = b = MomentumBalance(plant, model, plant_context=plant_context)
         check_actuated(plant, who="MomentumObserver")
         check_continuous_plant(plant, allow_discrete=allow_discrete_plant, who="MomentumObserver")
         if patterns is None:
@@ -461,10 +465,11 @@ class ObserverDiagnoser(LeafSystem):
         )
 
 
+@deprecated_keyword("friction", "model")
 def add_momentum_observer(
     builder,
     plant,
-    friction,
+    model: EnergyModel | CoulombViscousFriction,
     *,
     state,
     commanded_actuation,
@@ -481,8 +486,9 @@ def add_momentum_observer(
         builder: the DiagramBuilder holding ``plant``; the blocks are added as
             ``"momentum_observer"`` and ``"observer_diagnoser"``.
         plant: as for :class:`MomentumObserver`.
-        friction: as for :class:`MomentumObserver` (a friction model or an
-            :class:`~drake_fdi.model.EnergyModel`).
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias).
         state: the output port of [q; v] the observer reads (the plant's, or measured).
         commanded_actuation: the output port of the commanded u (size nu).
         config: the :class:`ObserverConfig` (gain, sample period, thresholds),
@@ -497,7 +503,7 @@ def add_momentum_observer(
         "momentum_observer",
         MomentumObserver(
             plant,
-            friction,
+            model,
             gain=config.gain,
             sample_period=config.sample_period,
             plant_context=plant_context,

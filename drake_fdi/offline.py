@@ -108,8 +108,9 @@ def analyze_log(
         t: sample times (N,), increasing (irregular sampling is fine).
         x: the state [q; v] (N, nq + nv).
         u: the commanded actuation (N, nu).
-        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (e.g.
-            identified) or a friction model (with the plant's own inertias).
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias).
         window: T (s) of the residual; None: ``config``'s (1 s by default).
         threshold: a constant th (J), a :class:`~drake_fdi.calibration.
             ThresholdCalibration` or a :class:`~drake_fdi.kernel.ThresholdModel`.

@@ -147,7 +147,9 @@ class SampledMonitor(Diagram):
 
     Args:
         plant: the monitored finalized continuous MultibodyPlant (nq = nv, actuators).
-        model: the monitor's friction model or :class:`~drake_fdi.model.EnergyModel`.
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias).
         config: the :class:`~drake_fdi.monitor.MonitorConfig` (its ``sample_period``,
             ``batch_period`` and ``supplied_energy`` set the sampling).
         threshold: a :class:`~drake_fdi.kernel.ThresholdModel` instead of the config's

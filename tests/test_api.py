@@ -339,6 +339,67 @@ def test_an_unknown_keyword_is_refused_by_name(name, robot_plant, tmp_path):
         function(*args, **kwargs, bogus_option=1)
 
 
+def _add_with_old_keyword(add, value):
+    """``add(builder, plant, friction=value, state=, commanded_actuation=)`` on a fresh
+    builder holding the arm (the adders' calls of :data:`RENAMED_KEYWORDS`)."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    builder = DiagramBuilder()
+    plant = drake_fdi.add_two_link_arm(builder)
+    command = builder.AddSystem(ConstantVectorSource([0.0, 0.0])).get_output_port()
+    state = plant.get_state_output_port()
+    return add(builder, plant, friction=value, state=state, commanded_actuation=command)
+
+
+#: The keywords renamed in 0.3.0 (issue 17: one name per concept), each with a call that
+#: passes the old one: {callable: (old, new, call(plant, value of the old keyword))}.
+RENAMED_KEYWORDS = {
+    "EnergyBalance": ("friction", "model", lambda p, v: drake_fdi.EnergyBalance(p, friction=v)),
+    "EnergyResidual": (
+        "friction",
+        "model",
+        lambda p, v: drake_fdi.EnergyResidual(p, friction=v, window=1.0),
+    ),
+    "MomentumBalance": ("friction", "model", lambda p, v: drake_fdi.MomentumBalance(p, friction=v)),
+    "MomentumObserver": (
+        "friction",
+        "model",
+        lambda p, v: drake_fdi.MomentumObserver(p, friction=v),
+    ),
+    "resolve_model": (
+        "friction",
+        "model",
+        lambda p, v: drake_fdi.model.resolve_model(p, friction=v, who="test"),
+    ),
+    "add_energy_monitor": (
+        "friction",
+        "model",
+        lambda p, v: _add_with_old_keyword(drake_fdi.add_energy_monitor, v),
+    ),
+    "add_momentum_observer": (
+        "friction",
+        "model",
+        lambda p, v: _add_with_old_keyword(drake_fdi.add_momentum_observer, v),
+    ),
+}
+
+
+@pytest.mark.parametrize("name", sorted(RENAMED_KEYWORDS))
+def test_a_renamed_keyword_warns_and_still_works(name, arm_plant):
+    """The old keyword is accepted for one release with a DrakeFdiDeprecationWarning that
+    names the new one; the signature (what help() and the Args rule see) has the new."""
+    import drake_fdi.model
+    from drake_fdi._deprecation import DrakeFdiDeprecationWarning
+
+    old, new, call = RENAMED_KEYWORDS[name]
+    target = getattr(drake_fdi, name, None) or getattr(drake_fdi.model, name)
+    parameters = inspect.signature(target).parameters
+    assert new in parameters and old not in parameters
+    with pytest.warns(DrakeFdiDeprecationWarning, match=rf"{name}\({old}=\).* use {new}="):
+        assert call(arm_plant, _arm_friction()) is not None
+
+
 def test_write_metrics_refuses_a_misspelt_option(tmp_path):
     """write_metrics took ``**throughput`` into metrics.json unchecked: a misspelt
     ``wall_time=`` left ``runs_per_minute`` None without a word. Its options are

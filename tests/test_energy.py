@@ -101,6 +101,26 @@ def test_offline_kernel_matches_block(nominal_run):
     assert np.abs(offline - r["fault_energy"][:, 0]).max() < 2e-3
 
 
+def test_the_friction_keyword_still_names_the_model_with_a_warning(arm_plant):
+    """``EnergyBalance(plant, friction=...)`` (0.2.0's name) is ``model=`` for one release:
+    it warns, naming the new keyword, and gives the same residual; both at once is an
+    error."""
+    from drake_fdi._deprecation import DrakeFdiDeprecationWarning
+
+    t = np.linspace(0.0, 3.0, 301)
+    x = np.column_stack([np.sin(t), np.cos(2 * t), np.cos(t), -2 * np.sin(2 * t)])
+    u = np.column_stack([5 * np.sin(3 * t), np.cos(t)])
+    model = drake_fdi.EnergyModel.prior(arm_plant, PAPER_FRICTION, mass_error=0.05)
+    for given in (PAPER_FRICTION, model):
+        expected = EnergyBalance(arm_plant, model=given).residual(t, x, u, window=1.0)
+        with pytest.warns(DrakeFdiDeprecationWarning, match=r"EnergyBalance\(friction=\).*model="):
+            old = EnergyBalance(arm_plant, friction=given)
+        np.testing.assert_array_equal(old.residual(t, x, u, window=1.0), expected)
+    assert np.abs(expected).max() > 1e-3  # the model's mass error shows: a real comparison
+    with pytest.raises(TypeError, match="both friction= .*and model="):
+        EnergyBalance(arm_plant, friction=PAPER_FRICTION, model=PAPER_FRICTION)
+
+
 def test_offline_kernel_rejects_malformed_logs(arm_plant):
     balance = EnergyBalance(arm_plant, PAPER_FRICTION)
     t = np.linspace(0, 1, 5)
