@@ -31,20 +31,25 @@ def warn_renamed(old: str, new: str, *, stacklevel: int = 3) -> None:
 def deprecated_keyword(old: str, new: str):
     """Decorator: the keyword argument ``old`` of the function is accepted as ``new``
     with a warning (an error if both are given). On a class's ``__init__`` the messages
-    name the class."""
+    name the class. Stacked, the decorators make one shim (each warning then points at
+    the caller)."""
 
     def wrap(function):
-        name = function.__qualname__.removesuffix(".__init__")
+        renamed = {**getattr(function, "_renamed_keywords", {}), old: new}
+        original = getattr(function, "_renamed_original", function)
+        name = original.__qualname__.removesuffix(".__init__")
 
-        @functools.wraps(function)
+        @functools.wraps(original)
         def call(*args, **kwargs):
-            if old in kwargs:
-                if new in kwargs:
-                    raise TypeError(f"{name}() got both {old}= (deprecated) and {new}=")
-                warn_renamed(f"{name}({old}=)", f"{new}=")
-                kwargs[new] = kwargs.pop(old)
-            return function(*args, **kwargs)
+            for was, now in renamed.items():
+                if was in kwargs:
+                    if now in kwargs:
+                        raise TypeError(f"{name}() got both {was}= (deprecated) and {now}=")
+                    warn_renamed(f"{name}({was}=)", f"{now}=")
+                    kwargs[now] = kwargs.pop(was)
+            return original(*args, **kwargs)
 
+        call._renamed_keywords, call._renamed_original = renamed, original
         return call
 
     return wrap

@@ -174,7 +174,8 @@ def default_simulator_config() -> SimulatorConfig:
 
 
 def _cover(name: str, error) -> float:
-    """The smallest relative bound ε with |model/true − 1| ≤ ε for model = true (1 + e)."""
+    """The smallest relative bound ε with |true/model − 1| ≤ ε for model = true (1 + e)
+    and either sign of e (a bound of relative_uncertainty_bounds' kind)."""
     e = check_finite(name, error)
     if not -1.0 < e < 1.0:
         raise ValueError(f"{name} must be in (-1, 1), got {error!r}")

@@ -240,8 +240,8 @@ def add_energy_monitor(
         bounds = relative_uncertainty_bounds(
             plant,
             friction,
-            mass_error=config.mass_error_bound,
-            friction_error=config.friction_error_bound,
+            mass_error_bound=config.mass_error_bound,
+            friction_error_bound=config.friction_error_bound,
             plant_context=plant_context,
         )
     if config.speed_gains:  # Δτ_F per joint: Σ k_i ∫|q̇_i| over the window

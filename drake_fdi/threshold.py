@@ -27,6 +27,7 @@ from pydrake.symbolic import Expression, if_then_else
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, PassThrough
 
+from drake_fdi._deprecation import deprecated_keyword
 from drake_fdi._numeric import VALID_LIMIT, VALID_LIMIT_SQUARED, tracing
 from drake_fdi._plant import check_plant_nq_equals_nv
 from drake_fdi._symbolic import add_symbolic_system, invalid_time_rate, sanitized, variables
@@ -37,7 +38,8 @@ from drake_fdi._window import (
     add_window,
     check_window_samples,
 )
-from drake_fdi.model import resolve_model
+from drake_fdi.friction import CoulombViscousFriction
+from drake_fdi.model import EnergyModel, resolve_model
 
 __all__ = ["EnergyThreshold", "relative_uncertainty_bounds"]
 
@@ -227,39 +229,57 @@ class EnergyThreshold(Diagram):
         self.set_name("EnergyThreshold")
 
 
+@deprecated_keyword("friction", "model")
+@deprecated_keyword("mass_error", "mass_error_bound")
+@deprecated_keyword("friction_error", "friction_error_bound")
 def relative_uncertainty_bounds(
-    plant, friction, *, mass_error: float, friction_error: float, plant_context=None
+    plant,
+    model: EnergyModel | CoulombViscousFriction,
+    *,
+    mass_error_bound: float,
+    friction_error_bound: float,
+    plant_context=None,
 ) -> dict:
-    """Bounds (18) for a monitor whose inertias and friction are off by given fractions.
+    """Bounds (18) for a monitor whose inertias and friction are off by at most given
+    fractions.
 
     If the true inertial parameters are the model's scaled by a factor in
-    [1 − mass_error, 1 + mass_error] (masses and rotational inertias together) and the
-    true friction is the model's scaled within [1 − friction_error, 1 + friction_error],
-    then δH = ε Ĥ, δG = ε Ĝ, δτ_F = ε_F τ̂_F with |ε| ≤ mass_error, and
+    [1 − e, 1 + e], e = ``mass_error_bound`` (masses and rotational inertias together),
+    and the true friction is the model's scaled within [1 − e_F, 1 + e_F],
+    e_F = ``friction_error_bound``, then δH = ε Ĥ, δG = ε Ĝ, δτ_F = ε_F τ̂_F with |ε| ≤ e,
+    |ε_F| ≤ e_F, and
 
-        Δσ(q) = mass_error · λ_max(Ĥ(q)),  ΔG(q) = mass_error · |Ĝ(q)|,
-        Δτ_F(q̇) = friction_error · |τ̂_F(q̇)|.
+        Δσ(q) = e · λ_max(Ĥ(q)),  ΔG(q) = e · |Ĝ(q)|,  Δτ_F(q̇) = e_F · |τ̂_F(q̇)|.
+
+    These are bounds (≥ 0, the error's size in either direction), as
+    :class:`~drake_fdi.config.MonitorConfig`'s ``mass_error_bound`` and
+    ``friction_error_bound``; a :class:`~drake_fdi.scenario.ModelConfig`'s
+    ``mass_error`` is a signed error of the monitor's (model = plant × (1 + e)). A bound
+    e covers a ModelConfig ``mass_error`` of ±e to first order (true = model/(1+e));
+    exactly, covering ±e takes the bound |e| / (1 − |e|), which
+    :func:`~drake_fdi.experiment.build_tracking_diagram` sets.
 
     ΔG is traced through Drake's symbolic MultibodyPlant (``plant.ToSymbolic()``).
 
     Args:
         plant: a finalized MultibodyPlant with nq = nv.
-        friction: the monitor's friction model, or an :class:`~drake_fdi.model.
-            EnergyModel` (its friction and inertias).
-        mass_error: the bound on the inertias' relative error, ≥ 0.
-        friction_error: the bound on the friction's relative error, ≥ 0.
-        plant_context: a context of ``plant`` with the model's inertias (with a friction
-            model; default the plant's own).
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias).
+        mass_error_bound: e ≥ 0, the bound on the inertias' relative error.
+        friction_error_bound: e_F ≥ 0, the bound on the friction's relative error.
+        plant_context: with a friction model, a context of ``plant`` with the model's
+            inertias (default the plant's own).
 
     Returns:
         keyword arguments ``mass_bound``, ``gravity_bound``, ``friction_bound`` for
         :class:`EnergyThreshold`.
     """
-    mass_error = check_finite_nonnegative("mass_error", mass_error)
-    friction_error = check_finite_nonnegative("friction_error", friction_error)
+    mass_error = check_finite_nonnegative("mass_error_bound", mass_error_bound)
+    friction_error = check_finite_nonnegative("friction_error_bound", friction_error_bound)
     check_plant_nq_equals_nv(plant)
     friction, plant_context = resolve_model(
-        plant, friction, plant_context, who="relative_uncertainty_bounds"
+        plant, model, plant_context, who="relative_uncertainty_bounds"
     )
     friction = friction.for_plant(plant)
     context = plant.CreateDefaultContext() if plant_context is None else plant_context.Clone()

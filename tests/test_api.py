@@ -18,6 +18,7 @@ import typing
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 import drake_fdi
@@ -352,52 +353,105 @@ def _add_with_old_keyword(add, value):
     return add(builder, plant, friction=value, state=state, commanded_actuation=command)
 
 
+def _bounds(plant, **keywords):
+    """relative_uncertainty_bounds with the arm's friction and both bounds, some of them
+    given by their old names in ``keywords``."""
+    given = {"model": _arm_friction(), "mass_error_bound": 0.1, "friction_error_bound": 0.2}
+    renamed = {"friction": "model", "mass_error": "mass_error_bound"}
+    renamed["friction_error"] = "friction_error_bound"
+    for old in keywords:
+        given.pop(renamed[old])
+    return drake_fdi.relative_uncertainty_bounds(plant, **given, **keywords)
+
+
 #: The keywords renamed in 0.3.0 (issue 17: one name per concept), each with a call that
-#: passes the old one: {callable: (old, new, call(plant, value of the old keyword))}.
-RENAMED_KEYWORDS = {
-    "EnergyBalance": ("friction", "model", lambda p, v: drake_fdi.EnergyBalance(p, friction=v)),
-    "EnergyResidual": (
+#: passes the old one: (callable, old, new, call(plant, value of the old keyword)).
+RENAMED_KEYWORDS = [
+    ("EnergyBalance", "friction", "model", lambda p, v: drake_fdi.EnergyBalance(p, friction=v)),
+    (
+        "EnergyResidual",
         "friction",
         "model",
         lambda p, v: drake_fdi.EnergyResidual(p, friction=v, window=1.0),
     ),
-    "MomentumBalance": ("friction", "model", lambda p, v: drake_fdi.MomentumBalance(p, friction=v)),
-    "MomentumObserver": (
+    (
+        "MomentumBalance",
+        "friction",
+        "model",
+        lambda p, v: drake_fdi.MomentumBalance(p, friction=v),
+    ),
+    (
+        "MomentumObserver",
         "friction",
         "model",
         lambda p, v: drake_fdi.MomentumObserver(p, friction=v),
     ),
-    "resolve_model": (
+    (
+        "resolve_model",
         "friction",
         "model",
         lambda p, v: drake_fdi.model.resolve_model(p, friction=v, who="test"),
     ),
-    "add_energy_monitor": (
+    (
+        "add_energy_monitor",
         "friction",
         "model",
         lambda p, v: _add_with_old_keyword(drake_fdi.add_energy_monitor, v),
     ),
-    "add_momentum_observer": (
+    (
+        "add_momentum_observer",
         "friction",
         "model",
         lambda p, v: _add_with_old_keyword(drake_fdi.add_momentum_observer, v),
     ),
-}
+    ("relative_uncertainty_bounds", "friction", "model", lambda p, v: _bounds(p, friction=v)),
+    (
+        "relative_uncertainty_bounds",
+        "mass_error",
+        "mass_error_bound",
+        lambda p, v: _bounds(p, mass_error=0.1),
+    ),
+    (
+        "relative_uncertainty_bounds",
+        "friction_error",
+        "friction_error_bound",
+        lambda p, v: _bounds(p, friction_error=0.2),
+    ),
+]
 
 
-@pytest.mark.parametrize("name", sorted(RENAMED_KEYWORDS))
-def test_a_renamed_keyword_warns_and_still_works(name, arm_plant):
+@pytest.mark.parametrize(
+    "name, old, new, call", RENAMED_KEYWORDS, ids=[f"{n}-{o}" for n, o, *_ in RENAMED_KEYWORDS]
+)
+def test_a_renamed_keyword_warns_and_still_works(name, old, new, call, arm_plant):
     """The old keyword is accepted for one release with a DrakeFdiDeprecationWarning that
     names the new one; the signature (what help() and the Args rule see) has the new."""
     import drake_fdi.model
     from drake_fdi._deprecation import DrakeFdiDeprecationWarning
 
-    old, new, call = RENAMED_KEYWORDS[name]
     target = getattr(drake_fdi, name, None) or getattr(drake_fdi.model, name)
     parameters = inspect.signature(target).parameters
     assert new in parameters and old not in parameters
-    with pytest.warns(DrakeFdiDeprecationWarning, match=rf"{name}\({old}=\).* use {new}="):
+    with pytest.warns(DrakeFdiDeprecationWarning, match=rf"{name}\({old}=\).* use {new}=") as seen:
         assert call(arm_plant, _arm_friction()) is not None
+    assert all(w.filename == __file__ for w in seen), "the warning points at the caller"
+
+
+def test_old_and_new_bound_keywords_give_the_same_bounds(arm_plant):
+    from drake_fdi._deprecation import DrakeFdiDeprecationWarning
+
+    with pytest.warns(DrakeFdiDeprecationWarning):
+        old = _bounds(arm_plant, friction=_arm_friction(), mass_error=0.1, friction_error=0.2)
+    new = _bounds(arm_plant)
+    q, v = np.array([0.3, -0.4]), np.array([1.0, -2.0])
+
+    def value(bound):  # the gravity bound is traced: an array of constant Expressions
+        return np.array([getattr(b, "Evaluate", lambda b=b: b)() for b in np.ravel(bound)])
+
+    for key in ("mass_bound", "gravity_bound", "friction_bound"):
+        x = v if key == "friction_bound" else q
+        np.testing.assert_array_equal(value(old[key](x)), value(new[key](x)))
+        assert value(new[key](x)).min() > 0
 
 
 def test_write_metrics_refuses_a_misspelt_option(tmp_path):

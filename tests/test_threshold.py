@@ -30,7 +30,11 @@ def test_threshold_matches_its_formula_offline(uncertain_run, arm_plant):
     context = scaled_inertia_context(arm_plant, 1.0 + MASS_ERROR)
     model_friction = PAPER_FRICTION.scaled(1.0 + FRICTION_ERROR)
     bounds = relative_uncertainty_bounds(
-        arm_plant, model_friction, mass_error=mass, friction_error=fric, plant_context=context
+        arm_plant,
+        model_friction,
+        mass_error_bound=mass,
+        friction_error_bound=fric,
+        plant_context=context,
     )
     q, v, t = r["q"], r["v"], r.time
     kinetic = np.array([bounds["mass_bound"](qk) * vk @ vk for qk, vk in zip(q, v, strict=True)])
