@@ -19,6 +19,7 @@ from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, MatrixGain, TrajectorySource
 
+from drake_fdi._deprecation import warn_renamed
 from drake_fdi._plant import actuator_joint_names, position_names
 from drake_fdi._validation import (
     as_finite_vector,
@@ -191,7 +192,9 @@ class ExperimentDiagram:
         plant: the MultibodyPlant (owned by ``diagram``).
         controller: the PidController or InverseDynamicsController.
         injector: the FaultInjector (outputs ``actuation`` and ``fault_actuation``).
-        friction: the JointFriction block applying eq. (2) to the plant.
+        joint_friction: the :class:`~drake_fdi.joint_friction.JointFriction` block
+            applying the plant's true friction (eq. 2). (``friction``, its name in 0.2.0,
+            still reads it, with a deprecation warning.)
         trajectory: the reference q_d(t); the TrajectorySource outputs [q_d; q̇_d].
         monitor: the :class:`~drake_fdi.monitor.EnergyMonitor`, or None.
         signals: logged signal name -> (VectorLogSink, slice of its vector).
@@ -205,13 +208,19 @@ class ExperimentDiagram:
     plant: object
     controller: object
     injector: object
-    friction: object
+    joint_friction: object
     trajectory: object
     monitor: EnergyMonitor | None = None
     signals: dict = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)
     sensing: Sensing | None = None
     seed: int = 0
+
+    @property
+    def friction(self):
+        """Deprecated: :attr:`joint_friction` (the block, not a friction model)."""
+        warn_renamed("ExperimentDiagram.friction", "ExperimentDiagram.joint_friction")
+        return self.joint_friction
 
     def create_simulator(self, config: SimulatorConfig | None = None) -> Simulator:
         """A Simulator for the diagram, configured with ``config`` (default:
@@ -579,7 +588,7 @@ def build_tracking_diagram(
         plant=plant,
         controller=controller,
         injector=injector,
-        friction=joint_friction,
+        joint_friction=joint_friction,
         trajectory=trajectory,
         monitor=blocks,
         signals=signals,

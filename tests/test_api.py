@@ -454,6 +454,17 @@ def test_old_and_new_bound_keywords_give_the_same_bounds(arm_plant):
         assert value(new[key](x)).min() > 0
 
 
+def test_experiment_diagram_friction_is_the_joint_friction_block():
+    """``ExperimentDiagram.friction`` was the JointFriction block under a friction
+    model's name: it is ``joint_friction`` now, and the old name warns for one release."""
+    from drake_fdi._deprecation import DrakeFdiDeprecationWarning
+
+    handles = drake_fdi.build_arm_diagram(monitor=False)
+    assert isinstance(handles.joint_friction, drake_fdi.JointFriction)
+    with pytest.warns(DrakeFdiDeprecationWarning, match=r"use ExperimentDiagram.joint_friction"):
+        assert handles.friction is handles.joint_friction
+
+
 def test_write_metrics_refuses_a_misspelt_option(tmp_path):
     """write_metrics took ``**throughput`` into metrics.json unchecked: a misspelt
     ``wall_time=`` left ``runs_per_minute`` None without a word. Its options are
