@@ -85,7 +85,8 @@ def _set(fault, name, value) -> None:
     object.__setattr__(fault, name, value)
 
 
-def _check_window(fault) -> None:
+def _check_actuator_and_times(fault) -> None:
+    """Validates a fault's actuator index and its start and end times (s), in place."""
     actuator = fault.actuator
     if isinstance(actuator, bool) or not isinstance(actuator, int | np.integer) or actuator < 0:
         raise ValueError(
@@ -202,7 +203,7 @@ class IncreasedResistance(_FaultBase):
     def validate(self) -> None:
         """ValueError naming the first bad field; converts the fields (as construction does,
         e.g. after a YAML loader set them one by one)."""
-        _check_window(self)
+        _check_actuator_and_times(self)
         _set(
             self,
             "magnitude",
@@ -251,7 +252,7 @@ class LossOfEfficiency(_FaultBase):
     def validate(self) -> None:
         """ValueError naming the first bad field; converts the fields (as construction does,
         e.g. after a YAML loader set them one by one)."""
-        _check_window(self)
+        _check_actuator_and_times(self)
         _set(self, "fraction", check_range("fraction", self.fraction, 0.0, 1.0))
 
     def torque(self, t, q, v, u, held=0.0):
@@ -301,7 +302,7 @@ class LockedJoint(_FaultBase):
     def validate(self) -> None:
         """ValueError naming the first bad field; converts the fields (as construction does,
         e.g. after a YAML loader set them one by one)."""
-        _check_window(self)
+        _check_actuator_and_times(self)
         if self.position is not None:
             _set(
                 self,
@@ -386,7 +387,7 @@ class Vibration(_FaultBase):
     def validate(self) -> None:
         """ValueError naming the first bad field; converts the fields (as construction does,
         e.g. after a YAML loader set them one by one)."""
-        _check_window(self)
+        _check_actuator_and_times(self)
         _set(
             self,
             "amplitude",
