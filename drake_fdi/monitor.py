@@ -1,5 +1,6 @@
 """The energy monitor assembled on any MultibodyPlant: residual → threshold → detector →
-isolator, wired into a user's DiagramBuilder by :func:`add_energy_monitor`."""
+isolator (one sampled block by default, or the continuous chain), wired into a user's
+DiagramBuilder by :func:`add_energy_monitor`."""
 
 from dataclasses import dataclass, replace
 
@@ -141,9 +142,12 @@ class EnergyMonitor:
         )
 
     def diagnose(self, root_context) -> Diagnosis:
-        """The monitor's verdict in ``root_context`` (the whole diagram's context, e.g.
-        ``simulator.get_context()``), partial if the isolation horizon has not ended, with
-        the record of invalid measurements.
+        """The energy residual's verdict in ``root_context`` (the whole diagram's context,
+        e.g. ``simulator.get_context()``), with the record of invalid measurements: the
+        detection time, and with the isolator the isolation, ``partial`` if its horizon
+        has not ended. The momentum observer's verdict is not in it: see
+        :meth:`diagnose_observer` (:func:`~drake_fdi.diagnosis.combine_diagnoses` joins
+        the two).
 
         Args:
             root_context: the whole diagram's context (e.g. ``simulator.get_context()``).
@@ -184,11 +188,16 @@ def add_energy_monitor(
     plant_context=None,
     threshold=None,
 ) -> EnergyMonitor:
-    """Adds residual → threshold → detector (→ isolator) for ``plant`` to ``builder``.
+    """Adds the energy monitor for ``plant`` to ``builder``: by default
+    (``config.implementation == "sampled"``) one
+    :class:`~drake_fdi.sampled.SampledMonitor` block named ``"energy_monitor"``
+    (the observer, with ``config.observe``, inside it); with ``"continuous"`` the chain
+    residual → threshold → detector (→ isolator) (→ momentum observer and diagnoser).
 
     Args:
         builder: the DiagramBuilder holding the plant.
-        plant: the monitored finalized MultibodyPlant (continuous, nq = nv).
+        plant: the monitored finalized MultibodyPlant (nq = nv; continuous unless
+            ``config.allow_discrete_plant``).
         model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
             and friction, e.g. identified) or a friction model (eq. 2; the plant's own
             inertias).

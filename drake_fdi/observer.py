@@ -172,9 +172,10 @@ class MomentumObserver(Diagram):
     traced once); no plant call and no Python runs in derivative evaluations. A Python
     core samples every ``sample_period`` h: one plant evaluation of p, C(q, q̇)ᵀq̇ and τ_g
     (:meth:`MomentumBalance.terms`), their Adams–Moulton integral and the exact
-    sampled filter (see :mod:`drake_fdi.momentum`). Measured on the paper's arm
-    (README): the observer residual equals the injected fault torque through the same
-    sampled filter to 1e-6 relative and stays below 1e-5 N m fault-free.
+    sampled filter (see :mod:`drake_fdi.momentum`). On the paper's arm, noise-free with
+    the exact model, the observer residual equals the injected fault torque through the
+    same sampled filter and stays near 0 fault-free: docs/observer.md ("Noise-free,
+    exact model") has the measured figures.
 
     Invalid measurements (NaN, inf, |value| ≥ 1e9 in ``state`` or
     ``commanded_actuation``) never reach the plant: the integrands read them as 0 and

@@ -11,15 +11,17 @@ N = ``batch_period``/h samples::
                  ▼
             monitor core (Python, every batch_period): the kernel on the batch
 
-Nothing of the monitor runs in derivative evaluations, and no Python runs per sample:
-per sample, one C++ ``ZeroOrderHold`` update; per batch, one Python event. The kernel
+No Python of the monitor runs in derivative evaluations (by default only the supplied
+energy's C++ integrand does, see below), and none runs per sample: per sample, one C++
+``ZeroOrderHold`` update; per batch, one Python event. The kernel
 keeps its whole state in the core's discrete state, so the block is an ordinary Drake
 system (any number of contexts, simulations restarted from a context). Its outputs are
-state outputs (held between batches; a logger reads them without running Python). With
-``supplied_energy="continuous"`` the supplied energy ∫q̇ᵀ(Bu − τ_F − Dq̇) is integrated
-in C++ by the simulator (exact to its accuracy, at ~2 µs per derivative evaluation,
-measured with drake_fdi 0.3.0) and collected with the samples; by default it is the
-trapezoid of the samples, as offline.
+state outputs (held between batches; a logger reads them without running Python). By
+default (``MonitorConfig.supplied_energy="continuous"``) the supplied energy
+∫q̇ᵀ(Bu − τ_F − Dq̇) is integrated in C++ by the simulator (exact to its accuracy, at one
+C++ evaluation per derivative evaluation: ``benchmarks/monitor_overhead.py`` times it,
+variant ``sampled`` against ``sampled_on_samples``) and collected with the samples;
+with ``supplied_energy="samples"`` it is the trapezoid of the samples, as offline.
 """
 
 from __future__ import annotations
@@ -43,9 +45,10 @@ __all__ = ["READ_PERIOD", "MonitorFeed", "SampledMonitor"]
 _SUPPLIED = ("samples", "continuous")
 
 #: How often (s of simulated time) a simulation reads the log feeding its monitor, at
-#: least: larger batches amortize numpy's per-call cost (measured on the paper's arm
-#: with drake_fdi 0.3.0: the kernel costs ~27 µs per sample in batches of 16, ~3 in
-#: batches of 256).
+#: least: larger batches amortize numpy's per-call cost (the kernel's cost per sample on
+#: the Panda: ``benchmarks/results/live_latency.json["medians"]["kernel_16_us"]``
+#: in batches of 16, ``benchmarks/results/live_latency.json["medians"]["kernel_256_us"]``
+#: in batches of 256; docs/live.md#speed).
 READ_PERIOD = 0.25
 
 

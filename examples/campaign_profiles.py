@@ -1,4 +1,4 @@
-"""How well does it work? The README's campaigns: two sensing profiles of the paper's arm.
+"""How well does it work? The campaigns of docs/campaigns.md: two sensing profiles of the arm.
 
     python examples/campaign_profiles.py --out out/profiles [--runs 200] [--workers 2]
         [--bands constant|motion]

@@ -528,8 +528,8 @@ def read_config_text(path: Path, what: str) -> str:
         ) from None
 
 
-#: ``drake-fdi campaign --print-config``: the good-encoder profile of the README, its
-#: monitor commissioned as on a robot.
+#: ``drake-fdi campaign --print-config``: the good-encoder profile of docs/campaigns.md
+#: ("Two sensing profiles of the paper's arm"), its monitor commissioned as on a robot.
 EXAMPLE_CONFIG = """\
 # A drake_fdi campaign (drake-fdi campaign THIS.yaml --out DIR). Every field has a
 # default; see drake_fdi.campaign.CampaignConfig and drake_fdi.scenario.Scenario.

@@ -29,7 +29,10 @@ __all__ = [
 #: Wall time (s) per simulated second of a campaign run, an estimate for planning: the
 #: paper's arm with 1 kHz sensing, the energy monitor and the observer. Measured on one
 #: core of a 2-core machine: 0.3-0.5 s (the example config, energy monitor only), 1.1 s
-#: in the README's benchmark; 1.0 keeps the estimate on the safe side.
+#: in the campaign benchmark (docs/performance.md, "Campaigns":
+#: ``benchmarks/results/campaign_throughput.json["simulation_s_per_run_median"]`` for
+#: runs of ``benchmarks/results/campaign_throughput.json["run_duration_s"]``); 1.0 keeps
+#: the estimate on the safe side.
 WALL_PER_SIMULATED_SECOND = 1.0
 
 #: Bytes a run holds per logged byte: Drake's VectorLog doubles its capacity as it grows,
