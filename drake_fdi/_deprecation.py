@@ -30,20 +30,26 @@ def warn_renamed(old: str, new: str, *, stacklevel: int = 3) -> None:
 
 def deprecated_keyword(old: str, new: str):
     """Decorator: the keyword argument ``old`` of the function is accepted as ``new``
-    with a warning (an error if both are given)."""
+    with a warning (an error if both are given). On a class's ``__init__`` the messages
+    name the class. Stacked, the decorators make one shim (each warning then points at
+    the caller)."""
 
     def wrap(function):
-        @functools.wraps(function)
-        def call(*args, **kwargs):
-            if old in kwargs:
-                if new in kwargs:
-                    raise TypeError(
-                        f"{function.__name__}() got both {old}= (deprecated) and {new}="
-                    )
-                warn_renamed(f"{function.__name__}({old}=)", f"{new}=")
-                kwargs[new] = kwargs.pop(old)
-            return function(*args, **kwargs)
+        renamed = {**getattr(function, "_renamed_keywords", {}), old: new}
+        original = getattr(function, "_renamed_original", function)
+        name = original.__qualname__.removesuffix(".__init__")
 
+        @functools.wraps(original)
+        def call(*args, **kwargs):
+            for was, now in renamed.items():
+                if was in kwargs:
+                    if now in kwargs:
+                        raise TypeError(f"{name}() got both {was}= (deprecated) and {now}=")
+                    warn_renamed(f"{name}({was}=)", f"{now}=")
+                    kwargs[now] = kwargs.pop(was)
+            return original(*args, **kwargs)
+
+        call._renamed_keywords, call._renamed_original = renamed, original
         return call
 
     return wrap

@@ -1,18 +1,20 @@
 """The energy monitor assembled on any MultibodyPlant: residual → threshold → detector →
-isolator, wired into a user's DiagramBuilder by :func:`add_energy_monitor`."""
+isolator (one sampled block by default, or the continuous chain), wired into a user's
+DiagramBuilder by :func:`add_energy_monitor`."""
 
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from drake_fdi._deprecation import deprecated_keyword
 from drake_fdi._validation import configured
 from drake_fdi.config import MonitorConfig
 from drake_fdi.detection import FaultDetector
 from drake_fdi.diagnosis import Diagnosis
 from drake_fdi.energy import EnergyResidual
-from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE
+from drake_fdi.friction import DEFAULT_VELOCITY_TOLERANCE, CoulombViscousFriction
 from drake_fdi.isolation import FaultIsolator
-from drake_fdi.model import resolve_model
+from drake_fdi.model import EnergyModel, resolve_model
 from drake_fdi.observer import (
     MomentumObserver,
     ObserverDiagnoser,
@@ -140,9 +142,12 @@ class EnergyMonitor:
         )
 
     def diagnose(self, root_context) -> Diagnosis:
-        """The monitor's verdict in ``root_context`` (the whole diagram's context, e.g.
-        ``simulator.get_context()``), partial if the isolation horizon has not ended, with
-        the record of invalid measurements.
+        """The energy residual's verdict in ``root_context`` (the whole diagram's context,
+        e.g. ``simulator.get_context()``), with the record of invalid measurements: the
+        detection time, and with the isolator the isolation, ``partial`` if its horizon
+        has not ended. The momentum observer's verdict is not in it: see
+        :meth:`diagnose_observer` (:func:`~drake_fdi.diagnosis.combine_diagnoses` joins
+        the two).
 
         Args:
             root_context: the whole diagram's context (e.g. ``simulator.get_context()``).
@@ -171,10 +176,11 @@ def _with_health(diagnosis: Diagnosis, health: dict) -> Diagnosis:
     )
 
 
+@deprecated_keyword("friction", "model")
 def add_energy_monitor(
     builder,
     plant,
-    friction,
+    model: EnergyModel | CoulombViscousFriction,
     *,
     state,
     commanded_actuation,
@@ -182,19 +188,25 @@ def add_energy_monitor(
     plant_context=None,
     threshold=None,
 ) -> EnergyMonitor:
-    """Adds residual → threshold → detector (→ isolator) for ``plant`` to ``builder``.
+    """Adds the energy monitor for ``plant`` to ``builder``: by default
+    (``config.implementation == "sampled"``) one
+    :class:`~drake_fdi.sampled.SampledMonitor` block named ``"energy_monitor"``
+    (the observer, with ``config.observe``, inside it); with ``"continuous"`` the chain
+    residual → threshold → detector (→ isolator) (→ momentum observer and diagnoser).
 
     Args:
         builder: the DiagramBuilder holding the plant.
-        plant: the monitored finalized MultibodyPlant (continuous, nq = nv).
-        friction: the monitor's friction model (eq. 2; e.g. CoulombViscousFriction), or an
-            :class:`~drake_fdi.model.EnergyModel` (friction and inertias, e.g. identified).
+        plant: the monitored finalized MultibodyPlant (nq = nv; continuous unless
+            ``config.allow_discrete_plant``).
+        model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
+            and friction, e.g. identified) or a friction model (eq. 2; the plant's own
+            inertias).
         state: the output port of the plant's state [q; v] (or of its measurement).
         commanded_actuation: the output port of the commanded actuation u (the
             controller's output, not the faulty actuators' delivery).
         config: a :class:`MonitorConfig` (default: its defaults).
-        plant_context: a context of ``plant`` holding the monitor's inertial model
-            (default: the plant's own parameters).
+        plant_context: with a friction model, a context of ``plant`` holding the
+            monitor's inertias (default: the plant's own); not with an EnergyModel.
         threshold: a :class:`~drake_fdi.kernel.ThresholdModel` (the sampled monitor's
             band, e.g. calibrated) instead of the config's floor and bounds.
 
@@ -203,9 +215,7 @@ def add_energy_monitor(
         simulation gives the verdict.
     """
     config = configured(MonitorConfig, config, {}, who="add_energy_monitor")
-    friction, plant_context = resolve_model(
-        plant, friction, plant_context, who="add_energy_monitor"
-    )
+    friction, plant_context = resolve_model(plant, model, plant_context, who="add_energy_monitor")
     if config.implementation == "sampled":
         from drake_fdi.sampled import SampledMonitor
 
@@ -239,8 +249,8 @@ def add_energy_monitor(
         bounds = relative_uncertainty_bounds(
             plant,
             friction,
-            mass_error=config.mass_error_bound,
-            friction_error=config.friction_error_bound,
+            mass_error_bound=config.mass_error_bound,
+            friction_error_bound=config.friction_error_bound,
             plant_context=plant_context,
         )
     if config.speed_gains:  # Δτ_F per joint: Σ k_i ∫|q̇_i| over the window
