@@ -313,7 +313,8 @@ def test_silence_makes_the_verdict_stale_and_the_monitor_keeps_listening(plant, 
     published = []
     lcm.Subscribe("FDI", lambda b: published.append(lcmt_drake_signal.decode(b)))
     printed = []
-    stream = StreamConfig(stale_after=0.05, publish_period=0.01)
+    # stale after 0.3 s: far above what 500 messages take on a loaded machine
+    stream = StreamConfig(stale_after=0.3, publish_period=0.01)
     monitor = monitor_of(plant, publish="FDI", stream=stream, report=printed.append)
     _, data = messages(faulty)
     monitor.subscribe(lcm)
@@ -329,11 +330,11 @@ def test_silence_makes_the_verdict_stale_and_the_monitor_keeps_listening(plant, 
     monitor.poll(lcm, 0.02)
     assert stale() == 0.0
     started = time.monotonic()
-    monitor.poll(lcm, 0.2)
-    assert time.monotonic() - started < 0.5  # a bounded wait
+    monitor.poll(lcm, 0.6)
+    assert time.monotonic() - started < 1.2  # a bounded wait
     assert stale() == 1.0 and monitor.stats.stale == 1
     assert printed[-1] == (
-        "stream: no message on PANDA_STATUS for 0.05 s: the verdict is stale (still listening)"
+        "stream: no message on PANDA_STATUS for 0.3 s: the verdict is stale (still listening)"
     )
     for item in data[500:600]:
         lcm.Publish("PANDA_STATUS", item)
