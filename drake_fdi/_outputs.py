@@ -200,6 +200,7 @@ class OutputFolder:
         for name in outputs:
             self._check_output(name)
         self._check_manifest_place()
+        self._created = not self.path.exists()  # a folder this run made, removed if unused
         try:
             self.path.mkdir(parents=True, exist_ok=True)
             self.stage = Path(tempfile.mkdtemp(prefix=f"{_STAGING}{os.getpid()}-", dir=self.path))
@@ -366,8 +367,12 @@ class OutputFolder:
             pass  # unreadable or already gone: not ours to insist on
 
     def discard(self) -> None:
-        """Drops the staged files; the folder stays as it was."""
+        """Drops the staged files; the folder stays as it was (a folder this run created
+        goes again while it is empty)."""
         shutil.rmtree(self.stage, ignore_errors=True)
+        if self._created:
+            with contextlib.suppress(OSError):  # not empty: something else wrote there
+                self.path.rmdir()
 
     def _cannot_write(self, error: OSError, name: str | None = None) -> ValueError:
         name = name or (Path(error.filename).name if error.filename else "the run's files")

@@ -668,6 +668,15 @@ def simulate_arm(
         )
     duration = check_range("duration", duration, 0.0, 1e7)
     handles = build_arm_diagram(faults, **build_options)
+    from drake_fdi.campaign.cost import RunCost  # refuses what the machine cannot hold
+
+    sensing = build_options.get("sensing")
+    period = build_options.get("log_period") or (
+        DEFAULT_LOG_PERIOD if sensing is None else 1.0 / sensing.rate
+    )
+    RunCost(duration=duration, log_period=period, logged_values=handles.logged_values()).check(
+        what="duration"
+    )
     return handles.simulate(duration, simulator_config=simulator_config, progress=progress)
 
 

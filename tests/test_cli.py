@@ -218,3 +218,29 @@ def test_simulate_with_the_observer_plots_both_residuals(tmp_path, capsys):
     err = capsys.readouterr().err
     assert status == 2
     assert err == "drake-fdi: error: --observer runs beside the monitor: drop --no-monitor\n"
+
+
+def test_a_run_the_machine_cannot_hold_is_refused_before_it_starts(capsys, tmp_path):
+    """--duration 1e6 would log ~1e9 samples: refused with the estimate, nothing written."""
+    assert main(["simulate", "--duration", "1e6", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("drake-fdi: error: duration 1e+06 s: a run would need ~961 GiB")
+    assert err.rstrip().endswith("lower duration to at most 3.98e+03 s")
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_reader_that_leaves_ends_the_command_without_a_traceback(monkeypatch):
+    """``drake-fdi ... | head``: the pipe closes under the command; exit 141 (SIGPIPE's
+    code in a shell), nothing on stderr."""
+    import io
+    import os
+
+    read, write = os.pipe()
+    os.close(read)  # the reader has left
+    stream = io.TextIOWrapper(os.fdopen(write, "wb", buffering=0), write_through=True)
+    monkeypatch.setattr(sys, "stdout", stream)
+    try:
+        assert main(["campaign", "--print-config"]) == 141
+    finally:
+        monkeypatch.undo()
+        stream.close()

@@ -299,7 +299,7 @@ def test_a_full_disk_while_writing_the_manifest_leaves_the_folder_as_it_was(tmp_
 def test_an_oserror_on_another_file_is_not_blamed_on_the_folder(tmp_path):
     with pytest.raises(OSError, match="elsewhere"), OutputFolder(tmp_path / "out"):
         raise OSError(errno.ENOSPC, "elsewhere", str(tmp_path / "input.npz"))
-    assert list((tmp_path / "out").iterdir()) == []
+    assert not (tmp_path / "out").exists()  # the run made it, and left nothing in it
 
 
 def dead_pid():
@@ -399,7 +399,7 @@ def test_a_full_disk_in_a_command_is_one_line_and_leaves_nothing(tmp_path, capsy
         f"drake-fdi: error: --out {str(out)!r}: cannot write the run's files: No space left "
         "on device (nothing was written; the folder is as it was)\n"
     )
-    assert list(out.iterdir()) == []
+    assert not out.exists()  # the command made it: gone with the failed run
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == before
 
 
@@ -427,3 +427,14 @@ def test_text_is_utf8_whatever_the_locale(tmp_path):
     )
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "written.yaml").read_bytes() == text.encode("utf-8")
+
+
+def test_a_failed_run_leaves_a_folder_it_did_not_make_in_place(tmp_path):
+    """An existing folder (empty or not) stays after a failed run; one the run made goes."""
+    (tmp_path / "mine").mkdir()
+    with pytest.raises(RuntimeError), OutputFolder(tmp_path / "mine"):
+        raise RuntimeError("the run failed")
+    assert (tmp_path / "mine").is_dir() and list((tmp_path / "mine").iterdir()) == []
+    with pytest.raises(RuntimeError), OutputFolder(tmp_path / "new" / "deeper"):
+        raise RuntimeError("the run failed")
+    assert not (tmp_path / "new" / "deeper").exists()

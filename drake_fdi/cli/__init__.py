@@ -12,6 +12,7 @@ reported at once: one line on stderr, exit status 2 (:mod:`drake_fdi.cli._common
 
 from __future__ import annotations
 
+import os
 import sys
 
 from drake_fdi.cli import analyze, campaign, identify, monitor, paper, play, simulate
@@ -51,7 +52,8 @@ def main(argv=None) -> int:
         0, or 2 after printing one line ``drake-fdi: error: ...`` on stderr (a CliError
         or ValueError: a bad argument, input or config). ``--help`` and ``--version``
         exit through SystemExit(0), as argparse does, and ``campaign`` through
-        SystemExit(1) when runs failed and SystemExit(130) on Ctrl-C.
+        SystemExit(1) when runs failed and SystemExit(130) on Ctrl-C; 141 (a shell's
+        code for SIGPIPE) when the reader of its output left, e.g. ``| head``.
     """
     try:
         args = make_parser().parse_args(argv)
@@ -61,3 +63,7 @@ def main(argv=None) -> int:
         message = " ".join(str(e).split())  # one line
         print(f"drake-fdi: error: {message}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader of stdout left (``| head``): no traceback
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # Python's flush at exit would raise again
+        return 141
