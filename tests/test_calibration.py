@@ -90,7 +90,7 @@ def test_identify_on_a_log_at_rest_is_a_clear_error(tmp_path, at_rest, capsys):
         "speed is 0 rad/s, at least 0.01 rad/s is needed (at rest the energy balance holds "
         "whatever the model's error, so the log tells nothing about it)\n"
     )
-    assert list((tmp_path / "model").iterdir()) == []
+    assert not (tmp_path / "model").exists()  # the command made it; nothing left
 
 
 def test_analyze_calibrated_on_a_log_at_rest_is_a_clear_error(tmp_path, at_rest, moving, capsys):
