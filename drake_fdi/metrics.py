@@ -423,7 +423,8 @@ def metrics_markdown(m: dict, *, title: str = "Campaign metrics") -> str:
         f"| missed-detection rate | {pct(m['missed_detection_rate'])} |",
         f"| detection delay, median / 95th percentile | {sec(m['delay_median'])} / "
         f"{sec(m['delay_p95'])} |",
-        f"| isolation accuracy (right joint and kind) | {pct(m['isolation_accuracy'])} |",
+        "| isolation accuracy (right joint and kind, of the faulty runs detected) | "
+        f"{pct(m['isolation_accuracy'])} |",
         f"| identification error, median / 95th percentile | "
         f"{pct(m['identification_error']['median'])} / "
         f"{pct(m['identification_error']['p95'])} |",
