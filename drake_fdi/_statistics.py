@@ -143,9 +143,10 @@ def isolate_from_sums(
     min(``noise``, SSR/n) — a fit that leaves only noise-sized residual is complete,
     one that leaves more is short of it (fit_quality reports this R²).
 
-    ``single``: the magnitude of a single isolated pattern, ``"ratio"`` of sums (24)
-    or ``"least_squares"`` (25) (the observer: its residual and patterns change sign, so
-    their sums cancel).
+    ``single``: while isolating, the magnitude of a single isolated pattern, ``"ratio"``
+    of sums (24) or ``"least_squares"`` (25) (the observer: its residual and patterns
+    change sign, so their sums cancel). At the end of the horizon the magnitudes are
+    (25) over the isolated set.
     """
     m = len(s_e)
     sigma = correlations_from_sums(n, s_r, s_rr, s_e, np.diag(gram), s_re)
@@ -173,7 +174,11 @@ def isolate_from_sums(
     )
     isolated = (share >= significance) & (best_fit > 0) if r2 >= fit_threshold else none
     status = Status.ISOLATED if isolated.any() else Status.UNKNOWN
-    magnitude = _magnitudes(isolated, s_r, s_e, s_re, gram, single)
+    # The final magnitudes are the least squares (25) over the isolated set, for one
+    # pattern too: (24)'s ratio of sums carries the whole noise of the increments in its
+    # numerator (on a good-encoder run it gave K = -0.057 for a 5 % loss that least
+    # squares put at 0.050); noise-free, the two agree.
+    magnitude = least_squares_from_sums(gram, s_re, isolated)
     return Decision(sigma, isolated, magnitude, status, best_fit, r2)
 
 

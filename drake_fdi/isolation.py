@@ -4,7 +4,8 @@ After the detection instant t_F, the residual's evolution is compared with the f
 energy patterns e_j(t) = ∫_{t_F}^{t} q̇ᵀB f_j dξ of unit magnitude (21)–(22) of
 :class:`~drake_fdi.patterns.FaultPatterns`: the correlation coefficient (23) tells which
 pattern the fault follows; the magnitude is the ratio of sums (24) for one pattern, least
-squares (25) for several.
+squares (25) for several, while isolating, and the least squares (25) at the end of the
+horizon (see the decision below).
 
 Comparison: *increments*, not cumulative energies. The residual and the patterns are
 sampled every ``sample_period`` h over (t_F, t_F + horizon] and compared through their
@@ -29,8 +30,10 @@ of the Gram matrix), and isolates the patterns whose fitted share of the residua
 K_j ‖Δe_j‖ / ‖Δr‖, is at least ``significance``, provided the fit explains at least
 ``fit_threshold`` of ‖Δr‖² (uncentred R²); otherwise the fault is *unknown*, and the
 best fit and its R² are still reported (``best_fit``, ``fit_quality``). The isolated
-magnitudes are (24) for one pattern and the least squares (25) over the isolated set for
-several. While isolating (before the horizon ends) the outputs follow the paper's rule
+magnitudes are the least squares (25) over the isolated set (for one pattern too: the
+paper's (24), a ratio of sums, carries the whole noise of the increments in its numerator,
+and under realistic sensing gave a negative K for an isolated loss of efficiency). While
+isolating (before the horizon ends) the outputs follow the paper's rule
 live: isolated = σ > th1, magnitudes by (24)/(25) over those; ``best_fit`` and
 ``fit_quality`` are 0 until the fit at the end. σ is always reported. The
 statistics are the pure functions of :mod:`drake_fdi._statistics`.
@@ -263,13 +266,14 @@ class FaultIsolator(Diagram):
 
     Outputs (state output ports, one entry per pattern in ``patterns.labels`` order):
     ``correlation`` σ (23), live while isolating and final after the horizon;
-    ``isolated`` 0/1; ``magnitude`` K_F ((24) for one isolated pattern, (25) for
-    several, 0 for the rest); ``status`` a :class:`~drake_fdi.diagnosis.Status` value
-    (0 no fault, 1 isolating, 2 isolated, 3 unknown fault); ``best_fit`` the
-    non-negative least-squares magnitudes over all patterns and ``fit_quality`` their
-    uncentred R² (size 1), what the monitor thinks also when it says *unknown*;
-    ``pattern_energy`` the unit pattern energies ∫₀ᵗ q̇ᵀB f_j dξ (continuous, for logs
-    and figures: e_j of eq. 21 is its increase since t_F). :meth:`diagnose` reads all
+    ``isolated`` 0/1; ``magnitude`` K_F (while isolating (24) for one isolated pattern,
+    (25) for several; at the end of the horizon (25); 0 for the rest); ``status`` a
+    :class:`~drake_fdi.diagnosis.Status` value (0 no fault, 1 isolating, 2 isolated,
+    3 unknown fault); ``best_fit`` the non-negative least-squares magnitudes over all
+    patterns and ``fit_quality`` their uncentred R² (size 1), what the monitor thinks
+    also when it says *unknown*; ``pattern_energy`` the unit pattern energies
+    ∫₀ᵗ q̇ᵀB f_j dξ (continuous, for logs and figures: e_j of eq. 21 is its increase
+    since t_F). :meth:`diagnose` reads all
     of it, for a finished or an unfinished horizon.
 
     Args:
