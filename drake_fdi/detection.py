@@ -84,8 +84,8 @@ class FaultDetector(LeafSystem):
       evaluated at the end of every integrator step (and memoized for the start of the
       next): one residual evaluation per step (20 480 steps on the paper's 20 s run; the
       cost, with the continuous chain:
-      ``benchmarks/results/monitor_overhead.json["arm"]["continuous_witness"]`` against
-      ``benchmarks/results/monitor_overhead.json["arm"]["continuous_sampled"]``).
+      ``benchmarks/results/monitor_overhead.json["arm"]["continuous_witness"]["cpu"]`` against
+      ``benchmarks/results/monitor_overhead.json["arm"]["continuous_sampled"]["cpu"]``).
       After the detection the witness is withdrawn.
     - ``"sampled"``: the decision is taken every ``sample_period`` by a periodic event
       and the instant is interpolated between the last samples (:func:`crossing_time`).
