@@ -166,7 +166,8 @@ def test_ur5_labels_use_the_plants_names(ur5_efficiency_runs):
 def test_ur5_with_model_error_shows_what_the_monitor_thinks(ur5_efficiency_runs):
     """With masses 5 % and friction 20 % off, the true pattern still correlates best
     (σ = 0.999) and leads the best fit, but the model error in the residual biases the
-    magnitude (measured 0.05 for 0.3): the case for identifying the model."""
+    magnitude (measured 0.24 for 0.3 by least squares; 0.05 by the paper's ratio of sums):
+    the case for identifying the model."""
     _, wrong = ur5_efficiency_runs
     d = wrong.diagnosis
     sigma = dict(zip(d.labels, d.correlation, strict=True))
@@ -176,7 +177,7 @@ def test_ur5_with_model_error_shows_what_the_monitor_thinks(ur5_efficiency_runs)
     )
     best = d.best_fit_faults
     assert max(best, key=best.get) == "shoulder_lift_joint-f2"
-    assert d.isolated_faults["shoulder_lift_joint-f2"] < 0.5 * 0.3
+    assert 0.6 * 0.3 < d.isolated_faults["shoulder_lift_joint-f2"] < 0.9 * 0.3
 
 
 # --- 6. figures --------------------------------------------------------------------------
