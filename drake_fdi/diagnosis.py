@@ -213,7 +213,7 @@ def combine_diagnoses(energy: Diagnosis, observer: Diagnosis) -> CombinedDiagnos
     residual per joint tells joints apart); where one isolated, that one; otherwise the
     conclusion of the monitor that detected first (e.g. *unknown*). The observer's
     residuals are coupled through the model's mass matrix: with an identified model its
-    verdict on a UR5 named five or six faults for one loss of efficiency, while the energy
+    verdict on a UR5 named three to six faults for one loss of efficiency, while the energy
     monitor named the one. When both isolated, and different faults, ``disagreement``
     says what each concluded.
 
