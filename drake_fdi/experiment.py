@@ -202,6 +202,7 @@ class ExperimentDiagram:
         sensing: the :class:`~drake_fdi.sensing.Sensing` between plant and readers, or
             None (they read the true state).
         seed: the seed of every random source (noise) of the diagram.
+        log_period: the period of its VectorLogSinks (s).
     """
 
     diagram: object
@@ -215,6 +216,7 @@ class ExperimentDiagram:
     metadata: dict = field(default_factory=dict)
     sensing: Sensing | None = None
     seed: int = 0
+    log_period: float = DEFAULT_LOG_PERIOD
 
     @property
     def friction(self):
@@ -266,6 +268,19 @@ class ExperimentDiagram:
                 context, q0, self.plant.num_velocities(), _holding(self.plant, context)
             )
         return simulator
+
+    def check_cost(self, duration: float) -> None:
+        """ValueError with the estimate (memory, wall time) if a run of ``duration`` would
+        exceed what the machine holds (:mod:`drake_fdi.campaign.cost`).
+
+        Args:
+            duration: simulated time (s).
+        """
+        from drake_fdi.campaign.cost import RunCost
+
+        RunCost(
+            duration=duration, log_period=self.log_period, logged_values=self.logged_values()
+        ).check(what="duration")
 
     def logged_values(self) -> int:
         """Values the result holds per log instant (every logged signal), for memory
@@ -595,6 +610,7 @@ def build_tracking_diagram(
         metadata=metadata,
         sensing=sensed,
         seed=int(seed),
+        log_period=log_period,
     )
 
 
@@ -668,15 +684,7 @@ def simulate_arm(
         )
     duration = check_range("duration", duration, 0.0, 1e7)
     handles = build_arm_diagram(faults, **build_options)
-    from drake_fdi.campaign.cost import RunCost  # refuses what the machine cannot hold
-
-    sensing = build_options.get("sensing")
-    period = build_options.get("log_period") or (
-        DEFAULT_LOG_PERIOD if sensing is None else 1.0 / sensing.rate
-    )
-    RunCost(duration=duration, log_period=period, logged_values=handles.logged_values()).check(
-        what="duration"
-    )
+    handles.check_cost(duration)  # refuses what the machine cannot hold
     return handles.simulate(duration, simulator_config=simulator_config, progress=progress)
 
 

@@ -410,14 +410,7 @@ def scenario_diagram(scenario: Scenario, *, check_cost: bool = True):
     )
     if not check_cost:
         return handles
-    from drake_fdi.campaign.cost import RunCost
-
-    period = scenario.log_period or (
-        1.0 / scenario.sensing.rate if scenario.sensing is not None else 1.0 / 1024.0
-    )
-    RunCost(
-        duration=scenario.duration, log_period=period, logged_values=handles.logged_values()
-    ).check(what="duration")
+    handles.check_cost(scenario.duration)
     return handles
 
 
