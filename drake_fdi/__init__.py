@@ -28,6 +28,7 @@ module              stage
 ``model``           the monitor's model of a plant (inertias, friction)
 ``regressor``       EnergyRegressor: E = Y(q, q̇)·π, exact, batched
 ``identification``  identify_energy_model: the model from a nominal log
+``uncertainty``     ModelUncertainty: an identified model's predicted error along a motion
 ``excitation``      design_excitation: a motion that excites the model's parameters
 ``calibration``     thresholds from nominal data
 ``monitor``         MonitorConfig and add_energy_monitor: the chain on any plant

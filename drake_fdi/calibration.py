@@ -87,6 +87,11 @@ class ThresholdCalibration:
         quantile: the quantile of |r_E| it covers (1.0: the maximum).
         margin: the factor on that quantile.
         covered: the nominal |r_E| quantile it was computed from (J).
+        model_error_covered: s₀ (J), the largest predicted model error on the log
+            (:mod:`drake_fdi.uncertainty`) when the model carries an uncertainty: the
+            floor covers the model error up to it; where the robot later moves so that
+            the predicted error exceeds it, the monitor's band grows (z·(s − s₀),
+            :attr:`~drake_fdi.config.MonitorConfig.model_error_sigmas`). 0 otherwise.
     """
 
     floor: float
@@ -95,6 +100,7 @@ class ThresholdCalibration:
     quantile: float = 1.0
     margin: float = 1.5
     covered: float = 0.0
+    model_error_covered: float = 0.0
 
     def threshold_kwargs(self) -> dict:
         """Keyword arguments for :class:`~drake_fdi.threshold.EnergyThreshold` (with
@@ -116,17 +122,26 @@ class ThresholdCalibration:
             data: a dict as :meth:`to_dict` gives, or as read from a calibration file
                 (its ``format`` entry is ignored): ``floor`` (J, finite, ≥ 0) is needed;
                 ``speed_gain`` (finite, ≥ 0 each), ``window`` (s, finite, > 0),
-                ``quantile``, ``margin`` and ``covered`` default to the field defaults.
+                ``quantile``, ``margin``, ``covered`` and ``model_error_covered`` default
+                to the field defaults.
                 Another key is an error.
         """
         if not isinstance(data, dict) or "floor" not in data:
             raise ValueError("a threshold calibration needs a 'floor' (J)")
-        known = {"floor", "speed_gain", "window", "quantile", "margin", "covered"}
+        known = {
+            "floor",
+            "speed_gain",
+            "window",
+            "quantile",
+            "margin",
+            "covered",
+            "model_error_covered",
+        }
         unknown = sorted(set(data) - known - {"format"})
         if unknown:
             raise ValueError(f"unknown field(s) {unknown} of a threshold calibration")
         fields = {k: data[k] for k in known if k in data}
-        for name in ("floor", "window", "quantile", "margin", "covered"):
+        for name in ("floor", "window", "quantile", "margin", "covered", "model_error_covered"):
             if name in fields:
                 value = fields[name]
                 if isinstance(value, bool) or not isinstance(value, int | float):
@@ -137,6 +152,9 @@ class ThresholdCalibration:
         fields["speed_gain"] = tuple(map(float, gain))
         if not (np.isfinite(fields["floor"]) and fields["floor"] >= 0):
             raise ValueError(f"floor must be finite and >= 0, got {fields['floor']!r}")
+        covered = fields.get("model_error_covered", 0.0)
+        if not (np.isfinite(covered) and covered >= 0):
+            raise ValueError(f"model_error_covered must be finite and >= 0, got {covered!r}")
         if "window" in fields and not (np.isfinite(fields["window"]) and fields["window"] > 0):
             raise ValueError(f"window must be finite and > 0, got {fields['window']!r}")
         return cls(**fields)
@@ -260,6 +278,13 @@ def calibrate_threshold(
             "calibrate_threshold: the energy residual is 0 on the whole log: a band of 0 "
             "would call any model error a fault (is the log the model's own simulation?)"
         )
+    model_error = 0.0
+    uncertainty = getattr(model, "uncertainty", None)
+    if uncertainty is not None:  # s₀: what the floor covers of the model's error
+        from drake_fdi.regressor import EnergyRegressor
+
+        _, deviation = uncertainty.on_log(EnergyRegressor(plant), t, x)
+        model_error = float(deviation.max()) if len(deviation) else 0.0
     return ThresholdCalibration(
         floor=margin * covered,
         speed_gain=tuple(margin * gain),
@@ -267,6 +292,7 @@ def calibrate_threshold(
         quantile=quantile,
         margin=margin,
         covered=covered,
+        model_error_covered=model_error,
     )
 
 

@@ -341,6 +341,15 @@ class MonitorConfig:
         batch_period: how often the sampled monitor runs (s), a multiple of
             ``sample_period``: its decisions lag the samples by up to this much (the
             detection instant itself is located between the decision instants).
+        model_error_sigmas: z ≥ 0: with a model that carries an uncertainty (an
+            identified one, :class:`~drake_fdi.uncertainty.ModelUncertainty`), the
+            sampled monitor's band grows by z·max(0, s − ``model_error_covered``), s the
+            model's predicted error in r_E on the current window — wide where the robot
+            moves where its model was not identified; 0: off.
+        model_error_covered: s₀ ≥ 0 (J): the predicted model error the floor already
+            covers (commissioning sets it to the largest s on its calibration runs);
+            with it, :attr:`~drake_fdi.diagnosis.Diagnosis.extrapolation` reports a run's
+            largest s/s₀.
         supplied_energy: the sampled monitor's ∫q̇ᵀ(Bu − τ_F − Dq̇) in a simulation:
             ``"continuous"`` (default: a continuous state integrated by the simulator,
             exact to its accuracy, at one C++ evaluation per derivative evaluation) or
@@ -365,6 +374,8 @@ class MonitorConfig:
     sample_period: float = DEFAULT_MONITOR_SAMPLE_PERIOD
     batch_period: float = DEFAULT_BATCH_PERIOD
     supplied_energy: str = "continuous"
+    model_error_sigmas: float = 3.0
+    model_error_covered: float = 0.0
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
@@ -380,7 +391,10 @@ class MonitorConfig:
         )
         self.batch_period = check_range("batch_period", self.batch_period, 0.0, 10.0)
         check_window_samples(self.window, self.window_sample_period)
-        for name in ("floor", "mass_error_bound", "friction_error_bound"):
+        self.model_error_sigmas = check_range(
+            "model_error_sigmas", self.model_error_sigmas, 0.0, 100.0, low_open=False
+        )
+        for name in ("floor", "mass_error_bound", "friction_error_bound", "model_error_covered"):
             setattr(self, name, check_finite_nonnegative(name, getattr(self, name)))
         if not isinstance(self.speed_gains, (list, tuple)):
             raise ValueError(f"speed_gains must be a list of gains >= 0, got {self.speed_gains!r}")

@@ -57,6 +57,12 @@ class Diagnosis:
             monitor paused for; 0 when the data was valid throughout.
         invalid_time: seconds of invalid measurements.
         resumed: when monitoring last resumed after invalid measurements (s), or None.
+        extrapolation: the largest predicted model error of the run's windows as a
+            multiple of the one its commissioning covered (s/s₀,
+            :mod:`drake_fdi.uncertainty`); above
+            :data:`~drake_fdi.uncertainty.EXTRAPOLATING` the robot moved where its model
+            was not commissioned (the band grew there). None without a model
+            uncertainty or s₀.
     """
 
     detection_time: float | None = None
@@ -73,6 +79,15 @@ class Diagnosis:
     interruptions: int = 0
     invalid_time: float = 0.0
     resumed: float | None = None
+    extrapolation: float | None = None
+
+    @property
+    def extrapolating(self) -> bool:
+        """True when the run moved where its model was not commissioned
+        (``extrapolation`` above :data:`~drake_fdi.uncertainty.EXTRAPOLATING`)."""
+        from drake_fdi.uncertainty import EXTRAPOLATING
+
+        return self.extrapolation is not None and self.extrapolation > EXTRAPOLATING
 
     @property
     def detected(self) -> bool:
@@ -105,8 +120,14 @@ class Diagnosis:
         return self._verdict() + self._data_note()
 
     def _data_note(self) -> str:
+        model = (
+            f"; extrapolating: the model's predicted error reached {self.extrapolation:.3g} x "
+            "the commissioned one (the band grew with it)"
+            if self.extrapolating
+            else ""
+        )
         if not self.interruptions:
-            return ""
+            return model
         stretches = "stretch" if self.interruptions == 1 else "stretches"
         resumed = (
             f", monitoring resumed at {self.resumed:.4f} s"
@@ -115,7 +136,7 @@ class Diagnosis:
         )
         return (
             f"; invalid measurements: {self.interruptions} {stretches}, "
-            f"{self.invalid_time:.3g} s{resumed}"
+            f"{self.invalid_time:.3g} s{resumed}" + model
         )
 
     def _verdict(self) -> str:

@@ -544,7 +544,11 @@ def identify_energy_model(
     Returns:
         An :class:`~drake_fdi.model.EnergyModel` with the identified, physically
         consistent inertias, the corrected friction, ``folds`` (the cross-validation's
-        two fold models) and the report (plain data; ``"kind": "identified"``):
+        two fold models), ``uncertainty`` (the estimate's error covariance,
+        :class:`~drake_fdi.uncertainty.ModelUncertainty`, from the prior's stated
+        errors — :data:`~drake_fdi.uncertainty.DEFAULT_PRIOR_ERRORS` where it states
+        none — and the held-out residual) and the report (plain data; ``"kind":
+        "identified"``):
 
         - ``"fit"``: std, max, rms (J) and count of the returned model's residual over
           every window of the log (:meth:`~drake_fdi.energy.EnergyBalance.residual` at
@@ -605,6 +609,7 @@ def identify_energy_model(
         heldout_rms=heldout_rms,
         options={"stride": int(stride), "window": window, "block": block},
     )
+    model.uncertainty = _uncertainty(data, lam, prior_model, x, model.report)
     # The cross-validation's models: folds[f] was fitted on the blocks of parity f and
     # evaluated on the others (to look at held-out residuals; not saved with the model).
     model.folds = [
@@ -614,6 +619,50 @@ def identify_energy_model(
         for k, f in enumerate(fold_fits)
     ]
     return model
+
+
+def _uncertainty(data: _Windows, lam: float, prior: EnergyModel, x, report: dict):
+    """The fit's :class:`~drake_fdi.uncertainty.ModelUncertainty`: Σ₀ from the prior's
+    stated errors (:data:`~drake_fdi.uncertainty.DEFAULT_PRIOR_ERRORS` where it states
+    none), σ the held-out residual's standard deviation."""
+    from drake_fdi.uncertainty import DEFAULT_PRIOR_ERRORS, ModelUncertainty, prior_deviations
+
+    stated = prior.report if isinstance(prior.report, dict) else {}
+    errors = [
+        abs(float(stated.get(key) or 0.0)) or default
+        for key, default in zip(("mass_error", "friction_error"), DEFAULT_PRIOR_ERRORS, strict=True)
+    ]
+    joints = data.friction_joints
+    friction = prior.friction.for_plant(data.regressor.plant)
+    nv = data.regressor.plant.num_velocities()
+    if hasattr(friction, "coulomb") and hasattr(friction, "viscous"):
+        coulomb = np.broadcast_to(np.asarray(friction.coulomb, float), (nv,))[joints]
+        viscous = np.broadcast_to(np.asarray(friction.viscous, float), (nv,))[joints]
+    else:  # another law: its torque's size on the log, as Coulomb and viscous scales
+        v = x[:, data.regressor.nq :]
+        torque = np.sqrt(np.mean(friction.torque(v) ** 2, axis=0))[joints]
+        speed = np.sqrt(np.mean(v**2, axis=0))[joints]
+        coulomb, viscous = torque, torque / np.maximum(speed, 1e-9)
+    sigma0 = prior_deviations(
+        data.theta0,
+        len(data.groups),
+        coulomb,
+        viscous,
+        mass_error=errors[0],
+        friction_error=errors[1],
+    )
+    spacing = float(np.median(np.diff(data.t_end))) if len(data.t_end) > 1 else report["window"]
+    return ModelUncertainty.of_ridge(
+        data.a,
+        regularization=lam,
+        prior_deviation=sigma0,
+        noise=float(report["heldout"]["std"]),
+        spacing=spacing,
+        window=float(report["window"]),
+        columns=data.columns,
+        friction_joints=joints,
+        velocity_tolerance=getattr(friction, "velocity_tolerance", DEFAULT_VELOCITY_TOLERANCE),
+    )
 
 
 def _joint_names_of_velocities(plant, velocities) -> list[str]:

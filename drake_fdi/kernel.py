@@ -265,6 +265,9 @@ class MonitorKernel:
             friction_error=config.friction_error_bound,
             speed_gain=config.speed_gains,
         )
+        self.band = _ModelBand.of(self, model, config)
+        self._nf = self.band.nf if self.band else 0
+        self._ny = self.band.ny if self.band else 0
         if patterns is None:
             eps = getattr(b.friction, "velocity_tolerance", DEFAULT_VELOCITY_TOLERANCE)
             patterns = FaultPatterns(plant, velocity_tolerance=eps)
@@ -295,6 +298,8 @@ class MonitorKernel:
         self._x_limit = math.sqrt(VALID_LIMIT_SQUARED / self.nx)
         self._u_limit = math.sqrt(VALID_LIMIT_SQUARED / max(self.nu, 1))
         self._ring_size = round(config.window / config.window_sample_period) + 3
+        # ring rows: [t, W, κ, B] (+ the band's [F, Y] with a model uncertainty)
+        self._ring_width = 4 + self._nf + self._ny
         per_decision = (
             round(self.detector_period / self.sample_period) if self.sample_period else 32
         )
@@ -304,15 +309,18 @@ class MonitorKernel:
             ("clock", 3),  # t of the last sample (-inf before any), samples fed, last valid
             ("x", nx),  # the last sample
             ("u", nu),
-            ("cumulative", 2 + m),  # [∫p, B, e (m)] at the last sample
-            ("rates", 2 + m),  # [p, b, π (m)] at the last sample
+            # [∫p, B, e (m), F (the band's friction integrals)] at the last sample
+            ("cumulative", 2 + m + self._nf),
+            ("rates", 2 + m + self._nf),  # [p, b, π (m), their integrands]
             # [live, t_restart, E_ref, I_ref, W_ref, W at the last good sample,
             #  interruptions, invalid time]
             ("residual", 8),
-            ("ring", 4 * self._ring_size),  # [t, W, κ, B] at the window instants
+            ("ring", self._ring_width * self._ring_size),  # rows at the window instants
             ("ring_count", 1),
             ("detector", 6),  # [detected, t_F, t_a, g_a, t_b, g_b]
             ("outputs", 5),  # [t, W, r_E, th, valid] at the last decision instant
+            # the model-error band: [largest s, s at the last decision, its band]
+            ("band", 3),
             # the last samples [t, valid, x, ∫p, B], oldest first (to locate a crossing
             # between samples); [count]
             ("recent", self._recent_size * (4 + nx)),
@@ -582,19 +590,21 @@ class MonitorKernel:
         if not b.joint_mask.all():
             friction = np.where(b.joint_mask, friction, 0.0)
         torque = u @ b.actuation_matrix.T - friction - b.damping * v
-        rates = np.empty((n + 1, 2 + m))
+        rates = np.empty((n + 1, 2 + m + self._nf))
         rates[0] = s.rates
         rates[1:, 0] = np.einsum("ij,ij->i", v, torque)
         rates[1:, 1] = self.threshold.integrand(self, x, friction) if self.threshold.integral else 0
         if m:
-            rates[1:, 2:] = self.patterns.powers(x, u)
+            rates[1:, 2 : 2 + m] = self.patterns.powers(x, u)
+        if self._nf:
+            rates[1:, 2 + m :] = self.band.uncertainty.integrands(v)
         tt = np.empty(n + 1)
         tt[0], tt[1:] = s.clock[0], t
         started = s.clock[1] > 0
         ok = np.empty(n + 1, dtype=bool)
         ok[0], ok[1:] = started and s.clock[2] > 0.5, valid
         steps = 0.5 * (rates[1:] + rates[:-1]) * np.diff(tt)[:, None] if started else None
-        cumulative = np.empty((n + 1, 2 + m))
+        cumulative = np.empty((n + 1, 2 + m + self._nf))
         cumulative[0] = s.cumulative
         if started:
             if not (all_valid and ok[0]):
@@ -644,13 +654,15 @@ class MonitorKernel:
         times, kinds = self._instants(smp.t)
         values = self._at(smp, times)  # [W, κ, B, e...] at the instants
         smp.instants, smp.kinds, smp.values = times, kinds, values
-        ring = s.ring.reshape(self._ring_size, 4)
+        ring = s.ring.reshape(self._ring_size, self._ring_width)
         count = int(s.ring_count[0])
         history = ring[self._ring_size - count :]
         window = (kinds & 1).astype(bool) & np.isfinite(values[:, 0])
+        m3 = 3 + self.m
         if window.any():
-            rows = np.empty((int(window.sum()), 4))
-            rows[:, 0], rows[:, 1:] = times[window], values[window, :3]
+            rows = np.empty((int(window.sum()), self._ring_width))
+            rows[:, 0], rows[:, 1:4] = times[window], values[window, :3]
+            rows[:, 4:] = values[window, m3:]
             history = np.vstack([history, rows])
         decide = (kinds & 2).astype(bool)
         if decide.any():
@@ -658,6 +670,8 @@ class MonitorKernel:
             then = _delayed(history, ts - self.window, self.threshold)
             r = vals[:, 0] - then[0]
             th = self.threshold.floor + 0.5 * (vals[:, 1] + then[1]) + vals[:, 2] - then[2]
+            if self.band:
+                th = th + self.band.on_instants(s, history, ts, vals[:, m3:], track=True)
             crossed = self._detect(s, ts, np.abs(r) - th)
             if crossed is not None:
                 self._locate(s, smp, history, *crossed)
@@ -674,10 +688,15 @@ class MonitorKernel:
             out.sample_threshold = (
                 self.threshold.floor + 0.5 * (kappa + then[1]) + cum[1:, 1] - then[2]
             )
+            if self.band:
+                now = np.hstack([cum[1:, 2 + self.m :], self.band.rows(smp.x[1:])])
+                out.sample_threshold = out.sample_threshold + self.band.on_instants(
+                    s, history, ts, now
+                )
             out.sample_valid = np.isfinite(out.sample_residual)
         if report_times is not None:
             ts = np.asarray(report_times, dtype=float)
-            vals = self._at(smp, ts) if len(ts) else np.empty((0, 3 + self.m))
+            vals = self._at(smp, ts)
             then = _delayed(history, ts - self.window, self.threshold)
             out.report_times = ts
             out.report_fault_energy = vals[:, 0]
@@ -685,6 +704,10 @@ class MonitorKernel:
             out.report_threshold = (
                 self.threshold.floor + 0.5 * (vals[:, 1] + then[1]) + vals[:, 2] - then[2]
             )
+            if self.band and len(ts):
+                out.report_threshold = out.report_threshold + self.band.on_instants(
+                    s, history, ts, vals[:, m3:]
+                )
             out.report_valid = np.isfinite(out.report_residual)
         if len(history) != count or window.any():
             keep = history[-self._ring_size :]
@@ -737,7 +760,11 @@ class MonitorKernel:
         """The window (re)starts at sample k with W = w0: W(t − T) := w0 until it fills."""
         kappa = float(self.threshold.kinetic_bound(self, smp.x[k : k + 1])[0])
         s.ring[:] = 0.0
-        s.ring[-4:] = (smp.t[k], w0, kappa, smp.cumulative[k, 1])
+        row = s.ring[-self._ring_width :]
+        row[:4] = (smp.t[k], w0, kappa, smp.cumulative[k, 1])
+        if self.band:
+            row[4 : 4 + self._nf] = smp.cumulative[k, 2 + self.m :]
+            row[4 + self._nf :] = self.band.rows(smp.x[k : k + 1])[0]
         s.ring_count[0] = 1.0
 
     def _plan_instants(self):
@@ -796,7 +823,8 @@ class MonitorKernel:
     def _at(self, smp, times):
         """[W, κ, B, e (m)] at instant ``times``, linear between the samples around each
         (NaN where one of them is invalid or a restart lies between them)."""
-        values = np.full((len(times), 3 + self.m), math.nan)
+        width = 3 + self.m + self._nf + self._ny
+        values = np.full((len(times), width), math.nan)
         if not len(times):
             return values
         a, b, wb = self._brackets(smp.t, times)
@@ -811,15 +839,14 @@ class MonitorKernel:
         w_b = smp.fault_energy(b)
         w = w_b if not between.any() else w_b + (1.0 - wb) * (smp.fault_energy(a) - w_b)
         cum = smp.cumulative
-        block = np.empty((len(a), 3 + self.m))
+        block = np.empty((len(a), width))
         block[:, 0] = w
-        block[:, 2:] = cum[a, 1:] + wb[:, None] * (cum[b, 1:] - cum[a, 1:])
-        if self.threshold.kinetic:
-            block[:, 1] = self.threshold.kinetic_bound(
-                self, smp.x[a] + wb[:, None] * (smp.x[b] - smp.x[a])
-            )
-        else:
-            block[:, 1] = 0.0
+        block[:, 2 : width - self._ny] = cum[a, 1:] + wb[:, None] * (cum[b, 1:] - cum[a, 1:])
+        if self.threshold.kinetic or self._ny:
+            x = smp.x[a] + wb[:, None] * (smp.x[b] - smp.x[a])
+        block[:, 1] = self.threshold.kinetic_bound(self, x) if self.threshold.kinetic else 0.0
+        if self._ny:
+            block[:, width - self._ny :] = self.band.rows(x)
         values[ok] = block
         return values
 
@@ -883,6 +910,8 @@ class MonitorKernel:
         then = _delayed(history, times - self.window, self.threshold)
         kappa = self.threshold.kinetic_bound(self, x)
         th = self.threshold.floor + 0.5 * (kappa + then[1]) + bint - then[2]
+        if self.band:  # the band at the decision after the crossing (it varies slowly)
+            th = th + s.band[2]
         order = np.argsort(times)
         ts = np.concatenate([[t_a], times[order], [t_b]])
         gs = np.concatenate([[g_a], (np.abs(w - then[0]) - th)[order], [g_b]])
@@ -1269,13 +1298,19 @@ class MonitorKernel:
                 :meth:`update`, :attr:`KernelRun.state`, or a Drake block's discrete
                 state); it is not changed.
         """
-        res = self.layout.view(state).residual
-        return {
+        s = self.layout.view(state)
+        res = s.residual
+        health = {
             "live": bool(res[0] > 0.5),
             "interruptions": int(res[6]),
             "invalid_time": float(res[7]),
             "restarted": float(res[1]),
         }
+        if self.band:  # the largest predicted model error s (J) and s/s₀
+            health["model_error"] = float(s.band[0])
+            if self.band.covered > 0:
+                health["extrapolation"] = float(s.band[0]) / self.band.covered
+        return health
 
     def diagnosis(self, state) -> Diagnosis:
         """The energy monitor's verdict in ``state`` (``partial`` if the isolation horizon
@@ -1419,7 +1454,7 @@ class MonitorKernel:
             o = s.iso_out
             status = o[4 * m] if s.iso_phase[0] > -0.5 else 0.0
             parts += [o[:m], o[m : 2 * m], o[2 * m : 3 * m], [status], o[3 * m : 4 * m]]
-            parts += [[o[4 * m + 1]], s.cumulative[2:]]
+            parts += [[o[4 * m + 1]], s.cumulative[2 : 2 + m]]
         if self.observe:
             mo, flags = self._om, s.dia_flags
             if flags[1] > 0.5:
@@ -1429,6 +1464,69 @@ class MonitorKernel:
             detected = float(flags[0] == flags[0])
             parts += [s.obs_r, [float(s.obs_flags[0] > 0.5), detected, flags[0], status]]
         return np.concatenate(parts)
+
+
+class _ModelBand:
+    """The model-error band z·max(0, s − s₀) on the kernel's instants, s = √(a P aᵀ)
+    of the window's row a (:mod:`drake_fdi.uncertainty`): the kernel integrates the
+    friction integrals F with its other integrals, keeps [F, Y(x)] in its window rows,
+    and a = [ΔY, ΔF] over the window."""
+
+    def __init__(self, kernel, uncertainty, sigmas: float, covered: float):
+        from drake_fdi.regressor import EnergyRegressor
+
+        self.uncertainty, self.sigmas, self.covered = uncertainty, sigmas, covered
+        self.regressor = EnergyRegressor(kernel.plant)
+        self.columns = np.asarray(uncertainty.columns, dtype=int)
+        self.nf, self.ny = 2 * len(uncertainty.friction_joints), len(self.columns)
+        self.window = kernel.config.window
+
+    @classmethod
+    def of(cls, kernel, model, config) -> _ModelBand | None:
+        """The band of ``model``'s uncertainty, or None (no uncertainty, or z = 0)."""
+        uncertainty = getattr(model, "uncertainty", None)
+        if uncertainty is None or not config.model_error_sigmas > 0:
+            return None
+        if max(uncertainty.friction_joints, default=-1) >= kernel.nv:
+            raise ValueError("model.uncertainty does not fit the plant (its friction joints)")
+        return cls(kernel, uncertainty, config.model_error_sigmas, config.model_error_covered)
+
+    def rows(self, x) -> np.ndarray:
+        """Y(x) at the uncertainty's columns (N, ny)."""
+        return self.regressor.rows(np.asarray(x, dtype=float))[:, self.columns]
+
+    def on_instants(self, s, history, times, now, *, track: bool = False) -> np.ndarray:
+        """The band at ``times``, with [F, Y] there (``now``, N × (nf + ny)) and the
+        window rows ``history``; ``track``: record the largest s (decisions only)."""
+        if not len(times):
+            return np.zeros(0)
+        if not len(history):
+            return np.full(len(times), math.nan)
+        then = _interpolated_rows(history[:, 0], history[:, 4:], times - self.window)
+        delta = now - then
+        a = np.hstack([delta[:, self.nf :], delta[:, : self.nf]])  # θ's order: [Y, F]
+        with np.errstate(invalid="ignore"):
+            deviation = self.uncertainty.deviation(a)
+            band = self.sigmas * np.maximum(deviation - self.covered, 0.0)
+        if track:
+            finite = deviation[np.isfinite(deviation)]
+            if len(finite):
+                s.band[0] = max(s.band[0], float(finite.max()))
+            s.band[1], s.band[2] = deviation[-1], band[-1]
+        return band
+
+
+def _interpolated_rows(ht, rows, times) -> np.ndarray:
+    """np.interp of every column of ``rows`` (at increasing ``ht``) at ``times``, held
+    at the ends."""
+    times = np.clip(times, ht[0], ht[-1])
+    b = np.clip(np.searchsorted(ht, times, side="right"), 1, max(len(ht) - 1, 1))
+    if len(ht) == 1:
+        return np.repeat(rows[:1], len(times), axis=0)
+    a = b - 1
+    span = ht[b] - ht[a]
+    weight = np.where(span > 0, (times - ht[a]) / np.where(span > 0, span, 1.0), 1.0)
+    return rows[a] + weight[:, None] * (rows[b] - rows[a])
 
 
 class _Energy:
@@ -1500,6 +1598,8 @@ def _delayed(history, times, threshold):
 
 
 def _with_health(diagnosis: Diagnosis, health: dict) -> Diagnosis:
+    if "extrapolation" in health:
+        diagnosis = replace(diagnosis, extrapolation=health["extrapolation"])
     if not health["interruptions"] and not health["invalid_time"]:
         return diagnosis
     resumed = health["restarted"] if health["live"] and health["interruptions"] else None

@@ -98,6 +98,10 @@ class EnergyModel:
             ``"consistency"``...); for :meth:`prior`, ``"kind": "prior"`` and its errors.
         folds: an identification's cross-validation models (fold f fitted on the blocks
             of parity f), for held-out residuals; not saved, empty otherwise.
+        uncertainty: an identified model's parameter error covariance
+            (:class:`~drake_fdi.uncertainty.ModelUncertainty`: its predicted error in r_E
+            along any motion, which widens the monitor's band where the robot moves
+            where it was not identified); saved; None for a prior.
     """
 
     plant: object
@@ -107,6 +111,7 @@ class EnergyModel:
     #: The cross-validation's fold models of an identification (fold f fitted on the
     #: blocks of parity f), for held-out residuals; not saved.
     folds: list = field(default_factory=list, repr=False, compare=False)
+    uncertainty: object = field(default=None, repr=False, compare=False)
 
     @classmethod
     def of_plant(cls, plant, friction, plant_context=None) -> EnergyModel:
@@ -170,12 +175,15 @@ class EnergyModel:
                 ),
                 "welded": group.welded_names,
             }
-        return {
+        data = {
             "format": _FORMAT,
             "bodies": bodies,
             "friction": friction_to_dict(self.friction),
             "report": self.report,
         }
+        if self.uncertainty is not None:
+            data["uncertainty"] = self.uncertainty.to_dict()
+        return data
 
     def save(self, path) -> None:
         """Writes :meth:`to_dict` as JSON (atomically).
@@ -229,7 +237,22 @@ class EnergyModel:
         context = plant.CreateDefaultContext()
         regressor.set_parameters(context, np.concatenate(pis) if pis else np.zeros(0))
         report = data.get("report", {})
-        return cls(plant=plant, plant_context=context, friction=friction, report=report)
+        uncertainty = None
+        if data.get("uncertainty") is not None:
+            from drake_fdi.uncertainty import ModelUncertainty
+
+            uncertainty = ModelUncertainty.from_dict(
+                data["uncertainty"],
+                num_parameters=regressor.num_parameters,
+                nv=plant.num_velocities(),
+            )
+        return cls(
+            plant=plant,
+            plant_context=context,
+            friction=friction,
+            report=report,
+            uncertainty=uncertainty,
+        )
 
     @classmethod
     def load(cls, path, plant) -> EnergyModel:

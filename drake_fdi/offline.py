@@ -76,6 +76,7 @@ def monitor_of_log(
                 f"analysis uses {config.window:g} s"
             )
         band = ThresholdModel(floor=threshold.floor, speed_gain=threshold.speed_gain)
+        config.model_error_covered = threshold.model_error_covered
     elif isinstance(threshold, ThresholdModel):
         band = threshold
     else:

@@ -14,7 +14,8 @@ Files:
 - ``calibration.json``: the energy threshold (:class:`~drake_fdi.calibration.
   ThresholdCalibration`);
 - ``commissioning.json``: what the runs use (the energy floor and speed gains, the
-  observer's thresholds and gains, the isolator's noise floor) and the reports
+  observer's thresholds and gains, the isolator's noise floor, the model error the
+  floor covers) and the reports
   (identification fit and held-out figures, the residuals' maxima, wall time), written
   last: its presence says the commissioning is complete;
 - ``identification.png`` (the identification run's residual under the prior and the
@@ -79,6 +80,7 @@ def _commissioned(config, record: dict, model_text: str, where) -> CampaignConfi
         base.monitor,
         floor=float(record["floor"]),
         speed_gains=[float(k) for k in record.get("speed_gains", [])],
+        model_error_covered=float(record.get("model_error_covered", 0.0)),
     )
     if record.get("observer_thresholds"):
         monitor.observer = dataclasses.replace(
@@ -193,7 +195,7 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
         dataclasses.replace(spec.calibration, seed=(spec.calibration.seed + k) % 2**32)
         for k in range(spec.calibration_runs)
     ]
-    logs, calibrations, noise_floors, observers = [], [], [], []
+    logs, calibrations, noise_floors, observers, covered = [], [], [], [], []
     for run in runs:
         plant, scenario, t, x, u, signals = _record_run(config, run, "calibration", say)
         model = _model(config, plant, scenario, model_text)
@@ -202,12 +204,14 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
         calibrations.append(calibration)
         noise_floors.append(noise_floor)
         observers.append(observer)
+        covered.append(calibration.model_error_covered)
     # Each band covers every calibration run: the largest floor, gain and threshold.
     calibration = dataclasses.replace(
         calibrations[0],
         floor=max(c.floor for c in calibrations),
         speed_gain=tuple(np.max([c.speed_gain for c in calibrations], axis=0).tolist()),
         covered=max(c.covered for c in calibrations),
+        model_error_covered=max(covered),
     )
     noise_floor = max(noise_floors)
     observer = np.max(observers, axis=0) if monitor.observe else np.zeros((3, 0))
@@ -245,6 +249,7 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
         },
         observer_thresholds=thresholds,
         isolator_noise_floor=noise_floor,
+        model_error_covered=max(covered),
         margin=spec.margin,
         wall_time=time.perf_counter() - start,
     )
@@ -252,7 +257,13 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
     say(
         f"campaign: commissioning: floor {calibration.floor:.3g} J"
         + (f", observer thresholds [{joints}]" if monitor.observe else "")
-        + f", isolator noise {noise_floor:.3g} J² ({record['wall_time']:.1f} s; saved in "
+        + f", isolator noise {noise_floor:.3g} J²"
+        + (
+            f", model error covered {record['model_error_covered']:.3g} J"
+            if record["model_error_covered"]
+            else ""
+        )
+        + f" ({record['wall_time']:.1f} s; saved in "
         f"{where})"
     )
     write_atomically(where / RECORD, json.dumps(record, indent=1, default=float) + "\n")

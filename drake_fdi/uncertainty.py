@@ -1,0 +1,254 @@
+r"""How well an identified model is known along a motion: its predicted error in r_E.
+
+An identified model (:func:`~drake_fdi.identification.identify_energy_model`) is known
+well in the parameter directions its identification run excited, and only as well as its
+prior in the others. The identification's windows give the design A (one row a per
+window: the windowed differences of the energy regressor Y(q, q̇) and of the friction
+integrals ∫q̇ sgn_ε(q̇), ∫q̇², :func:`~drake_fdi.identification.energy_window_matrix`),
+its ridge weight λ, and its held-out residual σ. The ridge estimate
+θ̂ = θ₀ + G Aᵀ(b − Aθ₀), G = (AᵀA + λI)⁻¹, has the error
+
+    θ̂ − θ = −(I − K)(θ − θ₀) + G Aᵀ ε,      K = G AᵀA,
+
+so, with the prior's errors θ − θ₀ ~ (0, Σ₀) and the windows' noise ε of variance σ²
+(each instant of data is shared by T/Δ overlapping windows, Δ their spacing), its error
+covariance is
+
+    P = (I − K) Σ₀ (I − K)ᵀ + (T/Δ) σ² G AᵀA G.
+
+Σ₀ is diagonal: per rigid group, e_m × |mass|, e_m × |first moment| (at least 0.1 of the
+group's largest) and e_m × |inertia| (at least 0.1 of its largest moment); per friction
+joint, e_F × the prior's Coulomb and viscous coefficients (:func:`prior_deviations`).
+
+On any window of any motion, with row a, the model's error in the energy residual has the
+standard deviation
+
+    s = √(a P aᵀ)    (J),
+
+small where the motion leans on what the identification excited, large where it leans on
+the prior (other poses, faster motions, joints that hardly moved). Measured on the
+paper's arm (good encoders, identified from the paper's motion, 5 windows of 1 s): the
+largest |model error| / s over five motions, the commissioning one and four others
+(offset start, two waypoint paths, an excitation trajectory), was 1.18 on the
+commissioning motion and 1.07–1.39 on the others; 3 s covered every window.
+
+The monitor (:class:`~drake_fdi.kernel.MonitorKernel`) widens its band by
+``z·max(0, s − s₀)`` (:attr:`~drake_fdi.config.MonitorConfig.model_error_sigmas` z and
+:attr:`~drake_fdi.config.MonitorConfig.model_error_covered` s₀, the largest s on the
+calibration runs, which the calibrated floor already covers) and reports the largest
+s/s₀ of a run as :attr:`~drake_fdi.diagnosis.Diagnosis.extrapolation`: above
+:data:`EXTRAPOLATING`, the robot moved where its model was not commissioned.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from drake_fdi._validation import check_finite_positive
+from drake_fdi.friction import smooth_sign
+
+__all__ = ["EXTRAPOLATING", "ModelUncertainty", "prior_deviations"]
+
+#: A run whose largest s/s₀ exceeds this moved where its model was not commissioned
+#: (the monitor says it is extrapolating). On the commissioning's own motion s/s₀ stays
+#: within a few per cent of 1 (the same motion, other noise).
+EXTRAPOLATING = 1.2
+
+#: The prior's relative errors (mass and inertia, friction) taken where the prior
+#: states none.
+DEFAULT_PRIOR_ERRORS = (0.1, 0.3)
+
+
+def prior_deviations(theta0, groups: int, coulomb, viscous, *, mass_error, friction_error):
+    """Σ₀'s square root (the prior's standard deviation) per parameter of θ.
+
+    Args:
+        theta0: the prior θ₀: 10 inertial parameters per fitted group, then the Coulomb
+            and viscous coefficients' corrections (0) per friction joint.
+        groups: the number of fitted groups.
+        coulomb, viscous: the prior's coefficients at the friction joints.
+        mass_error, friction_error: the prior's relative errors e_m, e_F (> 0).
+    """
+    theta0 = np.asarray(theta0, dtype=float)
+    sigma = np.empty_like(theta0)
+    for k in range(groups):
+        th = theta0[10 * k : 10 * k + 10]
+        moment, inertia = np.abs(th[1:4]), np.abs(th[4:10])
+        sigma[10 * k] = mass_error * abs(th[0])
+        sigma[10 * k + 1 : 10 * k + 4] = mass_error * np.maximum(moment, 0.1 * moment.max())
+        sigma[10 * k + 4 : 10 * k + 10] = mass_error * np.maximum(inertia, 0.1 * inertia[:3].max())
+    coulomb, viscous = np.abs(np.asarray(coulomb, float)), np.abs(np.asarray(viscous, float))
+    sigma[10 * groups :] = friction_error * np.concatenate([coulomb, viscous])
+    # a parameter the prior puts at 0 with nothing to scale it by: a tiny, positive σ
+    return np.maximum(sigma, 1e-12)
+
+
+@dataclass(frozen=True)
+class ModelUncertainty:
+    """The error covariance P of an identified model's parameters (module docstring).
+
+    Attributes:
+        columns: the energy regressor's columns θ's inertial part holds (10 per fitted
+            group).
+        friction_joints: the velocity indices whose friction θ corrects.
+        velocity_tolerance: ε of the smoothed sign in the friction integrals.
+        window: T (s) of the windows the identification used (s is a property of a
+            window of this length).
+        covariance: P (p × p), p = len(columns) + 2·len(friction_joints), in θ's order.
+    """
+
+    columns: tuple[int, ...]
+    friction_joints: tuple[int, ...]
+    velocity_tolerance: float
+    window: float
+    covariance: np.ndarray
+
+    @classmethod
+    def of_ridge(
+        cls,
+        a,
+        *,
+        regularization: float,
+        prior_deviation,
+        noise: float,
+        spacing: float,
+        window: float,
+        columns,
+        friction_joints,
+        velocity_tolerance: float,
+    ) -> ModelUncertainty:
+        """P of a ridge fit (module docstring).
+
+        Args:
+            a: the design A (windows × p).
+            regularization: λ.
+            prior_deviation: Σ₀'s square root per parameter (:func:`prior_deviations`).
+            noise: σ, the held-out residual's standard deviation (J).
+            spacing: Δ, the windows' spacing (s).
+            window: T (s).
+            columns, friction_joints, velocity_tolerance: the attributes.
+        """
+        a = np.asarray(a, dtype=float)
+        information = a.T @ a
+        eigenvalues, vectors = np.linalg.eigh(information)
+        eigenvalues = np.maximum(eigenvalues, 0.0)
+        g = (vectors / (eigenvalues + regularization)) @ vectors.T
+        shrink = np.eye(len(g)) - g @ information  # I − K
+        bias = (shrink * np.asarray(prior_deviation, dtype=float) ** 2) @ shrink.T
+        variance = (window / spacing) * noise**2 * (g @ information @ g)
+        # P is positive semi-definite: clear the round-off's negative eigenvalues
+        values, vectors = np.linalg.eigh(0.5 * (bias + variance + (bias + variance).T))
+        covariance = (vectors * np.maximum(values, 0.0)) @ vectors.T
+        return cls(
+            columns=tuple(int(c) for c in columns),
+            friction_joints=tuple(int(j) for j in friction_joints),
+            velocity_tolerance=float(velocity_tolerance),
+            window=float(window),
+            covariance=0.5 * (covariance + covariance.T),
+        )
+
+    @property
+    def size(self) -> int:
+        """p: the number of parameters."""
+        return len(self.columns) + 2 * len(self.friction_joints)
+
+    def integrands(self, v) -> np.ndarray:
+        """[q̇ sgn_ε(q̇), q̇²] at the friction joints (N, 2·joints).
+
+        Args:
+            v: velocities (N, nv).
+        """
+        v = np.asarray(v)[:, list(self.friction_joints)]
+        return np.hstack([v * smooth_sign(v, self.velocity_tolerance), v * v])
+
+    def deviation(self, a) -> np.ndarray:
+        """s = √(a P aᵀ) (J) per row of ``a``.
+
+        Args:
+            a: windows' rows (N, p) or one row (p,), as
+                :func:`~drake_fdi.identification.energy_window_matrix` builds them.
+        """
+        a = np.atleast_2d(np.asarray(a, dtype=float))
+        return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", a, self.covariance, a), 0.0))
+
+    def on_log(self, regressor, t, x) -> tuple[np.ndarray, np.ndarray]:
+        """s at every window of a log: (window end times, s).
+
+        Args:
+            regressor: the plant's :class:`~drake_fdi.regressor.EnergyRegressor`.
+            t: sample times (N,), increasing.
+            x: states (N, nq + nv), finite.
+        """
+        from drake_fdi.identification import energy_window_matrix
+
+        t = np.asarray(t, dtype=float)
+        a, ends = energy_window_matrix(
+            regressor,
+            t,
+            x,
+            window=self.window,
+            joints=list(self.friction_joints),
+            velocity_tolerance=self.velocity_tolerance,
+            columns=list(self.columns),
+        )
+        return t[ends], self.deviation(a)
+
+    def to_dict(self) -> dict:
+        """Plain data (P rounded to 8 significant digits)."""
+        return {
+            "columns": list(self.columns),
+            "friction_joints": list(self.friction_joints),
+            "velocity_tolerance": self.velocity_tolerance,
+            "window": self.window,
+            "covariance": [[float(f"{v:.8g}") for v in row] for row in self.covariance],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict, *, num_parameters: int, nv: int) -> ModelUncertainty:
+        """The inverse of :meth:`to_dict`, checked against the plant.
+
+        Args:
+            data: what :meth:`to_dict` gave.
+            num_parameters: the plant's regressor columns (10 per rigid group).
+            nv: its number of velocities.
+
+        Raises:
+            ValueError: naming what does not fit the plant or is not a covariance.
+        """
+        try:
+            columns = [int(c) for c in data["columns"]]
+            joints = [int(j) for j in data["friction_joints"]]
+            eps = check_finite_positive(
+                "uncertainty.velocity_tolerance", data["velocity_tolerance"]
+            )
+            window = check_finite_positive("uncertainty.window", data["window"])
+            covariance = np.asarray(data["covariance"], dtype=float)
+        except (KeyError, TypeError) as e:
+            raise ValueError(f"uncertainty: malformed ({e})") from None
+        if any(not 0 <= c < num_parameters for c in columns):
+            raise ValueError(
+                f"uncertainty.columns must index the plant's {num_parameters} regressor "
+                f"columns, got {columns}"
+            )
+        if any(not 0 <= j < nv for j in joints):
+            raise ValueError(f"uncertainty.friction_joints must be velocity indices < {nv}")
+        p = len(columns) + 2 * len(joints)
+        if covariance.shape != (p, p) or not np.all(np.isfinite(covariance)):
+            raise ValueError(
+                f"uncertainty.covariance must be a finite {p} x {p} matrix, got shape "
+                f"{covariance.shape}"
+            )
+        scale = float(np.abs(covariance).max()) if covariance.size else 0.0
+        if np.any(np.diag(covariance) < -1e-9 * scale) or np.any(
+            np.abs(covariance - covariance.T) > 1e-6 * scale
+        ):
+            raise ValueError("uncertainty.covariance must be symmetric with a diagonal >= 0")
+        return cls(
+            columns=tuple(columns),
+            friction_joints=tuple(joints),
+            velocity_tolerance=eps,
+            window=window,
+            covariance=covariance,
+        )
