@@ -609,7 +609,7 @@ def identify_energy_model(
         heldout_rms=heldout_rms,
         options={"stride": int(stride), "window": window, "block": block},
     )
-    model.uncertainty = _uncertainty(data, lam, prior_model, x, model.report)
+    model.uncertainty = _uncertainty(data, prior_model, x, model.report)
     # The cross-validation's models: folds[f] was fitted on the blocks of parity f and
     # evaluated on the others (to look at held-out residuals; not saved with the model).
     model.folds = [
@@ -621,7 +621,7 @@ def identify_energy_model(
     return model
 
 
-def _uncertainty(data: _Windows, lam: float, prior: EnergyModel, x, report: dict):
+def _uncertainty(data: _Windows, prior: EnergyModel, x, report: dict):
     """The fit's :class:`~drake_fdi.uncertainty.ModelUncertainty`: Σ₀ from the prior's
     stated errors (:data:`~drake_fdi.uncertainty.DEFAULT_PRIOR_ERRORS` where it states
     none), σ the held-out residual's standard deviation."""
@@ -652,9 +652,8 @@ def _uncertainty(data: _Windows, lam: float, prior: EnergyModel, x, report: dict
         friction_error=errors[1],
     )
     spacing = float(np.median(np.diff(data.t_end))) if len(data.t_end) > 1 else report["window"]
-    return ModelUncertainty.of_ridge(
+    return ModelUncertainty.of_fit(
         data.a,
-        regularization=lam,
         prior_deviation=sigma0,
         noise=float(report["heldout"]["std"]),
         spacing=spacing,

@@ -1507,6 +1507,9 @@ class _ModelBand:
         a = np.hstack([delta[:, self.nf :], delta[:, : self.nf]])  # θ's order: [Y, F]
         with np.errstate(invalid="ignore"):
             deviation = self.uncertainty.deviation(a)
+            # a window that has not filled since the (re)start: no band (as calibrated,
+            # on whole windows only)
+            deviation[times - self.window < history[0, 0] - 1e-9] = 0.0
             band = self.sigmas * np.maximum(deviation - self.covered, 0.0)
         if track:
             finite = deviation[np.isfinite(deviation)]

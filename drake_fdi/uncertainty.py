@@ -4,17 +4,17 @@ An identified model (:func:`~drake_fdi.identification.identify_energy_model`) is
 well in the parameter directions its identification run excited, and only as well as its
 prior in the others. The identification's windows give the design A (one row a per
 window: the windowed differences of the energy regressor Y(q, q̇) and of the friction
-integrals ∫q̇ sgn_ε(q̇), ∫q̇², :func:`~drake_fdi.identification.energy_window_matrix`),
-its ridge weight λ, and its held-out residual σ. The ridge estimate
-θ̂ = θ₀ + G Aᵀ(b − Aθ₀), G = (AᵀA + λI)⁻¹, has the error
+integrals ∫q̇ sgn_ε(q̇), ∫q̇², :func:`~drake_fdi.identification.energy_window_matrix`) and
+its held-out residual σ. With the prior's errors θ − θ₀ ~ N(0, Σ₀) and the windows' noise
+of variance σ² (each instant of data shared by T/Δ overlapping windows, Δ their spacing),
+what the data and the prior together say of θ has the covariance
 
-    θ̂ − θ = −(I − K)(θ − θ₀) + G Aᵀ ε,      K = G AᵀA,
+    P = (AᵀA · Δ/(T σ²) + Σ₀⁻¹)⁻¹,
 
-so, with the prior's errors θ − θ₀ ~ (0, Σ₀) and the windows' noise ε of variance σ²
-(each instant of data is shared by T/Δ overlapping windows, Δ their spacing), its error
-covariance is
-
-    P = (I − K) Σ₀ (I − K)ᵀ + (T/Δ) σ² G AᵀA G.
+never larger than the prior's Σ₀, small in the directions the run excited. (The error
+covariance of the ridge estimate itself grows without bound in the weakly excited
+directions when λ is small, beyond what the prior allows: on the UR5 it put 1 kg·m² of
+doubt on inertias of 0.01 kg·m².)
 
 Σ₀ is diagonal: per rigid group, e_m × |mass|, e_m × |first moment| (at least 0.1 of the
 group's largest) and e_m × |inertia| (at least 0.1 of its largest moment); per friction
@@ -27,10 +27,10 @@ standard deviation
 
 small where the motion leans on what the identification excited, large where it leans on
 the prior (other poses, faster motions, joints that hardly moved). Measured on the
-paper's arm (good encoders, identified from the paper's motion, 5 windows of 1 s): the
-largest |model error| / s over five motions, the commissioning one and four others
-(offset start, two waypoint paths, an excitation trajectory), was 1.18 on the
-commissioning motion and 1.07–1.39 on the others; 3 s covered every window.
+paper's arm (good encoders, identified from the paper's motion, masses 5 % and friction
+20 % off in the prior, noise-free replays for the model's own error): the largest
+|model error| / s was 1.38 on the commissioning motion and 1.38–1.76 on four others (an
+offset start, two waypoint paths, an excitation trajectory); 3 s covered every window.
 
 The monitor (:class:`~drake_fdi.kernel.MonitorKernel`) widens its band by
 ``z·max(0, s − s₀)`` (:attr:`~drake_fdi.config.MonitorConfig.model_error_sigmas` z and
@@ -106,11 +106,10 @@ class ModelUncertainty:
     covariance: np.ndarray
 
     @classmethod
-    def of_ridge(
+    def of_fit(
         cls,
         a,
         *,
-        regularization: float,
         prior_deviation,
         noise: float,
         spacing: float,
@@ -119,28 +118,25 @@ class ModelUncertainty:
         friction_joints,
         velocity_tolerance: float,
     ) -> ModelUncertainty:
-        """P of a ridge fit (module docstring).
+        """P of a fit on the windows ``a`` (module docstring).
 
         Args:
             a: the design A (windows × p).
-            regularization: λ.
-            prior_deviation: Σ₀'s square root per parameter (:func:`prior_deviations`).
-            noise: σ, the held-out residual's standard deviation (J).
+            prior_deviation: Σ₀'s square root per parameter (:func:`prior_deviations`),
+                each > 0.
+            noise: σ, the held-out residual's standard deviation (J), > 0.
             spacing: Δ, the windows' spacing (s).
             window: T (s).
             columns, friction_joints, velocity_tolerance: the attributes.
         """
         a = np.asarray(a, dtype=float)
-        information = a.T @ a
-        eigenvalues, vectors = np.linalg.eigh(information)
-        eigenvalues = np.maximum(eigenvalues, 0.0)
-        g = (vectors / (eigenvalues + regularization)) @ vectors.T
-        shrink = np.eye(len(g)) - g @ information  # I − K
-        bias = (shrink * np.asarray(prior_deviation, dtype=float) ** 2) @ shrink.T
-        variance = (window / spacing) * noise**2 * (g @ information @ g)
-        # P is positive semi-definite: clear the round-off's negative eigenvalues
-        values, vectors = np.linalg.eigh(0.5 * (bias + variance + (bias + variance).T))
-        covariance = (vectors * np.maximum(values, 0.0)) @ vectors.T
+        weight = spacing / (window * max(noise, 1e-300) ** 2)
+        prior = np.asarray(prior_deviation, dtype=float)
+        # P = Σ₀^½ (Σ₀^½ AᵀA Σ₀^½ w + I)⁻¹ Σ₀^½: well conditioned whatever the scales
+        scaled = a * prior
+        values, vectors = np.linalg.eigh(weight * (scaled.T @ scaled))
+        inner = (vectors / (np.maximum(values, 0.0) + 1.0)) @ vectors.T
+        covariance = prior[:, None] * inner * prior[None, :]
         return cls(
             columns=tuple(int(c) for c in columns),
             friction_joints=tuple(int(j) for j in friction_joints),

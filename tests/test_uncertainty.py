@@ -1,0 +1,218 @@
+"""ModelUncertainty: the ridge estimate's error covariance, its file form, the band the
+sampled monitor draws from it, and the extrapolation a Diagnosis reports."""
+
+import numpy as np
+import pytest
+
+import drake_fdi
+from drake_fdi import EnergyBalance, EnergyModel, EnergyRegressor, identify_energy_model
+from drake_fdi.arm import PAPER_FRICTION
+from drake_fdi.calibration import calibrate_threshold
+from drake_fdi.config import MonitorConfig
+from drake_fdi.diagnosis import Diagnosis
+from drake_fdi.kernel import MonitorKernel
+from drake_fdi.uncertainty import EXTRAPOLATING, ModelUncertainty, prior_deviations
+
+
+def ridge_problem(seed=0, n=400):
+    """A design of 6 columns, the last two weak and unexcited."""
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(n, 6)) * np.array([3.0, 2.0, 1.0, 0.3, 0.05, 0.0])
+    return rng, a
+
+
+def test_the_covariance_is_the_error_covariance_of_the_estimate_from_data_and_prior():
+    """θ ~ N(θ₀, Σ₀), b = Aθ + ε: over 4000 draws the estimate θ₀ + P Aᵀ(b − Aθ₀)/σ²
+    (what data and prior say of θ; windows not overlapping: T = Δ) errs with the
+    covariance P, in strong and weak directions alike; P never exceeds the prior."""
+    rng, a = ridge_problem()
+    p = a.shape[1]
+    theta0, sigma0, noise = np.ones(p), np.array([0.5, 0.2, 0.1, 0.3, 0.4, 0.2]), 0.05
+    u = ModelUncertainty.of_fit(
+        a,
+        prior_deviation=sigma0,
+        noise=noise,
+        spacing=1.0,
+        window=1.0,
+        columns=range(p - 2),
+        friction_joints=[0],
+        velocity_tolerance=1e-3,
+    )
+    errors = []
+    for _ in range(4000):
+        theta = theta0 + sigma0 * rng.normal(size=p)
+        b = a @ theta + noise * rng.normal(size=len(a))
+        estimate = theta0 + u.covariance @ (a.T @ (b - a @ theta0)) / noise**2
+        errors.append(estimate - theta)
+    empirical = np.cov(np.array(errors).T)
+    scale = np.sqrt(np.outer(np.diag(u.covariance), np.diag(u.covariance)))
+    assert np.abs(empirical - u.covariance).max() / scale.max() < 0.06  # sampling: ~2 %
+    np.testing.assert_allclose(np.diag(empirical), np.diag(u.covariance), rtol=0.08)
+    # the unexcited direction keeps the prior's variance; the strong one is known
+    assert abs(u.covariance[5, 5] - sigma0[5] ** 2) < 1e-12
+    assert u.covariance[0, 0] < 1e-3 * sigma0[0] ** 2
+    assert np.all(np.diag(u.covariance) <= sigma0**2 * (1 + 1e-12))
+    # s of a row that leans only on the unexcited parameter: its prior deviation
+    row = np.zeros(p)
+    row[5] = 2.0
+    assert u.deviation(row)[0] == pytest.approx(2.0 * sigma0[5], rel=1e-9)
+
+
+def test_overlapping_windows_count_their_shared_noise():
+    """Windows Δ = T/10 apart share each instant of data: the data weigh 10 × less (with
+    a prior too wide to matter, P = σ² (T/Δ) (AᵀA)⁻¹)."""
+    _, a = ridge_problem()
+    a = a[:, :4]
+    kwargs = dict(
+        prior_deviation=np.full(4, 1e6),
+        noise=0.1,
+        columns=range(4),
+        friction_joints=[],
+        velocity_tolerance=1e-3,
+        window=1.0,
+    )
+    apart = ModelUncertainty.of_fit(a, spacing=1.0, **kwargs).covariance
+    overlapping = ModelUncertainty.of_fit(a, spacing=0.1, **kwargs).covariance
+    np.testing.assert_allclose(apart, 0.01 * np.linalg.inv(a.T @ a), rtol=1e-6)
+    np.testing.assert_allclose(overlapping, 10.0 * apart, rtol=1e-6)
+
+
+def test_prior_deviations_scale_each_group_and_friction():
+    theta0 = np.array([2.0, 0.4, 0.0, 0.0, 0.1, 0.1, 0.02, 0.0, 0.0, 0.0, 0.0, 0.0])
+    sigma = prior_deviations(theta0, 1, [1.5], [0.5], mass_error=0.1, friction_error=0.3)
+    np.testing.assert_allclose(sigma[:2], [0.2, 0.04])
+    np.testing.assert_allclose(sigma[2:4], [0.004, 0.004])  # 0.1 of the largest moment
+    np.testing.assert_allclose(sigma[4:7], [0.01, 0.01, 0.002])
+    np.testing.assert_allclose(sigma[7:10], [0.001] * 3)  # 0.1 of the largest moment of inertia
+    np.testing.assert_allclose(sigma[10:], [0.45, 0.15])
+
+
+def small_uncertainty(covariance=None):
+    return ModelUncertainty(
+        columns=(0, 1),
+        friction_joints=(1,),
+        velocity_tolerance=1e-3,
+        window=1.0,
+        covariance=np.diag([1.0, 2.0, 3.0, 4.0]) if covariance is None else covariance,
+    )
+
+
+def test_the_file_form_round_trips_and_refuses_what_does_not_fit():
+    u = small_uncertainty()
+    back = ModelUncertainty.from_dict(u.to_dict(), num_parameters=20, nv=2)
+    np.testing.assert_array_equal(back.covariance, u.covariance)
+    assert (back.columns, back.friction_joints, back.window) == ((0, 1), (1,), 1.0)
+    data = u.to_dict()
+    cases = {
+        "uncertainty.columns must index the plant's 20 regressor columns, got [0, 25]": {
+            "columns": [0, 25]
+        },
+        "uncertainty.friction_joints must be velocity indices < 2": {"friction_joints": [2]},
+        "uncertainty.covariance must be a finite 4 x 4 matrix, got shape (3, 3)": {
+            "covariance": np.eye(3).tolist()
+        },
+        "uncertainty.covariance must be symmetric with a diagonal >= 0": {
+            "covariance": np.diag([1.0, -1.0, 1.0, 1.0]).tolist()
+        },
+        "uncertainty.window must be > 0, got 0": {"window": 0},
+    }
+    for message, change in cases.items():
+        with pytest.raises(ValueError) as e:
+            ModelUncertainty.from_dict({**data, **change}, num_parameters=20, nv=2)
+        assert str(e.value) == message
+    with pytest.raises(ValueError, match=r"uncertainty: malformed \('covariance'\)"):
+        ModelUncertainty.from_dict(
+            {k: v for k, v in data.items() if k != "covariance"}, num_parameters=20, nv=2
+        )
+
+
+def test_a_diagnosis_says_when_the_run_extrapolated():
+    assert not Diagnosis().extrapolating
+    assert not Diagnosis(extrapolation=EXTRAPOLATING).extrapolating
+    d = Diagnosis(extrapolation=6.28)
+    assert d.extrapolating
+    assert d.summary() == (
+        "no fault detected; extrapolating: the model's predicted error reached 6.28 x the "
+        "commissioned one (the band grew with it)"
+    )
+    assert Diagnosis.from_dict(d.to_dict()) == d
+
+
+@pytest.fixture(scope="module")
+def identified(arm_plant):
+    """The arm identified from the paper's motion (masses 5 %, friction 20 % off)."""
+    nominal = drake_fdi.simulate_arm(monitor=False)
+    log = nominal.time, np.hstack([nominal["q"], nominal["v"]]), nominal["commanded_actuation"]
+    prior = EnergyModel.prior(arm_plant, PAPER_FRICTION, mass_error=0.05, friction_error=0.2)
+    return log, identify_energy_model(arm_plant, *log, prior=prior)
+
+
+@pytest.mark.sim
+def test_an_identified_model_carries_its_uncertainty_through_its_file(
+    identified, arm_plant, tmp_path
+):
+    _, model = identified
+    u = model.uncertainty
+    assert u.size == 24 and u.covariance.shape == (24, 24)  # 2 groups x 10 + 2 x 2 friction
+    assert u.window == 1.0 and u.friction_joints == (0, 1)
+    model.save(tmp_path / "model.json")
+    back = EnergyModel.load(tmp_path / "model.json", arm_plant).uncertainty
+    np.testing.assert_allclose(
+        back.covariance, u.covariance, rtol=1e-7, atol=1e-12 * u.covariance.max()
+    )
+    assert EnergyModel.prior(arm_plant, PAPER_FRICTION).uncertainty is None
+
+
+@pytest.mark.sim
+def test_the_monitors_band_is_the_offline_prediction_and_covers_the_model_error(
+    identified, arm_plant
+):
+    """Identified on the paper's motion, the model meets a faster motion it was not
+    identified on: along it the band's s (online, the kernel) is the offline
+    prediction (on_log), it covers the model's own error (r_E of the identified model
+    less the exact model's, noise-free) with 3 s, and the run says it extrapolated."""
+    log, model = identified
+    t, x, u = log
+    calibration = calibrate_threshold(arm_plant, t, x, u, model=model)
+    s0 = calibration.model_error_covered
+    assert s0 > 0
+    trajectory = drake_fdi.Waypoints(
+        times=[0, 2, 4, 6, 8, 10],
+        positions=[[-1.5708, 0], [-0.2, 1.5], [-2.6, -1.2], [-0.6, 2.0], [-2.4, 0.3], [-1.5708, 0]],
+    )
+    other = drake_fdi.simulate_scenario(
+        drake_fdi.Scenario(duration=10.0, trajectory=trajectory, monitored=False)
+    )
+    t2, x2, u2 = other.monitor_log()
+    ends, s = model.uncertainty.on_log(EnergyRegressor(arm_plant), t2, x2)
+    exact = EnergyModel.of_plant(arm_plant, PAPER_FRICTION)
+    error = (
+        EnergyBalance(arm_plant, model).residual(t2, x2, u2, window=1.0)
+        - EnergyBalance(arm_plant, exact).residual(t2, x2, u2, window=1.0)
+    )[np.searchsorted(t2, ends)]
+    assert np.all(np.abs(error) <= 3 * s)
+    assert (
+        np.abs(error).max()
+        > 2
+        * np.abs(
+            EnergyBalance(arm_plant, model).residual(t, x, u, window=1.0)
+            - EnergyBalance(arm_plant, exact).residual(t, x, u, window=1.0)
+        ).max()
+    )  # the new motion shows more model error than the commissioning one
+    assert s.max() > 2 * s0
+    config = MonitorConfig(floor=calibration.floor, model_error_covered=s0, isolate=False)
+    with_band = MonitorKernel(arm_plant, model, config=config).run(t2, x2, u2)
+    without = MonitorKernel(
+        arm_plant,
+        model,
+        config=MonitorConfig(floor=calibration.floor, model_error_sigmas=0.0, isolate=False),
+    ).run(t2, x2, u2)
+    k = np.searchsorted(with_band.time, ends)
+    band = with_band.threshold[k] - without.threshold[k]
+    np.testing.assert_allclose(band, 3.0 * np.maximum(s - s0, 0.0), atol=0.01 * s.max())
+    kernel = MonitorKernel(arm_plant, model, config=config)
+    run = kernel.run(t2, x2, u2)
+    d = kernel.diagnosis(run.state)
+    assert d.extrapolation == pytest.approx(s.max() / s0, rel=0.02)
+    assert d.extrapolating
+    assert kernel.health(run.state)["model_error"] == pytest.approx(s.max(), rel=0.02)
