@@ -319,8 +319,7 @@ class MonitorKernel:
             ("ring_count", 1),
             ("detector", 6),  # [detected, t_F, t_a, g_a, t_b, g_b]
             ("outputs", 5),  # [t, W, r_E, th, valid] at the last decision instant
-            # the model-error band: [largest s, s at the last decision, its band]
-            ("band", 3),
+            ("band", 1),  # the largest predicted model error s of the model band
             # the last samples [t, valid, x, ∫p, B], oldest first (to locate a crossing
             # between samples); [count]
             ("recent", self._recent_size * (4 + nx)),
@@ -670,11 +669,18 @@ class MonitorKernel:
             then = _delayed(history, ts - self.window, self.threshold)
             r = vals[:, 0] - then[0]
             th = self.threshold.floor + 0.5 * (vals[:, 1] + then[1]) + vals[:, 2] - then[2]
-            if self.band:
-                th = th + self.band.on_instants(s, history, ts, vals[:, m3:], track=True)
+            band = (
+                self.band.on_instants(s, history, ts, vals[:, m3:], track=True)
+                if self.band
+                else 0.0
+            )
+            th = th + band
             crossed = self._detect(s, ts, np.abs(r) - th)
             if crossed is not None:
-                self._locate(s, smp, history, *crossed)
+                # the model band between samples: its value at the decision after the
+                # crossing (it changes little in one decision period)
+                at = float(band[np.searchsorted(ts, crossed[2])]) if self.band else 0.0
+                self._locate(s, smp, history, *crossed, band=at)
             s.outputs[:] = (ts[-1], vals[-1, 0], r[-1], th[-1], float(r[-1] == r[-1]))
             out.instants, out.residual, out.threshold, out.fault_energy = ts, r, th, vals[:, 0]
             out.valid = np.isfinite(r)
@@ -885,7 +891,7 @@ class MonitorKernel:
             det[2:] = (det[4], det[5], t_k, g)
         return None
 
-    def _locate(self, s, smp, history, t_a, g_a, t_b, g_b):
+    def _locate(self, s, smp, history, t_a, g_a, t_b, g_b, *, band=0.0):
         """The crossing between the samples (not only the decision instants) in
         [t_a, t_b]: the margin at every valid sample there (the recent samples kept in the
         state and this batch's), located by crossing_time over the last three points."""
@@ -909,9 +915,7 @@ class MonitorKernel:
         w = res[4] + energy - res[2] - (integral - res[3])
         then = _delayed(history, times - self.window, self.threshold)
         kappa = self.threshold.kinetic_bound(self, x)
-        th = self.threshold.floor + 0.5 * (kappa + then[1]) + bint - then[2]
-        if self.band:  # the band at the decision after the crossing (it varies slowly)
-            th = th + s.band[2]
+        th = self.threshold.floor + 0.5 * (kappa + then[1]) + bint - then[2] + band
         order = np.argsort(times)
         ts = np.concatenate([[t_a], times[order], [t_b]])
         gs = np.concatenate([[g_a], (np.abs(w - then[0]) - th)[order], [g_b]])
@@ -1291,7 +1295,9 @@ class MonitorKernel:
     # -- what it concluded ------------------------------------------------------------
     def health(self, state) -> dict:
         """``live``, ``interruptions`` (stretches of invalid samples), ``invalid_time``
-        (s) and ``restarted`` (the last (re)start, s) in ``state``.
+        (s) and ``restarted`` (the last (re)start, s) in ``state``; with a model band
+        (:mod:`drake_fdi.uncertainty`) also ``model_error``, the largest predicted model
+        error s (J), and, with s₀ > 0, ``extrapolation`` = that s / s₀.
 
         Args:
             state: the kernel's state vector (:meth:`initial_state` fed by
@@ -1487,8 +1493,16 @@ class _ModelBand:
         uncertainty = getattr(model, "uncertainty", None)
         if uncertainty is None or not config.model_error_sigmas > 0:
             return None
-        if max(uncertainty.friction_joints, default=-1) >= kernel.nv:
-            raise ValueError("model.uncertainty does not fit the plant (its friction joints)")
+        from drake_fdi.regressor import EnergyRegressor
+
+        columns = EnergyRegressor(kernel.plant).num_parameters
+        if max(uncertainty.friction_joints, default=-1) >= kernel.nv or (
+            max(uncertainty.columns, default=-1) >= columns
+        ):
+            raise ValueError(
+                f"model.uncertainty does not fit the plant: its columns must be < {columns} "
+                f"and its friction joints < {kernel.nv}"
+            )
         return cls(kernel, uncertainty, config.model_error_sigmas, config.model_error_covered)
 
     def rows(self, x) -> np.ndarray:
@@ -1515,7 +1529,6 @@ class _ModelBand:
             finite = deviation[np.isfinite(deviation)]
             if len(finite):
                 s.band[0] = max(s.band[0], float(finite.max()))
-            s.band[1], s.band[2] = deviation[-1], band[-1]
         return band
 
 

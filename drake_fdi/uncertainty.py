@@ -105,6 +105,23 @@ class ModelUncertainty:
     window: float
     covariance: np.ndarray
 
+    def __post_init__(self):
+        check_finite_positive("uncertainty.velocity_tolerance", self.velocity_tolerance)
+        check_finite_positive("uncertainty.window", self.window)
+        covariance = np.asarray(self.covariance, dtype=float)
+        p = self.size
+        if covariance.shape != (p, p) or not np.all(np.isfinite(covariance)):
+            raise ValueError(
+                f"uncertainty.covariance must be a finite {p} x {p} matrix, got shape "
+                f"{covariance.shape}"
+            )
+        scale = float(np.abs(covariance).max()) if covariance.size else 0.0
+        if np.any(np.diag(covariance) < -1e-9 * scale) or np.any(
+            np.abs(covariance - covariance.T) > 1e-6 * scale
+        ):
+            raise ValueError("uncertainty.covariance must be symmetric with a diagonal >= 0")
+        object.__setattr__(self, "covariance", covariance)
+
     @classmethod
     def of_fit(
         cls,
@@ -130,8 +147,16 @@ class ModelUncertainty:
             columns, friction_joints, velocity_tolerance: the attributes.
         """
         a = np.asarray(a, dtype=float)
-        weight = spacing / (window * max(noise, 1e-300) ** 2)
-        prior = np.asarray(prior_deviation, dtype=float)
+        noise = check_finite_positive("noise", noise)
+        weight = check_finite_positive("spacing", spacing) / (
+            check_finite_positive("window", window) * noise**2
+        )
+        prior = np.asarray(prior_deviation, dtype=float).ravel()
+        if prior.shape != (a.shape[1],) or not np.all(np.isfinite(prior)) or np.any(prior <= 0):
+            raise ValueError(
+                f"prior_deviation must hold {a.shape[1]} finite values > 0 (one per column "
+                f"of a), got {prior_deviation!r}"
+            )
         # P = Σ₀^½ (Σ₀^½ AᵀA Σ₀^½ w + I)⁻¹ Σ₀^½: well conditioned whatever the scales
         scaled = a * prior
         values, vectors = np.linalg.eigh(weight * (scaled.T @ scaled))
@@ -230,17 +255,6 @@ class ModelUncertainty:
             )
         if any(not 0 <= j < nv for j in joints):
             raise ValueError(f"uncertainty.friction_joints must be velocity indices < {nv}")
-        p = len(columns) + 2 * len(joints)
-        if covariance.shape != (p, p) or not np.all(np.isfinite(covariance)):
-            raise ValueError(
-                f"uncertainty.covariance must be a finite {p} x {p} matrix, got shape "
-                f"{covariance.shape}"
-            )
-        scale = float(np.abs(covariance).max()) if covariance.size else 0.0
-        if np.any(np.diag(covariance) < -1e-9 * scale) or np.any(
-            np.abs(covariance - covariance.T) > 1e-6 * scale
-        ):
-            raise ValueError("uncertainty.covariance must be symmetric with a diagonal >= 0")
         return cls(
             columns=tuple(columns),
             friction_joints=tuple(joints),

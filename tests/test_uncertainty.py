@@ -216,3 +216,69 @@ def test_the_monitors_band_is_the_offline_prediction_and_covers_the_model_error(
     assert d.extrapolation == pytest.approx(s.max() / s0, rel=0.02)
     assert d.extrapolating
     assert kernel.health(run.state)["model_error"] == pytest.approx(s.max(), rel=0.02)
+
+
+def test_bad_fit_inputs_and_matrices_are_refused_by_name():
+    _, a = ridge_problem()
+    kwargs = dict(
+        prior_deviation=np.ones(6),
+        noise=0.1,
+        spacing=1.0,
+        window=1.0,
+        columns=range(4),
+        friction_joints=[0],
+        velocity_tolerance=1e-3,
+    )
+    cases = {
+        "noise must be > 0, got 0.0": {"noise": 0.0},
+        "spacing must be a finite number, got nan": {"spacing": float("nan")},
+        "prior_deviation must hold 6 finite values > 0 (one per column of a), got [1, 1]": {
+            "prior_deviation": [1, 1]
+        },
+    }
+    for message, change in cases.items():
+        with pytest.raises(ValueError) as e:
+            ModelUncertainty.of_fit(a, **{**kwargs, **change})
+        assert str(e.value) == message
+    with pytest.raises(ValueError, match=r"^uncertainty.covariance must be a finite 4 x 4"):
+        small_uncertainty(np.full((4, 4), np.nan))
+
+
+@pytest.mark.sim
+def test_the_band_refuses_another_plants_uncertainty_and_survives_invalid_samples(
+    identified, arm_plant
+):
+    (t, x, u), model = identified
+    wrong = EnergyModel(
+        plant=arm_plant,
+        plant_context=model.plant_context,
+        friction=model.friction,
+        uncertainty=ModelUncertainty(
+            columns=(0, 30),
+            friction_joints=(0,),
+            velocity_tolerance=1e-3,
+            window=1.0,
+            covariance=np.eye(4),
+        ),
+    )
+    with pytest.raises(ValueError) as e:
+        MonitorKernel(arm_plant, wrong)
+    assert str(e.value) == (
+        "model.uncertainty does not fit the plant: its columns must be < 20 and its friction "
+        "joints < 2"
+    )
+    # NaN measurements for 0.5 s: flagged, then monitoring (and the band) resume
+    x = x.copy()
+    x[(t > 6.0) & (t < 6.5)] = np.nan
+    calibration = calibrate_threshold(arm_plant, *identified[0], model=model)
+    config = MonitorConfig(
+        floor=calibration.floor, model_error_covered=calibration.model_error_covered
+    )
+    kernel = MonitorKernel(arm_plant, model, config=config)
+    run = kernel.run(t, x, u)
+    d = kernel.diagnosis(run.state)
+    assert d.interruptions == 1 and not d.detected
+    assert 0.49 < d.invalid_time < 0.51
+    late = run.time > 8.0
+    assert np.all(np.isfinite(run.threshold[late]))
+    assert d.extrapolation == pytest.approx(1.0, abs=0.05)  # the calibration's own motion
