@@ -63,6 +63,11 @@ class Diagnosis:
             :data:`~drake_fdi.uncertainty.EXTRAPOLATING` the robot moved where its model
             was not commissioned (the band grew there). None without a model
             uncertainty or s₀.
+        extrapolation_at_detection: the largest s/s₀ up to the detection (None without
+            a detection, a model uncertainty or s₀): above
+            :data:`~drake_fdi.uncertainty.EXTRAPOLATING` the residual left its band on
+            a motion its model was not commissioned on, and
+            :func:`combine_diagnoses` sets that detection aside.
     """
 
     detection_time: float | None = None
@@ -80,6 +85,19 @@ class Diagnosis:
     invalid_time: float = 0.0
     resumed: float | None = None
     extrapolation: float | None = None
+    extrapolation_at_detection: float | None = None
+
+    @property
+    def detected_extrapolating(self) -> bool:
+        """True when the residual left its band after the run had moved where its model
+        was not commissioned (``extrapolation_at_detection`` above
+        :data:`~drake_fdi.uncertainty.EXTRAPOLATING`): the alarm may be the model's."""
+        from drake_fdi.uncertainty import EXTRAPOLATING
+
+        return (
+            self.extrapolation_at_detection is not None
+            and self.extrapolation_at_detection > EXTRAPOLATING
+        )
 
     @property
     def extrapolating(self) -> bool:
@@ -207,12 +225,16 @@ class CombinedDiagnosis:
             ``"energy"``) or None (neither isolated).
         disagreement: when both isolated different faults, what each concluded (e.g.
             ``"energy: J1-f2 (K = 0.05); observer: J2-f2 (K = 0.05)"``); None otherwise.
+        set_aside: when the energy monitor's detection came on a motion its model was not
+            commissioned on (:attr:`Diagnosis.detected_extrapolating`), what was set
+            aside; None otherwise.
     """
 
     diagnosis: Diagnosis
     detected_by: str | None = None
     isolated_by: str | None = None
     disagreement: str | None = None
+    set_aside: str | None = None
 
     def summary(self) -> str:
         """One line: the combined verdict, who detected and isolated, any disagreement."""
@@ -223,6 +245,8 @@ class CombinedDiagnosis:
             text += f"; isolated by the {names[self.isolated_by]}]" if self.isolated_by else "]"
         if self.disagreement:
             text += f" [they disagree: {self.disagreement}]"
+        if self.set_aside:
+            text += f" [set aside: {self.set_aside}]"
         return text
 
 
@@ -238,10 +262,36 @@ def combine_diagnoses(energy: Diagnosis, observer: Diagnosis) -> CombinedDiagnos
     monitor named the one. When both isolated, and different faults, ``disagreement``
     says what each concluded.
 
+    An energy detection that came after the run had moved where the energy model was not
+    commissioned (:attr:`Diagnosis.detected_extrapolating`) is set aside (``set_aside``
+    says so): the observer alone decides. On the motions of docs/identification.md that
+    left the commissioned range, every such energy alarm on a nominal run was the
+    model's or the sensing chain's.
+
     Args:
         energy: the energy monitor's diagnosis.
         observer: the momentum observer's, on the same run (same pattern labels).
     """
+    set_aside = None
+    if energy.detected and energy.detected_extrapolating:
+        set_aside = (
+            f"the energy monitor's detection at {energy.detection_time:.4f} s, on a motion "
+            f"its model was not commissioned on (predicted model error "
+            f"{energy.extrapolation_at_detection:.3g} x the commissioned one)"
+        )
+        energy = replace(
+            energy,
+            detection_time=None,
+            status=None if energy.status is None else Status.NO_FAULT,
+            isolated=tuple(False for _ in energy.isolated),
+            magnitude=tuple(0.0 for _ in energy.magnitude),
+        )
+    combined = _combined(energy, observer)
+    return replace(combined, set_aside=set_aside) if set_aside else combined
+
+
+def _combined(energy: Diagnosis, observer: Diagnosis) -> CombinedDiagnosis:
+    """:func:`combine_diagnoses`' rule on the verdicts it keeps."""
     detected = [
         (d.detection_time, name)
         for name, d in (("energy", energy), ("observer", observer))

@@ -319,7 +319,8 @@ class MonitorKernel:
             ("ring_count", 1),
             ("detector", 6),  # [detected, t_F, t_a, g_a, t_b, g_b]
             ("outputs", 5),  # [t, W, r_E, th, valid] at the last decision instant
-            ("band", 1),  # the largest predicted model error s of the model band
+            # the model band: the largest predicted model error s, and up to the detection
+            ("band", 2),
             # the last samples [t, valid, x, ∫p, B], oldest first (to locate a crossing
             # between samples); [count]
             ("recent", self._recent_size * (4 + nx)),
@@ -669,13 +670,20 @@ class MonitorKernel:
             then = _delayed(history, ts - self.window, self.threshold)
             r = vals[:, 0] - then[0]
             th = self.threshold.floor + 0.5 * (vals[:, 1] + then[1]) + vals[:, 2] - then[2]
-            band = (
+            searching, seen = s.detector[0] < 0.5, s.band[0] if self.band else 0.0
+            band, deviation = (
                 self.band.on_instants(s, history, ts, vals[:, m3:], track=True)
                 if self.band
-                else 0.0
+                else (0.0, None)
             )
             th = th + band
             crossed = self._detect(s, ts, np.abs(r) - th)
+            if deviation is not None and searching and s.detector[0] > 0.5:
+                # how far the model had extrapolated when the residual left its band
+                j = min(int(np.searchsorted(ts, s.detector[1] - 1e-12)), len(ts) - 1)
+                upto = deviation[: j + 1]
+                upto = upto[np.isfinite(upto)]
+                s.band[1] = max(seen, float(upto.max())) if len(upto) else seen
             if crossed is not None:
                 # the model band between samples: its value at the decision after the
                 # crossing (it changes little in one decision period)
@@ -696,8 +704,8 @@ class MonitorKernel:
             )
             if self.band:
                 now = np.hstack([cum[1:, 2 + self.m :], self.band.rows(smp.x[1:])])
-                out.sample_threshold = out.sample_threshold + self.band.on_instants(
-                    s, history, ts, now
+                out.sample_threshold = (
+                    out.sample_threshold + self.band.on_instants(s, history, ts, now)[0]
                 )
             out.sample_valid = np.isfinite(out.sample_residual)
         if report_times is not None:
@@ -711,8 +719,8 @@ class MonitorKernel:
                 self.threshold.floor + 0.5 * (vals[:, 1] + then[1]) + vals[:, 2] - then[2]
             )
             if self.band and len(ts):
-                out.report_threshold = out.report_threshold + self.band.on_instants(
-                    s, history, ts, vals[:, m3:]
+                out.report_threshold = (
+                    out.report_threshold + self.band.on_instants(s, history, ts, vals[:, m3:])[0]
                 )
             out.report_valid = np.isfinite(out.report_residual)
         if len(history) != count or window.any():
@@ -1297,7 +1305,8 @@ class MonitorKernel:
         """``live``, ``interruptions`` (stretches of invalid samples), ``invalid_time``
         (s) and ``restarted`` (the last (re)start, s) in ``state``; with a model band
         (:mod:`drake_fdi.uncertainty`) also ``model_error``, the largest predicted model
-        error s (J), and, with s₀ > 0, ``extrapolation`` = that s / s₀.
+        error s (J), and, with s₀ > 0, ``extrapolation`` = that s / s₀ and, once detected,
+        ``extrapolation_at_detection`` (the largest s / s₀ up to the detection).
 
         Args:
             state: the kernel's state vector (:meth:`initial_state` fed by
@@ -1316,6 +1325,8 @@ class MonitorKernel:
             health["model_error"] = float(s.band[0])
             if self.band.covered > 0:
                 health["extrapolation"] = float(s.band[0]) / self.band.covered
+                if s.detector[0] > 0.5:
+                    health["extrapolation_at_detection"] = float(s.band[1]) / self.band.covered
         return health
 
     def diagnosis(self, state) -> Diagnosis:
@@ -1509,27 +1520,27 @@ class _ModelBand:
         """Y(x) at the uncertainty's columns (N, ny)."""
         return self.regressor.rows(np.asarray(x, dtype=float))[:, self.columns]
 
-    def on_instants(self, s, history, times, now, *, track: bool = False) -> np.ndarray:
-        """The band at ``times``, with [F, Y] there (``now``, N × (nf + ny)) and the
+    def on_instants(self, s, history, times, now, *, track: bool = False):
+        """(band, s) at ``times``, with [F, Y] there (``now``, N × (nf + ny)) and the
         window rows ``history``; ``track``: record the largest s (decisions only)."""
         if not len(times):
-            return np.zeros(0)
+            return np.zeros(0), np.zeros(0)
         if not len(history):
-            return np.full(len(times), math.nan)
+            return np.full(len(times), math.nan), np.full(len(times), math.nan)
         then = _interpolated_rows(history[:, 0], history[:, 4:], times - self.window)
         delta = now - then
         a = np.hstack([delta[:, self.nf :], delta[:, : self.nf]])  # θ's order: [Y, F]
         with np.errstate(invalid="ignore"):
             deviation = self.uncertainty.deviation(a)
-            # a window that has not filled since the (re)start: no band (as calibrated,
-            # on whole windows only)
-            deviation[times - self.window < history[0, 0] - 1e-9] = 0.0
             band = self.sigmas * np.maximum(deviation - self.covered, 0.0)
+            # a window that has not filled since the (re)start has its band, but its s
+            # is not compared with s₀ (calibrated on whole windows only)
+            deviation[times - self.window < history[0, 0] - 1e-9] = 0.0
         if track:
             finite = deviation[np.isfinite(deviation)]
             if len(finite):
                 s.band[0] = max(s.band[0], float(finite.max()))
-        return band
+        return band, deviation
 
 
 def _interpolated_rows(ht, rows, times) -> np.ndarray:
@@ -1615,7 +1626,11 @@ def _delayed(history, times, threshold):
 
 def _with_health(diagnosis: Diagnosis, health: dict) -> Diagnosis:
     if "extrapolation" in health:
-        diagnosis = replace(diagnosis, extrapolation=health["extrapolation"])
+        diagnosis = replace(
+            diagnosis,
+            extrapolation=health["extrapolation"],
+            extrapolation_at_detection=health.get("extrapolation_at_detection"),
+        )
     if not health["interruptions"] and not health["invalid_time"]:
         return diagnosis
     resumed = health["restarted"] if health["live"] and health["interruptions"] else None

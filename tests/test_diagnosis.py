@@ -85,3 +85,29 @@ def test_combined_diagnosis_first_detection_observer_isolation_and_disagreement(
     none = combine_diagnoses(verdict(None), verdict(None))
     assert none.diagnosis.status == Status.NO_FAULT and none.detected_by is None
     assert not none.diagnosis.detected
+
+
+def test_an_energy_alarm_on_a_motion_the_model_was_not_commissioned_on_is_set_aside():
+    """extrapolation_at_detection above 1.2: the observer alone decides, and says why."""
+    from dataclasses import replace
+
+    energy = replace(verdict(2.26, {"J1-f2": 0.05}), extrapolation=4.37)
+    late = replace(energy, extrapolation_at_detection=1.32)
+    assert late.detected_extrapolating and not energy.detected_extrapolating
+    within = replace(energy, extrapolation_at_detection=1.2)
+    assert not within.detected_extrapolating
+    quiet = combine_diagnoses(late, verdict(None))
+    assert not quiet.diagnosis.detected and quiet.detected_by is None
+    assert quiet.set_aside == (
+        "the energy monitor's detection at 2.2600 s, on a motion its model was not "
+        "commissioned on (predicted model error 1.32 x the commissioned one)"
+    )
+    assert quiet.summary() == "no fault detected [set aside: " + quiet.set_aside + "]"
+    observed = combine_diagnoses(late, verdict(3.1, {"J2-f2": 0.04}))
+    assert observed.detected_by == "observer" and observed.diagnosis.detection_time == 3.1
+    assert observed.diagnosis.isolated_faults == {"J2-f2": 0.04}
+    assert observed.disagreement is None  # the set-aside verdict is not compared
+    # within the commissioned range the rule is the usual one
+    kept = combine_diagnoses(within, verdict(None))
+    assert kept.detected_by == "energy" and kept.set_aside is None
+    assert Diagnosis.from_dict(late.to_dict()) == late

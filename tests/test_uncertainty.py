@@ -216,6 +216,16 @@ def test_the_monitors_band_is_the_offline_prediction_and_covers_the_model_error(
     assert d.extrapolation == pytest.approx(s.max() / s0, rel=0.02)
     assert d.extrapolating
     assert kernel.health(run.state)["model_error"] == pytest.approx(s.max(), rel=0.02)
+    # noise-free, the only error is the model's: the band keeps it inside (no alarm),
+    # the floor alone does not (an alarm within the first window)
+    assert not d.detected
+    bare = MonitorKernel(
+        arm_plant,
+        model,
+        config=MonitorConfig(floor=calibration.floor, model_error_sigmas=0.0, isolate=False),
+    )
+    alarm = bare.diagnosis(bare.run(t2, x2, u2).state)
+    assert alarm.detected and alarm.detection_time < 1.0  # measured 0.97 s
 
 
 def test_bad_fit_inputs_and_matrices_are_refused_by_name():
