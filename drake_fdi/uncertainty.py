@@ -245,9 +245,13 @@ class ModelUncertainty:
                 "uncertainty.velocity_tolerance", data["velocity_tolerance"]
             )
             window = check_finite_positive("uncertainty.window", data["window"])
-            covariance = np.asarray(data["covariance"], dtype=float)
+            covariance = data["covariance"]
         except (KeyError, TypeError) as e:
             raise ValueError(f"uncertainty: malformed ({e})") from None
+        try:
+            covariance = np.asarray(covariance, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError("uncertainty.covariance must be a matrix of numbers") from None
         if any(not 0 <= c < num_parameters for c in columns):
             raise ValueError(
                 f"uncertainty.columns must index the plant's {num_parameters} regressor "

@@ -115,6 +115,7 @@ def test_the_file_form_round_trips_and_refuses_what_does_not_fit():
             "covariance": np.diag([1.0, -1.0, 1.0, 1.0]).tolist()
         },
         "uncertainty.window must be > 0, got 0": {"window": 0},
+        "uncertainty.covariance must be a matrix of numbers": {"covariance": [[1, 2], [3]]},
     }
     for message, change in cases.items():
         with pytest.raises(ValueError) as e:
