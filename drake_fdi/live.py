@@ -1061,7 +1061,8 @@ class LiveRecord:
             "channel": m.channel,
             "message": m.format.name,
             "torque": m.torque,
-            "torque_field": m.format.torque[m.torque],
+            "torque_field": m.format.torque[m._field]
+            + (" + G(q)" if m.torque == WITH_GRAVITY else ""),
             "joints": list(m.joints.names),
             "joint_map": m.joints.how,
             "at_rest": list(m.joints.at_rest),

@@ -164,9 +164,10 @@ def test_decoded_message_objects_are_taken_as_bytes_are(plant, faulty):
     np.testing.assert_allclose(monitor.state, as_bytes.state, rtol=1e-12, atol=1e-12)
 
 
-def test_a_command_without_gravity_gets_the_models_gravity_added(plant, faulty):
+def test_a_command_without_gravity_gets_the_models_gravity_added(plant, faulty, tmp_path):
     """A driver that compensates gravity itself (libfranka's tau_J_d) publishes u − G(q):
-    with torque="commanded+gravity" the monitor sees u again."""
+    with torque="commanded+gravity" the monitor sees u again, to the end of the stream
+    and into its record (issue 30: it crashed at the first message with a record)."""
     from dataclasses import replace
 
     context = plant.CreateDefaultContext()
@@ -176,7 +177,7 @@ def test_a_command_without_gravity_gets_the_models_gravity_added(plant, faulty):
         gravity[k] = -plant.CalcGravityGeneralizedForces(context)  # G(q), the paper's
     without = replace(faulty, commanded=faulty.commanded - gravity)
     _, data = messages(without)
-    monitor = monitor_of(plant, torque="commanded+gravity")
+    monitor = monitor_of(plant, torque="commanded+gravity", record=tmp_path / "rec")
     feed(monitor, data)
     _, reference = messages(faulty)
     as_commanded = monitor_of(plant)
@@ -186,6 +187,14 @@ def test_a_command_without_gravity_gets_the_models_gravity_added(plant, faulty):
         "u = the commanded+gravity torque (joint_torque_desired + the model's G(q)); t = 0 s "
         "at utime 0"
     )
+    assert monitor.stats.samples == len(data)
+    session = json.loads((tmp_path / "rec" / "session.json").read_text())
+    assert (session["torque"], session["torque_field"]) == (
+        "commanded+gravity",
+        "joint_torque_desired + G(q)",
+    )
+    saved = json.loads((tmp_path / "rec" / "diagnosis.json").read_text())
+    assert Diagnosis.from_dict(saved["diagnosis"]).isolated_faults.keys() == {"J2-f2"}
 
 
 # -- the stream as it comes -----------------------------------------------------------
