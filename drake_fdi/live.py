@@ -971,6 +971,8 @@ class LiveRecord:
         from drake_fdi._plant import actuator_joint_names
         from drake_fdi.logs import _csv_joints
 
+        if str(folder) == "":  # Path("") would record into the current folder
+            raise ValueError("record must name a folder, got ''")
         self.path = Path(folder)
         if self.path.exists() and not self.path.is_dir():
             raise ValueError(f"record {str(self.path)!r} exists and is not a folder")

@@ -556,6 +556,20 @@ def test_the_configs_window_and_detection_period_hold_unless_given(plant):
     monitor.close()
 
 
+def test_an_empty_record_folder_is_refused_as_every_command_refuses_it(
+    plant, tmp_path, monkeypatch, capsys
+):
+    from drake_fdi.cli import main
+
+    monkeypatch.chdir(tmp_path)  # Path("") is the current folder: nothing may land there
+    assert main(["monitor", "--lcm-url", "memq://", "--out", ""]) == 2
+    assert capsys.readouterr().err == "drake-fdi: error: --out must name a folder, got ''\n"
+    with pytest.raises(ValueError) as e:
+        monitor_of(plant, record="")
+    assert str(e.value) == "record must name a folder, got ''"
+    assert list(tmp_path.iterdir()) == []
+
+
 # -- across processes, through an LCM log ---------------------------------------------
 def drake_fdi(*args, timeout=120):
     return subprocess.run(

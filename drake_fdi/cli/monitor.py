@@ -140,6 +140,8 @@ def run(args) -> None:
         raise CliError(str(e)) from None
     threshold = _threshold(args.threshold)
     joints = None if args.joints is None else [j.strip() for j in args.joints.split(",")]
+    if str(args.out) == "":  # Path("") is the current folder: refused as every command does
+        raise CliError("--out must name a folder, got ''")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {args.out!r} exists and is not a folder")
