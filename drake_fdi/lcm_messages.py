@@ -508,7 +508,8 @@ def check_lcm_url(url: str, *, flag: str = "lcm_url") -> str:
     provider or an unreadable log, so the URL is checked first: ``memq://`` (one
     process), ``udpm://GROUP:PORT?ttl=N`` (a robot's network), ``file:///PATH`` (an
     LCM log: read, or written with ``?mode=w``; a folder that exists, a file that can
-    be read).
+    be read and starts with an LCM event's sync word 0xEDA1DA01 — an empty file, an
+    ``.npz`` or garbage is refused, not listened to forever).
 
     Args:
         url: the LCM URL; ``file://`` takes ``?mode=r`` (the default), ``w`` or ``a``.
@@ -538,6 +539,7 @@ def check_lcm_url(url: str, *, flag: str = "lcm_url") -> str:
                 raise ValueError(f"{flag} {url!r}: no LCM log {path!r} to read")
             if not os.access(path, os.R_OK):
                 raise ValueError(f"{flag} {url!r}: {path!r} cannot be read")
+            _check_lcm_log(path, f"{flag} {url!r}")
         else:
             folder = os.path.dirname(os.path.abspath(path))
             if not os.path.isdir(folder):
@@ -547,6 +549,27 @@ def check_lcm_url(url: str, *, flag: str = "lcm_url") -> str:
             if not os.access(folder, os.W_OK):
                 raise ValueError(f"{flag} {url!r}: {folder!r} cannot be written")
     return url
+
+
+#: The first 4 bytes of every event of an LCM log (big-endian), its first one included.
+LCM_LOG_SYNC = b"\xed\xa1\xda\x01"
+
+
+def _check_lcm_log(path: str, where: str) -> None:
+    """ValueError unless ``path`` starts as an LCM log does: with an event's sync word
+    (LCM itself only prints "Failed to read first event from log" and then delivers
+    nothing, so a listener would wait forever)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(LCM_LOG_SYNC))
+    except OSError as e:
+        raise ValueError(f"{where}: {path!r} cannot be read ({e.strerror or e})") from None
+    if head != LCM_LOG_SYNC:
+        what = "it is empty" if not head else f"it starts with 0x{head.hex().upper()}"
+        raise ValueError(
+            f"{where}: {path!r} is not an LCM log ({what}; an LCM log's events start with "
+            "the sync word 0xEDA1DA01)"
+        )
 
 
 def open_lcm(url: str, *, flag: str = "lcm_url"):

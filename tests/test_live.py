@@ -521,6 +521,43 @@ def test_lcm_urls_are_checked_before_drake_lcm_sees_them(tmp_path):
         assert str(e.value) == message
 
 
+def test_a_file_that_is_not_an_lcm_log_is_refused_at_start(tmp_path, capsys):
+    """LCM only prints "Failed to read first event from log" and delivers nothing: the
+    monitor listened forever (or said "no fault detected" with --exit-when-silent)."""
+    from drake_fdi.cli import main
+
+    (tmp_path / "empty.lcmlog").write_bytes(b"")
+    (tmp_path / "garbage.lcmlog").write_bytes(b"hello, robot\n")
+    np.savez(tmp_path / "log.npz", t=np.zeros(3))
+    for name, what in (
+        ("empty.lcmlog", "it is empty"),
+        ("garbage.lcmlog", "it starts with 0x68656C6C"),
+        ("log.npz", "it starts with 0x504B0304"),
+    ):
+        path = tmp_path / name
+        with pytest.raises(ValueError) as e:
+            check_lcm_url(f"file://{path}")
+        assert str(e.value) == (
+            f"lcm_url 'file://{path}': '{path}' is not an LCM log ({what}; an LCM log's "
+            "events start with the sync word 0xEDA1DA01)"
+        )
+    path = tmp_path / "garbage.lcmlog"
+    argv = ["monitor", "--lcm-url", f"file://{path}", "--out", tmp_path / "rec"]
+    assert main([*map(str, argv), "--exit-when-silent", "0.1"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err == (
+        f"drake-fdi: error: --lcm-url 'file://{path}': '{path}' is not an LCM log (it starts "
+        "with 0x68656C6C; an LCM log's events start with the sync word 0xEDA1DA01)\n"
+    )
+    assert not (tmp_path / "rec").exists()
+    # a log that LCM wrote passes (its first event's sync word)
+    written = tmp_path / "real.lcmlog"
+    lcm = DrakeLcm(f"file://{written}?mode=w")
+    lcm.Publish("X", b"\x00")
+    del lcm
+    assert check_lcm_url(f"file://{written}") == f"file://{written}"
+
+
 def test_options_are_checked(plant):
     for options, message in (
         ({"gap": 1.0}, "gap must be a finite number > 1, got 1.0"),
