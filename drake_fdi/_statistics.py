@@ -11,7 +11,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import nnls
+from scipy.optimize import lsq_linear, nnls
 
 from drake_fdi.diagnosis import Status
 
@@ -19,6 +19,7 @@ __all__ = [
     "Decision",
     "accumulate",
     "accumulate_block",
+    "at_bounds",
     "correlations_from_sums",
     "isolate_from_sums",
     "least_squares_from_sums",
@@ -43,29 +44,59 @@ def correlations_from_sums(n, s_r, s_rr, s_e, s_ee_diag, s_re) -> np.ndarray:
     return np.clip(sigma, -1.0, 1.0)
 
 
-def least_squares_from_sums(gram, s_re, subset) -> np.ndarray:
-    """Magnitudes K minimizing Σ(r − Σ K_l e_l)² over ``subset`` (eq. 25), 0 elsewhere."""
+def least_squares_from_sums(gram, s_re, subset, upper=None) -> np.ndarray:
+    """Magnitudes K minimizing Σ(r − Σ K_l e_l)² over ``subset`` (eq. 25), 0 elsewhere.
+
+    ``upper`` (m,): the admissible set 0 ≤ K ≤ ``upper`` of every pattern (``inf`` for
+    no upper bound; see :attr:`~drake_fdi.patterns.FaultPatterns.upper_bounds`): the
+    least squares within it (bounded-variable least squares). None: unbounded.
+    """
     k = np.zeros(len(s_re))
     idx = np.flatnonzero(subset)
-    if len(idx):
-        g = gram[np.ix_(idx, idx)]
-        k[idx] = np.linalg.lstsq(g, s_re[idx], rcond=None)[0]
+    if not len(idx):
+        return k
+    g, b = gram[np.ix_(idx, idx)], s_re[idx]
+    if upper is None:
+        k[idx] = np.linalg.lstsq(g, b, rcond=None)[0]
+    else:
+        k[idx] = _bounded_fit(g, b, np.asarray(upper, dtype=float)[idx])
     return k
 
 
-def nonnegative_fit_from_sums(gram, s_re, s_rr):
-    """NNLS of r on all patterns from sums: (K ≥ 0, uncentred R²)."""
+def _bounded_fit(gram, s_re, upper) -> np.ndarray:
+    """argmin KᵀGK − 2 s_reᵀK over 0 ≤ K ≤ ``upper`` (NNLS where nothing is bounded above).
+
+    ‖r − EK‖² = s_rr − 2 s_reᵀK + KᵀGK = ‖LᵀK − L⁻¹s_re‖² + const (G = LLᵀ, scaled to a
+    unit diagonal so that the factorization holds for nearly collinear patterns)."""
     m = len(s_re)
-    # ‖r − EK‖² = s_rr − 2 s_reᵀK + KᵀGK = ‖LᵀK − L⁻¹s_re‖² + s_rr − ‖L⁻¹s_re‖².
     scale = np.sqrt(np.maximum(np.diag(gram), 1e-300))
     g = gram / np.outer(scale, scale) + 1e-12 * np.eye(m)
     lower = np.linalg.cholesky(g)
     rhs = np.linalg.solve(lower, s_re / scale)
-    k_scaled, _ = nnls(lower.T, rhs)
-    k = k_scaled / scale
+    if np.isfinite(upper).any():
+        fit = lsq_linear(lower.T, rhs, bounds=(np.zeros(m), upper * scale), method="bvls")
+        k_scaled = np.clip(fit.x, 0.0, upper * scale)
+    else:
+        k_scaled, _ = nnls(lower.T, rhs)
+    return k_scaled / scale
+
+
+def nonnegative_fit_from_sums(gram, s_re, s_rr, upper=None):
+    """Non-negative least squares of r on all patterns from sums, within ``upper``
+    (m,) when given (0 ≤ K ≤ upper): (K, uncentred R²)."""
+    m = len(s_re)
+    bound = np.full(m, np.inf) if upper is None else np.asarray(upper, dtype=float)
+    k = _bounded_fit(gram, s_re, bound)
     ssr = s_rr - 2.0 * s_re @ k + k @ gram @ k
     r2 = 1.0 - ssr / s_rr if s_rr > 0 else 0.0
     return k, float(r2)
+
+
+def at_bounds(magnitude, upper) -> np.ndarray:
+    """Per pattern, whether ``magnitude`` sits at its admissible upper bound (a fit that
+    wanted more than the fault kind allows, or a complete power loss)."""
+    k, u = np.asarray(magnitude, dtype=float), np.asarray(upper, dtype=float)
+    return np.isfinite(u) & (k > 0) & (k >= u * (1.0 - 1e-6))
 
 
 class Decision(NamedTuple):
@@ -91,9 +122,9 @@ class Decision(NamedTuple):
 NOISE_SIGNIFICANCE = 9.0
 
 
-def _forward_selection(gram, s_re, s_rr, noise):
-    """Stepwise non-negative fit: add the pattern that lowers the sum of squares most,
-    while it lowers it by ≥ NOISE_SIGNIFICANCE × noise. Returns (K, SSR)."""
+def _forward_selection(gram, s_re, s_rr, noise, upper):
+    """Stepwise fit within 0 ≤ K ≤ ``upper``: add the pattern that lowers the sum of
+    squares most, while it lowers it by ≥ NOISE_SIGNIFICANCE × noise. Returns (K, SSR)."""
     m = len(s_re)
     chosen: list[int] = []
     k, ssr = np.zeros(m), s_rr
@@ -101,7 +132,7 @@ def _forward_selection(gram, s_re, s_rr, noise):
         best = None
         for j in set(range(m)) - set(chosen):
             idx = chosen + [j]
-            kj, r2 = nonnegative_fit_from_sums(gram[np.ix_(idx, idx)], s_re[idx], s_rr)
+            kj, r2 = nonnegative_fit_from_sums(gram[np.ix_(idx, idx)], s_re[idx], s_rr, upper[idx])
             if kj[-1] > 0 and (best is None or (1 - r2) * s_rr < best[2]):
                 best = (idx, kj, (1 - r2) * s_rr)
         if best is None or ssr - best[2] < NOISE_SIGNIFICANCE * noise:
@@ -126,6 +157,7 @@ def isolate_from_sums(
     final: bool,
     noise: float = 0.0,
     single: str = "ratio",
+    upper=None,
 ) -> Decision:
     """The isolation decision from streaming sums (see :mod:`drake_fdi.isolation`).
 
@@ -147,8 +179,17 @@ def isolate_from_sums(
     of sums (24) or ``"least_squares"`` (25) (the observer: its residual and patterns
     change sign, so their sums cancel). At the end of the horizon the magnitudes are
     (25) over the isolated set.
+
+    ``upper`` (m,): every pattern's admissible magnitudes are 0 ≤ K ≤ ``upper``
+    (:attr:`~drake_fdi.patterns.FaultPatterns.upper_bounds`; None: unbounded above).
+    Every fit and every magnitude stays inside that set: the final fit is bounded least
+    squares, so a residual that only a magnitude the fault kind forbids would explain
+    (a loss of efficiency of 530 %) is fitted at the bound, explains less of the
+    residual and ends *unknown* below ``fit_threshold`` — never an impossible
+    magnitude. While isolating, the live magnitudes are clipped into the set.
     """
     m = len(s_e)
+    upper = np.full(m, np.inf) if upper is None else np.asarray(upper, dtype=float)
     sigma = correlations_from_sums(n, s_r, s_rr, s_e, np.diag(gram), s_re)
     none = np.zeros(m, bool)
     if n < 2 or s_rr <= 0:
@@ -156,16 +197,16 @@ def isolate_from_sums(
         return Decision(sigma, none, np.zeros(m), status, np.zeros(m), 0.0)
     if not final:  # the paper's rule, live; the fit only at the end of the horizon
         isolated = sigma > correlation_threshold
-        magnitude = _magnitudes(isolated, s_r, s_e, s_re, gram, single)
+        magnitude = np.clip(_magnitudes(isolated, s_r, s_e, s_re, gram, single), 0.0, upper)
         return Decision(sigma, isolated, magnitude, Status.ISOLATING, np.zeros(m), 0.0)
     noise = max(float(noise), 0.0)
     if noise > 0.0:
-        best_fit, ssr = _forward_selection(gram, s_re, s_rr, noise)
+        best_fit, ssr = _forward_selection(gram, s_re, s_rr, noise, upper)
         nu = min(noise, ssr / n)
         above = s_rr - n * nu
         r2 = 1.0 - (ssr - n * nu) / above if above > 0 else 0.0
     else:
-        best_fit, r2 = nonnegative_fit_from_sums(gram, s_re, s_rr)
+        best_fit, r2 = nonnegative_fit_from_sums(gram, s_re, s_rr, upper)
         above = s_rr
     share = (
         best_fit * np.sqrt(np.maximum(np.diag(gram), 0.0)) / math.sqrt(above)
@@ -178,7 +219,7 @@ def isolate_from_sums(
     # pattern too: (24)'s ratio of sums carries the whole noise of the increments in its
     # numerator (on a good-encoder run it gave K = -0.057 for a 5 % loss that least
     # squares put at 0.050); noise-free, the two agree.
-    magnitude = least_squares_from_sums(gram, s_re, isolated)
+    magnitude = least_squares_from_sums(gram, s_re, isolated, upper)
     return Decision(sigma, isolated, magnitude, status, best_fit, r2)
 
 

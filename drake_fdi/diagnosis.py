@@ -53,6 +53,12 @@ class Diagnosis:
             the monitor thinks, also when it reports ``unknown``.
         fit_quality: uncentred R² of ``best_fit`` (1 = the patterns explain the
             residual exactly).
+        bounds: per pattern, the largest magnitude its fault kind admits (1 for f2,
+            eq. 12; the actuator's effort limit for f1; ``inf`` for none): every
+            magnitude and best fit lies in [0, bound]. A best fit at its bound on an
+            *unknown* verdict says that only an impossible magnitude would have fitted
+            (a model mismatch, or a fault of another kind); an isolated f2 at K = 1 is
+            a complete power loss. Empty when not known (an older record).
         interruptions: stretches of invalid measurements (NaN, inf, absurd values) the
             monitor paused for; 0 when the data was valid throughout.
         invalid_time: seconds of invalid measurements.
@@ -81,6 +87,7 @@ class Diagnosis:
     magnitude: tuple[float, ...] = ()
     best_fit: tuple[float, ...] = ()
     fit_quality: float = 0.0
+    bounds: tuple[float, ...] = ()
     interruptions: int = 0
     invalid_time: float = 0.0
     resumed: float | None = None
@@ -164,19 +171,37 @@ class Diagnosis:
         if self.status is None:
             return text
 
-        def listing(faults):
-            return ", ".join(
-                f"{lab} ({describe_pattern(lab)}, K = {k:.4g})" for lab, k in faults.items()
-            )
+        bounds = dict(zip(self.labels, self.bounds, strict=False))
+
+        def at_bound(lab, k) -> bool:
+            bound = bounds.get(lab, math.inf)
+            return math.isfinite(bound) and k >= bound * (1.0 - 1e-6)
+
+        def listing(faults, *, isolated: bool):
+            items = []
+            for lab, k in faults.items():
+                note = ""
+                if at_bound(lab, k):
+                    complete = isolated and lab.endswith("-f2")
+                    note = ": a complete power loss" if complete else " at the bound"
+                items.append(f"{lab} ({describe_pattern(lab)}, K = {k:.4g}{note})")
+            return ", ".join(items)
 
         if self.status == Status.ISOLATED:
-            text += f"; isolated: {listing(self.isolated_faults)}"
+            text += f"; isolated: {listing(self.isolated_faults, isolated=True)}"
         elif self.status == Status.UNKNOWN:
-            best = listing(self.best_fit_faults) or "none"
-            text += (
-                f"; unknown fault: the patterns explain R² = {self.fit_quality:.3f} of "
-                f"the residual (best fit: {best})"
-            )
+            best = listing(self.best_fit_faults, isolated=False) or "none"
+            if any(at_bound(lab, k) for lab, k in self.best_fit_faults.items()):
+                text += (
+                    "; unknown fault: no single actuator fault fits the residual within "
+                    f"the magnitudes its kind admits (best fit: {best}; R² = "
+                    f"{self.fit_quality:.3f}): a model mismatch, or a fault of another kind?"
+                )
+            else:
+                text += (
+                    f"; unknown fault: the patterns explain R² = {self.fit_quality:.3f} of "
+                    f"the residual (best fit: {best})"
+                )
         else:
             text += f"; {self.status.label}"
         if self.partial:
@@ -190,6 +215,7 @@ class Diagnosis:
         """Plain data (JSON-ready; status as its label)."""
         out = asdict(self)
         out["status"] = None if self.status is None else self.status.label
+        out["bounds"] = [b if math.isfinite(b) else None for b in self.bounds]  # JSON: no inf
         return out
 
     @classmethod
@@ -206,6 +232,7 @@ class Diagnosis:
             data["status"] = Status[status.upper().replace(" ", "_")]
         for key in ("labels", "correlation", "isolated", "magnitude", "best_fit"):
             data[key] = tuple(data.get(key, ()))
+        data["bounds"] = tuple(math.inf if b is None else float(b) for b in data.get("bounds", ()))
         t = data.get("detection_time")
         data["detection_time"] = None if t is None or not math.isfinite(t) else float(t)
         return cls(**data)

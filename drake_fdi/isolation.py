@@ -79,11 +79,11 @@ _OUTPUTS = ("correlation", "isolated", "magnitude", "status", "best_fit", "fit_q
 class _IsolatorCore(LeafSystem):
     """Samples W and the pattern energies after t_F and keeps the streaming sums."""
 
-    def __init__(self, m, config: IsolatorConfig):
+    def __init__(self, m, config: IsolatorConfig, upper):
         super().__init__()
         self._m = m
         self._config = config
-        self._rule = config.rule()
+        self._rule = dict(config.rule(), upper=np.asarray(upper, dtype=float))
         self._increments = config.comparison == "increments"
         # [∫ unit pattern powers (m), invalid time]
         self._patterns = self.DeclareVectorInputPort("pattern_energy", m + 1)
@@ -193,7 +193,11 @@ class _IsolatorCore(LeafSystem):
     def diagnose(self, context, labels) -> Diagnosis:
         """The diagnosis from this core's ``context`` (see FaultIsolator.diagnose)."""
         t_f = self._t_f.Eval(context)[0]
-        common = dict(horizon=self._config.horizon, labels=tuple(labels))
+        common = dict(
+            horizon=self._config.horizon,
+            labels=tuple(labels),
+            bounds=tuple(map(float, self._rule["upper"])),
+        )
         if not math.isfinite(t_f):
             return Diagnosis(status=Status.NO_FAULT, **common)
         base = context.get_discrete_state(self._base).value()
@@ -314,7 +318,9 @@ class FaultIsolator(Diagram):
             state=p,
             dynamics=np.concatenate([powers, [invalid_time_rate(x, u)]]),
         )
-        self._core = builder.AddNamedSystem("isolator_core", _IsolatorCore(m, config))
+        self._core = builder.AddNamedSystem(
+            "isolator_core", _IsolatorCore(m, config, patterns.upper_bounds)
+        )
         builder.Connect(outs["pattern_energy"], self._core.GetInputPort("pattern_energy"))
         # The exported pattern energies, without the invalid time.
         public = builder.AddNamedSystem("pattern_energy", Demultiplexer([m, 1]))

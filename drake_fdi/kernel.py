@@ -282,7 +282,9 @@ class MonitorKernel:
         self.detector_period = config.detector.sample_period
         self.isolator_period = config.isolator.sample_period
         iso = config.isolator
-        self._horizon, self._rule = iso.horizon, iso.rule()
+        self._horizon = iso.horizon
+        self._rule = dict(iso.rule(), upper=patterns.upper_bounds)
+        self._bounds = tuple(map(float, patterns.upper_bounds))
         self._noise_floor = iso.noise_floor
         self._increments = iso.comparison == "increments"
         self._noise_decay = (
@@ -1049,7 +1051,7 @@ class MonitorKernel:
         # the one isolation rule (the energy isolator's), with least squares for one
         # pattern: the observer's residual and patterns change sign
         iso = self.config.isolator
-        self._obs_rule = dict(iso.rule(), single="least_squares")
+        self._obs_rule = dict(iso.rule(), single="least_squares", upper=self.patterns.upper_bounds)
         self._obs_horizon = iso.horizon
         self._obs_decay = (
             math.exp(-obs.sample_period / iso.noise_window) if iso.noise_window > 0 else None
@@ -1345,7 +1347,7 @@ class MonitorKernel:
         if not self.m:
             return _with_health(Diagnosis(detection_time=t_f if t_f == t_f else None), health)
         m = self.m
-        common = dict(horizon=self._horizon, labels=self.labels)
+        common = dict(horizon=self._horizon, labels=self.labels, bounds=self._bounds)
         if t_f != t_f:
             return _with_health(Diagnosis(status=Status.NO_FAULT, **common), health)
         done = s.iso_phase[0] > 0.5
@@ -1388,7 +1390,7 @@ class MonitorKernel:
             return None
         s = self.layout.view(state)
         m = self._om
-        common = dict(horizon=self._obs_horizon, labels=self.labels)
+        common = dict(horizon=self._obs_horizon, labels=self.labels, bounds=self._bounds)
         flags = s.dia_flags
         t_f = float(flags[0])
         if t_f != t_f:

@@ -336,7 +336,7 @@ class ObserverDiagnoser(LeafSystem):
         self._inverse_threshold = 1.0 / config.thresholds(nv)
         self._columns = observer.patterns.actuation_columns * self._inverse_threshold[:, None]
         self.rule = rule
-        self._rule = dict(rule.rule(), single="least_squares")
+        self._rule = dict(rule.rule(), single="least_squares", upper=observer.patterns.upper_bounds)
         self._input = self.DeclareVectorInputPort("sample", 2 + nv + m)
         self._alpha = float(filter_coefficients(observer.sample_period, observer.gain)[0])
         # [t, margin] of the last three valid samples; [t_F, done, t_last, decay];
@@ -439,7 +439,11 @@ class ObserverDiagnoser(LeafSystem):
         """
         context = self.GetMyContextFromRoot(root_context)
         flags = context.get_discrete_state(self._flags).value()
-        common = dict(horizon=self._horizon, labels=tuple(self.labels))
+        common = dict(
+            horizon=self._horizon,
+            labels=tuple(self.labels),
+            bounds=tuple(map(float, self._rule["upper"])),
+        )
         t_f = flags[0]
         if not math.isfinite(t_f):
             return Diagnosis(status=Status.NO_FAULT, **common)

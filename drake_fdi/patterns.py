@@ -6,13 +6,22 @@ its time integral e_j(t) = ∫_{t_F}^t q̇ᵀB f_j dξ is the energy such a faul
 loss of efficiency (eq. 12); a locked joint (f3) and a vibration (f4) have no
 unit-magnitude pattern (their f is not linear in a magnitude), so the isolator reports
 them as *unknown* faults. Users add their own patterns with :meth:`FaultPatterns.add`.
+
+Every pattern carries the set of magnitudes its fault kind admits, 0 < K ≤
+``upper_bounds``: f2's K is the lost share of the command, so K ≤ 1 (eq. 12; K = 1 is a
+complete power loss); f1's K is a resistance torque, at most the actuator's effort limit
+(unbounded when the plant states none); a user pattern's bound is what
+:meth:`FaultPatterns.add` is given (unbounded by default). The isolation fits within
+these sets (:func:`~drake_fdi._statistics.isolate_from_sums`).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from pydrake.multibody.tree import JointActuatorIndex
 
 from drake_fdi._numeric import as_array, tracing
 from drake_fdi._plant import actuated_joint_indices, actuator_joint_names, check_plant_nq_equals_nv
@@ -89,6 +98,8 @@ class FaultPatterns:
         # patterns (the column: f1's velocity, f = −sgn_ε(x[col]); -1: f2, f = −u_a),
         # None for user patterns (given by their power only).
         self._units: list[tuple | None] = []
+        # The largest magnitude each pattern's kind admits (its lower bound is 0).
+        self._bounds: list[float] = []
         _, v_index = actuated_joint_indices(plant)
         eps = float(velocity_tolerance)
         for a in range(self.nu):
@@ -99,20 +110,23 @@ class FaultPatterns:
                     f"{names[a]}-f1",
                     _resistance_power(b_row, vi, eps, self.nq),
                     (a, _resistance_fault(vi, eps), vi, eps),
+                    _effort_limit(plant, a),
                 )
             if "efficiency" in kinds:
                 self._add(
                     f"{names[a]}-f2",
                     _efficiency_power(b_row, a, self.nq),
                     (a, _efficiency_fault(a), -1, 1.0),
+                    1.0,  # eq. (12): at most the whole command is lost
                 )
 
-    def _add(self, label, power, unit=None):
+    def _add(self, label, power, unit=None, bound=math.inf):
         self._labels.append(label)
         self._powers.append(power)
         self._units.append(unit)
+        self._bounds.append(float(bound))
 
-    def add(self, label: str, power: Callable) -> FaultPatterns:
+    def add(self, label: str, power: Callable, *, upper_bound: float = math.inf) -> FaultPatterns:
         """Adds a user pattern; returns self.
 
         Args:
@@ -120,10 +134,15 @@ class FaultPatterns:
             power: ``power(x, u)`` → the unit fault's power (a scalar), for the plant
                 state ``x`` = [q; v] and the commanded actuation ``u``; write it with
                 numpy ufuncs: it is traced once with pydrake.symbolic.
+            upper_bound: the largest magnitude the fault admits (> 0; ``math.inf`` for
+                none): the isolation fits 0 ≤ K ≤ ``upper_bound``.
 
         Raises:
-            ValueError: a bad or taken label, or a power that does not trace to a scalar.
+            ValueError: a bad or taken label, a power that does not trace to a scalar,
+                or an upper bound that is not > 0 (NaN included).
         """
+        if not (isinstance(upper_bound, (int, float)) and upper_bound > 0):
+            raise ValueError(f"upper_bound must be a number > 0 (or math.inf), got {upper_bound!r}")
         if not isinstance(label, str) or not label:
             raise ValueError(f"label must be a non-empty string, got {label!r}")
         if label in self._labels:
@@ -142,8 +161,15 @@ class FaultPatterns:
             ) from None
         if traced.size != 1:
             raise ValueError(f"power of pattern {label!r} must return a scalar, got {traced.shape}")
-        self._add(label, power)
+        self._add(label, power, None, upper_bound)
         return self
+
+    @property
+    def upper_bounds(self) -> np.ndarray:
+        """(m,): the largest magnitude each pattern's fault kind admits — 1 for f2 (eq. 12),
+        the actuator's effort limit for f1 (``inf`` when the plant states none), what
+        :meth:`add` was given for a user pattern."""
+        return np.array(self._bounds, dtype=float)
 
     @property
     def labels(self) -> list[str]:
@@ -189,7 +215,7 @@ class FaultPatterns:
         out = FaultPatterns(self.plant, kinds=(), names=self.names)
         for i, (label, power) in enumerate(zip(self._labels, self._powers, strict=True)):
             if i in keep:
-                out._add(label, power, self._units[i])
+                out._add(label, power, self._units[i], self._bounds[i])
         return out
 
     def powers(self, x, u) -> np.ndarray:
@@ -271,6 +297,12 @@ class FaultPatterns:
         if t_start is not None:
             e = e - np.array([np.interp(t_start, t, e[:, j]) for j in range(len(self))])
         return e
+
+
+def _effort_limit(plant, a: int) -> float:
+    """Actuator ``a``'s effort limit (N m or N), ``inf`` when the plant states none."""
+    limit = float(plant.get_joint_actuator(JointActuatorIndex(a)).effort_limit())
+    return limit if math.isfinite(limit) and limit > 0 else math.inf
 
 
 def _resistance_power(b_row, v_index, eps, nq):

@@ -111,3 +111,40 @@ def test_an_energy_alarm_on_a_motion_the_model_was_not_commissioned_on_is_set_as
     kept = combine_diagnoses(within, verdict(None))
     assert kept.detected_by == "energy" and kept.set_aside is None
     assert Diagnosis.from_dict(late.to_dict()) == late
+
+
+def test_an_unknown_verdict_at_a_bound_says_no_admissible_fault_fits():
+    d = Diagnosis(
+        detection_time=1.2,
+        status=Status.UNKNOWN,
+        horizon=2.0,
+        labels=LABELS,
+        best_fit=(0.0, 1.0, 0.0, 0.15),
+        fit_quality=0.31,
+        bounds=(float("inf"), 1.0, float("inf"), 1.0),
+    )
+    assert d.summary() == (
+        "fault detected at 1.2000 s; unknown fault: no single actuator fault fits the "
+        "residual within the magnitudes its kind admits (best fit: J1-f2 (J1: loss of "
+        "efficiency, K = 1 at the bound), J2-f2 (J2: loss of efficiency, K = 0.15); "
+        "R² = 0.310): a model mismatch, or a fault of another kind?"
+    )
+    data = d.to_dict()
+    assert data["bounds"] == [None, 1.0, None, 1.0]  # JSON has no inf
+    assert Diagnosis.from_dict(data) == d
+
+
+def test_an_isolated_loss_at_k_one_is_a_complete_power_loss():
+    d = Diagnosis(
+        detection_time=1.2,
+        status=Status.ISOLATED,
+        horizon=2.0,
+        labels=LABELS,
+        isolated=(False, False, False, True),
+        magnitude=(0.0, 0.0, 0.0, 1.0),
+        bounds=(float("inf"), 1.0, float("inf"), 1.0),
+    )
+    assert "isolated: J2-f2 (J2: loss of efficiency, K = 1: a complete power loss)" in (d.summary())
+    # Without bounds (a record of an earlier release) nothing is said of them.
+    older = Diagnosis.from_dict({k: v for k, v in d.to_dict().items() if k != "bounds"})
+    assert older.bounds == () and "complete" not in older.summary()

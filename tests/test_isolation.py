@@ -235,3 +235,81 @@ def test_isolability_rejects_malformed_logs(arm_plant):
         isolability((t[::-1], np.zeros((11, 4)), np.zeros((11, 2))), patterns, t_start=0, t_end=1)
     with pytest.raises(ValueError, match="u must be finite"):
         isolability((t, np.zeros((11, 4)), np.full((11, 2), np.nan)), patterns, t_start=0, t_end=1)
+
+
+def test_patterns_carry_the_magnitudes_their_kind_admits(arm_plant):
+    # f2 is a share of the command (eq. 12): K <= 1; f1 a torque: at most the actuator's
+    # effort limit, which the paper's arm does not state.
+    np.testing.assert_array_equal(FaultPatterns(arm_plant).upper_bounds, [np.inf, 1, np.inf, 1])
+    patterns = FaultPatterns(arm_plant).add("J1-f4", lambda x, u: x[..., 2], upper_bound=2.5)
+    assert patterns.upper_bounds[-1] == 2.5
+    assert patterns.subset(["J2-f2", "J1-f4"]).upper_bounds.tolist() == [1.0, 2.5]
+    for bad in (0.0, -1.0, float("nan"), "1"):
+        with pytest.raises(ValueError, match=r"upper_bound must be a number > 0 \(or math.inf\)"):
+            FaultPatterns(arm_plant).add("J1-f4", lambda x, u: x[..., 2], upper_bound=bad)
+
+
+def test_the_ur5_resistance_bounds_are_its_effort_limits():
+    from pydrake.systems.framework import DiagramBuilder
+
+    from robots import add_ur5
+
+    plant = add_ur5(DiagramBuilder())
+    bounds = FaultPatterns(plant).upper_bounds
+    # example-robot-data's ur5_robot.urdf: 150 N m on the three proximal joints, 28 N m on
+    # the wrists; every f2 at 1.
+    np.testing.assert_array_equal(bounds[0::2], [150.0, 150.0, 150.0, 28.0, 28.0, 28.0])
+    np.testing.assert_array_equal(bounds[1::2], np.ones(6))
+
+
+def _increments(rng, n=200, m=4):
+    """Pattern increments of a smooth motion, (n, m)."""
+    return np.diff(np.vstack([np.zeros(m), rng.normal(size=(n, m)).cumsum(0) * 0.01]), axis=0)
+
+
+RULE = dict(correlation_threshold=0.5, significance=0.02, fit_threshold=0.9)
+
+
+def test_a_residual_only_an_impossible_magnitude_explains_ends_unknown_at_the_bound():
+    rng = np.random.default_rng(0)
+    e = _increments(rng)
+    # What a model mismatch looked like on a real arm: a "loss of efficiency" of 530 %.
+    r = 5.3 * e[:, 1] + 0.15 * e[:, 3] + 1e-4 * rng.normal(size=len(e))
+    upper = np.array([np.inf, 1.0, np.inf, 1.0])
+    free = isolate_from_sums(*sums_of(r, e), final=True, noise=1e-8, **RULE)
+    assert free.status == Status.ISOLATED and free.magnitude[1] == pytest.approx(5.3, rel=1e-3)
+    d = isolate_from_sums(*sums_of(r, e), final=True, noise=1e-8, upper=upper, **RULE)
+    assert d.status == Status.UNKNOWN and not d.isolated.any()
+    assert d.best_fit[1] == pytest.approx(1.0, abs=1e-9)  # at its bound, never above
+    assert np.all(d.best_fit >= 0) and np.all(d.best_fit <= upper)
+    assert d.fit_quality == pytest.approx(0.344, abs=0.01)  # 1.0 explains a third of it
+    # While isolating, the live magnitudes are clipped into the set as well.
+    live = isolate_from_sums(*sums_of(r, e), final=False, upper=upper, **RULE)
+    assert live.magnitude[1] == 1.0 and np.all(live.magnitude <= upper)
+
+
+def test_a_complete_power_loss_is_isolated_at_k_one():
+    rng = np.random.default_rng(1)
+    e = _increments(rng)
+    r = 1.0 * e[:, 3] + 1e-4 * rng.normal(size=len(e))
+    upper = np.array([np.inf, 1.0, np.inf, 1.0])
+    d = isolate_from_sums(*sums_of(r, e), final=True, noise=1e-8, upper=upper, **RULE)
+    assert d.status == Status.ISOLATED and d.isolated.tolist() == [False, False, False, True]
+    assert d.magnitude[3] == pytest.approx(1.0, abs=5e-3) and d.magnitude[3] <= 1.0
+
+
+def test_bounded_least_squares_matches_scipy_on_the_samples():
+    from scipy.optimize import lsq_linear
+
+    rng = np.random.default_rng(4)
+    e = _increments(rng, m=3)
+    r = e @ [3.0, -0.5, 0.4] + 1e-3 * rng.normal(size=len(e))
+    upper = np.array([1.0, np.inf, 2.0])
+    _, _, s_rr, _, s_re, gram = sums_of(r, e)
+    k = least_squares_from_sums(gram, s_re, np.ones(3, bool), upper)
+    expected = lsq_linear(e, r, bounds=(np.zeros(3), upper)).x
+    np.testing.assert_allclose(k, expected, atol=1e-7)
+    assert k[0] == pytest.approx(1.0) and k[1] == pytest.approx(0.0, abs=1e-9)
+    k_nn, r2 = nonnegative_fit_from_sums(gram, s_re, s_rr, upper)
+    np.testing.assert_allclose(k_nn, expected, atol=1e-7)
+    assert r2 == pytest.approx(1 - np.sum((r - e @ expected) ** 2) / (r @ r), abs=1e-9)
