@@ -29,7 +29,10 @@ The stream as it comes (:class:`StreamConfig`):
   is fed at the first lost instant (and every 0.5 s across a long gap, so that the
   record stays a log without pauses), so that nothing is integrated over the gap and
   monitoring resumes at the next message — the kernel's invalid-data rule; counted and
-  reported;
+  reported; a message lost now and then (a step of :data:`LOST_STEP` to ``gap`` × h) is
+  counted and integrated across;
+- **the period**: a given ``sample_period`` is checked against the median step of the
+  first ``check_samples`` messages (a ``utime`` not in µs is refused as such);
 - **NaN or inf values**: the kernel's invalid-data rule (the samples are skipped,
   monitoring restarts after them);
 - **a restart** (``utime`` back by more than ``restart_jump``), or a jump forward longer
@@ -73,6 +76,12 @@ WITH_GRAVITY = "commanded+gravity"
 #: Invalid rows across a long gap come at least this often (s): a record's rows are
 #: never more than :data:`~drake_fdi.logs.MAX_SAMPLE_PERIOD` apart.
 FILLER_PERIOD = 0.5
+#: A given sample period more than this factor above the stream's median step is
+#: refused (below, one under median / :data:`LOST_STEP`: every step would be a loss).
+PERIOD_TOLERANCE = 10.0
+#: A step of at least this many periods (and at most ``gap``) lost messages one at a
+#: time: counted, integrated across.
+LOST_STEP = 1.5
 #: The record's files (besides the logs ``log.csv``, ``log-2.csv``, ...).
 RECORD_FILES = ("session.json", "verdicts.jsonl", "diagnosis.json")
 
@@ -85,6 +94,10 @@ class StreamConfig:
         sample_period: the robot's sample period h (s); None: the median step of the
             first ``estimate_samples`` messages (held back until then).
         estimate_samples: how many steps estimate h when ``sample_period`` is None.
+        check_samples: with ``sample_period`` given, how many first steps check it (held
+            back until then): a ``sample_period`` outside (median / :data:`LOST_STEP`,
+            :data:`PERIOD_TOLERANCE` × median] of their steps, or a median outside
+            10 µs–1 s (``utime`` not in µs), is a ValueError.
         gap: a step longer than ``gap`` × h is a drop (messages lost), > 1.
         restart_jump: ``utime`` going back by more than this (s) is a restart of the
             robot (a new run); by less, the message is out of order (discarded).
@@ -102,6 +115,7 @@ class StreamConfig:
 
     sample_period: float | None = None
     estimate_samples: int = 100
+    check_samples: int = 10
     gap: float = 2.0
     restart_jump: float = 1.0
     new_run_after: float = 60.0
@@ -114,7 +128,7 @@ class StreamConfig:
     def validate(self) -> None:
         if self.sample_period is not None:
             self.sample_period = check_finite_positive("sample_period", self.sample_period)
-        for name in ("estimate_samples", "max_batch", "backlog_warning"):
+        for name in ("estimate_samples", "check_samples", "max_batch", "backlog_warning"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
@@ -142,7 +156,10 @@ class StreamStats:
         out_of_order: messages with an earlier ``utime`` (discarded).
         malformed: messages that are not the expected type or joint count (dropped).
         gaps: steps longer than ``gap`` × h.
-        lost: the messages the gaps lost (estimated as step / h − 1, at least 1 each).
+        lost: the messages lost (estimated as step / h − 1, at least 1 each): in the gaps,
+            and in steps of :data:`LOST_STEP` × h up to ``gap`` × h (a message lost now
+            and then: integrated across, no gap).
+        lost_short: of them, the messages lost in such short steps.
         lost_time: the gaps' duration (s).
         restarts: robot restarts (``utime`` back by more than ``restart_jump``).
         new_runs: runs started after a long pause (``utime`` ahead by more than
@@ -160,6 +177,7 @@ class StreamStats:
     malformed: int = 0
     gaps: int = 0
     lost: int = 0
+    lost_short: int = 0
     lost_time: float = 0.0
     restarts: int = 0
     new_runs: int = 0
@@ -177,7 +195,7 @@ class LiveEvent:
     """Something the monitor says: a change of verdict or of the stream.
 
     Attributes:
-        kind: ``"start"``, ``"period"``, ``"verdict"``, ``"gap"``, ``"discarded"``,
+        kind: ``"start"``, ``"period"``, ``"verdict"``, ``"gap"``, ``"lost"``, ``"discarded"``,
             ``"invalid"``,
             ``"restart"``, ``"new_run"``, ``"stale"``, ``"resumed"``, ``"behind"``,
             ``"caught_up"``, ``"malformed"`` or ``"stop"``.
@@ -316,6 +334,8 @@ class LiveMonitor:
         self.record = None if record is None else LiveRecord(record, plant, self)
         self.stats = StreamStats()
         self.period = self.stream.sample_period
+        self.measured_period: float | None = None  # the median step of the first messages
+        self._period_checked = False
         self._queue: list = []
         self._receipts: list[int] = []
         self._codec: StatusCodec | None = None
@@ -586,16 +606,40 @@ class LiveMonitor:
             utime, x, u, receipt = utime[keep], x[keep], u[keep], receipt[keep]
         if not len(utime):
             return 0
-        if self.period is None:
+        if not self._period_checked:
             run.pending.append((utime, x, u, receipt))
             count = sum(len(p[0]) for p in run.pending)
-            if count <= self.stream.estimate_samples:
+            needed = (
+                self.stream.estimate_samples
+                if self.stream.sample_period is None
+                else self.stream.check_samples
+            )
+            if count <= needed:
                 return 0
             utime, x, u, receipt = (np.concatenate(a) for a in zip(*run.pending, strict=True))
             run.pending = []
             steps = np.diff(utime) if run.last is None else np.diff(np.r_[run.last, utime])
-            steps = steps[: self.stream.estimate_samples]  # whatever the batches: the same h
-            self.period = float(np.median(steps)) * 1e-6
+            self._check_period(steps[:needed])  # whatever the batches: the same h
+        return self._feed(run, utime, x, u, receipt)
+
+    def _check_period(self, steps) -> None:
+        """h from the stream's first steps (µs), or the given h checked against them:
+        ValueError for a ``utime`` that is not in µs or a given h more than
+        :data:`PERIOD_TOLERANCE` × off the median step — before anything is fed."""
+        from drake_fdi.logs import MAX_SAMPLE_PERIOD, MIN_SAMPLE_PERIOD
+
+        median = float(np.median(steps)) * 1e-6
+        first = f"the first {len(steps)} messages"
+        if not MIN_SAMPLE_PERIOD <= median <= MAX_SAMPLE_PERIOD:
+            raise ValueError(
+                f"the stream on {self.channel}: utime must be microseconds (a sample every "
+                f"{MIN_SAMPLE_PERIOD * 1e6:g} to {MAX_SAMPLE_PERIOD * 1e6:g} µs); the median "
+                f"step of {first} is {median * 1e6:.6g} utime unit(s)"
+                + (" (is it in milliseconds?)" if median < MIN_SAMPLE_PERIOD else "")
+            )
+        self.measured_period = median
+        if self.period is None:
+            self.period = median
             self._event(
                 "period",
                 f"stream: sample period {self.period * 1e3:.4g} ms (the median step of the "
@@ -603,15 +647,42 @@ class LiveMonitor:
                 None,
                 sample_period=self.period,
             )
-        return self._feed(run, utime, x, u, receipt)
+            self._period_checked = True
+            return
+        low, high = median / LOST_STEP, PERIOD_TOLERANCE * median
+        if not low < self.period <= high:
+            raise ValueError(
+                f"sample_period {self.period:g} s does not fit the stream on {self.channel} "
+                f"(its median step over {first}: {median * 1e3:.4g} ms): it must be in "
+                f"({low * 1e3:.4g} ms, {high * 1e3:.4g} ms] (below, every step would count as "
+                f"lost messages; above, it is more than {PERIOD_TOLERANCE:g} x off); give the "
+                "robot's sample period, or none to measure it"
+            )
+        self._period_checked = True
 
     def _feed(self, run, utime, x, u, receipt) -> int:
         """Gaps filled with invalid rows, then the kernel and the record."""
         h_us = max(1, round(self.period * 1e6))
         prev = np.r_[run.last if run.last is not None else utime[0], utime[:-1]]
         steps = utime - prev
-        gaps = np.flatnonzero(steps > self.stream.gap * h_us)
+        long = steps > self.stream.gap * h_us
+        gaps = np.flatnonzero(long)
         n_messages = len(utime)
+        short = (steps >= LOST_STEP * h_us) & ~long  # lost one (or a few) at a time
+        if short.any():
+            lost = np.maximum(1, np.rint(steps[short] / h_us).astype(np.int64) - 1)
+            k = int(np.flatnonzero(short)[0])
+            self.stats.lost += int(lost.sum())
+            self.stats.lost_short += int(lost.sum())
+            self._event(
+                "lost",
+                f"stream: {int(lost.sum())} message(s) lost one at a time (steps of "
+                f"{self.stream.gap:g} periods or less; {self.stats.lost} lost so far): "
+                "integrated across them, monitoring goes on",
+                (int(prev[k]) - run.origin) * 1e-6,
+                noted=True,
+                lost=int(lost.sum()),
+            )
         invalid_rows = ~_valid_rows(x, u)
         t_invalid = (
             (int(utime[np.argmax(invalid_rows)]) - run.origin) * 1e-6
@@ -715,6 +786,7 @@ class LiveMonitor:
             if self.period is None:
                 steps = np.diff(utime)
                 self.period = float(np.median(steps)) * 1e-6 if len(steps) else 1e-3
+                self._period_checked = True
             self._feed(run, utime, x, u, receipt)
         entry = self._runs[run.index - 1]
         entry.update(

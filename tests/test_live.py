@@ -240,6 +240,85 @@ def test_dropped_messages_feed_an_invalid_sample_and_are_reported(plant, faulty,
     same_verdict(live, analysis_of_record(plant, tmp_path / "rec"))
 
 
+def test_single_lost_messages_are_counted(plant, faulty):
+    """Every 10th message lost, one at a time (steps of exactly 2 periods): 410 of 4097
+    lost, counted (they were not: a step of 2 periods was no gap), integrated across."""
+    _, data = messages(faulty)
+    kept = [m for k, m in enumerate(data[:4097]) if k % 10 != 5]
+    printed = []
+    monitor = monitor_of(plant, stream=StreamConfig(sample_period=1e-3), report=printed.append)
+    feed(monitor, kept)
+    live = monitor.close()
+    stats = monitor.stats
+    assert (stats.lost, stats.lost_short, stats.gaps) == (410, 410, 0)
+    assert stats.samples == 4097 - 410 and live.interruptions == 0
+    lost = [p for p in printed if "lost one at a time" in p]
+    assert lost[0] == (
+        "t = 0.0040 s: stream: 8 message(s) lost one at a time (steps of 2 periods or less; "
+        "8 lost so far): integrated across them, monitoring goes on"
+    )
+    assert len(lost) == 1  # rate-limited (the first batch: 8), all counted
+
+
+def test_a_sample_period_far_from_the_streams_or_a_utime_in_ms_is_refused(plant, faulty):
+    """--period 1e-9, 1e-4 or 10 on a 1 kHz stream made every message a gap (3 995 904
+    "lost") and a faulty stream end "no fault detected"; a utime in ms (steps of 1) was
+    monitored as 4 ms of motion."""
+    _, data = messages(faulty)
+    for period in (1e-9, 1e-4, 5e-4, 10.0):  # 5e-4: every 1 ms step would be 1 lost
+        monitor = monitor_of(plant, stream=StreamConfig(sample_period=period))
+        with pytest.raises(ValueError) as e:
+            feed(monitor, data[:200])
+        assert str(e.value) == (
+            f"sample_period {period:g} s does not fit the stream on PANDA_STATUS (its median "
+            "step over the first 10 messages: 1 ms): it must be in (0.6667 ms, 10 ms] (below, "
+            "every step would count as lost messages; above, it is more than 10 x off); give "
+            "the robot's sample period, or none to measure it"
+        )
+        assert monitor.stats.samples == 0  # nothing monitored
+    in_ms = messages_with_utimes(faulty, np.arange(len(faulty.time)))
+    for stream in (StreamConfig(), StreamConfig(sample_period=1e-3)):
+        monitor = monitor_of(plant, stream=stream)
+        with pytest.raises(ValueError) as e:
+            feed(monitor, in_ms[:200])
+        n = 100 if stream.sample_period is None else 10
+        assert str(e.value) == (
+            "the stream on PANDA_STATUS: utime must be microseconds (a sample every 10 to "
+            f"1e+06 µs); the median step of the first {n} messages is 1 utime unit(s) (is it "
+            "in milliseconds?)"
+        )
+        assert monitor.stats.samples == 0
+    monitor = monitor_of(plant, stream=StreamConfig(sample_period=2e-3))  # 2 x: accepted
+    feed(monitor, data[:200])
+    assert monitor.stats.samples == 200 and monitor.measured_period == 1e-3
+
+
+def test_monitor_period_is_checked_against_the_stream(faulty, tmp_path, capsys):
+    from drake_fdi.cli import main
+
+    log = tmp_path / "arm.lcmlog"
+    lcm = DrakeLcm(f"file://{log}?mode=w")
+    for item in messages(faulty)[1][:200]:
+        lcm.Publish("PANDA_STATUS", item)
+    del lcm
+    argv = ["monitor", "--lcm-url", f"file://{log}", "--out", str(tmp_path / "rec")]
+    assert main([*argv, "--period", "10", "--exit-when-silent", "2"]) == 2
+    err = capsys.readouterr().err
+    assert err == (
+        "drake-fdi: error: --period 10 s does not fit the stream on PANDA_STATUS (its median "
+        "step over the first 10 messages: 1 ms): it must be in (0.6667 ms, 10 ms] (below, "
+        "every step would count as lost messages; above, it is more than 10 x off); give the "
+        "robot's sample period, or none to measure it\n"
+    )
+
+
+def messages_with_utimes(recording, stamps):
+    codec = StatusCodec("panda", recording.num_joints)
+    return codec.encode(
+        stamps, recording.position, recording.velocity, recording.commanded, recording.measured
+    )
+
+
 def test_nan_and_inf_values_follow_the_invalid_data_rule(plant, faulty, tmp_path):
     recording = faulty
     velocity = recording.velocity.copy()

@@ -88,7 +88,8 @@ def add_parser(sub) -> None:
         "--period",
         default=None,
         metavar="H",
-        help="the robot's sample period (s; default: measured)",
+        help="the robot's sample period (s; default: measured; checked against the "
+        "median step of the first 10 messages)",
     )
     p.add_argument(
         "--stale-after", default="0.25", metavar="S", help="silence before stale (s), default 0.25"
@@ -258,8 +259,11 @@ def _monitor(
             if duration is not None and now - start >= duration:
                 reason = f"--duration {duration:g} s"
                 break
-    except ValueError as e:  # the first message does not fit: nothing monitored
-        raise CliError(str(e)) from None
+    except ValueError as e:  # the first messages do not fit: nothing monitored
+        message = str(e)
+        if message.startswith("sample_period"):
+            message = "--period" + message[len("sample_period") :]
+        raise CliError(message) from None
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
