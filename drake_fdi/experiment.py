@@ -78,6 +78,15 @@ class PidGains:
     ki: list[float] = field(default_factory=lambda: [1.0e4, 4.0e3])
     kd: list[float] = field(default_factory=lambda: [600.0, 200.0])
 
+    #: Plausible upper bounds per gain (N m/rad, N m/(rad s), N m s/rad): 10⁴× the
+    #: paper's arm's; larger gains make any robot's loop too stiff to integrate.
+    BOUNDS = {"kp": 1e8, "ki": 1e8, "kd": 1e7}
+
+    def validate(self, where: str = "controller") -> None:
+        """ValueError naming the first gain that is not a finite number in [0, bound]
+        (:attr:`BOUNDS`)."""
+        _check_gains(self, where, "!PidGains")
+
 
 @dataclass
 class InverseDynamicsGains:
@@ -97,6 +106,32 @@ class InverseDynamicsGains:
     kp: list[float] = field(default_factory=lambda: [400.0])
     ki: list[float] = field(default_factory=lambda: [0.0])
     kd: list[float] = field(default_factory=lambda: [40.0])
+
+    #: Plausible upper bounds per gain (1/s², 1/s³, 1/s): a natural frequency √kp of at
+    #: most 1000 rad/s, what a 1 kHz loop can follow, and its critical damping 2√kp.
+    BOUNDS = {"kp": 1e6, "ki": 1e9, "kd": 2e3}
+
+    def validate(self, where: str = "controller") -> None:
+        """ValueError naming the first gain that is not a finite number in [0, bound]
+        (:attr:`BOUNDS`)."""
+        _check_gains(self, where, "!InverseDynamicsGains")
+
+
+def _check_gains(gains, where: str, tag: str) -> None:
+    """ValueError naming the first gain of ``gains`` outside [0, its bound]."""
+    for name, bound in gains.BOUNDS.items():
+        values = getattr(gains, name)
+        values = as_finite_vector(f"{where}.{name}", values if np.ndim(values) else [values])
+        for i, value in enumerate(values):
+            if 0.0 <= value <= bound:
+                continue
+            label = f"{where}.{name}" + (f"[{i}]" if len(values) > 1 else "")
+            why = (
+                "a negative gain pushes the joint away from its reference"
+                if value < 0
+                else "a plausible bound: larger gains make the loop too stiff to simulate"
+            )
+            raise ValueError(f"{label} ({tag}) must be in [0, {bound:g}], got {value:g} ({why})")
 
 
 def _gains(name: str, values, n: int) -> np.ndarray:
@@ -128,6 +163,8 @@ def add_controller(builder, plant, gains, *, trajectory):
     from pydrake.systems.primitives import Demultiplexer
 
     n = plant.num_velocities()
+    if isinstance(gains, InverseDynamicsGains | PidGains):
+        gains.validate("gains")
     if isinstance(gains, InverseDynamicsGains):
         source = builder.AddNamedSystem("reference", TrajectorySource(trajectory, 2))
         controller = builder.AddNamedSystem(
@@ -369,7 +406,13 @@ class ExperimentDiagram:
         """A SimulationError saying when the run stopped and the likely cause."""
         t = simulator.get_context().get_time()
         first = str(error).strip().split(". ")[0].splitlines()[0]
-        if simulator.get_num_steps_taken() == 0:  # not the dynamics: the setup
+        if simulator.get_num_steps_taken() == 0:  # the setup, or stiff from t = 0
+            if "step smaller than minimum" in first:
+                return SimulationError(
+                    f"the simulation could not start ({first}): the dynamics are too stiff "
+                    "from t = 0; likely cause: the controller's gains (controller.kp, ki, "
+                    "kd) or the model's inertias: lower the gains"
+                )
             return SimulationError(f"the simulation could not start: {first}")
         active = [
             f.label(self.metadata["actuator_names"]) for f in self.injector.faults if f.active(t)

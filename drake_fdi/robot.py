@@ -9,10 +9,13 @@ per tracked joint).
       q0: {elbow_joint: 1.4}         # the home pose (by joint name; 0 elsewhere)
 
 Visual and collision geometry is left out (the monitor and the tracking experiment need
-inertias only; meshes need not be found), so are URDF ``<mimic>`` couplings (a continuous
-plant cannot hold constraints: each joint moves on its own) and ``<safety_controller>``
-tags (not supported by Drake). A model without actuators (no URDF ``<transmission>``)
-gets one per tracked joint; a simulation needs one on every tracked joint.
+inertias only; meshes need not be found), so are ``<safety_controller>`` tags (not
+supported by Drake). A URDF ``<mimic>`` coupling cannot be held by a continuous plant: a
+simulation refuses to track a mimicking joint (leave it out of ``joints``: it is welded
+at its ``q0``), a plant for a log's monitor reads it as measured. A link of negative mass
+is refused, naming it. A model without actuators (no URDF ``<transmission>``) gets one
+per tracked joint; a simulation needs one on every tracked joint; the transmissions of
+the joints left out of ``joints`` are dropped.
 This module has no ``from __future__ import annotations``: pydrake's ``yaml_load_typed``
 reads :class:`RobotConfig`'s field types at run time.
 """
@@ -99,6 +102,8 @@ class RobotConfig:
         from dataclasses import replace
 
         self.validate()
+        if self.model.startswith("package://") and not self.model_data:
+            _package_path(self.model)  # refused when loaded, naming the URL
         if self.is_arm or self.model.startswith("package://") or self.model_data:
             return self
         path = Path(self.model)
@@ -115,21 +120,31 @@ class RobotConfig:
         return replace(self, model=str(path), model_data=data)
 
 
+def _package_path(model: str) -> Path:
+    """The file a ``package://`` URL names; ValueError naming ``robot.model`` if the
+    package is unknown or the file is not there."""
+    from pydrake.multibody.parsing import PackageMap
+
+    try:
+        path = Path(PackageMap().ResolveUrl(model))
+    except RuntimeError as e:
+        reason = str(e).splitlines()[0].removeprefix("error: ")
+        found = re.search(r"resolved to '(.*)' which does not exist", reason)
+        if found:
+            reason = f"resolves to {found.group(1)!r}, which does not exist"
+        raise ValueError(f"robot.model {model!r}: {reason}") from None
+    if not path.is_file():
+        raise ValueError(f"robot.model {model!r}: resolves to {str(path)!r}, which is not a file")
+    return path
+
+
 def _model_text(model: str, data: str = "") -> tuple[str, str]:
     """(text, "urdf" | "sdf") of a model file or package:// URL (or of its text
-    ``data``), geometry stripped."""
+    ``data``)."""
     if data:
         kind = "sdf" if model.lower().endswith(".sdf") or "<sdf" in data[:2000] else "urdf"
-        return _strip(data), kind
-    if model.startswith("package://"):
-        from pydrake.multibody.parsing import PackageMap
-
-        try:
-            path = Path(PackageMap().ResolveUrl(model))
-        except RuntimeError as e:
-            raise ValueError(f"robot.model {model!r}: {str(e).splitlines()[0]}") from None
-    else:
-        path = Path(model)
+        return data, kind
+    path = _package_path(model) if model.startswith("package://") else Path(model)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
@@ -137,25 +152,77 @@ def _model_text(model: str, data: str = "") -> tuple[str, str]:
     except UnicodeDecodeError:
         raise ValueError(f"robot.model: {str(path)!r} is not a text URDF/SDF file") from None
     kind = "sdf" if path.suffix.lower() == ".sdf" or "<sdf" in text[:2000] else "urdf"
-    return _strip(text), kind
+    return text, kind
 
 
 def _strip(text: str) -> str:
-    """The model's text without geometry, mimic couplings and safety controllers."""
+    """The model's text without geometry, mimic couplings and safety controllers (the
+    couplings are read first: :func:`_inspect`)."""
     text = re.sub(r"<(visual|collision)\b.*?</\1>", "", text, flags=re.S)
     text = re.sub(r"<(visual|collision)\b[^>]*/>", "", text)
     text = re.sub(r"<safety_controller\b[^>]*/>", "", text)
     return re.sub(r"<mimic\b[^>]*/>", "", text)
 
 
-def _add_model(plant, config: RobotConfig):
+def _inspect(text: str, kind: str, model: str) -> dict[str, str]:
+    """{joint: the joint it mimics} of a model's text (URDF ``<mimic>``); ValueError
+    naming the link of a negative or non-finite mass (Drake would only warn and go on
+    with another inertia). Text that is not XML is left to Drake's parser."""
+    import math
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError:
+        return {}
+    for link in root.iter("link"):
+        mass = link.find("inertial/mass")
+        if mass is None:
+            continue
+        value = mass.get("value") if kind == "urdf" else mass.text
+        try:
+            m = float(value)
+        except (TypeError, ValueError):
+            m = math.nan
+        if not (math.isfinite(m) and m >= 0):
+            raise ValueError(
+                f"robot.model {model!r}: link {link.get('name')!r} has mass {value}; a "
+                "link's mass must be a finite number >= 0 (kg)"
+            )
+    mimics = {}
+    for joint in root.iter("joint"):
+        mimic = joint.find("mimic")
+        if mimic is not None and joint.get("name"):
+            mimics[joint.get("name")] = mimic.get("joint") or mimic.text or "?"
+    return mimics
+
+
+def _drop_transmissions(text: str, keep) -> str:
+    """The URDF ``text`` without the ``<transmission>``s of joints not in ``keep``: a
+    joint left out of ``robot.joints`` gets no actuator (Drake cannot remove one without
+    leaving a hole in the actuators' numbering)."""
+
+    def drop(match):
+        joints = re.findall(r"<joint\s[^>]*name\s*=\s*[\"']([^\"']+)", match.group(0))
+        return match.group(0) if not joints or set(joints) & set(keep) else ""
+
+    return re.sub(r"<transmission\b.*?</transmission>", drop, text, flags=re.S)
+
+
+def _add_model(plant, config: RobotConfig, *, simulated: bool = False):
     """Parses the model into ``plant`` (not finalized): welds the base and the joints not
-    tracked, gives every tracked joint an actuator."""
+    tracked, gives every tracked joint an actuator; with ``simulated``, a tracked joint
+    that mimics another (URDF ``<mimic>``) is refused (a continuous plant cannot hold
+    the coupling: the joint would move on its own)."""
     from pydrake.common.eigen_geometry import AngleAxis
     from pydrake.math import RigidTransform, RotationMatrix
     from pydrake.multibody.parsing import Parser
 
     text, kind = _model_text(config.model, config.model_data)
+    mimics = _inspect(text, kind, config.model)
+    text = _strip(text)
+    if config.joints and kind == "urdf":
+        text = _drop_transmissions(text, config.joints)
     try:
         instances = Parser(plant).AddModelsFromString(text, kind)
     except RuntimeError as e:
@@ -186,6 +253,14 @@ def _add_model(plant, config: RobotConfig):
     if unknown:
         raise ValueError(f"robot.q0: no joint {unknown}; joints: {sorted(movable)}")
     tracked = set(config.joints or movable)
+    coupled = sorted(name for name in tracked if name in mimics)
+    if simulated and coupled:
+        name = coupled[0]
+        raise ValueError(
+            f"robot.joints: joint {name!r} of {config.model!r} mimics {mimics[name]!r} (a "
+            "URDF <mimic>), a coupling a continuous plant cannot hold: it would move and be "
+            "actuated on its own; leave it out of robot.joints (it is then welded at its q0)"
+        )
     for name, joint in movable.items():
         if name in tracked:
             continue
@@ -197,7 +272,11 @@ def _add_model(plant, config: RobotConfig):
         parent, child = joint.frame_on_parent(), joint.frame_on_child()
         for index in plant.GetJointActuatorIndices():
             if plant.get_joint_actuator(index).joint().index() == joint.index():
-                plant.RemoveJointActuator(plant.get_joint_actuator(index))
+                raise ValueError(
+                    f"robot.joints: {config.model!r} gives joint {name!r} an actuator, and "
+                    "only a URDF's <transmission>s can be left out; track the joint "
+                    "(robot.joints) or remove its actuator from the model"
+                )
         plant.RemoveJoint(joint)
         plant.WeldFrames(parent, child, pose)
     if not plant.num_actuators():  # a model without transmissions: one per tracked joint
@@ -258,7 +337,7 @@ def add_robot(builder, config: RobotConfig, *, scene_graph: bool = True, time_st
         plant, _ = AddMultibodyPlantSceneGraph(builder, time_step)
     else:
         plant = builder.AddSystem(MultibodyPlant(time_step))
-    _add_model(plant, config)
+    _add_model(plant, config, simulated=True)
     plant.Finalize()
     check_robot_plant(plant)
     return plant

@@ -36,7 +36,7 @@ from pathlib import Path
 from pydrake.common.yaml import yaml_dump_typed
 from pydrake.systems.analysis import SimulatorConfig
 
-from drake_fdi._validation import as_finite_vector, check_finite, check_range
+from drake_fdi._validation import check_finite, check_range
 from drake_fdi._yaml import loads_typed, read_text
 from drake_fdi.arm import PAPER_DURATION
 from drake_fdi.excitation import ExcitationConfig
@@ -231,8 +231,12 @@ class Scenario:
         if self.trajectory is not None:
             self.trajectory.validate()
         if self.controller is not None:
-            for name in ("kp", "ki", "kd"):
-                as_finite_vector(f"controller.{name}", getattr(self.controller, name))
+            if not isinstance(self.controller, PidGains | InverseDynamicsGains):
+                raise ValueError(
+                    "controller must be !PidGains or !InverseDynamicsGains, got "
+                    f"{type(self.controller).__name__}"
+                )
+            self.controller.validate("controller")
         if not isinstance(self.faults, list):
             raise ValueError(f"faults must be a list of tagged faults, got {self.faults!r}")
         for i, fault in enumerate(self.faults):
@@ -325,9 +329,51 @@ def loads_scenario(text: str, *, directory=None, what: str = "scenario") -> Scen
         what: what the errors start with (:func:`load_scenario` gives the file).
     """
     directory = Path.cwd() if directory is None else Path(directory)
+    check_scenario_tree(text, what)
     return loads_typed(
         Scenario, text, what, prepare=lambda scenario: resolve_paths(scenario, directory)
     )
+
+
+def check_scenario_tree(text, what: str = "scenario", where: str = "") -> None:
+    """ValueError naming the first field of a Scenario's YAML ``text`` (or parsed tree)
+    whose value has the wrong shape (``faults: 3``, ``q0: [1.0, 2.0]``), before Drake's
+    loader turns it into its own words; text that is not YAML is left to that loader.
+
+    Args:
+        text: the Scenario's YAML text, or its tree as
+            :func:`drake_fdi.campaign._yaml.read_tree` gives it.
+        what: what the error starts with (the file).
+        where: the Scenario's place in its file (``"base"`` in a campaign); empty: the
+            top level.
+    """
+    from drake_fdi.campaign._yaml import check_types, read_tree
+
+    if isinstance(text, str):
+        try:
+            tree = read_tree(text)
+        except ValueError:
+            return  # loads_typed says where the text is not YAML
+    else:
+        tree = text
+    if not isinstance(tree, dict):
+        return
+    prefix = f"{where}." if where else ""
+    robot = tree.get("robot")
+    if isinstance(robot, dict) and "q0" in robot and not isinstance(robot["q0"], dict):
+        raise ValueError(
+            f"{what}: {prefix}robot.q0 must map joint names to positions "
+            f"({{elbow_joint: 1.4}}; joints not named: 0), got {robot['q0']!r}"
+        )
+    if "faults" in tree and not isinstance(tree["faults"], list):
+        raise ValueError(
+            f"{what}: {prefix}faults must be a list of tagged faults (- !LossOfEfficiency "
+            f"{{actuator: 1, fraction: 0.1, start: 5.0}}), got {tree['faults']!r}"
+        )
+    try:
+        check_types(Scenario, tree, where)
+    except ValueError as e:
+        raise ValueError(f"{what}: {e}") from None
 
 
 def resolve_paths(scenario: Scenario, directory) -> Scenario:

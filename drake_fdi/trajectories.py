@@ -43,7 +43,10 @@ class Waypoints:
     Args:
         times: increasing times (s), the first 0.
         positions: one row per time, one value per tracked joint (in the plant's
-            position order).
+            position order). Each segment's speed must stay within the joint's velocity
+            limit (the model's; 50 rad/s or m/s where it states none) and its
+            acceleration within 1000 rad/s² or m/s² (plausible bounds): the reference
+            is refused naming the waypoint otherwise.
     """
 
     times: list[float] = field(default_factory=list)
@@ -102,9 +105,11 @@ def reference(spec, plant, q0=None):
                 f"trajectory.positions rows must have one value per joint ({n}), got {q.shape[1]}"
             )
         _check_limits(plant, q, "trajectory.positions")
-        return PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
+        path = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
             np.asarray(spec.times, dtype=float), q.T, np.zeros(n), np.zeros(n)
         )
+        _check_rates(plant, path, spec.times)
+        return path
     from drake_fdi.excitation import ExcitationConfig
 
     if isinstance(spec, ExcitationConfig):
@@ -137,6 +142,58 @@ def _excitation(plant, config, q0):
     if key not in _DESIGNS:
         _DESIGNS[key] = design_excitation(plant, config, q0=q0)
     return _DESIGNS[key].trajectory()
+
+
+#: Plausible bounds on a waypoint path's speed and acceleration where the model states
+#: no velocity limit (rad/s or m/s, rad/s² or m/s²): industrial arms reach ~3-6 rad/s
+#: and tens of rad/s²; a path past them is a typo (a jump between two close times).
+PLAUSIBLE_SPEED = 50.0
+PLAUSIBLE_ACCELERATION = 1000.0
+
+
+def _check_rates(plant, path, times) -> None:
+    """ValueError naming the waypoint a segment of ``path`` reaches at a speed above the
+    joint's velocity limit (the model's, or :data:`PLAUSIBLE_SPEED` where it states
+    none), or at an acceleration above :data:`PLAUSIBLE_ACCELERATION`."""
+    names = plant.GetPositionNames(add_model_instance_prefix=False, always_add_suffix=False)
+    limits = np.minimum(
+        np.abs(plant.GetVelocityLowerLimits()), np.abs(plant.GetVelocityUpperLimits())
+    )
+    stated = np.isfinite(limits) & (limits > 0)
+    limits = np.where(stated, limits, PLAUSIBLE_SPEED)
+    unit = ["rad"] * plant.num_positions()
+    for index in plant.GetJointIndices():
+        joint = plant.get_joint(index)
+        if joint.num_positions() == 1 and joint.type_name() == "prismatic":
+            unit[joint.position_start()] = "m"
+    velocity, acceleration = path.derivative(1), path.derivative(2)
+    for i in range(len(times) - 1):
+        t = np.linspace(times[i], times[i + 1], 33)
+        v = np.abs(np.column_stack([velocity.value(x).ravel() for x in t]))
+        a = np.abs(np.column_stack([acceleration.value(x).ravel() for x in t]))
+        where = f"trajectory: waypoint {i + 1} (t = {times[i + 1]:g} s)"
+        fast = np.flatnonzero(v.max(axis=1) > limits * (1 + 1e-9))
+        if fast.size:
+            j = fast[0]
+            u = f"{unit[j]}/s"
+            bound = (
+                f"its velocity limit {limits[j]:g} {u} (the model's)"
+                if stated[j]
+                else f"{PLAUSIBLE_SPEED:g} {u}, a plausible bound (the model states no limit)"
+            )
+            raise ValueError(
+                f"{where} needs joint {names[j]!r} at {v[j].max():.3g} {u} on the way from "
+                f"waypoint {i}, above {bound}: move the waypoint or give more time"
+            )
+        fast = np.flatnonzero(a.max(axis=1) > PLAUSIBLE_ACCELERATION)
+        if fast.size:
+            j = fast[0]
+            raise ValueError(
+                f"{where} needs joint {names[j]!r} to accelerate at {a[j].max():.3g} "
+                f"{unit[j]}/s² on the way from waypoint {i}, above "
+                f"{PLAUSIBLE_ACCELERATION:g} {unit[j]}/s², a plausible bound: move the "
+                "waypoint or give more time"
+            )
 
 
 def _check_limits(plant, q, name) -> None:

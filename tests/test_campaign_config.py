@@ -92,6 +92,14 @@ def test_yaml_errors_name_the_file_line_or_field(tmp_path):
         "campaign: base.faults[0]: unknown tag !Jammed; expected one of "
         "['IncreasedResistance', 'LockedJoint', 'LossOfEfficiency', 'Vibration']"
     )
+    assert refused(BASE + "  faults: 3\n") == (
+        "campaign: base.faults must be a list of tagged faults (- !LossOfEfficiency "
+        "{actuator: 1, fraction: 0.1, start: 5.0}), got 3"
+    )
+    assert refused(BASE + "  robot: {q0: [1.0, 2.0]}\n") == (
+        "campaign: base.robot.q0 must map joint names to positions ({elbow_joint: 1.4}; "
+        "joints not named: 0), got [1.0, 2.0]"
+    )
     assert refused("nonsense: 1\n").startswith(
         "campaign: unknown field(s) ['nonsense']; expected some of ['actuators', 'base',"
     )

@@ -49,7 +49,7 @@ def test_yaml_round_trip_gives_the_identical_run():
     first, second = simulate_scenario(scenario), simulate_scenario(again)
     for name in first.names:
         assert np.array_equal(first[name], second[name], equal_nan=True), name
-    with pytest.raises(ValueError, match="The fields \\['nonsense'\\] were unknown"):
+    with pytest.raises(ValueError, match=r"unknown field\(s\) \['nonsense'\]; expected some of"):
         loads_scenario("nonsense: 1\n")
     with pytest.raises(ValueError, match=r"position_noise must be in \[0, 1\]"):
         loads_scenario("sensing: {position_noise: 5.0}\n")
@@ -182,7 +182,44 @@ def test_sensing_aligns_the_integrator_with_the_sensors():
             "simulator: {integration_scheme: bogus}\n",
             r"simulator.integration_scheme must be one of \[",
         ),
-        ("faults: 3\n", r"scenario: "),
+        (
+            "faults: 3\n",
+            r"^scenario: faults must be a list of tagged faults \(- !LossOfEfficiency "
+            r"\{actuator: 1, fraction: 0.1, start: 5.0\}\), got 3$",
+        ),
+        (
+            "robot: {q0: [1.0, 2.0]}\n",
+            r"^scenario: robot.q0 must map joint names to positions \(\{elbow_joint: 1.4\}; "
+            r"joints not named: 0\), got \[1.0, 2.0\]$",
+        ),
+        (
+            "controller: !PidGains {kp: [-1.0, 1.0], ki: [0.0], kd: [1.0]}\n",
+            r"^scenario: controller.kp\[0\] \(!PidGains\) must be in \[0, 1e\+08\], got -1 "
+            r"\(a negative gain pushes the joint away from its reference\)$",
+        ),
+        (
+            "controller: !InverseDynamicsGains {kd: [-40.0]}\n",
+            r"^scenario: controller.kd \(!InverseDynamicsGains\) must be in \[0, 2000\], got "
+            r"-40 \(a negative",
+        ),
+        (
+            "controller: !InverseDynamicsGains {ki: [-1.0]}\n",
+            r"^scenario: controller.ki \(!InverseDynamicsGains\) must be in \[0, 1e\+09\]",
+        ),
+        (
+            "controller: !PidGains {kp: [1e12], ki: [0.0], kd: [1e12]}\n",
+            r"^scenario: controller.kp \(!PidGains\) must be in \[0, 1e\+08\], got 1e\+12 "
+            r"\(a plausible bound: larger gains make the loop too stiff to simulate\)$",
+        ),
+        (
+            "robot: {model: package://drake/nowhere.urdf}\n",
+            r"^scenario: robot.model 'package://drake/nowhere.urdf': resolves to '.*nowhere"
+            r".urdf', which does not exist$",
+        ),
+        (
+            "robot: {model: package://nopkg/x.urdf}\n",
+            r"^scenario: robot.model 'package://nopkg/x.urdf': URI .* unknown package 'nopkg'$",
+        ),
         ("[1, 2]\n", r"expected a mapping of fields, got list"),
         ("duration: [\n", r"line \d+: not valid YAML"),
         ("\x00\x01binary", r"not a YAML text \(a NUL byte"),
@@ -193,7 +230,7 @@ def test_sensing_aligns_the_integrator_with_the_sensors():
             r"trajectory: a robot other than the paper's arm needs",
         ),
         ("robot: {model: nowhere.urdf}\n", r"robot.model: cannot read '.*nowhere.urdf': No such"),
-        ("monitored: maybe\n", r"scenario: "),
+        ("monitored: maybe\n", r"^scenario: monitored must be true or false, got 'maybe'$"),
     ],
 )
 def test_a_scenario_is_refused_before_it_runs_naming_the_field(text, message):
@@ -229,6 +266,104 @@ def test_robots_the_method_does_not_apply_to_are_refused_at_build(tmp_path):
     for robot, message in cases:
         with pytest.raises(ValueError, match=message):
             scenario_diagram(Scenario(duration=1.0, robot=robot, trajectory=line))
+
+
+def test_a_waypoint_jump_faster_than_the_joint_can_move_is_refused_naming_it():
+    arm = (
+        "trajectory: !Waypoints {times: [0, 0.001, 2.0], positions: [[-1.57, 0], [2.83, 0], "
+        "[2.83, 0]]}\nduration: 2.0\n"
+    )
+    with pytest.raises(ValueError) as e:
+        scenario_diagram(loads_scenario(arm))
+    assert str(e.value) == (
+        "trajectory: waypoint 1 (t = 0.001 s) needs joint 'J1' at 6.6e+03 rad/s on the way "
+        "from waypoint 0, above 50 rad/s, a plausible bound (the model states no limit): "
+        "move the waypoint or give more time"
+    )
+    ur5 = RobotConfig(model=str(find_robot_file(UR5_URDF)))
+    fast = Waypoints(times=[0.0, 0.5], positions=[[0.0] * 6, [0.0, 0.0, 2.0, 0.0, 0.0, 0.0]])
+    with pytest.raises(ValueError) as e:  # rest to rest, 2 rad in 0.5 s: 6 rad/s at most
+        scenario_diagram(Scenario(duration=2.0, robot=ur5, trajectory=fast))
+    assert str(e.value) == (
+        "trajectory: waypoint 1 (t = 0.5 s) needs joint 'elbow_joint' at 6 rad/s on the way "
+        "from waypoint 0, above its velocity limit 3.15 rad/s (the model's): move the waypoint "
+        "or give more time"
+    )
+    jerky = Waypoints(times=[0.0, 0.05, 1.0], positions=[[0.0, 0.0], [1.0, 0.0], [1.0, 0.0]])
+    with pytest.raises(
+        ValueError,
+        match=r"^trajectory: waypoint 1 \(t = 0.05 s\) needs joint "
+        r"'J1' to accelerate at .* rad/s² on the way from waypoint 0, above "
+        r"1000 rad/s², a plausible bound",
+    ):
+        scenario_diagram(Scenario(duration=1.0, trajectory=jerky))
+    slow = Waypoints(times=[0.0, 2.0], positions=[[-1.57, 0.0], [-1.0, 0.5]])
+    scenario_diagram(Scenario(duration=2.0, trajectory=slow))  # a plausible motion builds
+
+
+def test_urdf_joints_a_simulation_cannot_hold_are_refused_naming_them(tmp_path):
+    inertial = (
+        '<inertial><mass value="{m}"/><inertia ixx="0.1" iyy="0.1" izz="0.1" '
+        'ixy="0" ixz="0" iyz="0"/></inertial>'
+    )
+    joint = (
+        '<joint name="{name}" type="revolute"><parent link="{parent}"/><child '
+        'link="{child}"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="10" '
+        'velocity="5"/>{extra}</joint>'
+    )
+
+    def urdf(mass2=1.0, mimic=""):
+        return (
+            '<robot name="r"><link name="base"/>'
+            f'<link name="l1">{inertial.format(m=1.0)}</link>'
+            f'<link name="l2">{inertial.format(m=mass2)}</link>'
+            + joint.format(name="j1", parent="base", child="l1", extra="")
+            + joint.format(name="j2", parent="l1", child="l2", extra=mimic)
+            + "</robot>"
+        )
+
+    two = Waypoints(times=[0.0, 1.0], positions=[[0.0, 0.0], [0.1, 0.1]])
+    one = Waypoints(times=[0.0, 1.0], positions=[[0.0], [0.1]])
+    (tmp_path / "mimic.urdf").write_text(urdf(mimic='<mimic joint="j1" multiplier="1"/>'))
+    mimic = str(tmp_path / "mimic.urdf")
+    with pytest.raises(ValueError) as e:
+        scenario_diagram(Scenario(duration=1.0, robot=RobotConfig(model=mimic), trajectory=two))
+    assert str(e.value) == (
+        f"robot.joints: joint 'j2' of {mimic!r} mimics 'j1' (a URDF <mimic>), a coupling a "
+        "continuous plant cannot hold: it would move and be actuated on its own; leave it out "
+        "of robot.joints (it is then welded at its q0)"
+    )
+    left_out = RobotConfig(model=mimic, joints=["j1"])  # handled: the mimic joint welded
+    assert scenario_diagram(Scenario(duration=1.0, robot=left_out, trajectory=one)).plant
+    from drake_fdi.robot import robot_plant
+
+    assert robot_plant(RobotConfig(model=mimic)).num_velocities() == 2  # a log measures it
+    (tmp_path / "heavy.urdf").write_text(urdf(mass2=-5.0))
+    heavy = str(tmp_path / "heavy.urdf")
+    for build in (
+        lambda: robot_plant(RobotConfig(model=heavy)),
+        lambda: scenario_diagram(
+            Scenario(duration=1.0, robot=RobotConfig(model=heavy), trajectory=two)
+        ),
+    ):
+        with pytest.raises(ValueError) as e:
+            build()
+        assert str(e.value) == (
+            f"robot.model {heavy!r}: link 'l2' has mass -5.0; a link's mass must be a finite "
+            "number >= 0 (kg)"
+        )
+
+
+def test_a_robot_tracking_some_of_its_joints_builds_with_their_actuators():
+    ur5 = RobotConfig(model=str(find_robot_file(UR5_URDF)), joints=["elbow_joint"])
+    one = Waypoints(times=[0.0, 1.0], positions=[[0.0], [0.1]])
+    handles = scenario_diagram(Scenario(duration=1.0, robot=ur5, trajectory=one))
+    assert handles.metadata["actuator_names"] == ["elbow_joint"]
+    acrobot = RobotConfig(
+        model="package://drake/examples/acrobot/Acrobot.urdf", joints=["shoulder"]
+    )  # its one transmission is the elbow's: the shoulder gets an actuator of its own
+    handles = scenario_diagram(Scenario(duration=1.0, robot=acrobot, trajectory=one))
+    assert handles.metadata["actuator_names"] == ["shoulder"]
 
 
 def test_gains_and_trajectories_of_the_wrong_size_name_the_field():

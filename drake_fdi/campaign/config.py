@@ -23,7 +23,7 @@ from drake_fdi.campaign._yaml import check_types, read_tree
 from drake_fdi.campaign.cost import RunCost
 from drake_fdi.excitation import ExcitationConfig
 from drake_fdi.faults import SIZE_FIELDS, make_fault
-from drake_fdi.scenario import Scenario, resolve_paths
+from drake_fdi.scenario import Scenario, check_scenario_tree, resolve_paths
 from drake_fdi.trajectories import PaperTrajectory, Waypoints
 
 __all__ = [
@@ -452,6 +452,8 @@ def _parse_campaign(text: str, *, base_directory: str = "", source: str = "campa
                 "it is empty; expected a mapping of fields (drake-fdi campaign --print-config "
                 "writes an example)"
             )
+        if isinstance(tree, dict) and "base" in tree:
+            check_scenario_tree(tree["base"], "campaign", "base")
         check_types(CampaignConfig, tree)
         directory = Path(base_directory) if base_directory else Path.cwd()
         config = loads_typed(
