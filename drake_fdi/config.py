@@ -300,6 +300,10 @@ DEFAULT_MONITOR_SAMPLE_PERIOD = 1.0 / 1024.0
 DEFAULT_BATCH_PERIOD = 1.0 / 16.0
 
 
+#: What ``MonitorConfig.model_band`` may choose.
+MODEL_BANDS = ("auto", "on", "off")
+
+
 @dataclass
 class MonitorConfig:
     """Options of the whole energy monitor; it composes the blocks' own configs.
@@ -350,6 +354,12 @@ class MonitorConfig:
             covers (commissioning sets it to the largest s on its calibration runs);
             with it, :attr:`~drake_fdi.diagnosis.Diagnosis.extrapolation` reports a run's
             largest s/s₀.
+        model_band: when the model-error band applies (with a model that carries an
+            uncertainty and z > 0): ``"auto"`` (default) when ``model_error_covered``
+            > 0, i.e. a calibration or commissioning says what the floor covers — a
+            constant floor alone stays constant; ``"on"`` always (s₀ =
+            ``model_error_covered``, 0 included: the whole predicted error on top of
+            the floor); ``"off"`` never.
         supplied_energy: the sampled monitor's ∫q̇ᵀ(Bu − τ_F − Dq̇) in a simulation:
             ``"continuous"`` (default: a continuous state integrated by the simulator,
             exact to its accuracy, at one C++ evaluation per derivative evaluation) or
@@ -376,11 +386,13 @@ class MonitorConfig:
     supplied_energy: str = "continuous"
     model_error_sigmas: float = 3.0
     model_error_covered: float = 0.0
+    model_band: str = "auto"
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
         check_choice("implementation", self.implementation, IMPLEMENTATIONS)
         check_choice("supplied_energy", self.supplied_energy, ("samples", "continuous"))
+        check_choice("model_band", self.model_band, MODEL_BANDS)
         self.sample_period = check_range(
             "sample_period",
             self.sample_period,

@@ -1502,9 +1502,14 @@ class _ModelBand:
 
     @classmethod
     def of(cls, kernel, model, config) -> _ModelBand | None:
-        """The band of ``model``'s uncertainty, or None (no uncertainty, or z = 0)."""
+        """The band of ``model``'s uncertainty, or None: no uncertainty, z = 0,
+        ``model_band`` ``"off"``, or ``"auto"`` without an s₀ (a constant floor)."""
         uncertainty = getattr(model, "uncertainty", None)
         if uncertainty is None or not config.model_error_sigmas > 0:
+            return None
+        if config.model_band == "off" or (
+            config.model_band == "auto" and not config.model_error_covered > 0
+        ):
             return None
         from drake_fdi.regressor import EnergyRegressor
 

@@ -160,6 +160,10 @@ def analyze_log(
         "faults": [],
         "invalid_stretches": invalid_stretches(t, x, u),
         "diagnosis": diagnosis.to_dict(),
+        # the model-error band (MonitorConfig.model_band): None when it did not apply
+        "model_band": None
+        if kernel.band is None
+        else {"sigmas": kernel.band.sigmas, "covered": kernel.band.covered},
     }
     if kernel.observe:
         metadata["observer_diagnosis"] = kernel.observer_diagnosis(run.state).to_dict()

@@ -181,8 +181,28 @@ def test_identify_then_analyze_on_the_command_line(tmp_path, capsys):
     assert lines[-1] == last
     assert any(
         line.startswith(f"threshold: --threshold {tmp_path / 'cal.json'}: th = 1.5")
+        and "; model band: 3 x max(0, s - s0), s0 = " in line
         for line in lines
     )
+    # A constant --threshold is constant, with an identified model too: no model band
+    # unless asked, and the line says so; --model-band on adds z·s over s0 = 0.
+    th = drake_fdi.ThresholdCalibration.load(tmp_path / "cal.json").floor
+    for band, name in (("auto", "constant"), ("on", "banded")):
+        out = str(tmp_path / name)
+        argv2 = [*argv, "--threshold", f"{th:.6g}", "--model-band", band, "--out", out]
+        assert main(argv2) == 0
+        lines = capsys.readouterr().out.splitlines()
+        trace = drake_fdi.SimulationResult.load(tmp_path / name / "analysis.npz")["threshold"]
+        if band == "auto":
+            assert np.ptp(trace[np.isfinite(trace)]) == 0.0
+            assert lines[-2] == (
+                f"threshold: th = {float(f'{th:.6g}'):g} J (constant, --threshold); model "
+                "band: off (no calibration says what the floor covers; --model-band on adds it)"
+            )
+        else:
+            finite = trace[np.isfinite(trace)]
+            assert finite.min() == pytest.approx(th, rel=1e-5) and finite.max() > 1.01 * th
+            assert "; model band: 3 x max(0, s - s0), s0 = 0 J; th ran " in lines[-2]
 
 
 @pytest.mark.parametrize(

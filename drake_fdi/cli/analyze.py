@@ -9,8 +9,11 @@ from drake_fdi.cli._common import CliError, command_line, number, output_folder,
 from drake_fdi.cli._logs import (
     LOG_HELP,
     add_log_arguments,
+    check_bag_flags,
+    check_log_path,
     describe_log,
     friction_model,
+    input_files,
     load_model,
     log_error,
     read_log,
@@ -74,6 +77,15 @@ def add_parser(sub) -> None:
         "--horizon", default=None, metavar="T_F", help="isolation horizon (s), default 2"
     )
     analyze.add_argument(
+        "--model-band",
+        default="auto",
+        choices=("auto", "on", "off"),
+        help="the identified model's error band on top of the threshold: auto (default) "
+        "when the calibration says what the floor covers (--calibrate, or a calibration "
+        "file with model_error_covered): a constant --threshold stays constant; on: "
+        "always; off: never",
+    )
+    analyze.add_argument(
         "--skip-invalid",
         action="store_true",
         help="skip NaN/inf stretches (reported) instead of refusing the log",
@@ -99,11 +111,14 @@ def run(args) -> None:
         ("--model", args.model),
         ("--calibrate", args.calibrate),
     ):
-        if value is not None and not Path(value).is_file():
+        if value is not None and flag != "--model":
+            check_log_path(flag, value)  # a file, or a ROS 2 bag's folder
+        elif value is not None and not Path(value).is_file():
             raise CliError(f"{flag} {value!r} is not a file")
+    check_bag_flags(args, [args.log, args.calibrate])
     folder = output_folder(
         args.out,
-        inputs=[v for v in (args.log, args.model, args.calibrate) if v]
+        inputs=[f for v in (args.log, args.model, args.calibrate) if v for f in input_files(v)]
         + ([args.threshold] if not isinstance(threshold, float | None) else []),
         outputs=OUTPUTS,
     )
@@ -121,6 +136,7 @@ def run(args) -> None:
 
 def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
     from drake_fdi.calibration import ThresholdCalibration, calibrate_threshold
+    from drake_fdi.config import MonitorConfig
     from drake_fdi.isolation import IsolatorConfig
     from drake_fdi.model import EnergyModel
     from drake_fdi.offline import analyze_log
@@ -174,6 +190,7 @@ def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
             threshold=threshold,
             isolator=isolator,
             invalid="skip" if args.skip_invalid else "raise",
+            config=MonitorConfig(model_band=args.model_band),
         )
     except ValueError as e:
         raise log_error("LOG", args.log, e) from None
@@ -189,7 +206,7 @@ def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
         f"{', '.join(str(folder.path / w) for w in written)}"
         + (f"; not written: {', '.join(skipped)}" if skipped else "")
     )
-    print(band)
+    print(band + _model_band(result, model, args.model_band))
     print(result.diagnosis.summary())
 
 
@@ -207,6 +224,29 @@ def _threshold(text):
         except ValueError as e:
             raise CliError(f"--threshold {text!r}: {e}") from None
     return number("--threshold", text, low=0)
+
+
+def _model_band(result, model, mode) -> str:
+    """What the threshold line adds about the model-error band: whether it applied, and
+    the range the threshold then ran over."""
+    if getattr(model, "uncertainty", None) is None:
+        return ""
+    band = result.metadata.get("model_band")
+    if band is None:
+        why = "--model-band off" if mode == "off" else "no calibration says what the floor covers"
+        return f"; model band: off ({why}; --model-band on adds it)"
+    import numpy as np
+
+    th = np.asarray(result.data["threshold"], dtype=float)
+    th = th[np.isfinite(th)]
+    spread = (
+        f"; th ran {th.min():.4g}-{th.max():.4g} J (median {np.median(th):.4g} J)"
+        if len(th)
+        else ""
+    )
+    return (
+        f"; model band: {band['sigmas']:g} x max(0, s - s0), s0 = {band['covered']:.4g} J" + spread
+    )
 
 
 def _calibrated_band(calibration, path) -> str:
