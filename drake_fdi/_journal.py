@@ -1,5 +1,6 @@
 """Files written as they come (the live monitor's record): whole lines appended with one
-``os.write`` each, fsynced every second by a background thread.
+``os.write`` each, fsynced every second by a background thread. A write the file system
+does not take whole (a full disk) is truncated back to the last whole line and raises.
 
 A process killed (``kill -9``) leaves every line it wrote, whole: a write of a regular
 file completes before a signal is delivered, and lines are only ever written whole. What
@@ -61,20 +62,36 @@ class Syncer:
 
 
 class _Appender:
-    """An append-only file written by whole chunks."""
+    """An append-only file written by chunks of whole lines: of a chunk the file system
+    does not take whole (a full disk, a file size limit), the whole lines it took stay
+    and the torn one is cut off again (the file always ends with a whole line), and the
+    OSError is raised."""
 
     def __init__(self, path: Path, syncer: Syncer | None):
         self.path = Path(path)
         self.fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, 0o644)
+        self.size = 0  # the bytes of whole chunks written
         self.syncer = syncer
         if syncer is not None:
             syncer.add(self.fd)
 
     def write(self, data: bytes) -> None:
         view = memoryview(data)
-        while view:  # a regular file takes it at once; loop for the rare partial write
-            written = os.write(self.fd, view)
-            view = view[written:]
+        taken = 0
+        try:
+            while view:  # a regular file takes it at once; loop for a partial write
+                written = os.write(self.fd, view)
+                view = view[written:]
+                taken += written
+        except OSError:
+            # a full disk takes part of a chunk, then refuses the rest: keep the whole
+            # lines it took, cut the torn one off
+            whole = bytes(data[:taken]).rfind(b"\n") + 1
+            with contextlib.suppress(OSError):
+                os.ftruncate(self.fd, self.size + whole)
+                self.size += whole
+            raise
+        self.size += len(data)
 
     def close(self) -> None:
         if self.fd < 0:
@@ -83,7 +100,8 @@ class _Appender:
             self.syncer.remove(self.fd)
         with contextlib.suppress(OSError):
             os.fsync(self.fd)
-        os.close(self.fd)
+        with contextlib.suppress(OSError):  # a file system that reports errors at close
+            os.close(self.fd)
         self.fd = -1
 
 
@@ -104,7 +122,13 @@ class CsvJournal(_Appender):
         self._pending: list[str] = []
         self._last_write = time.monotonic()
         self.rows = 0
-        self.write((",".join(header) + "\n").encode())
+        try:
+            self.write((",".join(header) + "\n").encode())
+        except OSError:  # not even the header: no file rather than an empty one
+            self.close()
+            with contextlib.suppress(OSError):
+                os.unlink(self.path)
+            raise
 
     def append(self, rows: np.ndarray) -> None:
         """Rows (N, width) of numbers; written within ``write_period``. Each float is
@@ -119,15 +143,18 @@ class CsvJournal(_Appender):
             self.flush()
 
     def flush(self) -> None:
-        if self._pending:
-            self.write("".join(self._pending).encode())
-            self._pending.clear()
+        """Writes the rows waiting (whole lines, or none of them: an OSError)."""
+        pending, self._pending = self._pending, []
         self._last_write = time.monotonic()
+        if pending:
+            self.write("".join(pending).encode())
 
     def close(self) -> None:
-        if self.fd >= 0:
-            self.flush()
-        super().close()
+        try:
+            if self.fd >= 0:
+                self.flush()
+        finally:
+            super().close()
 
 
 class JsonLinesJournal(_Appender):
@@ -146,11 +173,8 @@ def _plain(value):
 
 
 def write_atomic(path, text: str) -> None:
-    """Writes ``path`` whole or not at all (a temporary file, fsynced, renamed)."""
-    path = Path(path)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(temporary, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(temporary, path)
+    """Writes ``path`` whole or not at all (a temporary file, fsynced, renamed; removed
+    again when the write fails): :func:`drake_fdi._outputs.write_atomically`."""
+    from drake_fdi._outputs import write_atomically
+
+    write_atomically(path, text)

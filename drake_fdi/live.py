@@ -47,8 +47,11 @@ The stream as it comes (:class:`StreamConfig`):
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import math
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -1036,7 +1039,9 @@ class LiveRecord:
       the stream's statistics (written whole).
 
     A ``kill -9`` loses at most the last 0.25 s of samples (a power loss up to 1 s
-    more); every line in the files is whole.
+    more); every line in the files is whole, also on a full disk: then the record stops
+    (:attr:`failure`, said once on stderr by :attr:`warn`), the monitor goes on, and
+    :meth:`close` still tries ``session.json`` and ``diagnosis.json``.
     """
 
     def __init__(self, folder, plant, monitor: LiveMonitor):
@@ -1057,12 +1062,15 @@ class LiveRecord:
                     f"record {str(self.path)!r} already holds a monitor record ({held[0]}); "
                     "choose another folder or remove it"
                 )
+        full = None
         try:
             self.path.mkdir(parents=True, exist_ok=True)
         except OSError as e:
-            raise ValueError(
-                f"record {str(self.path)!r} cannot be created: {e.strerror or e}"
-            ) from None
+            if e.errno not in (errno.ENOSPC, errno.EDQUOT):
+                raise ValueError(
+                    f"record {str(self.path)!r} cannot be created: {e.strerror or e}"
+                ) from None
+            full = e  # a full disk: monitored all the same, without a record
         joints = _csv_joints(plant, f"record {str(self.path)!r}: the plant")
         nq = plant.num_positions()
         self.header = ["time", *(f"q:{n}" for n in joints), *(f"v:{n}" for n in joints)]
@@ -1076,42 +1084,89 @@ class LiveRecord:
         self.log = None
         self.logs: list[str] = []
         self.extra: dict = {}
+        self.failure: str | None = None  # the line said when the record could not be written
+        self.diagnosis_written = False
+        self.warn = _stderr_line
+        if full is not None:
+            self._failed(self.path.name, full)
 
     def _open(self) -> None:
         from drake_fdi._journal import JsonLinesJournal, Syncer
 
-        if self.events is None:
-            self.syncer = Syncer()
-            self.events = JsonLinesJournal(self.path / "verdicts.jsonl", self.syncer)
-            for entry in self._early:
-                self.events.append(entry)
+        if self.events is None and self.failure is None:
+            if self.syncer is None:
+                self.syncer = Syncer()
+            try:
+                self.events = JsonLinesJournal(self.path / "verdicts.jsonl", self.syncer)
+                for entry in self._early:
+                    self.events.append(entry)
+            except OSError as e:
+                self._failed("verdicts.jsonl", e)
             self._early.clear()
 
-    def start_run(self, index: int, origin: int) -> str:
+    def _failed(self, name: str, error: OSError) -> None:
+        """The record cannot be written (a full disk, ...): says so once (stderr, one
+        line) and stops writing its journals, which end with their last whole line; the
+        monitor goes on. :meth:`close` still tries ``diagnosis.json``."""
+        if self.failure is not None:
+            return
+        self.failure = (
+            f"record {str(self.path)!r}: cannot write {name} ({error.strerror or error}): the "
+            "record stops here (every line in it whole); monitoring and publishing go on"
+        )
+        for journal in (self.log, self.events):
+            if journal is not None:
+                journal._pending = []  # what a full disk did not take is not tried again
+                with contextlib.suppress(OSError):
+                    journal.close()
+                    if not journal.size:  # it holds nothing: no file rather than an empty one
+                        journal.path.unlink()
+        self.log = self.events = None
+        self.extra = {**self.extra, "record_failure": self.failure}
+        self.warn(self.failure)
+
+    def start_run(self, index: int, origin: int) -> str | None:
+        """Opens the run's log; returns its name (None when the record cannot be
+        written)."""
         from drake_fdi._journal import CsvJournal
 
         self._open()
-
+        if self.failure is not None:
+            return None
         name = "log.csv" if index == 1 else f"log-{index}.csv"
-        self.log = CsvJournal(self.path / name, self.header, syncer=self.syncer)
+        try:
+            self.log = CsvJournal(self.path / name, self.header, syncer=self.syncer)
+        except OSError as e:
+            self._failed(name, e)
+            return None
         self.logs.append(name)
         self._write_session(index, origin, name)
         return name
 
     def samples(self, t, x, u) -> None:
+        if self.log is None:
+            return
         rows = np.empty((len(t), len(self.header)))
         rows[:, 0] = t
         nj = len(self._q)
         rows[:, 1 : 1 + nj] = x[:, self._q]
         rows[:, 1 + nj : 1 + 2 * nj] = x[:, self._v]
         rows[:, 1 + 2 * nj :] = u
-        self.log.append(rows)
+        try:
+            self.log.append(rows)
+        except OSError as e:
+            self._failed(self.log.path.name, e)
 
     def event(self, event: LiveEvent) -> None:
+        if self.failure is not None:
+            return
         if self.events is None:
             self._early.append(event.to_dict())
-        else:
+            return
+        try:
             self.events.append(event.to_dict())
+        except OSError as e:
+            self._failed("verdicts.jsonl", e)
 
     def flush_if_due(self) -> None:
         """Writes the rows waiting in memory once they have waited ``write_period``."""
@@ -1121,12 +1176,19 @@ class LiveRecord:
             and log._pending
             and time.monotonic() - log._last_write >= log.write_period
         ):
-            log.flush()
+            try:
+                log.flush()
+            except OSError as e:
+                self._failed(log.path.name, e)
 
     def end_run(self) -> None:
         if self.log is not None:
-            self.log.close()
-            self.log = None
+            log, self.log = self.log, None
+            try:
+                log.close()
+            except OSError as e:
+                self.log = log
+                self._failed(log.path.name, e)
 
     def _session(self) -> dict:
         m = self.monitor
@@ -1141,6 +1203,7 @@ class LiveRecord:
             "joint_map": m.joints.how,
             "at_rest": list(m.joints.at_rest),
             "sample_period": m.period,
+            "measured_period": m.measured_period,
             "stream": asdict(m.stream),
             "window": m.kernel.window,
             "pattern_labels": list(m.labels),
@@ -1148,16 +1211,28 @@ class LiveRecord:
             **self.extra,
         }
 
-    def _write_session(self, index, origin, name) -> None:
+    def _write(self, name: str, data: dict) -> bool:
+        """``name`` written whole (atomically), or False (said once) when it cannot be."""
         from drake_fdi._journal import write_atomic
 
+        try:
+            write_atomic(self.path / name, json.dumps(data, indent=2, default=str) + "\n")
+        except OSError as e:
+            self._failed(name, e)
+            return False
+        return True
+
+    def _write_session(self, index, origin, name) -> None:
+        if self.failure is not None:
+            return
         session = self._session()
         session["runs"] = [*session["runs"], {"run": index, "utime_origin": origin, "log": name}]
-        write_atomic(self.path / "session.json", json.dumps(session, indent=2, default=str) + "\n")
+        self._write("session.json", session)
 
     def close(self, monitor: LiveMonitor) -> None:
-        from drake_fdi._journal import write_atomic
-
+        """Ends the run's log and writes ``session.json`` and ``diagnosis.json`` — those
+        two also after the record failed (if they can be written: a full disk may have
+        room again, or room for them)."""
         self._open()
         self.end_run()
         runs = monitor.runs
@@ -1170,11 +1245,17 @@ class LiveRecord:
             "sample_period": monitor.period,
             **self.extra,
         }
-        session = self._session()
-        write_atomic(self.path / "session.json", json.dumps(session, indent=2, default=str) + "\n")
-        write_atomic(self.path / "diagnosis.json", json.dumps(out, indent=2, default=str) + "\n")
-        self.events.close()
-        self.syncer.stop()
+        if self.path.is_dir():
+            self._write("session.json", self._session())
+            if self._write("diagnosis.json", out):
+                self.diagnosis_written = True
+        if self.events is not None:
+            try:
+                self.events.close()
+            except OSError as e:
+                self._failed("verdicts.jsonl", e)
+        if self.syncer is not None:
+            self.syncer.stop()
 
 
 def _valid_rows(x, u) -> np.ndarray:
@@ -1185,6 +1266,10 @@ def _valid_rows(x, u) -> np.ndarray:
         return (np.einsum("ij,ij->i", x, x) < VALID_LIMIT_SQUARED) & (
             np.einsum("ij,ij->i", u, u) < VALID_LIMIT_SQUARED
         )
+
+
+def _stderr_line(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
 
 def _is_log(name: str) -> bool:

@@ -488,6 +488,132 @@ def test_the_record_is_a_log_a_journal_and_a_diagnosis(plant, faulty, tmp_path):
     )
 
 
+def disk_full_after(monkeypatch, folder, budget):
+    """os.write into ``folder`` takes ``budget`` bytes in all, as a full disk does: the
+    write that crosses it is partial, the next raises ENOSPC."""
+    import errno
+
+    real, left = os.write, [budget]
+
+    def write(fd, data):
+        try:
+            path = os.readlink(f"/proc/self/fd/{fd}")
+        except OSError:
+            path = ""
+        if not path.startswith(str(folder)):
+            return real(fd, data)
+        if left[0] <= 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        n = min(len(data), left[0])
+        left[0] -= n
+        return real(fd, bytes(data[:n]))
+
+    monkeypatch.setattr(os, "write", write)
+
+
+def test_on_a_full_disk_the_monitor_goes_on_and_its_log_ends_with_a_whole_line(
+    plant, faulty, tmp_path, monkeypatch, capsys
+):
+    """Issue 30: the log ended in a torn line (analyze refused the whole record) and the
+    monitor died with a raw OSError: no more monitoring, publishing, diagnosis.json."""
+    folder = tmp_path / "rec"
+    disk_full_after(monkeypatch, folder, 100_000)
+    lcm = DrakeLcm("memq://")
+    verdicts = []
+    lcm.Subscribe("FDI", lambda b: verdicts.append(lcmt_drake_signal.decode(b)))
+    monitor = monitor_of(plant, publish="FDI", record=folder)
+    _, data = messages(faulty)
+    monitor.subscribe(lcm)
+    for k in range(0, len(data), 50):
+        for item in data[k : k + 50]:
+            lcm.Publish("PANDA_STATUS", item)
+        monitor.poll(lcm, 0.0)
+    live = monitor.close()
+    lcm.HandleSubscriptions(0)
+    assert live.isolated_faults.keys() == {"J2-f2"} and monitor.stats.samples == len(data)
+    values = dict(zip(verdicts[-1].coord, verdicts[-1].val, strict=True))
+    assert values["status"] == float(Status.ISOLATED) and values["samples"] == len(data)
+    assert capsys.readouterr().err == (
+        f"record {str(folder)!r}: cannot write log.csv (No space left on device): the record "
+        "stops here (every line in it whole); monitoring and publishing go on\n"
+    )
+    text = (folder / "log.csv").read_text()
+    assert text.endswith("\n") and len({line.count(",") for line in text.splitlines()}) == 1
+    t, _, _, _ = load_log(folder / "log.csv", plant)  # what analyze reads: every whole row
+    assert 100 < len(t) < len(data)
+    saved = json.loads((folder / "diagnosis.json").read_text())  # it had room
+    assert Diagnosis.from_dict(saved["diagnosis"]) == live
+    assert saved["record_failure"].startswith(f"record {str(folder)!r}: cannot write log.csv")
+    for line in (folder / "verdicts.jsonl").read_text().splitlines():
+        json.loads(line)
+
+
+def test_on_a_disk_full_at_start_the_monitor_monitors_without_a_record(
+    plant, faulty, tmp_path, monkeypatch, capsys
+):
+    import errno
+
+    import drake_fdi._journal
+
+    def no_room(path, text):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    folder = tmp_path / "rec"
+    disk_full_after(monkeypatch, folder, 0)
+    monkeypatch.setattr(drake_fdi._journal, "write_atomic", no_room)
+    monitor = monitor_of(plant, record=folder)
+    _, data = messages(faulty)
+    feed(monitor, data)
+    live = monitor.close()
+    assert live.isolated_faults.keys() == {"J2-f2"} and monitor.stats.samples == len(data)
+    assert capsys.readouterr().err == (
+        f"record {str(folder)!r}: cannot write log.csv (No space left on device): the record "
+        "stops here (every line in it whole); monitoring and publishing go on\n"
+    )
+    assert list(folder.iterdir()) == []  # no empty or torn file
+    assert monitor.runs[0]["log"] is None
+
+
+@pytest.mark.sim
+def test_monitor_under_a_file_size_limit_keeps_whole_lines_and_says_so_once(
+    plant, faulty, tmp_path
+):
+    """A real limit (RLIMIT_FSIZE: writes past it fail with EFBIG, the one that crosses
+    it is partial), through the command line: one line on stderr, no traceback, the
+    verdict, a log analyze reads."""
+    lcmlog = tmp_path / "arm.lcmlog"
+    lcm = DrakeLcm(f"file://{lcmlog}?mode=w")
+    for item in messages(faulty)[1]:
+        lcm.Publish("PANDA_STATUS", item)
+    del lcm
+    limit = 64 * 1024
+    script = (
+        "import resource, signal, sys\n"
+        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+        f"resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit}))\n"
+        "from drake_fdi.cli import main\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
+    out = tmp_path / "rec"
+    watched = subprocess.run(
+        [sys.executable, "-c", script, "monitor", "--lcm-url", f"file://{lcmlog}",
+         "--threshold", "0.05", "--out", str(out), "--exit-when-silent", "1"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert watched.returncode == 0, watched.stderr
+    assert watched.stderr == (
+        f"record {str(out)!r}: cannot write log.csv (File too large): the record stops here "
+        "(every line in it whole); monitoring and publishing go on\n"
+    )
+    assert "isolated: J2-f2" in watched.stdout
+    text = (out / "log.csv").read_text()
+    assert len(text) <= limit and text.endswith("\n")
+    t, _, _, _ = load_log(out / "log.csv", plant)
+    assert len(t) > 100
+    saved = json.loads((out / "diagnosis.json").read_text())
+    assert Diagnosis.from_dict(saved["diagnosis"]).isolated_faults.keys() == {"J2-f2"}
+
+
 def test_the_csv_journal_writes_whole_lines_within_its_write_period(tmp_path):
     from drake_fdi._journal import CsvJournal, Syncer
 

@@ -269,7 +269,15 @@ def _monitor(
             signal.signal(s, handler)
     print(f"stopping: {reason or (stop[0] if stop else 'stopped')}", flush=True)
     monitor.close()
-    print(f"wrote {args.out}: {', '.join(_written(args.out))}")
+    written = _written(args.out)
+    failure = monitor.record.failure
+    if failure is None:
+        print(f"wrote {args.out}: {', '.join(written)}")
+    else:  # said once on stderr when it happened
+        print(
+            f"wrote {args.out} in part (it could not be recorded whole): "
+            f"{', '.join(written) or 'nothing'}"
+        )
     offline = _offline_command(args, monitor, threshold, window, horizon)
     if offline:
         print(f"offline: {offline}")
@@ -279,6 +287,8 @@ def _monitor(
 def _written(folder) -> list[str]:
     from drake_fdi.live import RECORD_FILES, _is_log
 
+    if not Path(folder).is_dir():
+        return []
     return sorted(
         p.name for p in Path(folder).iterdir() if p.name in RECORD_FILES or _is_log(p.name)
     )
