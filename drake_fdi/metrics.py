@@ -43,6 +43,7 @@ __all__ = [
     "METHODS",
     "MethodView",
     "compute_metrics",
+    "confusion_columns",
     "confusion_label",
     "method_view",
     "metrics_markdown",
@@ -107,6 +108,25 @@ def _views(items) -> list[MethodView]:
 def _detection(diagnosis: Diagnosis | None):
     t = None if diagnosis is None else diagnosis.detection_time
     return None if t is None or not math.isfinite(t) else float(t)
+
+
+#: The conclusions that are not a set of patterns, in the order a confusion matrix
+#: shows them (after the patterns).
+_OTHER_VERDICTS = ("unknown", "false alarm", "not detected")
+
+
+def confusion_columns(confusion: dict) -> list[str]:
+    """The columns of a confusion matrix ({true label: {concluded: count}}): the true
+    labels in the rows' order first (a right verdict is on the diagonal), then the other
+    isolated sets (sorted), then ``unknown``, ``false alarm`` and ``not detected``.
+
+    Args:
+        confusion: ``metrics["confusion"]`` (:func:`compute_metrics`).
+    """
+    rows = list(confusion)
+    concluded = {c for row in confusion.values() for c in row}
+    others = sorted(concluded - set(rows) - set(_OTHER_VERDICTS))
+    return rows + others + [c for c in _OTHER_VERDICTS if c in concluded and c not in rows]
 
 
 def confusion_label(run) -> str:
@@ -440,7 +460,7 @@ def metrics_markdown(m: dict, *, title: str = "Campaign metrics") -> str:
         lines += [f"| {k} | {v['runs']} | {pct(v['detection_rate'])} |" for k, v in rows.items()]
         lines.append("")
     if m["confusion"]:
-        columns = sorted({c for row in m["confusion"].values() for c in row})
+        columns = confusion_columns(m["confusion"])
         lines += [
             "Isolation (rows: true pattern; columns: the monitor's conclusion):",
             "",

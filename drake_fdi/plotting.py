@@ -77,7 +77,8 @@ def _mark_events(ax, result, *, label: bool):
 
 
 def _save(fig, path):
-    fig.tight_layout()
+    # every figure is laid out by matplotlib's constrained layout (made with
+    # layout="constrained"): tight_layout warns on many axes or long legends
     if path is not None:
         fig.savefig(Path(path), dpi=110)
     return fig
@@ -99,7 +100,7 @@ def plot_joints(result, path=None, *, title: str | None = None) -> Figure:
     q, v = result["q"], result["v"]
     qd, vd = result["q_desired"], result["v_desired"]
     names = _names(result, "position_names", q.shape[1], "q")
-    fig = Figure(figsize=(8, 7.5))
+    fig = Figure(figsize=(8, 7.5), layout="constrained")
     axes = fig.subplots(3, 1, sharex=True)
     for j, name in enumerate(names):
         c = _color(j)
@@ -146,7 +147,7 @@ def plot_residual(result, path=None, *, title: str | None = None) -> Figure:
         title: the figure's title (default: what it shows).
     """
     t = result.time
-    fig = Figure(figsize=(8, 8))
+    fig = Figure(figsize=(8, 8), layout="constrained")
     axes = fig.subplots(3, 1)
     if "q_desired" in result:  # a simulation: the tracking error
         e, unit, scale = result["q_desired"] - result["q"], "tracking error (mrad)", 1e3
@@ -174,9 +175,11 @@ def plot_residual(result, path=None, *, title: str | None = None) -> Figure:
         ax.set_ylabel("energy (J)")
         ax.grid(alpha=0.3)
     if th is not None:
-        height = 4.0 * float(np.max(th[inside])) if inside.any() else 1.0
-        axes[2].set_ylim(-height, height)
-    axes[2].set_xlim(lo, hi)
+        finite = th[inside][np.isfinite(th[inside])]
+        if finite.size and finite.max() > 0:  # an all-invalid log has no band to zoom on
+            axes[2].set_ylim(-4.0 * float(finite.max()), 4.0 * float(finite.max()))
+    if np.isfinite(lo) and np.isfinite(hi) and hi > lo:
+        axes[2].set_xlim(lo, hi)
     axes[2].set_xlabel("time (s)")
     axes[1].sharex(axes[0])
     axes[2].set_title("zoom: where the residual leaves the band", fontsize=9)
@@ -204,7 +207,7 @@ def plot_observer(result, path=None, *, title: str | None = None) -> Figure | No
     if "observer_residual" not in result:
         return None
     t = result.time
-    fig = Figure(figsize=(9, 6.5))
+    fig = Figure(figsize=(9, 6.5), layout="constrained")
     top, bottom = fig.subplots(2, 1, sharex=True)
     r_e = result["residual"][:, 0]
     if "threshold" in result:
@@ -296,7 +299,7 @@ def plot_isolation(result, path=None, *, title: str | None = None) -> Figure | N
         shown, kind = magnitude > 0, "best fit: "
     else:
         shown, kind = isolated, ""
-    fig = Figure(figsize=(11, 4.4))
+    fig = Figure(figsize=(11, 4.4), layout="constrained")
     ax, bars = fig.subplots(1, 2, gridspec_kw={"width_ratios": [2, 1]})
     after = t >= t_f
     w = result["fault_energy"][:, 0]
@@ -373,22 +376,31 @@ def plot_identification(
             that follows the motion); None: none.
     """
     t = np.asarray(t)
-    fig = Figure(figsize=(9, 4.2))
+    fig = Figure(figsize=(9, 4.2), layout="constrained")
     ax = fig.subplots()
     k = 0
     while t[0] + k * block < t[-1]:
         if k % 2:
-            ax.axvspan(t[0] + k * block, min(t[0] + (k + 1) * block, t[-1]), color="0.92", lw=0)
+            ax.axvspan(
+                t[0] + k * block,
+                min(t[0] + (k + 1) * block, t[-1]),
+                color="0.92",
+                lw=0,
+                label=f"grey / white: the cross-validation's {block:g} s blocks, each fold "
+                "held out in turn"
+                if k == 1
+                else None,
+            )
         k += 1
     for j, (name, r) in enumerate(residuals.items()):
-        r = np.asarray(r)
-        ax.plot(
-            t,
-            r,
-            color=_color(j),
-            lw=1.0 if j else 0.8,
-            label=f"{name}: std {np.nanstd(r):.3g} J, max |r| {np.nanmax(np.abs(r)):.3g} J",
+        r = np.asarray(r, dtype=float)
+        finite = r[np.isfinite(r)]
+        what = (
+            f"std {np.std(finite):.3g} J, max |r| {np.max(np.abs(finite)):.3g} J"
+            if finite.size
+            else "no valid sample"
         )
+        ax.plot(t, r, color=_color(j), lw=1.0 if j else 0.8, label=f"{name}: {what}")
     ax.axhline(0, color="k", lw=0.6)
     if band is not None:
         band = np.broadcast_to(np.asarray(band, dtype=float), t.shape)
@@ -425,7 +437,7 @@ def plot_roc(metrics: dict, path=None, *, extra: dict | None = None) -> Figure:
         path: a PNG file to write, or None.
         extra: more curves, {name: a roc dict as ``metrics["roc"]``}.
     """
-    fig = Figure(figsize=(5.5, 4.6))
+    fig = Figure(figsize=(5.5, 4.6), layout="constrained")
     ax = fig.subplots()
     curves = {"energy residual": metrics["roc"], **(extra or {})}
     for j, (name, roc) in enumerate(curves.items()):
@@ -448,21 +460,31 @@ def plot_roc(metrics: dict, path=None, *, extra: dict | None = None) -> Figure:
 
 
 def plot_delays(metrics: dict, path=None) -> Figure:
-    """Histogram of the detection delays (ms) of a campaign ("no detection" written in
-    the figure when there are none). Returns the Figure; saves a PNG if ``path``.
+    """Histogram of the detection delays (ms) of a campaign, with its median, 95th
+    percentile and deadline marked ("no detection" written in the figure when there are
+    none). Returns the Figure; saves a PNG if ``path``.
 
     Args:
         metrics: a campaign's metrics (:func:`~drake_fdi.metrics.compute_metrics`).
         path: a PNG file to write, or None.
     """
-    fig = Figure(figsize=(5.5, 3.6))
+    fig = Figure(figsize=(5.5, 3.6), layout="constrained")
     ax = fig.subplots()
     delays = 1e3 * np.asarray(metrics["delays"], dtype=float)
+    deadline = metrics.get("deadline")
     if len(delays):
         ax.hist(delays, bins=min(40, max(5, len(delays) // 3)), color="tab:blue", alpha=0.8)
-        for q, ls in ((metrics["delay_median"], "-"), (metrics["delay_p95"], "--")):
+        for q, ls, what in (
+            (metrics["delay_median"], "-", "median"),
+            (metrics["delay_p95"], "--", "95th percentile"),
+        ):
             if q is not None:
-                ax.axvline(1e3 * q, color="tab:red", ls=ls, lw=1)
+                ax.axvline(1e3 * q, color="tab:red", ls=ls, lw=1, label=f"{what} {1e3 * q:.0f} ms")
+        if deadline is not None:
+            ax.axvline(
+                1e3 * deadline, color="k", ls=":", lw=1.2, label=f"deadline {1e3 * deadline:g} ms"
+            )
+        ax.legend(fontsize=8, loc="upper right")
     else:
         faulty = metrics.get("faulty_runs", 0)
         ax.text(
@@ -477,36 +499,50 @@ def plot_delays(metrics: dict, path=None) -> Figure:
             fontsize=9,
             color="0.3",
         )
-    ax.set_xlabel("detection delay after the onset (ms); red: median, dashed: 95th percentile")
+    ax.set_xlabel("detection delay after the onset (ms)")
     ax.set_ylabel("runs")
     ax.grid(alpha=0.3)
     return _save(fig, path)
 
 
 def plot_confusion(metrics: dict, path=None) -> Figure:
-    """The isolation confusion matrix of a campaign (counts). Returns the Figure; saves a
-    PNG if ``path``.
+    """The isolation confusion matrix of a campaign (counts): rows the true faults, the
+    columns in the same order first (right verdicts on the diagonal), then the other
+    conclusions (:func:`~drake_fdi.metrics.confusion_columns`); white text on dark
+    cells. Returns the Figure; saves a PNG if ``path``.
 
     Args:
         metrics: a campaign's metrics (:func:`~drake_fdi.metrics.compute_metrics`).
         path: a PNG file to write, or None.
     """
+    from drake_fdi.metrics import confusion_columns
+
     confusion = metrics["confusion"]
     rows = list(confusion)
-    columns = sorted({c for row in confusion.values() for c in row})
+    columns = confusion_columns(confusion)
     counts = np.array([[confusion[r].get(c, 0) for c in columns] for r in rows], dtype=float)
     # room for the labels (a robot's joint names are long; the columns' are rotated)
     tall = 0.06 * max((len(c) for c in columns), default=0)
     wide = 0.07 * max((len(r) for r in rows), default=0)
     fig = Figure(
-        figsize=(1.6 + wide + 1.1 * max(1, len(columns)), 1.4 + tall + 0.5 * max(1, len(rows)))
+        figsize=(1.6 + wide + 1.1 * max(1, len(columns)), 1.4 + tall + 0.5 * max(1, len(rows))),
+        layout="constrained",
     )
     ax = fig.subplots()
     if counts.size:
         ax.imshow(counts, cmap="Blues", aspect="auto")
+        dark = 0.5 * counts.max()
         for i in range(len(rows)):
             for j in range(len(columns)):
-                ax.text(j, i, f"{int(counts[i, j])}", ha="center", va="center", fontsize=9)
+                ax.text(
+                    j,
+                    i,
+                    f"{int(counts[i, j])}",
+                    ha="center",
+                    va="center",
+                    fontsize=9,
+                    color="white" if counts[i, j] > dark else "black",
+                )
     ax.set_xticks(range(len(columns)), columns, rotation=30, ha="right", fontsize=8)
     ax.set_yticks(range(len(rows)), rows, fontsize=8)
     ax.set_xlabel("concluded")

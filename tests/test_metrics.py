@@ -230,3 +230,95 @@ def test_the_false_alarm_rate_comes_with_its_clopper_pearson_bound():
     assert clopper_pearson_upper(5, 5) == 1.0
     with pytest.raises(ValueError, match=r"alarms and runs must be integers with 0 <= alarms"):
         clopper_pearson_upper(3, 2)
+
+
+def test_figures_put_right_verdicts_on_the_diagonal_and_mark_the_deadline(recwarn):
+    from matplotlib.colors import to_rgba
+
+    from drake_fdi.metrics import confusion_columns
+    from drake_fdi.plotting import plot_confusion, plot_delays, plot_identification
+
+    records = [
+        record(fault("J2-f2", 8.0, 0.05), 8.1, ("J2-f2",), 0.05, index=0),
+        record(fault("J2-f2", 8.0, 0.05), 8.2, ("J2-f2",), 0.05, index=1),
+        record(fault("J2-f2", 8.0, 0.05), 8.3, ("J2-f2",), 0.05, index=2),
+        record(fault("J2-f1", 8.0, 1.0), 8.4, ("J2-f1",), 1.0, index=3),
+        record(fault("J2-f1", 8.0, 1.0), 8.4, ("J1-f1",), 1.0, index=4),
+        record(fault("J1-f2", 5.0, 0.05), None, index=5),
+        record(fault("J1-f2", 5.0, 0.05), 5.5, status=Status.UNKNOWN, index=6),
+    ]
+    m = compute_metrics(records, deadline=1.0)
+    rows = list(m["confusion"])
+    assert rows == ["J1-f2", "J2-f1", "J2-f2"]
+    # alphabetically "J1-f1" < "J1-f2" put every right verdict off the diagonal
+    assert confusion_columns(m["confusion"]) == [*rows, "J1-f1", "unknown", "not detected"]
+    assert "| true \\ concluded | J1-f2 | J2-f1 | J2-f2 | J1-f1 | unknown | not detected |" in (
+        metrics_markdown(m)
+    )
+    ax = plot_confusion(m).axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()][:3] == rows
+    cells = {(round(t.get_position()[1]), round(t.get_position()[0])): t for t in ax.texts}
+    assert cells[(2, 2)].get_text() == "3"  # J2-f2 right three times, on the diagonal
+    assert to_rgba(cells[(2, 2)].get_color()) == to_rgba("white")  # the darkest cell
+    assert to_rgba(cells[(0, 0)].get_color()) == to_rgba("black")
+    ax = plot_delays(m).axes[0]
+    deadline = [line for line in ax.get_lines() if line.get_label() == "deadline 1000 ms"]
+    assert len(deadline) == 1 and deadline[0].get_xdata()[0] == pytest.approx(1000.0)
+    assert ax.get_xlabel() == "detection delay after the onset (ms)"
+    t = np.linspace(0.0, 10.0, 1001)
+    ax = plot_identification(t, {"prior": np.sin(t)}, block=2.0).axes[0]
+    labels = [text.get_text() for text in ax.get_legend().get_texts()]
+    assert labels[0] == (
+        "grey / white: the cross-validation's 2 s blocks, each fold held out in turn"
+    )
+    assert not [w for w in recwarn if "layout" in str(w.message).lower()]
+
+
+def test_a_nine_joint_figure_is_laid_out_without_a_warning(recwarn, tmp_path):
+    from drake_fdi.plotting import plot_joints, plot_residual
+    from drake_fdi.results import SimulationResult
+
+    t = np.linspace(0.0, 2.0, 201)
+    q = np.sin(np.outer(t, np.arange(1, 10)))
+    names = [f"a_rather_long_joint_name_{j}" for j in range(9)]
+    result = SimulationResult(
+        time=t,
+        data={
+            "q": q,
+            "v": q,
+            "q_desired": q,
+            "v_desired": q,
+            "residual": np.zeros((t.size, 1)),
+            "threshold": np.ones((t.size, 1)),
+        },
+        metadata={"position_names": names},
+    )
+    from matplotlib.layout_engine import ConstrainedLayoutEngine
+
+    for plot in (plot_joints, plot_residual):
+        figure = plot(result, tmp_path / f"{plot.__name__}.png")
+        # laid out by constrained layout: tight_layout warned on a 9-joint robot
+        assert isinstance(figure.get_layout_engine(), ConstrainedLayoutEngine), plot.__name__
+    assert (tmp_path / "plot_joints.png").stat().st_size > 1000
+    assert not [w for w in recwarn if "layout" in str(w.message).lower()]
+    invalid = SimulationResult(  # analyze --skip-invalid on an all-NaN log
+        time=t,
+        data={
+            "q": q,
+            "v": q,
+            "residual": np.full((t.size, 1), np.nan),
+            "threshold": np.full((t.size, 1), np.nan),
+        },
+        metadata={"position_names": names},
+    )
+    plot_residual(invalid, tmp_path / "invalid.png")  # was: Axis limits cannot be NaN or Inf
+    assert (tmp_path / "invalid.png").stat().st_size > 1000
+    labels = plot_identification_labels(t)
+    assert labels == ["prior: no valid sample"]
+
+
+def plot_identification_labels(t):
+    from drake_fdi.plotting import plot_identification
+
+    ax = plot_identification(t, {"prior": np.full(t.shape, np.nan)}, block=5.0).axes[0]
+    return [text.get_text() for text in ax.get_legend().get_texts()]  # no grey block in 2 s
