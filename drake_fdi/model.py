@@ -11,7 +11,9 @@ entry per rigid group (:class:`~drake_fdi.regressor.RigidGroup`: a moving body a
 bodies welded to it) under its root body's name: the group's composite mass, centre of
 mass and rotational inertia about the root's origin, in the root's frame, and the names
 of the welded bodies; then the friction model and the identification report. Loading
-refuses a file whose inertias are not physically consistent (J ⪰ 0), naming the body.
+refuses a file whose inertias are not physically consistent (J ⪰ 0), naming the body,
+and an ``uncertainty`` that is not a covariance bounded by its prior
+(:meth:`~drake_fdi.uncertainty.ModelUncertainty.check_prior_of_model`), naming the field.
 """
 
 from __future__ import annotations
@@ -245,6 +247,11 @@ class EnergyModel:
                 data["uncertainty"],
                 num_parameters=regressor.num_parameters,
                 nv=plant.num_velocities(),
+            )
+            # the posterior is bounded by the prior: a P wider than it (1e300 I) would
+            # widen the band until it swallows any fault
+            uncertainty.check_prior_of_model(
+                regressor.parameters(context), friction, report if isinstance(report, dict) else {}
             )
         return cls(
             plant=plant,

@@ -11,7 +11,9 @@ what the data and the prior together say of θ has the covariance
 
     P = (AᵀA · Δ/(T σ²) + Σ₀⁻¹)⁻¹,
 
-never larger than the prior's Σ₀, small in the directions the run excited. (The error
+never larger than the prior's Σ₀, small in the directions the run excited. A model file
+states Σ₀ (``prior_deviation``) beside P; loading checks P ⪯ Σ₀ (a P wider than its
+prior, e.g. 1e300·I, would widen the monitor's band until it swallows any fault). (The error
 covariance of the ridge estimate itself grows without bound in the weakly excited
 directions when λ is small, beyond what the prior allows: on the UR5 it put 1 kg·m² of
 doubt on inertias of 0.01 kg·m².)
@@ -42,12 +44,13 @@ s/s₀ of a run as :attr:`~drake_fdi.diagnosis.Diagnosis.extrapolation`: above
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from drake_fdi._validation import check_finite_positive
-from drake_fdi.friction import smooth_sign
+from drake_fdi.friction import CoulombViscousFriction, smooth_sign
 
 __all__ = ["EXTRAPOLATING", "ModelUncertainty", "prior_deviations"]
 
@@ -59,6 +62,41 @@ EXTRAPOLATING = 1.2
 #: The prior's relative errors (mass and inertia, friction) taken where the prior
 #: states none.
 DEFAULT_PRIOR_ERRORS = (0.1, 0.3)
+#: P ⪯ Σ₀ is checked up to this: the largest eigenvalue of Σ₀^-½ P Σ₀^-½ may reach
+#: 1 + this (a file rounds P to 8 significant digits).
+PRIOR_TOLERANCE = 1e-5
+#: An eigenvalue of P may be negative by this × its largest (rounding), no more.
+PSD_TOLERANCE = 1e-6
+#: Without a stated prior (a file of drake_fdi before 0.4), P is bounded by the prior
+#: the model's own parameters and stated errors give, × this in standard deviation (the
+#: identified parameters are not the prior's).
+LEGACY_PRIOR_FACTOR = 10.0
+
+
+def check_bounded(covariance, deviation, what: str) -> None:
+    """ValueError naming ``uncertainty.covariance`` unless P ⪯ diag(deviation)².
+
+    Args:
+        covariance: P (p × p).
+        deviation: the bound's square root per parameter (p,), > 0; np.inf leaves a
+            parameter unbounded.
+        what: what the bound is (e.g. "the prior_deviation it holds").
+    """
+    if not len(deviation):
+        return
+    with np.errstate(over="ignore", invalid="ignore"):
+        scaled = covariance / deviation[:, None] / deviation[None, :]
+    scaled = np.where(np.isinf(deviation)[:, None] | np.isinf(deviation)[None, :], 0.0, scaled)
+    if np.all(np.isfinite(scaled)):
+        largest = float(np.linalg.eigvalsh(0.5 * (scaled + scaled.T))[-1])
+    else:  # beyond any float: 1e300 over a prior of 1e-6
+        largest = math.inf
+    if not largest <= 1.0 + PRIOR_TOLERANCE:
+        raise ValueError(
+            f"uncertainty.covariance exceeds the prior that bounds it ({what}): the largest "
+            f"eigenvalue of Σ0^-1/2 P Σ0^-1/2 is {largest:.3g}, more than 1 (the posterior "
+            "is never wider than the prior)"
+        )
 
 
 def prior_deviations(theta0, groups: int, coulomb, viscous, *, mass_error, friction_error):
@@ -97,6 +135,8 @@ class ModelUncertainty:
         window: T (s) of the windows the identification used (s is a property of a
             window of this length).
         covariance: P (p × p), p = len(columns) + 2·len(friction_joints), in θ's order.
+        prior_deviation: Σ₀'s square root per parameter (p,), the prior that bounds P
+            (P ⪯ Σ₀, checked), or None (a file of drake_fdi before 0.4).
     """
 
     columns: tuple[int, ...]
@@ -104,10 +144,19 @@ class ModelUncertainty:
     velocity_tolerance: float
     window: float
     covariance: np.ndarray
+    prior_deviation: np.ndarray | None = None
 
     def __post_init__(self):
         check_finite_positive("uncertainty.velocity_tolerance", self.velocity_tolerance)
         check_finite_positive("uncertainty.window", self.window)
+        for name in ("columns", "friction_joints"):
+            values = list(getattr(self, name))
+            repeated = sorted({c for c in values if values.count(c) > 1})
+            if repeated:
+                raise ValueError(
+                    f"uncertainty.{name} must not repeat an entry; {repeated[0]} is given "
+                    f"{values.count(repeated[0])} times"
+                )
         covariance = np.asarray(self.covariance, dtype=float)
         p = self.size
         if covariance.shape != (p, p) or not np.all(np.isfinite(covariance)):
@@ -120,7 +169,33 @@ class ModelUncertainty:
             np.abs(covariance - covariance.T) > 1e-6 * scale
         ):
             raise ValueError("uncertainty.covariance must be symmetric with a diagonal >= 0")
+        if p:
+            values = np.linalg.eigvalsh(0.5 * (covariance + covariance.T))
+            if values[0] < -PSD_TOLERANCE * max(values[-1], 0.0):
+                raise ValueError(
+                    "uncertainty.covariance must be positive semi-definite; its smallest "
+                    f"eigenvalue is {values[0]:.3g} (its largest {values[-1]:.3g})"
+                )
         object.__setattr__(self, "covariance", covariance)
+        if self.prior_deviation is not None:
+            prior = np.asarray(self.prior_deviation, dtype=float).ravel()
+            if prior.shape != (p,) or not np.all(np.isfinite(prior)) or np.any(prior <= 0):
+                raise ValueError(
+                    f"uncertainty.prior_deviation must hold {p} finite values > 0 (one per "
+                    "parameter)"
+                )
+            object.__setattr__(self, "prior_deviation", prior)
+            check_bounded(covariance, prior, "the prior_deviation it holds")
+
+    def checked_against(self, deviation, what: str) -> None:
+        """ValueError unless P ⪯ diag(``deviation``)² (up to :data:`PRIOR_TOLERANCE`).
+
+        Args:
+            deviation: a bound's square root per parameter (p,), each > 0 (np.inf: no
+                bound on that parameter).
+            what: what the bound is, for the error.
+        """
+        check_bounded(self.covariance, np.asarray(deviation, dtype=float), what)
 
     @classmethod
     def of_fit(
@@ -168,6 +243,7 @@ class ModelUncertainty:
             velocity_tolerance=float(velocity_tolerance),
             window=float(window),
             covariance=0.5 * (covariance + covariance.T),
+            prior_deviation=prior,
         )
 
     @property
@@ -224,6 +300,11 @@ class ModelUncertainty:
             "velocity_tolerance": self.velocity_tolerance,
             "window": self.window,
             "covariance": [[float(f"{v:.8g}") for v in row] for row in self.covariance],
+            **(
+                {}
+                if self.prior_deviation is None
+                else {"prior_deviation": [float(v) for v in self.prior_deviation]}
+            ),
         }
 
     @classmethod
@@ -246,12 +327,18 @@ class ModelUncertainty:
             )
             window = check_finite_positive("uncertainty.window", data["window"])
             covariance = data["covariance"]
-        except (KeyError, TypeError) as e:
+            prior = data.get("prior_deviation")
+        except (KeyError, TypeError, AttributeError) as e:
             raise ValueError(f"uncertainty: malformed ({e})") from None
         try:
             covariance = np.asarray(covariance, dtype=float)
         except (TypeError, ValueError):
             raise ValueError("uncertainty.covariance must be a matrix of numbers") from None
+        if prior is not None:
+            try:
+                prior = np.asarray(prior, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError("uncertainty.prior_deviation must be a list of numbers") from None
         if any(not 0 <= c < num_parameters for c in columns):
             raise ValueError(
                 f"uncertainty.columns must index the plant's {num_parameters} regressor "
@@ -259,10 +346,89 @@ class ModelUncertainty:
             )
         if any(not 0 <= j < nv for j in joints):
             raise ValueError(f"uncertainty.friction_joints must be velocity indices < {nv}")
+        blocks = [columns[k : k + 10] for k in range(0, len(columns), 10)]
+        whole = all(len(b) == 10 and b == list(range(b[0], b[0] + 10)) for b in blocks)
+        # (a repeated column is named as such by the class)
+        if len(set(columns)) == len(columns) and not (
+            whole and all(b[0] % 10 == 0 for b in blocks)
+        ):
+            raise ValueError(
+                "uncertainty.columns must be whole rigid groups (10 consecutive regressor "
+                f"columns from a multiple of 10 each), got {columns}"
+            )
         return cls(
             columns=tuple(columns),
             friction_joints=tuple(joints),
             velocity_tolerance=eps,
             window=window,
             covariance=covariance,
+            prior_deviation=prior,
         )
+
+    def prior_of_model(self, parameters, friction, report) -> np.ndarray:
+        """Σ₀'s square root as the model's own parameters and stated errors give it
+        (:func:`prior_deviations` on the loaded model, the identified parameters taken
+        for the prior's): a reference for the prior a file states. np.inf for friction
+        parameters of a law other than Coulomb and viscous.
+
+        Args:
+            parameters: π of every rigid group of the plant (10 per group).
+            friction: the model's friction model, sized for the plant.
+            report: the model's report (its ``prior_model`` states the prior's errors).
+        """
+        stated = report.get("prior_model") if isinstance(report, dict) else None
+        stated = stated if isinstance(stated, dict) else {}
+        errors = []
+        for key, default in zip(
+            ("mass_error", "friction_error"), DEFAULT_PRIOR_ERRORS, strict=True
+        ):
+            try:
+                value = abs(float(stated.get(key) or 0.0))
+            except (TypeError, ValueError):
+                value = 0.0
+            errors.append(value if 0 < value < 1 else default)
+        joints = list(self.friction_joints)
+        theta = np.concatenate(
+            [np.asarray(parameters, dtype=float)[list(self.columns)], np.zeros(2 * len(joints))]
+        )
+        known = isinstance(friction, CoulombViscousFriction)  # (a correction's: not the law's)
+        coulomb, viscous = (friction.coulomb, friction.viscous) if known else (0.0, 0.0)
+        n = max(joints, default=-1) + 1
+        if known:
+            coulomb = np.broadcast_to(np.asarray(coulomb, float), (max(n, np.size(coulomb)),))
+            viscous = np.broadcast_to(np.asarray(viscous, float), (max(n, np.size(viscous)),))
+        sigma = prior_deviations(
+            theta,
+            len(self.columns) // 10,
+            coulomb[joints] if known else np.zeros(len(joints)),
+            viscous[joints] if known else np.zeros(len(joints)),
+            mass_error=errors[0],
+            friction_error=errors[1],
+        )
+        if not known:
+            sigma[len(self.columns) :] = np.inf
+        return sigma
+
+    def check_prior_of_model(self, parameters, friction, report) -> None:
+        """ValueError naming the field unless P is bounded by the prior: by the
+        ``prior_deviation`` the file states, itself within :data:`LEGACY_PRIOR_FACTOR` ×
+        of :meth:`prior_of_model`, or (a file without it) by that reference × the factor.
+
+        Args:
+            parameters, friction, report: as for :meth:`prior_of_model`.
+        """
+        reference = LEGACY_PRIOR_FACTOR * self.prior_of_model(parameters, friction, report)
+        if self.prior_deviation is None:
+            self.checked_against(
+                reference,
+                f"{LEGACY_PRIOR_FACTOR:g} x the prior of the model's own parameters and errors",
+            )
+            return
+        over = np.flatnonzero(self.prior_deviation > reference)
+        if len(over):
+            k = int(over[0])
+            raise ValueError(
+                f"uncertainty.prior_deviation[{k}] is {self.prior_deviation[k]:.3g}, more than "
+                f"{LEGACY_PRIOR_FACTOR:g} x the {reference[k] / LEGACY_PRIOR_FACTOR:.3g} the "
+                "model's own parameters and stated errors give"
+            )

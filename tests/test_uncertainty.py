@@ -1,6 +1,8 @@
 """ModelUncertainty: the ridge estimate's error covariance, its file form, the band the
 sampled monitor draws from it, and the extrapolation a Diagnosis reports."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -88,12 +90,13 @@ def test_prior_deviations_scale_each_group_and_friction():
 
 
 def small_uncertainty(covariance=None):
+    """One rigid group (10 columns) and one friction joint: p = 12."""
     return ModelUncertainty(
-        columns=(0, 1),
+        columns=tuple(range(10)),
         friction_joints=(1,),
         velocity_tolerance=1e-3,
         window=1.0,
-        covariance=np.diag([1.0, 2.0, 3.0, 4.0]) if covariance is None else covariance,
+        covariance=np.diag(np.arange(1.0, 13.0)) if covariance is None else covariance,
     )
 
 
@@ -101,18 +104,18 @@ def test_the_file_form_round_trips_and_refuses_what_does_not_fit():
     u = small_uncertainty()
     back = ModelUncertainty.from_dict(u.to_dict(), num_parameters=20, nv=2)
     np.testing.assert_array_equal(back.covariance, u.covariance)
-    assert (back.columns, back.friction_joints, back.window) == ((0, 1), (1,), 1.0)
+    assert (back.columns, back.friction_joints, back.window) == (tuple(range(10)), (1,), 1.0)
     data = u.to_dict()
     cases = {
         "uncertainty.columns must index the plant's 20 regressor columns, got [0, 25]": {
             "columns": [0, 25]
         },
         "uncertainty.friction_joints must be velocity indices < 2": {"friction_joints": [2]},
-        "uncertainty.covariance must be a finite 4 x 4 matrix, got shape (3, 3)": {
+        "uncertainty.covariance must be a finite 12 x 12 matrix, got shape (3, 3)": {
             "covariance": np.eye(3).tolist()
         },
         "uncertainty.covariance must be symmetric with a diagonal >= 0": {
-            "covariance": np.diag([1.0, -1.0, 1.0, 1.0]).tolist()
+            "covariance": np.diag([1.0, -1.0, *[1.0] * 10]).tolist()
         },
         "uncertainty.window must be > 0, got 0": {"window": 0},
         "uncertainty.covariance must be a matrix of numbers": {"covariance": [[1, 2], [3]]},
@@ -174,7 +177,7 @@ def test_the_monitors_band_is_the_offline_prediction_and_covers_the_model_error(
     less the exact model's, noise-free) with 3 s, and the run says it extrapolated."""
     log, model = identified
     t, x, u = log
-    calibration = calibrate_threshold(arm_plant, t, x, u, model=model)
+    calibration = calibrate_threshold(arm_plant, t, x, u, model=model, margin=1.5)
     s0 = calibration.model_error_covered
     assert s0 > 0
     trajectory = drake_fdi.Waypoints(
@@ -251,7 +254,7 @@ def test_bad_fit_inputs_and_matrices_are_refused_by_name():
         with pytest.raises(ValueError) as e:
             ModelUncertainty.of_fit(a, **{**kwargs, **change})
         assert str(e.value) == message
-    with pytest.raises(ValueError, match=r"^uncertainty.covariance must be a finite 4 x 4"):
+    with pytest.raises(ValueError, match=r"^uncertainty.covariance must be a finite 12 x 12"):
         small_uncertainty(np.full((4, 4), np.nan))
 
 
@@ -281,7 +284,7 @@ def test_the_band_refuses_another_plants_uncertainty_and_survives_invalid_sample
     # NaN measurements for 0.5 s: flagged, then monitoring (and the band) resume
     x = x.copy()
     x[(t > 6.0) & (t < 6.5)] = np.nan
-    calibration = calibrate_threshold(arm_plant, *identified[0], model=model)
+    calibration = calibrate_threshold(arm_plant, *identified[0], model=model, margin=1.5)
     config = MonitorConfig(
         floor=calibration.floor, model_error_covered=calibration.model_error_covered
     )
@@ -293,3 +296,104 @@ def test_the_band_refuses_another_plants_uncertainty_and_survives_invalid_sample
     late = run.time > 8.0
     assert np.all(np.isfinite(run.threshold[late]))
     assert d.extrapolation == pytest.approx(1.0, abs=0.05)  # the calibration's own motion
+
+
+def model_with_uncertainty(arm_plant):
+    """The arm's prior model (masses 5 %, friction 20 % off) with the uncertainty of a
+    fit on random windows: P ⪯ Σ₀, Σ₀ stated."""
+    errors = {"mass_error": 0.05, "friction_error": 0.2}
+    model = EnergyModel.prior(arm_plant, PAPER_FRICTION, **errors)
+    theta0 = np.r_[EnergyRegressor(arm_plant).parameters(model.plant_context), np.zeros(4)]
+    friction = model.friction.for_plant(arm_plant)
+    sigma0 = prior_deviations(theta0, 2, friction.coulomb, friction.viscous, **errors)
+    a = np.random.default_rng(0).normal(size=(200, 24)) * np.r_[np.ones(12), np.zeros(12)]
+    model.uncertainty = ModelUncertainty.of_fit(
+        a,
+        prior_deviation=sigma0,
+        noise=0.1,
+        spacing=0.1,
+        window=1.0,
+        columns=range(20),
+        friction_joints=[0, 1],
+        velocity_tolerance=1e-3,
+    )
+    model.report = {"kind": "identified", "prior_model": model.report}
+    return model, sigma0
+
+
+def test_a_model_files_covariance_is_a_covariance_bounded_by_the_prior(arm_plant, tmp_path):
+    """Issue 30: a negative eigenvalue, 1e300 I (a 20 % loss then went undetected: the
+    band swallowed it), a P wider than its prior, repeated columns — all loaded. Each is
+    refused naming the file and the field, for every command (they load through
+    EnergyModel.from_dict: analyze, calibrate and monitor by --model, simulate by a
+    Scenario's model.identified)."""
+    from drake_fdi.cli import CliError
+    from drake_fdi.cli._logs import load_model
+
+    model, sigma0 = model_with_uncertainty(arm_plant)
+    path = tmp_path / "model.json"
+    model.save(path)
+    back = EnergyModel.load(path, arm_plant).uncertainty  # as written: loads
+    np.testing.assert_allclose(back.prior_deviation, sigma0, rtol=1e-15)
+    good = json.loads(path.read_text())
+    p0 = np.array(good["uncertainty"]["covariance"])
+    indefinite = np.diag(np.diag(p0))
+    indefinite[0, 1] = indefinite[1, 0] = 2 * np.sqrt(p0[0, 0] * p0[1, 1])
+    values = np.linalg.eigvalsh(indefinite)
+    bounded = "uncertainty.covariance exceeds the prior that bounds it"
+    largest = "the largest eigenvalue of Σ0^-1/2 P Σ0^-1/2 is"
+    never = "more than 1 (the posterior is never wider than the prior)"
+    shuffled = [*range(9), *range(10, 20), 9]  # the columns, out of their groups
+    cases = [
+        (
+            {"covariance": indefinite.tolist()},
+            "uncertainty.covariance must be positive semi-definite; its smallest eigenvalue "
+            f"is {values[0]:.3g} (its largest {values[-1]:.3g})",
+        ),
+        (
+            {"covariance": (1e300 * np.eye(24)).tolist()},
+            f"{bounded} (the prior_deviation it holds): {largest} "
+            f"{1e300 / sigma0.min() ** 2:.3g}, {never}",
+        ),
+        (
+            {"covariance": (4.0 * np.diag(sigma0**2)).tolist()},
+            f"{bounded} (the prior_deviation it holds): {largest} 4, {never}",
+        ),
+        (  # a file without its prior (drake_fdi 0.3): the model's own, 10 x
+            {"covariance": (1e300 * np.eye(24)).tolist(), "prior_deviation": None},
+            f"{bounded} (10 x the prior of the model's own parameters and errors): {largest} "
+            f"{1e300 / (10 * sigma0.min()) ** 2:.3g}, {never}",
+        ),
+        (
+            {"covariance": (400.0 * np.diag(sigma0**2)).tolist(), "prior_deviation": None},
+            f"{bounded} (10 x the prior of the model's own parameters and errors): {largest} "
+            f"4, {never}",
+        ),
+        (
+            {"prior_deviation": (1e150 * np.ones(24)).tolist()},
+            "uncertainty.prior_deviation[0] is 1e+150, more than 10 x the "
+            f"{sigma0[0]:.3g} the model's own parameters and stated errors give",
+        ),
+        (
+            {"columns": [0] * 20},
+            "uncertainty.columns must not repeat an entry; 0 is given 20 times",
+        ),
+        (
+            {"columns": shuffled},
+            "uncertainty.columns must be whole rigid groups (10 consecutive regressor columns "
+            f"from a multiple of 10 each), got {shuffled}",
+        ),
+    ]
+    for change, message in cases:
+        data = json.loads(path.read_text())
+        data["uncertainty"].update(change)
+        if data["uncertainty"].get("prior_deviation", 0) is None:
+            del data["uncertainty"]["prior_deviation"]
+        bad = tmp_path / "bad.json"
+        bad.write_text(json.dumps(data))
+        with pytest.raises(ValueError) as e:
+            EnergyModel.load(bad, arm_plant)
+        assert str(e.value) == f"model file {str(bad)!r}: {message}"
+        with pytest.raises(CliError) as e:
+            load_model(bad, arm_plant, None)
+        assert str(e.value) == f"--model {str(bad)!r}: {message}"
