@@ -134,7 +134,8 @@ def test_the_cli_reports_config_errors_in_one_line(tmp_path, capsys):
         "be in (0, 1], got 2.0\n"
     )
     for flag, value, message in (
-        ("--connect-timeout", "0", "--connect-timeout must be in (0, inf), got '0'"),
+        ("--connect-timeout", "0", "--connect-timeout must be in (0, 3600], got '0'"),
+        ("--connect-timeout", "1e9", "--connect-timeout must be in (0, 3600], got '1e9'"),
         ("--no-workers-timeout", "x", "--no-workers-timeout must be a number, got 'x'"),
         ("--max-hours", "-1", "--max-hours must be in (0, inf), got '-1'"),
     ):
@@ -193,3 +194,34 @@ def test_run_campaign_checks_its_options_first(tmp_path):
     with pytest.raises(ValueError, match=r"config_text must be the YAML of config"):
         run(config, tmp_path, config_text=SHORT.format(runs=1).replace("seed: 4", "seed: 6"))
     assert not list(tmp_path.iterdir())  # refused before anything is written
+
+
+def test_print_config_shows_the_files_values_with_every_field(tmp_path, capsys):
+    config = tmp_path / "campaign.yaml"
+    config.write_text(BASE + "commissioning: {margin: 2.0}\n")
+    assert main(["campaign", str(config), "--print-config"]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith(f"# {config} with every field, the defaults filled in")
+    for line in (
+        "runs: 2\n",  # the file's, not the example's 200
+        "seed: 4\n",
+        "  duration: 1.5\n",
+        "  robot:\n    model: arm\n    base: ''\n    joints: []\n",
+        "  trajectory: !PaperTrajectory\n    q0_offset: [0.0, 0.0]\n",
+        "  controller: !PidGains\n    kp: [10000.0, 4000.0]\n",
+        "  friction:\n    coulomb: [1.0]\n    viscous: [1.0]\n",
+        "  simulator:\n    integration_scheme: runge_kutta3\n",
+        "commissioning:\n  identify: true\n",
+        "  margin: 2.0\n",  # the file's
+        "  calibration_runs: 3\n",  # a default
+    ):
+        assert line in text, line
+    again = tmp_path / "again.yaml"
+    again.write_text(text)
+    assert load_campaign(again).runs == 2  # it loads back
+    assert main(["campaign", "--print-config"]) == 0  # no FILE: the example, as before
+    assert capsys.readouterr().out == EXAMPLE_CONFIG
+    assert main(["campaign", str(tmp_path / "none.yaml"), "--print-config"]) == 2
+    assert capsys.readouterr().err == (
+        f"drake-fdi: error: CONFIG {str(tmp_path / 'none.yaml')!r} is not a file\n"
+    )

@@ -93,6 +93,7 @@ def test_the_cli_gives_up_on_a_silent_scheduler_in_one_line(server, tmp_path, ca
     assert main([*argv, "--connect-timeout", "1"]) == 2
     assert time.monotonic() - start < 10.0
     assert capsys.readouterr().err == (
+        f"campaign: connecting to {address} (up to 1 s)\n"  # a word while it waits
         f"drake-fdi: error: --scheduler {address}: something accepted the connection but "
         "said nothing in 1 s: not a Dask scheduler (or a hung one)\n"
     )
@@ -228,7 +229,43 @@ def test_a_live_scheduler_without_workers_is_said_and_bounded(tmp_path, monkeypa
         "done (rerun to resume)"
     )
     assert lines == [
+        f"campaign: connecting to {address} (up to 30 s)",
         f"campaign: the Dask scheduler at {address} has had no workers for 0.5 s; waiting "
         f"for some (dask worker {address}), for at most 2 s (--no-workers-timeout)"
     ]
     assert not (tmp_path / "out" / "campaign.lock").exists()
+
+
+def test_the_local_cluster_serves_no_dashboard_unless_asked(tmp_path, monkeypatch):
+    """Dask's dashboard takes port 8787 ("Port 8787 is already in use" when another job
+    holds it): a campaign's local cluster has none unless --dashboard asks for it."""
+    import dask.distributed
+
+    from drake_fdi.campaign.executors import open_executor
+
+    made = []
+
+    class Cluster:  # records what the campaign asks of LocalCluster, starts nothing
+        def __init__(self, **kwargs):
+            made.append(kwargs)
+
+    monkeypatch.setattr(dask.distributed, "LocalCluster", Cluster)
+    monkeypatch.setattr(dask.distributed, "Client", lambda cluster: object())
+    monkeypatch.setattr(dask.distributed, "as_completed", lambda: None)
+    for dashboard in (None, ":8787"):
+        open_executor(
+            workers=1, scheduler=None, connect_timeout=1.0, notify=print, dashboard=dashboard
+        )
+    assert [m["dashboard_address"] for m in made] == [None, ":8787"]
+    seen = {}
+
+    def run(config, out, **options):
+        seen.update(options)
+        raise ValueError("stop here")
+
+    monkeypatch.setattr("drake_fdi.campaign.run_campaign", run)
+    config = tmp_path / "campaign.yaml"
+    config.write_text(SHORT.format(runs=2))
+    argv = ["campaign", str(config), "--out", str(tmp_path / "out")]
+    assert main(argv) == 2 and seen["dashboard"] is None
+    assert main([*argv, "--dashboard", ":8787"]) == 2 and seen["dashboard"] == ":8787"

@@ -514,6 +514,51 @@ def loads_campaign(text: str, *, base_directory: str = "") -> CampaignConfig:
     return config
 
 
+def campaign_yaml(path) -> str:
+    """The YAML of the campaign file ``path`` with every field, the defaults filled in
+    (``drake-fdi campaign FILE --print-config``): the base's robot, trajectory,
+    controller (the robot's defaults where the file gives none), friction, simulator,
+    and the commissioning's fields. The paths stay as the file gives them; the files
+    they name are not copied in. It loads back to the same runs.
+
+    Args:
+        path: the campaign file (str or Path); it is loaded and checked whole
+            (:func:`load_campaign`: ValueError naming the file and what is wrong).
+    """
+    import copy
+
+    from pydrake.common.yaml import yaml_dump_typed
+
+    from drake_fdi.experiment import InverseDynamicsGains, PidGains
+
+    config = copy.deepcopy(load_campaign(path))
+    tree = read_tree(read_config_text(Path(path), "campaign"))
+    given = tree.get("base") if isinstance(tree, dict) else None
+    given = given if isinstance(given, dict) else {}
+    base = config.base
+    if base.trajectory is None:
+        base.trajectory = PaperTrajectory()  # validated: only the arm may leave it out
+    if base.controller is None:
+        base.controller = PidGains() if base.robot.is_arm else InverseDynamicsGains()
+    base.simulator = base.simulator_config()
+    robot, model = given.get("robot"), given.get("model")
+    if isinstance(robot, dict) and isinstance(robot.get("model"), str):
+        base.robot.model = robot["model"]  # as the file names it (relative to it)
+    if isinstance(model, dict) and isinstance(model.get("identified"), str):
+        base.model.identified = model["identified"]
+    base.robot.model_data = ""
+    base.model.identified_data = ""
+    text = yaml_dump_typed(config)
+    # Drake leaves out the tag of a union's first type: name it for the reader
+    for name, value in (("trajectory", base.trajectory), ("controller", base.controller)):
+        text = text.replace(f"\n  {name}:\n", f"\n  {name}: !{type(value).__name__}\n", 1)
+    return (
+        f"# {path} with every field, the defaults filled in (drake-fdi campaign "
+        f"--print-config {path});\n# run it as drake-fdi campaign THIS.yaml --out DIR "
+        "(relative paths are read from its folder)\n" + text
+    )
+
+
 def read_config_text(path: Path, what: str) -> str:
     """The text of a config file; ValueError naming ``what`` and the file if it cannot
     be read or is not text."""

@@ -292,7 +292,12 @@ class DaskExecutor(Executor):
 
 
 def open_executor(
-    *, workers: int, scheduler: str | None, connect_timeout: float, notify
+    *,
+    workers: int,
+    scheduler: str | None,
+    connect_timeout: float,
+    notify,
+    dashboard: str | None = None,
 ) -> Executor:
     """The executor of a campaign: a LocalCluster of ``workers`` single-threaded worker
     processes, the scheduler at ``scheduler``, or (no Dask) a process pool.
@@ -305,7 +310,10 @@ def open_executor(
         connect_timeout: bound (s) on reaching ``scheduler``: the probe
             (:func:`probe_scheduler`), then the Dask handshake (given 5 s more).
         notify: called with a one-line message (that Dask is not installed and a
-            process pool runs instead).
+            process pool runs instead; that it connects to ``scheduler``, and for how
+            long at most).
+        dashboard: the address of the local cluster's Dask dashboard (``":8787"``);
+            None: none (the default: no port to find taken).
 
     Raises:
         ValueError: the scheduler cannot be reached in ``connect_timeout`` s, or is not a
@@ -328,7 +336,7 @@ def open_executor(
                 n_workers=workers,
                 threads_per_worker=1,
                 processes=True,
-                dashboard_address=None,
+                dashboard_address=dashboard,
                 silence_logs=40,
             )
             return Client(cluster), cluster
@@ -340,6 +348,7 @@ def open_executor(
             f"{CLUSTER_START_TIMEOUT:g} s",
         )
         return DaskExecutor(client, cluster, name=f"a local Dask cluster of {workers} worker(s)")
+    notify(f"campaign: connecting to {scheduler} (up to {connect_timeout:g} s)")
     probe_scheduler(scheduler, timeout=connect_timeout)
 
     def connect():

@@ -55,6 +55,10 @@ NO_WORKERS_NOTICE = 30.0
 #: How often the executor is polled while runs are in flight (s).
 POLL = 0.5
 
+#: The longest connect_timeout (s): an hour is a plausible wait for a scheduler that is
+#: starting; beyond, a typo (1e9 s is 31 years).
+MAX_CONNECT_TIMEOUT = 3600.0
+
 
 def run_campaign(
     config: CampaignConfig,
@@ -68,6 +72,7 @@ def run_campaign(
     connect_timeout: float = 30.0,
     no_workers_timeout: float | None = None,
     max_hours: float = 24.0,
+    dashboard: str | None = None,
 ) -> dict:
     """Runs every missing run of ``config`` into ``out/runs`` and writes the metrics.
 
@@ -85,6 +90,9 @@ def run_campaign(
             None: say so on stderr after :data:`NO_WORKERS_NOTICE` s and keep waiting.
         max_hours: refuse a campaign whose runs left are estimated to take longer (on
             ``workers`` workers, or the scheduler's) than this many hours.
+        dashboard: the address the local cluster serves Dask's dashboard at (e.g.
+            ``":8787"``); None: no dashboard (no port taken, no warning when another
+            job holds it).
 
     Returns:
         The metrics (as written to ``out/metrics.json``), with ``"throughput"``.
@@ -94,6 +102,8 @@ def run_campaign(
             writes, a scheduler that cannot be reached, a full disk (one line each).
     """
     _check_options(workers, scheduler, connect_timeout, no_workers_timeout, max_hours)
+    if dashboard is not None and (not isinstance(dashboard, str) or not dashboard.strip()):
+        raise ValueError(f"dashboard must be an address such as ':8787', got {dashboard!r}")
     cost = check_campaign(config)
     # The workers get the config as loaded: its paths resolved and the files they name
     # (the robot's model, an identified model) inside it, so it runs anywhere.
@@ -125,6 +135,7 @@ def run_campaign(
                 scheduler=scheduler,
                 connect_timeout=connect_timeout,
                 notify=report.warn,
+                dashboard=dashboard,
             )
             try:
                 count = workers if scheduler is None else executor.workers()
@@ -186,6 +197,11 @@ def _check_options(workers, scheduler, connect_timeout, no_workers_timeout, max_
             or value <= 0
         ):
             raise ValueError(f"{name} must be a number > 0, got {value!r}")
+    if connect_timeout > MAX_CONNECT_TIMEOUT:
+        raise ValueError(
+            f"connect_timeout must be in (0, {MAX_CONNECT_TIMEOUT:g}] s, got {connect_timeout!r} "
+            "(an hour is a plausible wait for a scheduler that is starting)"
+        )
 
 
 @dataclass

@@ -38,7 +38,7 @@ def add_parser(sub) -> None:
         "DIR/delays.png and DIR/confusion.png. One campaign writes into DIR at a time "
         "(DIR/campaign.lock). Exit status 0: every run completed; 1: some runs failed "
         "(unless --accept-failures); 2: an error. `--print-config` writes a commented "
-        "example CONFIG.",
+        "example CONFIG, or with CONFIG every field of it, its defaults filled in.",
     )
     camp.add_argument("config", nargs="?", metavar="CONFIG.yaml", help="the campaign")
     camp.add_argument("--out", metavar="DIR", help="output folder")
@@ -53,7 +53,7 @@ def add_parser(sub) -> None:
         "--connect-timeout",
         default="30",
         metavar="S",
-        help="give up connecting to --scheduler after S seconds (default 30)",
+        help="give up connecting to --scheduler after S seconds, in (0, 3600] (default 30)",
     )
     camp.add_argument(
         "--no-workers-timeout",
@@ -61,6 +61,13 @@ def add_parser(sub) -> None:
         metavar="S",
         help="fail when the scheduler has had no workers for S seconds (default: say so "
         "after 30 s and keep waiting)",
+    )
+    camp.add_argument(
+        "--dashboard",
+        default=None,
+        metavar="ADDRESS",
+        help="serve the local cluster's Dask dashboard at ADDRESS (e.g. :8787; default: no "
+        "dashboard)",
     )
     camp.add_argument("--runs", default=None, metavar="N", help="override the number of runs")
     camp.add_argument(
@@ -80,7 +87,10 @@ def add_parser(sub) -> None:
         help="exit 0 even when some runs failed",
     )
     camp.add_argument(
-        "--print-config", action="store_true", help="print a commented example CONFIG and exit"
+        "--print-config",
+        action="store_true",
+        help="print CONFIG with every field, its defaults filled in (without CONFIG: a "
+        "commented example) and exit",
     )
     camp.add_argument("--quiet", action="store_true", help="no progress display")
 
@@ -99,7 +109,11 @@ def run(args) -> None:
         if args.runs is None
         else number("--runs", args.runs, low=1, low_open=False, integer=True)
     )
-    connect_timeout = number("--connect-timeout", args.connect_timeout, low=0)
+    from drake_fdi.campaign.run import MAX_CONNECT_TIMEOUT
+
+    connect_timeout = number(
+        "--connect-timeout", args.connect_timeout, low=0, high=MAX_CONNECT_TIMEOUT, high_open=False
+    )
     no_workers = (
         None
         if args.no_workers_timeout is None
@@ -107,9 +121,17 @@ def run(args) -> None:
     )
     max_hours = number("--max-hours", args.max_hours, low=0)
     if args.print_config:
-        from drake_fdi.campaign.config import EXAMPLE_CONFIG
+        from drake_fdi.campaign.config import EXAMPLE_CONFIG, campaign_yaml
 
-        text = EXAMPLE_CONFIG
+        if args.config is not None:  # that file's values, every field
+            if not Path(args.config).is_file():
+                raise CliError(f"CONFIG {args.config!r} is not a file")
+            try:
+                text = campaign_yaml(args.config)
+            except ValueError as e:
+                raise CliError(str(e)) from None
+        else:
+            text = EXAMPLE_CONFIG
         if runs is not None:
             text = (
                 "\n".join(
@@ -144,6 +166,7 @@ def run(args) -> None:
             connect_timeout=connect_timeout,
             no_workers_timeout=no_workers,
             max_hours=max_hours,
+            dashboard=args.dashboard,
         )
     except ValueError as e:
         raise CliError(str(e)) from None
