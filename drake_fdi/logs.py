@@ -23,6 +23,13 @@ Log formats (:func:`load_log`): one recording, sampled at increasing times in se
   error unless ``at_rest`` names it: it is then taken at rest at its default position,
   and the result says so.
 
+- a ROS 2 bag: a rosbag2 folder (``metadata.yaml`` beside its ``.mcap`` or ``.db3``
+  storage) or a single ``.mcap`` (or ``.db3``) file of ``sensor_msgs/msg/JointState``
+  messages, their joints mapped onto the plant's by name; ``bag`` (a
+  :class:`BagOptions`) says which topic, what the effort is, which
+  stamps and where the velocities come from (:func:`write_bag` writes one; needs
+  ``pip install "drake_fdi[ros]"``).
+
 Time stamps must be seconds: finite, strictly increasing, with a median sample period
 between :data:`MIN_SAMPLE_PERIOD` (1e-5 s, 100 kHz) and :data:`MAX_SAMPLE_PERIOD` (1 s)
 and no gap longer than 1 s (a log is one recording without pauses). Whole numbers a
@@ -42,9 +49,35 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_fdi._rosbag import (
+    EFFORTS,
+    JOINT_STATE,
+    STAMPS,
+    STORAGES,
+    VELOCITIES,
+    BagOptions,
+    is_bag,
+    write_bag,
+    write_joint_states,
+)
 from drake_fdi._validation import check_choice
 
-__all__ = ["MAX_SAMPLE_PERIOD", "MIN_SAMPLE_PERIOD", "SIGNALS", "load_log", "plant_from_urdf"]
+__all__ = [
+    "EFFORTS",
+    "JOINT_STATE",
+    "MAX_SAMPLE_PERIOD",
+    "MIN_SAMPLE_PERIOD",
+    "SIGNALS",
+    "STAMPS",
+    "STORAGES",
+    "VELOCITIES",
+    "BagOptions",
+    "is_bag",
+    "load_log",
+    "plant_from_urdf",
+    "write_bag",
+    "write_joint_states",
+]
 
 #: The shortest median sample period (s) of a plausible log (100 kHz).
 MIN_SAMPLE_PERIOD = 1e-5
@@ -85,25 +118,31 @@ def plant_from_urdf(path, *, base: str | None = None):
 
 
 def load_log(
-    path, plant, *, signals: str = "auto", at_rest=()
+    path, plant, *, signals: str = "auto", at_rest=(), bag=None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """(t, x, u, info) of a log file for ``plant`` (see the module docstring).
 
     Args:
-        path: the ``.npz`` or ``.csv`` file.
+        path: the ``.npz`` or ``.csv`` file, or a ROS 2 bag (a rosbag2 folder with its
+            ``metadata.yaml``, or a ``.mcap`` or ``.db3`` file).
         plant: the finalized MultibodyPlant the log is of.
         signals: which signals of an ``.npz`` log to read: ``"auto"`` (the measured ones
             when the log has them, else the true ones), ``"measured"`` or ``"true"``. A
             CSV log has one set of signals (``"auto"`` or ``"measured"``).
-        at_rest: names of joints without an actuator that a CSV log leaves out, to be
-            taken at rest at their default positions (opt-in: otherwise an error).
+        at_rest: names of joints without an actuator that a CSV log (or a bag's
+            messages) leaves out, to be taken at rest at their default positions (opt-in:
+            otherwise an error).
+        bag: how to read a bag (a :class:`BagOptions`; None: its
+            defaults, topic ``/joint_states``, effort in N m, header stamps, the
+            messages' velocities). Given for a file that is not a bag: an error.
 
     Returns:
         t (N,), x = [q, v] (N, nq + nv), u (N, nu), and ``info``: ``"signals"`` (what was
-        read: ``"measured"``, ``"true"`` or ``"recorded"`` for a CSV), ``"arrays"`` (the
+        read: ``"measured"``, ``"true"`` or ``"recorded"`` for a CSV or a bag), ``"arrays"`` (the
         arrays or columns read, in the order q, v, u), ``"description"`` (one line),
         ``"at_rest"`` (the joints taken at rest), ``"samples"``, ``"duration"`` (s) and
-        ``"sample_period"`` (the median, s).
+        ``"sample_period"`` (the median, s); of a bag also ``"mapping"``, the lines that
+        say how its messages were read (:mod:`drake_fdi._rosbag`).
 
     Raises:
         TypeError: ``path`` is not a path, ``at_rest`` is not a sequence of names.
@@ -124,7 +163,16 @@ def load_log(
         )
     at_rest = tuple(at_rest)
     path = Path(path)
+    if bag is not None and not isinstance(bag, BagOptions):
+        raise TypeError(f"bag must be a drake_fdi.logs.BagOptions or None, got {bag!r}")
+    if is_bag(path) and path.exists():
+        return _load_bag(path, plant, signals, at_rest, bag)
     where = f"log {str(path)!r}"
+    if bag is not None:
+        raise ValueError(
+            f"bag: {where} is not a ROS 2 bag (a rosbag2 folder with metadata.yaml, or a "
+            ".mcap or .db3 file); bag options are for bags"
+        )
     if not path.is_file():
         raise ValueError(f"{where} is not a file")
     suffix = path.suffix.lower()
@@ -144,18 +192,36 @@ def load_log(
             )
         t, x, u, info, lines = _load_csv(path, where, plant, at_rest)
     else:
-        raise ValueError(f"{where}: expected a .npz or .csv file, got {path.suffix or 'no'!r}")
+        raise ValueError(
+            f"{where}: expected a .npz or .csv file or a ROS 2 bag (a rosbag2 folder or a "
+            f".mcap file), got {path.suffix or 'no'!r}"
+        )
     period = _check_time(where, t, lines)
     info.update(samples=len(t), duration=float(t[-1] - t[0]), sample_period=period)
     return t, x, u, info
 
 
-def _check_time(where: str, t: np.ndarray, lines) -> float:
+def _load_bag(path: Path, plant, signals: str, at_rest, bag):
+    from drake_fdi._rosbag import read_bag
+
+    if signals == "true":
+        raise ValueError(
+            f"signals='true': bag {str(path)!r} holds what the robot recorded, one set of "
+            "signals; the true state is in .npz logs of drake-fdi simulate"
+        )
+    t, x, u, info = read_bag(path, plant, options=bag, at_rest=at_rest)
+    period = _check_time(f"bag {str(path)!r}", t, info.pop("lines"), unit="message")
+    info.update(samples=len(t), duration=float(t[-1] - t[0]), sample_period=period)
+    return t, x, u, info
+
+
+def _check_time(where: str, t: np.ndarray, lines, *, unit: str = "line") -> float:
     """The median sample period of plausible time stamps (see the module docstring).
-    ``lines``: the file's line of each sample (a CSV's), or None (an npz's: indices)."""
+    ``lines``: the file's line of each sample (a CSV's; a bag's message numbers, with
+    ``unit="message"``), or None (an npz's: indices)."""
 
     def at(k: int) -> str:
-        return f"sample {k}" if lines is None else f"line {lines[k]}"
+        return f"sample {k}" if lines is None else f"{unit} {lines[k]}"
 
     if len(t) < 2:
         raise ValueError(f"{where} has {len(t)} sample(s): a log needs at least 2")

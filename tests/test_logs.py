@@ -408,7 +408,9 @@ def test_the_arguments_are_named(csv_log, plant, tmp_path):
         load_log(tmp_path / "nowhere.csv", plant)
     (tmp_path / "log.txt").write_text("x")
     with pytest.raises(
-        ValueError, match=r"log '.*log.txt': expected a .npz or .csv file, got '.txt'"
+        ValueError,
+        match=r"log '.*log.txt': expected a .npz or .csv file or a ROS 2 bag \(a rosbag2 "
+        r"folder or a .mcap file\), got '.txt'$",
     ):
         load_log(tmp_path / "log.txt", plant)
 

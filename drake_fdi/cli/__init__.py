@@ -5,6 +5,7 @@
     drake-fdi identify nominal/log.npz --out model/
     drake-fdi analyze faulty/log.npz --model model/model.json --out analysis/
     drake-fdi campaign campaign.yaml --out campaign/
+    drake-fdi convert nominal/log.npz nominal-bag/
 
 Arguments are parsed and checked before Drake is imported (~1–2 s), so a typo is
 reported at once: one line on stderr, exit status 2 (:mod:`drake_fdi.cli._common`).
@@ -15,14 +16,15 @@ from __future__ import annotations
 import os
 import sys
 
-from drake_fdi.cli import analyze, campaign, identify, monitor, paper, play, simulate
+from drake_fdi.cli import analyze, campaign, convert, identify, monitor, paper, play, simulate
 from drake_fdi.cli._common import CliError, Parser
 from drake_fdi.cli.simulate import parse_fault
 
 __all__ = ["CliError", "main", "make_parser", "parse_fault"]
 
 _COMMANDS = {
-    module.NAME: module for module in (simulate, paper, identify, analyze, campaign, play, monitor)
+    module.NAME: module
+    for module in (simulate, paper, identify, analyze, campaign, play, monitor, convert)
 }
 
 

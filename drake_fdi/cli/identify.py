@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
-from drake_fdi.cli._common import CliError, command_line, number, output_folder, use_file_backend
+from drake_fdi.cli._common import command_line, number, output_folder, use_file_backend
 from drake_fdi.cli._logs import (
     LOG_HELP,
     add_log_arguments,
+    check_bag_flags,
+    check_log_path,
     describe_log,
     friction_model,
+    input_files,
     log_error,
     read_log,
     robot,
@@ -76,9 +78,9 @@ def run(args) -> None:
     block = number("--block", args.block, low=0)
     mass_error = number("--prior-mass-error", args.prior_mass_error, low=-1, high=1)
     friction_error = number("--prior-friction-error", args.prior_friction_error, low=-1, high=1)
-    if not Path(args.log).is_file():
-        raise CliError(f"LOG {args.log!r} is not a file")
-    folder = output_folder(args.out, inputs=[args.log], outputs=OUTPUTS)
+    check_log_path("LOG", args.log)  # a file, or a ROS 2 bag's folder
+    check_bag_flags(args, [args.log])
+    folder = output_folder(args.out, inputs=input_files(args.log), outputs=OUTPUTS)
     use_file_backend()
     with folder:  # a failed run leaves --out as it was
         _identify(
