@@ -8,7 +8,7 @@ import shutil
 
 import numpy as np
 import pytest
-from campaign_fakes import inline
+from campaign_fakes import SHORT, inline
 
 import drake_fdi.campaign.commission as commission_module
 from drake_fdi.campaign import RunRecord, load_campaign, loads_campaign, run_campaign
@@ -220,3 +220,129 @@ def test_commissioned_bands_that_follow_the_motion_reach_the_runs(tmp_path, monk
     onset = run.fault.start if run.fault else run.duration
     before = np.asarray(run.residual_time) < onset
     assert run.ok and np.nanmax(np.asarray(run.observer_margin)[before]) < 1.0  # inside
+
+
+def fake_commissioning(monkeypatch):
+    """Commissioning without simulating: the exact model saved as if identified, a floor
+    and a calibration file, as _commission writes them."""
+    from drake_fdi.robot import RobotConfig, robot_plant
+
+    def fake(config, where, *, say):
+        where.mkdir(parents=True, exist_ok=True)
+        record = {"identified": config.commissioning.identify, "floor": 0.05}
+        text = ""
+        if config.commissioning.identify:
+            plant = robot_plant(RobotConfig())
+            EnergyModel.prior(plant, config.base.friction.model(2)).save(where / "model.json")
+            text = (where / "model.json").read_text()
+        (where / "calibration.json").write_text('{"floor": 0.05}\n')
+        (where / "commissioning.json").write_text(json.dumps(record) + "\n")
+        return record, text
+
+    monkeypatch.setattr(commission_module, "_commission", fake)
+
+
+def fast(runs: int) -> str:
+    """A short campaign on the arm, commissioned (by :func:`fake_commissioning`)."""
+    return SHORT.format(runs=runs) + "commissioning: {identify: true}\n"
+
+
+def test_a_commissioning_edited_since_the_runs_is_refused_naming_the_file(tmp_path, monkeypatch):
+    inline(monkeypatch)  # fake runs: the orchestration only
+    fake_commissioning(monkeypatch)
+    out = tmp_path / "camp"
+    run_campaign(loads_campaign(fast(2)), out, progress=False)
+    where = out / "commissioning"
+    made = records(out)
+    assert all(r.commissioning == commission_module.commissioning_digests(where) for r in made)
+    assert set(made[0].commissioning) == {"commissioning.json", "model.json", "calibration.json"}
+    path = where / "commissioning.json"
+    good = path.read_text()
+    # the issue's case: identified turned false, so that new runs would use the URDF's model
+    path.write_text(good.replace('"identified": true', '"identified": false'))
+    with pytest.raises(ValueError) as e:
+        run_campaign(loads_campaign(fast(3)), out, progress=False)
+    assert str(e.value) == (
+        f"{str(path)!r}: identified is false, but the campaign's commissioning.identify is "
+        f"true (was the file edited?); remove {str(where)!r} to commission again"
+    )
+    path.write_text(good.replace("0.05", "0.07"))  # a floor the runs did not use
+    with pytest.raises(ValueError) as e:
+        run_campaign(loads_campaign(fast(3)), out, progress=False)
+    assert str(e.value) == (
+        f"--out {str(out)!r}: commissioning/commissioning.json differs from the one run(s) 0, 1 "
+        "were made with (their records carry its digest): restore it, or remove commissioning/ "
+        "and runs/ to start over"
+    )
+    model = where / "model.json"
+    intact = model.read_text()
+    path.write_text(good)
+    model.write_text(intact + " ")  # the same model, other bytes: still not the runs' file
+    with pytest.raises(ValueError, match=r"commissioning/model.json differs from the one run"):
+        run_campaign(loads_campaign(fast(3)), out, progress=False)
+    model.write_text(intact)
+    run_campaign(loads_campaign(fast(3)), out, progress=False)
+    assert [r.index for r in records(out)] == [0, 1, 2]  # restored: the campaign resumes
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (
+            lambda r: {**r, "floor": "0.05"},
+            "floor must be a finite number > 0 and <= 1e+06, got '0.05'",
+        ),
+        (
+            lambda r: {**r, "floor": -1.0},
+            "floor must be a finite number > 0 and <= 1e+06, got -1.0",
+        ),
+        (
+            lambda r: {**r, "floor": float("nan")},
+            "floor must be a finite number > 0 and <= 1e+06, got nan",
+        ),
+        (lambda r: {k: v for k, v in r.items() if k != "floor"}, "floor is missing"),
+        (
+            lambda r: {**r, "speed_gains": [1.0, -2.0]},
+            "speed_gains[1] must be a finite number >= 0, got -2.0",
+        ),
+    ],
+)
+def test_corrupt_commissioning_fields_are_named_in_one_line(tmp_path, monkeypatch, edit, message):
+    inline(monkeypatch)
+    fake_commissioning(monkeypatch)
+    out = tmp_path / "camp"
+    run_campaign(loads_campaign(fast(1)), out, progress=False)
+    path = out / "commissioning" / "commissioning.json"
+    path.write_text(json.dumps(edit(json.loads(path.read_text()))))
+    with pytest.raises(ValueError) as e:
+        run_campaign(loads_campaign(fast(2)), out, progress=False)
+    assert str(e.value) == (
+        f"{str(path)!r}: {message}; remove {str(out / 'commissioning')!r} to commission again"
+    )
+
+
+def test_a_truncated_model_or_a_commissioning_file_is_one_line(tmp_path, monkeypatch, capsys):
+    inline(monkeypatch)
+    fake_commissioning(monkeypatch)
+    out = tmp_path / "camp"
+    run_campaign(loads_campaign(fast(1)), out, progress=False)
+    model = out / "commissioning" / "model.json"
+    model.write_text(model.read_text()[:100])
+    with pytest.raises(ValueError) as e:
+        run_campaign(loads_campaign(fast(2)), out, progress=False)
+    assert str(e.value).startswith(f"{str(model)!r}: cannot be read back (")
+    assert str(e.value).endswith(
+        f"; truncated?); remove {str(out / 'commissioning')!r} to commission again"
+    )
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "commissioning").write_text("not a folder")
+    config = tmp_path / "campaign.yaml"
+    config.write_text(fast(1))
+    from drake_fdi.cli import main
+
+    assert main(["campaign", str(config), "--out", str(other), "--quiet"]) == 2
+    assert capsys.readouterr().err == (
+        f"drake-fdi: error: --out {str(other)!r}: {str(other / 'commissioning')!r} is a file, "
+        "not the commissioning folder: move it away to commission again\n"
+    )

@@ -30,13 +30,38 @@ import time
 
 from drake_fdi.campaign.config import CampaignConfig, NominalRun
 
-__all__ = ["COMMISSIONING", "commission"]
+__all__ = ["COMMISSIONING", "commission", "commissioning_digests"]
 
 #: The folder (in the campaign's) holding the commissioning's files.
 COMMISSIONING = "commissioning"
 
 #: The file saying the commissioning is complete (written last).
 RECORD = "commissioning.json"
+
+#: The files whose digests a run's record carries (those that exist).
+DIGESTED = (RECORD, "model.json", "calibration.json")
+
+#: A plausible energy floor (J): above, no fault of a robot arm would show.
+MAX_FLOOR = 1e6
+
+
+def commissioning_digests(where) -> dict[str, str]:
+    """{file name: the first 16 hex digits of its SHA-256} of the commissioning files in
+    ``where`` (:data:`DIGESTED`, those that exist): what a run's record carries, so that
+    a resumed campaign tells a commissioning edited since its runs were made.
+
+    Args:
+        where: the ``commissioning/`` folder.
+    """
+    import hashlib
+    from pathlib import Path
+
+    out = {}
+    for name in DIGESTED:
+        path = Path(where) / name
+        if path.is_file():
+            out[name] = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    return out
 
 
 def commission(config: CampaignConfig, folder, *, say=print) -> CampaignConfig:
@@ -53,21 +78,94 @@ def commission(config: CampaignConfig, folder, *, say=print) -> CampaignConfig:
         return config
     where = folder.path / COMMISSIONING
     record_path = where / RECORD
+    if where.exists() and not where.is_dir():
+        raise ValueError(
+            f"--out {str(folder.path)!r}: {str(where)!r} is a file, not the commissioning "
+            "folder: move it away to commission again"
+        )
     if record_path.is_file():
-        try:
-            record = json.loads(record_path.read_text(encoding="utf-8"))
-            model_text = (
-                (where / "model.json").read_text(encoding="utf-8") if record["identified"] else ""
-            )
-        except (OSError, ValueError, KeyError) as e:
-            raise ValueError(
-                f"--out {str(folder.path)!r}: {COMMISSIONING}/ cannot be read back ({e}); "
-                f"remove that folder to commission again"
-            ) from None
+        record, model_text = _read_back(config, where)
         say(f"campaign: commissioning read back from {where}")
     else:
         record, model_text = _commission(config, where, say=say)
     return _commissioned(config, record, model_text, where)
+
+
+def _read_back(config: CampaignConfig, where) -> tuple[dict, str]:
+    """(record, model text) of a complete ``commissioning/`` folder, every field the runs
+    use checked: ValueError naming the file and the field (one line), or the
+    commissioning that the config does not ask for (``identified`` against
+    ``commissioning.identify``)."""
+    import math
+
+    path = where / RECORD
+    again = f"remove {str(where)!r} to commission again"
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        reason = getattr(e, "strerror", None) or " ".join(str(e).split())
+        raise ValueError(f"{str(path)!r}: cannot be read back ({reason}); {again}") from None
+    if not isinstance(record, dict):
+        raise ValueError(f"{str(path)!r}: expected a JSON object, got {type(record).__name__}")
+
+    def number(name, value, *, low, positive=False, high=math.inf):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+            or (value <= low if positive else value < low)
+            or value > high
+        ):
+            bound = f"> {low:g}" if positive else f">= {low:g}"
+            limit = f" and <= {high:g}" if math.isfinite(high) else ""
+            raise ValueError(
+                f"{str(path)!r}: {name} must be a finite number {bound}{limit}, got {value!r}; "
+                f"{again}"
+            )
+        return float(value)
+
+    for name in ("identified", "floor"):
+        if name not in record:
+            raise ValueError(f"{str(path)!r}: {name} is missing; {again}")
+    if not isinstance(record["identified"], bool):
+        raise ValueError(
+            f"{str(path)!r}: identified must be true or false, got {record['identified']!r}"
+        )
+    if record["identified"] != config.commissioning.identify:
+        raise ValueError(
+            f"{str(path)!r}: identified is {str(record['identified']).lower()}, but the "
+            f"campaign's commissioning.identify is {str(config.commissioning.identify).lower()}"
+            f" (was the file edited?); {again}"
+        )
+    number("floor", record["floor"], low=0.0, positive=True, high=MAX_FLOOR)
+    for name in ("model_error_covered", "isolator_noise_floor"):
+        if name in record:
+            number(name, record[name], low=0.0)
+    for name, positive in (
+        ("speed_gains", False),
+        ("observer_thresholds", True),
+        ("observer_speed_gains", False),
+        ("observer_torque_gains", False),
+    ):
+        values = record.get(name, [])
+        if not isinstance(values, list):
+            raise ValueError(f"{str(path)!r}: {name} must be a list of numbers, got {values!r}")
+        for i, value in enumerate(values):
+            number(f"{name}[{i}]", value, low=0.0, positive=positive)
+    model_text = ""
+    if record["identified"]:
+        model = where / "model.json"
+        try:
+            model_text = model.read_text(encoding="utf-8")
+            data = json.loads(model_text)
+        except (OSError, UnicodeDecodeError, ValueError) as e:
+            reason = getattr(e, "strerror", None) or " ".join(str(e).split())
+            raise ValueError(
+                f"{str(model)!r}: cannot be read back ({reason}; truncated?); {again}"
+            ) from None
+        if not isinstance(data, dict) or "bodies" not in data:
+            raise ValueError(f"{str(model)!r}: not a model file (no 'bodies'); {again}")
+    return record, model_text
 
 
 def _commissioned(config, record: dict, model_text: str, where) -> CampaignConfig:

@@ -73,6 +73,10 @@ class RunRecord:
         error: ``"Type: message"`` of a failed run.
         traceback: the last frames of a failed run's traceback.
         scenario: the run's Scenario as YAML (what reproduces it).
+        commissioning: {file name: digest} of the ``commissioning/`` files the run's
+            monitor was commissioned with
+            (:func:`~drake_fdi.campaign.commission.commissioning_digests`); None for a
+            campaign without commissioning (or a record written before it was stored).
     """
 
     index: int
@@ -92,6 +96,7 @@ class RunRecord:
     error: str | None = None
     traceback: str | None = None
     scenario: str | None = field(default=None, repr=False)
+    commissioning: dict[str, str] | None = None
 
     @property
     def ok(self) -> bool:
@@ -242,6 +247,18 @@ def _fault(source, value):
     )
 
 
+def _digests(source, value):
+    if value is None:
+        return None
+    if not isinstance(value, dict) or not all(
+        isinstance(k, str) and isinstance(v, str) for k, v in value.items()
+    ):
+        raise ValueError(
+            f"{source}: commissioning must map file names to digests, got {_kind(value)}"
+        )
+    return dict(value)
+
+
 def _checked(data: dict, source: str) -> dict:
     """The constructor arguments of ``data``, each checked (ValueError naming it)."""
     for name in ("index", "status"):
@@ -268,6 +285,7 @@ def _checked(data: dict, source: str) -> dict:
         "error": _text(source, "error", data.get("error")),
         "traceback": _text(source, "traceback", data.get("traceback")),
         "scenario": _text(source, "scenario", data.get("scenario")),
+        "commissioning": _digests(source, data.get("commissioning")),
     }
     for name in _SERIES:
         optional = name == "observer_margin"

@@ -26,7 +26,12 @@ from pathlib import Path
 
 from pydrake.common.yaml import yaml_dump_typed
 
-from drake_fdi.campaign.commission import commission
+from drake_fdi.campaign.commission import (
+    COMMISSIONING,
+    DIGESTED,
+    commission,
+    commissioning_digests,
+)
 from drake_fdi.campaign.config import (
     CampaignConfig,
     _parse_campaign,
@@ -35,7 +40,7 @@ from drake_fdi.campaign.config import (
 )
 from drake_fdi.campaign.cost import check_total
 from drake_fdi.campaign.executors import open_executor
-from drake_fdi.campaign.folder import CampaignFolder
+from drake_fdi.campaign.folder import CampaignFolder, record_name
 from drake_fdi.campaign.progress import Progress
 from drake_fdi.campaign.records import RunRecord
 from drake_fdi.campaign.report import write_metrics
@@ -123,7 +128,10 @@ def run_campaign(
         for line in plan.notes:
             report.warn(line)
         runs_config = commission(config, folder, say=report.warn)
+        digests = None
         if runs_config is not config:  # the commissioned model and thresholds
+            digests = commissioning_digests(folder.path / COMMISSIONING)
+            _check_commissioned(folder, config.runs, digests)
             check_campaign(runs_config)
             text = yaml_dump_typed(runs_config)
         # a worker names the campaign of the text it got; its records carry this one's
@@ -153,6 +161,7 @@ def run_campaign(
                     expected=cost.wall,
                     scheduler=scheduler,
                     no_workers_timeout=no_workers_timeout,
+                    digests=digests,
                 )
             finally:
                 executor.close()
@@ -245,6 +254,29 @@ def _plan(folder: CampaignFolder, config, text, base, *, retry_failed: bool) -> 
     return _Plan(todo=sorted(set(range(config.runs)) - done), notes=notes)
 
 
+def _check_commissioned(folder: CampaignFolder, runs: int, digests: dict) -> None:
+    """ValueError naming the first ``commissioning/`` file that differs from the one the
+    folder's completed runs were made with (their records carry its digest)."""
+    used: dict = {}
+    for index in range(runs):
+        if not (folder.runs / record_name(index)).is_file():
+            continue
+        record = folder.read(index)
+        if record.ok and record.commissioning is not None:
+            for name in sorted(set(record.commissioning) | set(digests)):
+                if record.commissioning.get(name) != digests.get(name):
+                    used.setdefault(name, []).append(index)
+    if used:
+        name = next(n for n in DIGESTED if n in used)
+        runs_ = used[name]
+        what = "is not there" if name not in digests else "differs"
+        raise ValueError(
+            f"--out {str(folder.path)!r}: {COMMISSIONING}/{name} {what} from the one run(s) "
+            f"{_listing(runs_)} were made with (their records carry its digest): restore it, "
+            f"or remove {COMMISSIONING}/ and runs/ to start over"
+        )
+
+
 def _listing(indices, limit: int = 8) -> str:
     shown = ", ".join(str(i) for i in indices[:limit])
     return shown + (f" and {len(indices) - limit} more" if len(indices) > limit else "")
@@ -263,8 +295,10 @@ def _execute(
     expected: float,
     scheduler: str | None,
     no_workers_timeout: float | None,
+    digests: dict | None = None,
 ) -> None:
-    """Runs ``todo``, writing each record as it completes, until all are written."""
+    """Runs ``todo``, writing each record as it completes (carrying ``digests``, those
+    of the commissioning its monitor used), until all are written."""
     watch = _Watch(expected=expected, notify=report.warn)
     executor.submit(simulate_run, text, todo, base)
     idle_since = None
@@ -272,6 +306,8 @@ def _execute(
     while executor.pending:
         for index, result in executor.poll(POLL):
             record = _as_record(index, result, identity, worker_identity)
+            if digests is not None and record.ok:
+                record = replace(record, commissioning=digests)
             folder.write(record)
             watch.completed(record)
             report.update(record)
