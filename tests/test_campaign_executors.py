@@ -3,6 +3,7 @@ a scheduler address where no Dask scheduler answers, a scheduler without workers
 far slower than the others; and progress shows in a log without a TTY."""
 
 import io
+import logging
 import socket
 import threading
 import time
@@ -231,7 +232,7 @@ def test_a_live_scheduler_without_workers_is_said_and_bounded(tmp_path, monkeypa
     assert lines == [
         f"campaign: connecting to {address} (up to 30 s)",
         f"campaign: the Dask scheduler at {address} has had no workers for 0.5 s; waiting "
-        f"for some (dask worker {address}), for at most 2 s (--no-workers-timeout)"
+        f"for some (dask worker {address}), for at most 2 s (--no-workers-timeout)",
     ]
     assert not (tmp_path / "out" / "campaign.lock").exists()
 
@@ -257,6 +258,9 @@ def test_the_local_cluster_serves_no_dashboard_unless_asked(tmp_path, monkeypatc
             workers=1, scheduler=None, connect_timeout=1.0, notify=print, dashboard=dashboard
         )
     assert [m["dashboard_address"] for m in made] == [None, ":8787"]
+    # a worker's heartbeat meeting the closing scheduler logs an ERROR traceback at the
+    # end of every campaign: the workers' logs say only what is critical
+    assert {m["silence_logs"] for m in made} == {logging.CRITICAL}
     seen = {}
 
     def run(config, out, **options):

@@ -15,6 +15,7 @@ longer than the others.
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import socket
 import struct
@@ -337,7 +338,9 @@ def open_executor(
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=dashboard,
-                silence_logs=40,
+                # CRITICAL: a worker's heartbeat that meets the closing scheduler at the
+                # end logs an ERROR traceback; a run's own failure comes back in its record
+                silence_logs=logging.CRITICAL,
             )
             return Client(cluster), cluster
 
