@@ -101,6 +101,7 @@ _EXPORTS = {
     "design_excitation": "excitation",
     "ThresholdCalibration": "calibration",
     "calibrate_threshold": "calibration",
+    "calibrate_threshold_on_runs": "calibration",
     "calibrate_observer_thresholds": "calibration",
     "MomentumBalance": "momentum",
     "MomentumObserver": "observer",
@@ -169,6 +170,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are laz
         ThresholdCalibration,
         calibrate_observer_thresholds,
         calibrate_threshold,
+        calibrate_threshold_on_runs,
     )
     from drake_fdi.campaign import (
         CampaignConfig,

@@ -13,6 +13,7 @@ whose RMS joint speed is below :data:`MIN_RMS_SPEED` is refused (:func:`require_
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -31,6 +32,8 @@ MIN_RMS_SPEED = 0.01
 
 __all__ = [
     "CALIBRATION_FORMAT",
+    "CALIBRATION_RANGES",
+    "DEFAULT_FALSE_ALARM_RATE",
     "MIN_RMS_SPEED",
     "ObserverBands",
     "ThresholdCalibration",
@@ -38,6 +41,7 @@ __all__ = [
     "calibrate_observer_bands",
     "calibrate_observer_thresholds",
     "calibrate_threshold",
+    "calibrate_threshold_on_runs",
     "require_motion",
 ]
 
@@ -70,6 +74,23 @@ def require_motion(t, x, nq: int, *, who: str, what: str = "a calibration log") 
     return rms
 
 
+#: The plausible range of each number of a calibration file (:meth:`ThresholdCalibration.
+#: from_dict`): (low, high, low included). Energies in J, a window in s.
+CALIBRATION_RANGES = {
+    "floor": (0.0, 1e6, True),
+    "window": (0.0, 3600.0, False),
+    "quantile": (0.0, 1.0, False),
+    "margin": (1.0, 1e3, True),
+    "covered": (0.0, 1e6, True),
+    "model_error_covered": (0.0, 1e6, True),
+    "false_alarm_rate": (0.0, 0.5, True),
+    "predicted_rate": (0.0, 1.0, True),
+    "rate_duration": (0.0, 1e7, True),
+}
+#: The default false-alarm rate of :func:`calibrate_threshold`: per nominal run.
+DEFAULT_FALSE_ALARM_RATE = 0.01
+
+
 @dataclass(frozen=True)
 class ThresholdCalibration:
     """A threshold calibrated on nominal data (:func:`calibrate_threshold`).
@@ -85,13 +106,24 @@ class ThresholdCalibration:
         speed_gain: per-joint gain (J per rad of motion; Δτ_F of eq. 18 in effect).
         window: the residual window T (s) it was calibrated for.
         quantile: the quantile of |r_E| it covers (1.0: the maximum).
-        margin: the factor on that quantile.
-        covered: the nominal |r_E| quantile it was computed from (J).
+        margin: the factor on that quantile: ``floor`` = ``margin`` × ``covered`` (with
+            a stated false-alarm rate, the factor the rate gave).
+        covered: the nominal |r_E| quantile it was computed from (J), the largest over
+            the calibration runs.
         model_error_covered: s₀ (J), the largest predicted model error on the log
             (:mod:`drake_fdi.uncertainty`) when the model carries an uncertainty: the
             floor covers the model error up to it; where the robot later moves so that
             the predicted error exceeds it, the monitor's band grows (z·(s − s₀),
             :attr:`~drake_fdi.config.MonitorConfig.model_error_sigmas`). 0 otherwise.
+        false_alarm_rate: the rate the floor was set for (per nominal run of
+            ``rate_duration`` s); 0: the ``margin`` rule.
+        predicted_rate: the false-alarm rate the fitted tail predicts at ``floor`` per
+            run of ``rate_duration`` s (≤ ``false_alarm_rate``: the floor is never below
+            a calibration maximum); 0 with the margin rule.
+        predicted_rate_interval: its 95 % interval (the scale's χ² interval).
+        rate_duration: the run duration (s) the rates are per.
+        runs: the nominal runs it was calibrated on.
+        degrees_of_freedom: of the tail's scale (below 10: too little nominal data).
     """
 
     floor: float
@@ -101,6 +133,43 @@ class ThresholdCalibration:
     margin: float = 1.5
     covered: float = 0.0
     model_error_covered: float = 0.0
+    false_alarm_rate: float = 0.0
+    predicted_rate: float = 0.0
+    predicted_rate_interval: tuple[float, ...] = ()
+    rate_duration: float = 0.0
+    runs: int = 1
+    degrees_of_freedom: int = 0
+
+    @property
+    def enough_data(self) -> bool:
+        """False when a stated rate rests on fewer than 10 degrees of freedom (too few
+        or too short nominal runs to fit the maximum's tail)."""
+        from drake_fdi._extremes import MIN_DEGREES_OF_FREEDOM
+
+        return not self.false_alarm_rate or self.degrees_of_freedom >= MIN_DEGREES_OF_FREEDOM
+
+    def describe_rate(self) -> str:
+        """One line on the stated and predicted false-alarm rates (empty for the margin
+        rule), e.g. ``false alarms: 1 % stated per 10 s run, 0.42 % predicted (95 %:
+        0.1-1.3 %) from 3 runs``."""
+        if not self.false_alarm_rate:
+            return ""
+        from drake_fdi._extremes import runs_to_check
+
+        low, high = (self.predicted_rate_interval or (math.nan, math.nan))[:2]
+        line = (
+            f"false alarms: {100 * self.false_alarm_rate:.3g} % stated per "
+            f"{self.rate_duration:.4g} s run, {100 * self.predicted_rate:.2g} % predicted "
+            f"(95 %: {100 * low:.2g}-{100 * high:.2g} %) from {self.runs} nominal "
+            f"run{'s' if self.runs != 1 else ''}; checking it takes "
+            f"{runs_to_check(self.false_alarm_rate)} alarm-free runs"
+        )
+        if not self.enough_data:
+            line += (
+                f"; too little nominal data: the tail rests on {self.degrees_of_freedom} "
+                "degrees of freedom (at least 10: more or longer calibration runs)"
+            )
+        return line
 
     def threshold_kwargs(self) -> dict:
         """Keyword arguments for :class:`~drake_fdi.threshold.EnergyThreshold` (with
@@ -112,7 +181,11 @@ class ThresholdCalibration:
 
     def to_dict(self) -> dict:
         """Plain data (JSON-ready)."""
-        return {**asdict(self), "speed_gain": [float(k) for k in self.speed_gain]}
+        return {
+            **asdict(self),
+            "speed_gain": [float(k) for k in self.speed_gain],
+            "predicted_rate_interval": [float(k) for k in self.predicted_rate_interval],
+        }
 
     @classmethod
     def from_dict(cls, data: dict) -> ThresholdCalibration:
@@ -120,43 +193,36 @@ class ThresholdCalibration:
 
         Args:
             data: a dict as :meth:`to_dict` gives, or as read from a calibration file
-                (its ``format`` entry is ignored): ``floor`` (J, finite, ≥ 0) is needed;
-                ``speed_gain`` (finite, ≥ 0 each), ``window`` (s, finite, > 0),
-                ``quantile``, ``margin``, ``covered`` and ``model_error_covered`` default
-                to the field defaults.
-                Another key is an error.
+                (its ``format`` entry is ignored): ``floor`` (J) is needed; every other
+                field defaults to the field default. Every number must lie in its
+                plausible range, :data:`CALIBRATION_RANGES` (a floor of 1e300 J would
+                mask any fault, a margin of 0 is no calibration); ``speed_gain``
+                entries in [0, 1e6]; ``runs`` and ``degrees_of_freedom`` whole numbers
+                ≥ 1 and ≥ 0. Another key is an error.
         """
         if not isinstance(data, dict) or "floor" not in data:
             raise ValueError("a threshold calibration needs a 'floor' (J)")
-        known = {
-            "floor",
-            "speed_gain",
-            "window",
-            "quantile",
-            "margin",
-            "covered",
-            "model_error_covered",
-        }
+        known = set(cls.__dataclass_fields__)
         unknown = sorted(set(data) - known - {"format"})
         if unknown:
             raise ValueError(f"unknown field(s) {unknown} of a threshold calibration")
         fields = {k: data[k] for k in known if k in data}
-        for name in ("floor", "window", "quantile", "margin", "covered", "model_error_covered"):
+        for name, (low, high, closed) in CALIBRATION_RANGES.items():
             if name in fields:
-                value = fields[name]
-                if isinstance(value, bool) or not isinstance(value, int | float):
-                    raise ValueError(f"{name} must be a number, got {value!r}")
-        gain = np.asarray(fields.get("speed_gain", ()), dtype=float).ravel()
-        if not np.all(np.isfinite(gain)) or np.any(gain < 0):
-            raise ValueError(f"speed_gain must be finite and >= 0, got {fields['speed_gain']!r}")
-        fields["speed_gain"] = tuple(map(float, gain))
-        if not (np.isfinite(fields["floor"]) and fields["floor"] >= 0):
-            raise ValueError(f"floor must be finite and >= 0, got {fields['floor']!r}")
-        covered = fields.get("model_error_covered", 0.0)
-        if not (np.isfinite(covered) and covered >= 0):
-            raise ValueError(f"model_error_covered must be finite and >= 0, got {covered!r}")
-        if "window" in fields and not (np.isfinite(fields["window"]) and fields["window"] > 0):
-            raise ValueError(f"window must be finite and > 0, got {fields['window']!r}")
+                fields[name] = check_range(name, fields[name], low, high, low_open=not closed)
+        for name in ("speed_gain", "predicted_rate_interval"):
+            values = fields.get(name, ())
+            if not isinstance(values, list | tuple):
+                raise ValueError(f"{name} must be a list of numbers, got {values!r}")
+            high = 1e6 if name == "speed_gain" else 1.0
+            fields[name] = tuple(
+                check_range(f"{name}[{i}]", k, 0.0, high, low_open=False)
+                for i, k in enumerate(values)
+            )
+        for name, low in (("runs", 1), ("degrees_of_freedom", 0)):
+            value = fields.get(name, low)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"{name} must be a whole number >= {low}, got {value!r}")
         return cls(**fields)
 
     def save(self, path) -> None:
@@ -222,77 +288,194 @@ def calibrate_threshold(
     model,
     window: float = 1.0,
     quantile: float = 1.0,
-    margin: float = 1.5,
+    margin: float | None = None,
     grow_with_speed: bool = False,
+    false_alarm_rate: float | None = None,
+    rate_duration: float | None = None,
 ) -> ThresholdCalibration:
-    """A threshold from nominal (fault-free) data: ``margin`` × the ``quantile`` of |r_E|.
-
-    Calibrate on data the model was *not* fitted to (a second nominal run, or the
-    held-out blocks): the training residual of an identified model is far smaller than
-    what it leaves on new data. The trade: a larger margin or quantile lowers the false
-    alarms on runs like the nominal one (quantile 1.0 with margin > 1 leaves none on the
-    calibration data itself) and raises the energy a fault must inject per window before
-    it is seen (a loss of efficiency K is seen once its window energy K·∫|q̇ᵀBu| exceeds
-    th). With ``grow_with_speed`` the band is th_0 + k ∫|q̇|₁: k is fitted to the upper
-    envelope of |r_E| against the joints' motion in the window (model errors scale with
-    motion), so that slow phases keep a tight band.
+    """A threshold from one nominal (fault-free) log: :func:`calibrate_threshold_on_runs`
+    of the single run (t, x, u), with the same options.
 
     Args:
         plant, t, x, u: the nominal log (as for :func:`~drake_fdi.offline.analyze_log`).
+        model: the monitor's model (an EnergyModel or a friction model).
+        window: T (s), the residual's window.
+        quantile: in (0, 1], of |r_E| over the log (the margin rule only).
+        margin: ≥ 1, the factor on it; None: the false-alarm rate rule.
+        grow_with_speed: fit the speed-proportional part too.
+        false_alarm_rate: in (0, 0.5], per nominal run of ``rate_duration`` s; None: 1 %
+            unless ``margin`` is given.
+        rate_duration: the run duration (s) the rate is per; default the log's.
+    """
+    return calibrate_threshold_on_runs(
+        plant,
+        [(t, x, u)],
+        model=model,
+        window=window,
+        quantile=quantile,
+        margin=margin,
+        grow_with_speed=grow_with_speed,
+        false_alarm_rate=false_alarm_rate,
+        rate_duration=rate_duration,
+    )
+
+
+def calibrate_threshold_on_runs(
+    plant,
+    runs,
+    *,
+    model,
+    window: float = 1.0,
+    quantile: float = 1.0,
+    margin: float | None = None,
+    grow_with_speed: bool = False,
+    false_alarm_rate: float | None = None,
+    rate_duration: float | None = None,
+) -> ThresholdCalibration:
+    """A threshold from nominal (fault-free) runs, for a stated false-alarm rate or by
+    a margin on their largest residual.
+
+    By default (neither ``margin`` nor ``false_alarm_rate``) the floor is set for a
+    false-alarm rate of :data:`DEFAULT_FALSE_ALARM_RATE` (1 %) per nominal run: the
+    runs' block maxima of |r_E| (blocks of one window) are fitted with the tail model of
+    :mod:`drake_fdi._extremes` — several runs of one motion separate the model's
+    repeatable error along the motion from the run-to-run spread; one run is taken as
+    exchangeable blocks — and the floor is the threshold whose predicted rate is the
+    stated one, never below the largest calibration maximum. The result carries the
+    rate it predicts at its floor, with a 95 % interval, and the degrees of freedom the
+    tail rests on (below 10: too little data; :meth:`ThresholdCalibration.describe_rate`
+    says so). ``margin`` instead sets the floor to ``margin`` × the ``quantile`` of |r_E|
+    (the largest over the runs), the rule before drake_fdi 0.4: one maximum is one draw,
+    so the rate that gives is unknown (1/(N + 1) of new runs exceed the largest of N
+    maxima before the margin).
+
+    Calibrate on data the model was *not* fitted to (nominal runs after the
+    identification run, or its held-out blocks): the training residual of an identified
+    model is far smaller than what it leaves on new data. The trade: a lower rate raises
+    the energy a fault must inject per window before it is seen (a loss of efficiency K
+    is seen once its window energy K·∫|q̇ᵀBu| exceeds th). With ``grow_with_speed`` the
+    band is th_0 + k ∫|q̇|₁: k is fitted to the upper envelope of |r_E| against the
+    joints' motion in the window (model errors scale with motion), so that slow phases
+    keep a tight band; the rate or margin then applies to what is left above k·motion.
+
+    Args:
+        plant: the robot's finalized MultibodyPlant.
+        runs: a sequence of nominal logs (t, x, u) (as for
+            :func:`~drake_fdi.offline.analyze_log`): repeats of one motion, or one log.
         model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
             and friction, e.g. identified) or a friction model (eq. 2; the plant's own
             inertias).
         window: T (s), the residual's window.
-        quantile: in (0, 1], of |r_E| over the log.
-        margin: ≥ 1, the factor on it.
+        quantile: in (0, 1], of |r_E| over each run (the margin rule only).
+        margin: ≥ 1, the factor on it; None: the false-alarm rate rule.
         grow_with_speed: fit the speed-proportional part too.
+        false_alarm_rate: the probability in (0, 0.5] that one nominal run of
+            ``rate_duration`` s alarms; None: 1 % unless ``margin`` is given.
+        rate_duration: the run duration (s) the rate is per; default the calibration
+            runs' (the shortest). E.g. 3600 for a rate per hour of operation.
 
     Raises:
-        ValueError: a bad log (naming the array and sample), the robot does not move in
-            it (RMS joint speed below :data:`MIN_RMS_SPEED`, with the measured value), or
-            the residual is 0 on the whole log (a band of 0 calibrates nothing).
+        ValueError: a bad log (naming the run, array and sample), a robot that does not
+            move in a run (RMS joint speed below :data:`MIN_RMS_SPEED`, with the measured
+            value), a residual of 0 on every run (a band of 0 calibrates nothing),
+            ``margin`` and ``false_alarm_rate`` both given, a ``quantile`` other than 1
+            with a rate, or runs shorter than two windows for a rate.
     """
+    from drake_fdi._extremes import fit_block_maxima
     from drake_fdi.energy import EnergyBalance
 
     quantile = check_range("quantile", quantile, 0.0, 1.0)
-    margin = check_range("margin", margin, 1.0, 1e3, low_open=False)
+    if margin is not None and false_alarm_rate is not None:
+        raise ValueError("margin and false_alarm_rate: give one of them (margin overrides)")
+    if margin is not None:
+        margin = check_range("margin", margin, 1.0, 1e3, low_open=False)
+    else:
+        rate = DEFAULT_FALSE_ALARM_RATE if false_alarm_rate is None else false_alarm_rate
+        false_alarm_rate = check_range("false_alarm_rate", rate, 0.0, 0.5)
+        if quantile != 1.0:
+            raise ValueError(
+                f"quantile must be 1 with a false-alarm rate (the tail of the maxima sets "
+                f"the floor), got {quantile!r}; quantile applies to the margin rule"
+            )
+    if rate_duration is not None:
+        rate_duration = check_range("rate_duration", rate_duration, 0.0, 1e7)
+    runs = list(runs)
+    if not runs:
+        raise ValueError("runs must hold at least one nominal log (t, x, u)")
     balance = EnergyBalance(plant, model)
-    nq = plant.num_positions()
-    t, x, u = as_log(t, x, u, nx=nq + plant.num_velocities(), nu=plant.num_actuators())
-    require_motion(t, x, nq, who="calibrate_threshold")
-    r = np.abs(balance.residual(t, x, u, window=window))
-    gain = np.zeros(plant.num_velocities())
+    nq, nv = plant.num_positions(), plant.num_velocities()
+    logs, residuals, motions = [], [], []
+    for i, (t, x, u) in enumerate(runs):
+        who = "calibrate_threshold" if len(runs) == 1 else f"calibrate_threshold: run {i}"
+        try:
+            t, x, u = as_log(t, x, u, nx=nq + nv, nu=plant.num_actuators())
+        except ValueError as e:
+            raise ValueError(e if len(runs) == 1 else f"run {i}: {e}") from None
+        require_motion(t, x, nq, who=who)
+        logs.append((t, x, u))
+        residuals.append(np.abs(balance.residual(t, x, u, window=window)))
+        if grow_with_speed:
+            speed = np.abs(x[:, nq:]).sum(axis=1)
+            integral = np.concatenate(
+                [[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t))]
+            )
+            motions.append(windowed_difference(t, integral, window))
+    gain = np.zeros(nv)
     if grow_with_speed:
-        speed = np.abs(np.asarray(x)[:, nq:]).sum(axis=1)
-        integral = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t))])
-        motion = windowed_difference(t, integral, window)
         # The upper envelope through the origin: the smallest k with |r| <= k·motion on
         # the 90 % of the samples with the most motion, half of it as the gain.
+        motion, r = np.concatenate(motions), np.concatenate(residuals)
         moving = motion > np.quantile(motion, 0.1)
         k = float(np.quantile(r[moving] / motion[moving], quantile)) if moving.any() else 0.0
         gain[:] = 0.5 * k
-        r = np.maximum(r - 0.5 * k * motion, 0.0)
-    covered = float(np.quantile(r, quantile))
+        residuals = [
+            np.maximum(r - 0.5 * k * m, 0.0) for r, m in zip(residuals, motions, strict=True)
+        ]
+    covered = max(float(np.quantile(r, quantile)) for r in residuals)
     if not (covered > 0.0 or gain.any()):
         raise ValueError(
             "calibrate_threshold: the energy residual is 0 on the whole log: a band of 0 "
             "would call any model error a fault (is the log the model's own simulation?)"
         )
+    rates: dict = {}
+    if margin is None:
+        try:
+            tail = fit_block_maxima(
+                [(log[0], r) for log, r in zip(logs, residuals, strict=True)], block=window
+            )
+        except ValueError as e:
+            raise ValueError(f"calibrate_threshold: false_alarm_rate: {e}") from None
+        duration = tail.duration if rate_duration is None else rate_duration
+        floor = max(tail.threshold(false_alarm_rate, duration=duration), tail.largest)
+        margin = floor / covered if covered > 0 else 1.0
+        rates = dict(
+            false_alarm_rate=false_alarm_rate,
+            predicted_rate=tail.rate(floor, duration=duration),
+            predicted_rate_interval=tail.rate_interval(floor, duration=duration),
+            rate_duration=duration,
+            degrees_of_freedom=tail.degrees_of_freedom,
+        )
+    else:
+        floor = margin * covered
     model_error = 0.0
     uncertainty = getattr(model, "uncertainty", None)
     if uncertainty is not None:  # s₀: what the floor covers of the model's error
         from drake_fdi.regressor import EnergyRegressor
 
-        _, deviation = uncertainty.on_log(EnergyRegressor(plant), t, x)
-        model_error = float(deviation.max()) if len(deviation) else 0.0
+        regressor = EnergyRegressor(plant)
+        for t, x, _ in logs:
+            _, deviation = uncertainty.on_log(regressor, t, x)
+            model_error = max(model_error, float(deviation.max()) if len(deviation) else 0.0)
     return ThresholdCalibration(
-        floor=margin * covered,
+        floor=floor,
         speed_gain=tuple(margin * gain),
         window=float(window),
         quantile=quantile,
         margin=margin,
         covered=covered,
         model_error_covered=model_error,
+        runs=len(logs),
+        **rates,
     )
 
 

@@ -1507,10 +1507,6 @@ class _ModelBand:
         uncertainty = getattr(model, "uncertainty", None)
         if uncertainty is None or not config.model_error_sigmas > 0:
             return None
-        if config.model_band == "off" or (
-            config.model_band == "auto" and not config.model_error_covered > 0
-        ):
-            return None
         from drake_fdi.regressor import EnergyRegressor
 
         columns = EnergyRegressor(kernel.plant).num_parameters
@@ -1521,6 +1517,10 @@ class _ModelBand:
                 f"model.uncertainty does not fit the plant: its columns must be < {columns} "
                 f"and its friction joints < {kernel.nv}"
             )
+        if config.model_band == "off" or (
+            config.model_band == "auto" and not config.model_error_covered > 0
+        ):
+            return None
         return cls(kernel, uncertainty, config.model_error_sigmas, config.model_error_covered)
 
     def rows(self, x) -> np.ndarray:

@@ -244,9 +244,13 @@ def test_analyze_prints_the_threshold_and_draws_the_detection(arm_logs, tmp_path
 
     band = calibrate_threshold(plant, t, x, logs["nominal"], model=PAPER_FRICTION.for_plant(plant))
     assert capsys.readouterr().out.splitlines()[-2] == (
-        f"threshold: calibrated on {nominal}: th = 1.5 × max |r_E| {band.covered:.4g} J = "
-        f"{band.floor:.4g} J"
+        f"threshold: calibrated on {nominal}: th = {band.margin:.4g} × max |r_E| "
+        f"{band.covered:.4g} J = {band.floor:.4g} J; {band.describe_rate()}"
     )
+    assert band.describe_rate().endswith(
+        "too little nominal data: the tail rests on 5 degrees of freedom (at least 10: more "
+        "or longer calibration runs)"
+    )  # one 6 s log: 6 blocks of a window
     # the calibrated band is written for --threshold (and drake-fdi monitor): the same
     # threshold line and verdict from the file
     saved = tmp_path / "calibrated" / "calibration.json"
@@ -255,7 +259,7 @@ def test_analyze_prints_the_threshold_and_draws_the_detection(arm_logs, tmp_path
     assert main(argv) == 0
     again = capsys.readouterr().out.splitlines()
     assert again[-2].startswith("threshold: --threshold") and again[-2].endswith(
-        f"{band.floor:.4g} J"
+        f"{band.floor:.4g} J; {band.describe_rate()}"
     )
     # residual.png marks the detection, from the saved analysis (a recorded log has no
     # known onset); a result without the signal falls back on its diagnosis.

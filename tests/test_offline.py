@@ -179,11 +179,17 @@ def test_identify_then_analyze_on_the_command_line(tmp_path, capsys):
     assert main([*argv, "--threshold", str(tmp_path / "cal.json"), "--out", out]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[-1] == last
+    calibration = drake_fdi.ThresholdCalibration.load(tmp_path / "cal.json")
+    assert calibration.false_alarm_rate == 0.01 and calibration.rate_duration == 8.0
     assert any(
-        line.startswith(f"threshold: --threshold {tmp_path / 'cal.json'}: th = 1.5")
+        line.startswith(
+            f"threshold: --threshold {tmp_path / 'cal.json'}: th = {calibration.margin:.4g} × "
+            f"max |r_E| {calibration.covered:.4g} J = {calibration.floor:.4g} J; false "
+            "alarms: 1 % stated per 8 s run, "
+        )
         and "; model band: 3 x max(0, s - s0), s0 = " in line
         for line in lines
-    )
+    ), lines
     # A constant --threshold is constant, with an identified model too: no model band
     # unless asked, and the line says so; --model-band on adds z·s over s0 = 0.
     th = drake_fdi.ThresholdCalibration.load(tmp_path / "cal.json").floor

@@ -68,10 +68,26 @@ def add_parser(sub) -> None:
         "DIR/calibration.json, for --threshold here and in drake-fdi monitor)",
     )
     analyze.add_argument(
+        "--false-alarm-rate",
+        default=None,
+        metavar="A",
+        help="with --calibrate: the floor for a false-alarm rate A per run of the "
+        "calibration log's length (or of --rate-per S), from the tail of its window "
+        "maxima; default 0.01",
+    )
+    analyze.add_argument(
+        "--rate-per",
+        default=None,
+        metavar="S",
+        help="with --calibrate: the run duration (s) the false-alarm rate is per, e.g. "
+        "3600 for a rate per hour; default the calibration log's length",
+    )
+    analyze.add_argument(
         "--margin",
-        default="1.5",
+        default=None,
         metavar="M",
-        help="with --calibrate: th = M x max |r_E| on it, default 1.5",
+        help="with --calibrate: th = M x max |r_E| on it instead of a false-alarm rate "
+        "(the rule before 0.4)",
     )
     analyze.add_argument(
         "--horizon", default=None, metavar="T_F", help="isolation horizon (s), default 2"
@@ -99,7 +115,15 @@ def run(args) -> None:
         args: the parsed command line (``argparse.Namespace``).
     """
     window = number("--window", args.window, low=0)
-    margin = number("--margin", args.margin, low=1, low_open=False)
+    margin = None if args.margin is None else number("--margin", args.margin, low=1, low_open=False)
+    rate = (
+        None
+        if args.false_alarm_rate is None
+        else number("--false-alarm-rate", args.false_alarm_rate, low=0, high=0.5, high_open=False)
+    )
+    per = None if args.rate_per is None else number("--rate-per", args.rate_per, low=0, high=1e7)
+    if margin is not None and rate is not None:
+        raise CliError("--margin and --false-alarm-rate: give one of them")
     threshold = _threshold(args.threshold)
     horizon = None if args.horizon is None else number("--horizon", args.horizon, low=0)
     if threshold is not None and args.calibrate is not None:
@@ -129,12 +153,13 @@ def run(args) -> None:
             folder,
             window=window,
             margin=margin,
+            rate=(rate, per),
             threshold=threshold,
             horizon=horizon,
         )
 
 
-def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
+def _analyze(args, folder, *, window, margin, rate, threshold, horizon) -> None:
     from drake_fdi.calibration import ThresholdCalibration, calibrate_threshold
     from drake_fdi.config import MonitorConfig
     from drake_fdi.isolation import IsolatorConfig
@@ -154,7 +179,15 @@ def _analyze(args, folder, *, window, margin, threshold, horizon) -> None:
         read.append(describe_log(args.calibrate, calibration_info))
         try:
             threshold = calibrate_threshold(
-                plant, tc, xc, uc, model=model, window=window, margin=margin
+                plant,
+                tc,
+                xc,
+                uc,
+                model=model,
+                window=window,
+                margin=margin,
+                false_alarm_rate=rate[0],
+                rate_duration=rate[1],
             )
         except ValueError as e:  # name the file, not the function
             message = str(e).removeprefix("calibrate_threshold: ")
@@ -223,7 +256,8 @@ def _threshold(text):
             return ThresholdCalibration.load(text)
         except ValueError as e:
             raise CliError(f"--threshold {text!r}: {e}") from None
-    return number("--threshold", text, low=0)
+    # a floor of 1e300 J masks every fault: the plausible range of a calibration file's
+    return number("--threshold", text, low=0, high=1e6, high_open=False)
 
 
 def _model_band(result, model, mode) -> str:
@@ -253,10 +287,12 @@ def _calibrated_band(calibration, path) -> str:
     """The line that says what threshold --calibrate found."""
     covered = "max |r_E|" if calibration.quantile == 1.0 else f"{calibration.quantile:g}-quantile"
     line = (
-        f"threshold: calibrated on {path}: th = {calibration.margin:g} × {covered} "
+        f"threshold: calibrated on {path}: th = {calibration.margin:.4g} × {covered} "
         f"{calibration.covered:.4g} J = {calibration.floor:.4g} J"
     )
     if any(calibration.speed_gain):
         gains = ", ".join(f"{k:.4g}" for k in calibration.speed_gain)
         line += f" + ∫|q̇|ᵀk over the window, k = [{gains}] J/rad"
+    if calibration.false_alarm_rate:
+        line += f"; {calibration.describe_rate()}"
     return line
