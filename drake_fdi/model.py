@@ -251,7 +251,7 @@ class EnergyModel:
             # the posterior is bounded by the prior: a P wider than it (1e300 I) would
             # widen the band until it swallows any fault
             uncertainty.check_prior_of_model(
-                regressor.parameters(context), friction, report if isinstance(report, dict) else {}
+                regressor.parameters(context), report if isinstance(report, dict) else {}
             )
         return cls(
             plant=plant,

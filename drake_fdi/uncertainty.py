@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drake_fdi._validation import check_finite_positive
-from drake_fdi.friction import CoulombViscousFriction, smooth_sign
+from drake_fdi.friction import MAX_FRICTION, smooth_sign
 
 __all__ = ["EXTRAPOLATING", "ModelUncertainty", "prior_deviations"]
 
@@ -67,9 +67,9 @@ DEFAULT_PRIOR_ERRORS = (0.1, 0.3)
 PRIOR_TOLERANCE = 1e-5
 #: An eigenvalue of P may be negative by this × its largest (rounding), no more.
 PSD_TOLERANCE = 1e-6
-#: Without a stated prior (a file of drake_fdi before 0.4), P is bounded by the prior
-#: the model's own parameters and stated errors give, × this in standard deviation (the
-#: identified parameters are not the prior's).
+#: The most prior a file may state (and, without one, a file of drake_fdi before 0.4,
+#: the bound of P): the prior the model's own parameters and stated errors give, × this
+#: in standard deviation (the identified parameters are not the prior's).
 LEGACY_PRIOR_FACTOR = 10.0
 
 
@@ -365,70 +365,53 @@ class ModelUncertainty:
             prior_deviation=prior,
         )
 
-    def prior_of_model(self, parameters, friction, report) -> np.ndarray:
-        """Σ₀'s square root as the model's own parameters and stated errors give it
-        (:func:`prior_deviations` on the loaded model, the identified parameters taken
-        for the prior's): a reference for the prior a file states. np.inf for friction
-        parameters of a law other than Coulomb and viscous.
+    def prior_of_model(self, parameters, report) -> np.ndarray:
+        """The most prior a model file may state, per parameter: :data:`LEGACY_PRIOR_FACTOR`
+        × the stated mass error × the robot's largest |parameter| of the kind (masses,
+        first moments, rotational inertias) — Σ₀ of :func:`prior_deviations` scales each
+        by the parameter's own size, but an identification may move a small body's far
+        from the prior's (measured on the Panda: a hand's mass to 1/50 of it) —; and
+        :data:`~drake_fdi.friction.MAX_FRICTION` for the friction coefficients (likewise:
+        a Coulomb coefficient of 0.005 identified as 1e-4).
 
         Args:
             parameters: π of every rigid group of the plant (10 per group).
-            friction: the model's friction model, sized for the plant.
             report: the model's report (its ``prior_model`` states the prior's errors).
         """
         stated = report.get("prior_model") if isinstance(report, dict) else None
         stated = stated if isinstance(stated, dict) else {}
-        errors = []
-        for key, default in zip(
-            ("mass_error", "friction_error"), DEFAULT_PRIOR_ERRORS, strict=True
-        ):
-            try:
-                value = abs(float(stated.get(key) or 0.0))
-            except (TypeError, ValueError):
-                value = 0.0
-            errors.append(value if 0 < value < 1 else default)
-        joints = list(self.friction_joints)
-        theta = np.concatenate(
-            [np.asarray(parameters, dtype=float)[list(self.columns)], np.zeros(2 * len(joints))]
-        )
-        known = isinstance(friction, CoulombViscousFriction)  # (a correction's: not the law's)
-        coulomb, viscous = (friction.coulomb, friction.viscous) if known else (0.0, 0.0)
-        n = max(joints, default=-1) + 1
-        if known:
-            coulomb = np.broadcast_to(np.asarray(coulomb, float), (max(n, np.size(coulomb)),))
-            viscous = np.broadcast_to(np.asarray(viscous, float), (max(n, np.size(viscous)),))
-        sigma = prior_deviations(
-            theta,
-            len(self.columns) // 10,
-            coulomb[joints] if known else np.zeros(len(joints)),
-            viscous[joints] if known else np.zeros(len(joints)),
-            mass_error=errors[0],
-            friction_error=errors[1],
-        )
-        if not known:
-            sigma[len(self.columns) :] = np.inf
+        try:
+            mass_error = abs(float(stated.get("mass_error") or 0.0))
+        except (TypeError, ValueError):
+            mass_error = 0.0
+        if not 0 < mass_error < 1:
+            mass_error = DEFAULT_PRIOR_ERRORS[0]
+        n = len(self.columns)
+        sigma = np.full(self.size, MAX_FRICTION)
+        if n:
+            pis = np.abs(np.asarray(parameters, dtype=float)[list(self.columns)]).reshape(-1, 10)
+            kind = np.repeat([pis[:, 0].max(), pis[:, 1:4].max(), pis[:, 4:].max()], [1, 3, 6])
+            sigma[:n] = np.tile(LEGACY_PRIOR_FACTOR * mass_error * np.maximum(kind, 1e-12), n // 10)
         return sigma
 
-    def check_prior_of_model(self, parameters, friction, report) -> None:
-        """ValueError naming the field unless P is bounded by the prior: by the
-        ``prior_deviation`` the file states, itself within :data:`LEGACY_PRIOR_FACTOR` ×
-        of :meth:`prior_of_model`, or (a file without it) by that reference × the factor.
+    def check_prior_of_model(self, parameters, report) -> None:
+        """ValueError naming the field unless P is bounded by a plausible prior: by the
+        ``prior_deviation`` the file states, itself within :meth:`prior_of_model`, or (a
+        file without it, before 0.4) by :meth:`prior_of_model`.
 
         Args:
-            parameters, friction, report: as for :meth:`prior_of_model`.
+            parameters, report: as for :meth:`prior_of_model`.
         """
-        reference = LEGACY_PRIOR_FACTOR * self.prior_of_model(parameters, friction, report)
+        most = self.prior_of_model(parameters, report)
         if self.prior_deviation is None:
-            self.checked_against(
-                reference,
-                f"{LEGACY_PRIOR_FACTOR:g} x the prior of the model's own parameters and errors",
-            )
+            self.checked_against(most, "none stated: the most plausible one")
             return
-        over = np.flatnonzero(self.prior_deviation > reference)
+        over = np.flatnonzero(self.prior_deviation > most)
         if len(over):
             k = int(over[0])
             raise ValueError(
                 f"uncertainty.prior_deviation[{k}] is {self.prior_deviation[k]:.3g}, more than "
-                f"{LEGACY_PRIOR_FACTOR:g} x the {reference[k] / LEGACY_PRIOR_FACTOR:.3g} the "
-                "model's own parameters and stated errors give"
+                f"the plausible {most[k]:.3g} ({LEGACY_PRIOR_FACTOR:g} x the stated mass error x "
+                f"the model's largest parameter of its kind; {MAX_FRICTION:g} for a "
+                "friction coefficient)"
             )

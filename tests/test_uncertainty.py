@@ -344,6 +344,10 @@ def test_a_model_files_covariance_is_a_covariance_bounded_by_the_prior(arm_plant
     largest = "the largest eigenvalue of Σ0^-1/2 P Σ0^-1/2 is"
     never = "more than 1 (the posterior is never wider than the prior)"
     shuffled = [*range(9), *range(10, 20), 9]  # the columns, out of their groups
+    # the most prior a file may state: 10 x 5 % of the largest mass, first moment, inertia
+    pis = np.abs(EnergyRegressor(arm_plant).parameters(model.plant_context)).reshape(2, 10)
+    kinds = [pis[:, 0].max()] + [pis[:, 1:4].max()] * 3 + [pis[:, 4:].max()] * 6
+    most = np.r_[0.5 * np.array(kinds * 2), [1e6] * 4]
     cases = [
         (
             {"covariance": indefinite.tolist()},
@@ -359,20 +363,20 @@ def test_a_model_files_covariance_is_a_covariance_bounded_by_the_prior(arm_plant
             {"covariance": (4.0 * np.diag(sigma0**2)).tolist()},
             f"{bounded} (the prior_deviation it holds): {largest} 4, {never}",
         ),
-        (  # a file without its prior (drake_fdi 0.3): the model's own, 10 x
+        (  # a file without its prior (before 0.4): the model's own, 10 x
             {"covariance": (1e300 * np.eye(24)).tolist(), "prior_deviation": None},
-            f"{bounded} (10 x the prior of the model's own parameters and errors): {largest} "
-            f"{1e300 / (10 * sigma0.min()) ** 2:.3g}, {never}",
+            f"{bounded} (none stated: the most plausible one): {largest} "
+            f"{1e300 / most.min() ** 2:.3g}, {never}",
         ),
         (
-            {"covariance": (400.0 * np.diag(sigma0**2)).tolist(), "prior_deviation": None},
-            f"{bounded} (10 x the prior of the model's own parameters and errors): {largest} "
-            f"4, {never}",
+            {"covariance": np.diag(4 * most**2).tolist(), "prior_deviation": None},
+            f"{bounded} (none stated: the most plausible one): {largest} 4, {never}",
         ),
         (
             {"prior_deviation": (1e150 * np.ones(24)).tolist()},
-            "uncertainty.prior_deviation[0] is 1e+150, more than 10 x the "
-            f"{sigma0[0]:.3g} the model's own parameters and stated errors give",
+            "uncertainty.prior_deviation[0] is 1e+150, more than the plausible "
+            f"{most[0]:.3g} (10 x the stated mass error x the model's largest parameter "
+            "of its kind; 1e+06 for a friction coefficient)",
         ),
         (
             {"columns": [0] * 20},
