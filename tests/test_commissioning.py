@@ -346,3 +346,33 @@ def test_a_truncated_model_or_a_commissioning_file_is_one_line(tmp_path, monkeyp
         f"drake-fdi: error: --out {str(other)!r}: {str(other / 'commissioning')!r} is a file, "
         "not the commissioning folder: move it away to commission again\n"
     )
+
+
+def test_the_your_robot_steps_leave_the_checkout_clean_and_show_what_is_printed():
+    """docs/your_robot.md: what its commands write into the checkout is in .gitignore,
+    and its commissioning transcript has every field the program prints."""
+    import fnmatch
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    doc = (root / "docs" / "your_robot.md").read_text()
+    ignored = [
+        line.strip().lstrip("/")
+        for line in (root / ".gitignore").read_text().splitlines()
+        if line.strip() and not line.startswith("#")
+    ]
+    steps = "\n".join(re.findall(r"```bash\n(.*?)```", doc, flags=re.S))
+    written = [f"{folder}/" for folder in re.findall(r"--out (\S+)", steps)]
+    written += [
+        f"{folder}ur5_robot.urdf" for folder in re.findall(r'ur5_robot\.urdf" (\S+/)', steps)
+    ]
+    assert written == ["ur5/", "examples/your_robot/ur5_robot.urdf"]
+    for path in written:
+        assert any(
+            fnmatch.fnmatch(path, pattern) or path.startswith(pattern) for pattern in ignored
+        ), path
+    transcript = re.search(r"campaign: commissioning: floor .*", doc).group(0)
+    source = Path(commission_module.__file__).read_text()
+    for field in ("observer thresholds", "isolator noise", "model error covered"):
+        assert f", {field} " in source and f", {field} " in transcript, field
