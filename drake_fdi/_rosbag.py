@@ -19,8 +19,9 @@ What a JointState says, and how it is read (:class:`BagOptions`):
   message) are dropped and counted; the same stamp with other values is an error.
 - **joints**: by name (``name[]``), in any order, which may change between messages.
   Every 1-dof joint of the plant must be in the messages, and every name of the
-  messages must be a joint of the plant (a joint without an actuator may be taken at
-  rest instead, ``at_rest``).
+  messages must be a joint of the plant; ``at_rest`` names joints the messages leave
+  out (a gripper's fingers), held at their default positions with no actuation (as the
+  live monitor holds the joints its status message lacks).
 - **velocity**: the message's ``velocity[]``; messages without one are refused unless
   ``velocity="difference"``: the positions differenced over the stamps
   (``numpy.gradient``, second-order central differences), then a centred moving average
@@ -400,8 +401,13 @@ class _Decoder:
             raise ValueError(
                 f"{where}: its joint names do not match the plant's ({'; '.join(parts)}); the "
                 f"message names {list(names)}, the plant's 1-dof joints are "
-                f"{self.plant_joints}; a joint without an actuator may be taken at rest "
-                "(at_rest, --at-rest JOINT)"
+                f"{self.plant_joints}"
+                + (
+                    "; a joint the messages leave out may be held at rest (at_rest, "
+                    "--at-rest JOINT)"
+                    if missing
+                    else ""
+                )
             )
         found = np.array([names.index(j) for j in self.wanted], dtype=np.intp)
         self.maps[names] = found
@@ -551,8 +557,8 @@ def read_bag(path, plant, *, options: BagOptions | None = None, at_rest=()):
         path: a rosbag2 folder (with ``metadata.yaml``) or a ``.mcap`` / ``.db3`` file.
         plant: the finalized MultibodyPlant the bag is of.
         options: how to read it (:class:`BagOptions`; None: the defaults).
-        at_rest: joints without an actuator that the messages leave out, taken at rest
-            at their default positions.
+        at_rest: joints that the messages leave out, held at rest at their default
+            positions with no actuation (as the live monitor does).
 
     Returns:
         t (N,) s from the first message, x = [q, v], u, and ``info`` as
@@ -586,12 +592,7 @@ def read_bag(path, plant, *, options: BagOptions | None = None, at_rest=()):
             raise ValueError(
                 f"at_rest: no 1-dof joint {joint!r} in the plant; joints: {sorted(joints)}"
             )
-    actuated = actuator_joint_names(plant)
-    resting_actuated = [j for j in at_rest if j in actuated]
-    if resting_actuated:
-        raise ValueError(
-            f"at_rest: joint {resting_actuated[0]!r} is actuated: the messages must hold it"
-        )
+    actuated = actuator_joint_names(plant)  # an actuated joint at rest: no actuation
     with contextlib.ExitStack() as stack:
         reader = _open(path, where, stack)
         state = _topic(reader, options.topic, where, "topic, --topic")
@@ -612,7 +613,7 @@ def read_bag(path, plant, *, options: BagOptions | None = None, at_rest=()):
                 joints,
                 (),
                 sum(c.msgcount for c in command),
-                ignored=[j for j in joints if j not in actuated],
+                ignored=[j for j in joints if j not in actuated or j in at_rest],
             )
         pending = {topic: ([], []) for topic in decoders}
         for connection, receive, raw in _messages(reader, state + (command or []), where):
@@ -722,7 +723,12 @@ def _assemble(where, plant, joints, actuated, options, decoders, at_rest):
     mapping.append(
         f"joints by name: the messages' {', '.join(decoder.first_names)} -> the plant's "
         + ", ".join(wanted)
-        + (f"; taken at rest (not in the messages): {', '.join(at_rest)}" if at_rest else "")
+        + (
+            f"; held at rest at their default positions, no actuation (not in the messages): "
+            f"{', '.join(at_rest)}"
+            if at_rest
+            else ""
+        )
         + ("; the joints' order changes between messages" if len(decoder.maps) > 1 else "")
     )
     q = values["position"]
@@ -761,7 +767,7 @@ def _assemble(where, plant, joints, actuated, options, decoders, at_rest):
     column = {j: c for c, j in enumerate(wanted)}
     u = np.empty((len(t), plant.num_actuators()))
     for a, joint in enumerate(actuated):
-        u[:, a] = effort[:, column[joint]]
+        u[:, a] = 0.0 if joint in at_rest else effort[:, column[joint]]
     if options.effort == "current":
         k = np.asarray(options.torque_constant, dtype=float)
         u *= k
@@ -960,8 +966,9 @@ def write_bag(
         plant: the finalized MultibodyPlant of the log.
         storage: ``"mcap"`` or ``"sqlite3"``.
         topic: the messages' topic.
-        joint_order: the joints' names in the messages' order (a permutation of the
-            plant's 1-dof joints), or None: the plant's order.
+        joint_order: the joints' names in the messages' order (the plant's 1-dof
+            joints, or some of them: the others are left out, as a log's joints taken at
+            rest), or None: every one, in the plant's order.
         velocity: False writes messages without velocity.
         start_ns: the stamp (ns since 1970) of t = 0.
 
@@ -977,10 +984,10 @@ def write_bag(
 
     joints = _csv_joints(plant, f"bag {str(path)!r}")
     order = list(joints) if joint_order is None else [str(j) for j in joint_order]
-    if sorted(order) != sorted(joints):
+    if not order or len(set(order)) != len(order) or not set(order) <= set(joints):
         raise ValueError(
-            f"joint_order must name each of the plant's 1-dof joints {list(joints)} once, "
-            f"got {order}"
+            f"joint_order must name some of the plant's 1-dof joints {list(joints)}, each "
+            f"once, got {order}"
         )
     x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
     nq = plant.num_positions()

@@ -8,8 +8,9 @@ the shared Panda run of Gaz et al. 2019). :class:`InjectedFault` changes the
 *commanded* torque of one joint after an onset so that a faulty actuator would deliver
 what was recorded: the motion and the measured torque stay as they were, and the
 monitor, reading the commanded torque, sees the actuator's loss. :func:`play` publishes
-a recording at its own timing (or as fast as possible); ``drake-fdi play`` is it on the
-command line.
+a recording at its own timing (or as fast as possible), :func:`write_recording_bag`
+writes it into a ROS 2 bag instead; ``drake-fdi play`` is them on the command line. A
+ROS 2 bag is read as a log (:func:`~drake_fdi.logs.load_log`).
 """
 
 from __future__ import annotations
@@ -24,7 +25,15 @@ import numpy as np
 from drake_fdi._validation import check_finite_nonnegative, check_range
 from drake_fdi.lcm_messages import StatusCodec, status_format
 
-__all__ = ["INJECTIONS", "InjectedFault", "Recording", "parse_injection", "play", "read_recording"]
+__all__ = [
+    "INJECTIONS",
+    "InjectedFault",
+    "Recording",
+    "parse_injection",
+    "play",
+    "read_recording",
+    "write_recording_bag",
+]
 
 #: The text files of a recorded run in plain text (one number per line, joint after
 #: joint for each sample).
@@ -46,6 +55,8 @@ class Recording:
         measured: (N, n) the measured joint torques (what the joints felt).
         joint_names: the n joints, in the message's order.
         source: one line: what was read.
+        notes: the lines that say how a ROS 2 bag's messages were read (topic, stamps,
+            joints, velocity, effort); empty for other logs.
     """
 
     time: np.ndarray
@@ -55,6 +66,7 @@ class Recording:
     measured: np.ndarray
     joint_names: tuple[str, ...]
     source: str
+    notes: tuple[str, ...] = ()
 
     @property
     def num_joints(self) -> int:
@@ -66,19 +78,29 @@ class Recording:
 
 
 def read_recording(
-    path, *, plant=None, message="panda", joint_map=None, signals: str = "auto", at_rest=()
+    path,
+    *,
+    plant=None,
+    message="panda",
+    joint_map=None,
+    signals: str = "auto",
+    at_rest=(),
+    bag=None,
 ) -> Recording:
     """The recording of a log file or a plain-text run folder.
 
     Args:
-        path: an ``.npz`` or ``.csv`` log of ``plant`` (:func:`~drake_fdi.logs.load_log`),
-            or a folder with :data:`TEXT_RUN_FILES` (7 joints; its torques are the
-            joints' measured torques, put in both torque fields).
-        plant: the robot of an ``.npz`` or CSV log (not needed for a folder).
+        path: an ``.npz`` or ``.csv`` log or a ROS 2 bag of ``plant``
+            (:func:`~drake_fdi.logs.load_log`), or a folder with :data:`TEXT_RUN_FILES`
+            (7 joints; its torques are the joints' measured torques, put in both torque
+            fields).
+        plant: the robot of an ``.npz`` or CSV log or a bag (not needed for a text run).
         message: the status message the joints are mapped for (``"panda"``, ``"iiwa"``).
         joint_map: the plant's joint names in the message's order
             (:class:`~drake_fdi.lcm_messages.JointMap`).
         signals, at_rest: as for :func:`~drake_fdi.logs.load_log`.
+        bag: how to read a bag (:class:`~drake_fdi.logs.BagOptions`), as for
+            :func:`~drake_fdi.logs.load_log`.
 
     Returns:
         The :class:`Recording`. A log's u (the commanded actuation of a simulation's
@@ -88,9 +110,11 @@ def read_recording(
         ValueError: a missing or unreadable file, ragged or non-numeric data, times
             that do not increase — naming the file.
     """
+    from drake_fdi.logs import is_bag
+
     fmt = status_format(message)
     path = Path(path)
-    if path.is_dir():
+    if path.is_dir() and not is_bag(path):
         return _read_text_run(path, fmt)
     if plant is None:
         raise ValueError(
@@ -99,7 +123,7 @@ def read_recording(
     from drake_fdi.lcm_messages import JointMap
     from drake_fdi.logs import load_log
 
-    t, x, u, info = load_log(path, plant, signals=signals, at_rest=at_rest)
+    t, x, u, info = load_log(path, plant, signals=signals, at_rest=at_rest, bag=bag)
     joints = JointMap(plant, fmt, joint_map)
     q, v, tau = joints.message_arrays(x, u)
     return Recording(
@@ -110,6 +134,7 @@ def read_recording(
         measured=tau.copy(),
         joint_names=joints.names,
         source=f"{path}: {info['description']} ({len(t)} samples, {info['duration']:.4g} s)",
+        notes=tuple(info.get("mapping", ())),
     )
 
 
@@ -392,6 +417,57 @@ def play(
             publish(channel, data)
             sent += 1
     return _played(sent, t, start, max_late)
+
+
+def write_recording_bag(
+    recording: Recording,
+    path,
+    *,
+    storage: str = "mcap",
+    topic: str = "/joint_states",
+    command_topic: str | None = None,
+    start_ns: int = 0,
+) -> dict:
+    """Writes ``recording`` into a new ROS 2 bag of JointState messages, whole or not at
+    all (:func:`~drake_fdi.logs.write_joint_states`): what :func:`play` publishes, as a
+    driver would have recorded it.
+
+    Args:
+        recording: what to write (perhaps with an :class:`InjectedFault` applied).
+        path: the new bag: a folder, or a ``.mcap`` file.
+        storage: ``"mcap"`` or ``"sqlite3"`` (a folder's).
+        topic: the messages' topic: the joints' names, positions, velocities and, as
+            effort, the *commanded* torque (what the monitor reads as u; with
+            ``command_topic`` the measured torque).
+        command_topic: None, or a second topic for the commanded torque (its messages'
+            effort), the first then carrying the measured torque.
+        start_ns: the stamp (ns since 1970) of the recording's time 0.
+
+    Returns:
+        {"messages", "duration" (s of the recording), "wall" (s)}.
+    """
+    from drake_fdi.logs import write_joint_states
+
+    start = time.perf_counter()
+    t = recording.time
+    write_joint_states(
+        path,
+        t - t[0],
+        recording.joint_names,
+        recording.position,
+        recording.velocity,
+        recording.commanded if command_topic is None else recording.measured,
+        storage=storage,
+        topic=topic,
+        command=None if command_topic is None else recording.commanded,
+        command_topic=command_topic or "/joint_commands",
+        start_ns=start_ns,
+    )
+    return {
+        "messages": len(t),
+        "duration": recording.duration,
+        "wall": time.perf_counter() - start,
+    }
 
 
 def _played(sent, t, start, max_late) -> dict:

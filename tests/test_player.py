@@ -189,6 +189,94 @@ def test_play_command_line_errors_are_one_line(tmp_path, capsys):
     )
 
 
+def test_play_writes_a_bag_with_the_injected_command(plant, log, tmp_path, capsys):
+    """play --bag: the text run's joints, the injected command as effort (or on a
+    second topic, the measured torque on the first); read back as a log and a recording."""
+    pytest.importorskip("rosbags")
+    from drake_fdi.logs import BagOptions, load_log
+    from drake_fdi.player import write_recording_bag
+
+    t, q, v, tau = text_run(tmp_path / "run", n=200)
+    inject = "efficiency:joint=2:magnitude=0.2:start=0.1"
+    argv = ["play", str(tmp_path / "run"), "--inject", inject, "--bag", str(tmp_path / "bag")]
+    assert main([*argv, "--out-command-topic", "/cmd"]) == 0, capsys.readouterr().err
+    assert capsys.readouterr().out.splitlines()[-1] == (
+        f"wrote 200 messages (0.199 s) into {tmp_path / 'bag'} as /joint_states JointState "
+        "(joints panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, "
+        "panda_joint6, panda_joint7; /joint_states's effort = the measured torque, /cmd's = "
+        "the commanded torque)"
+    )
+    panda = read_recording(tmp_path / "run")
+    injected = parse_injection(inject).apply(panda)
+    on = panda.time >= 0.1
+    assert np.allclose(injected.commanded[on, 2], tau[on, 2] / 0.8)
+    for topic, expected in ((None, tau), ("/cmd", injected.commanded)):
+        bag = tmp_path / "bag"
+        names = tuple(f"panda_joint{i}" for i in range(1, 8))
+        got = _seven_joint_bag(bag, names, BagOptions(command_topic=topic), load_log)
+        np.testing.assert_allclose(got[0], t - t[0], atol=1e-9)
+        np.testing.assert_array_equal(got[1], q)
+        np.testing.assert_array_equal(got[2], v)
+        np.testing.assert_array_equal(got[3], expected)
+    # a bag in, a recording out: the arm's CSV log through a bag
+    write_recording_bag(
+        read_recording(write_csv(tmp_path / "a.csv", *log), plant=plant), tmp_path / "arm.mcap"
+    )
+    recording = read_recording(tmp_path / "arm.mcap", plant=plant)
+    np.testing.assert_array_equal(recording.position, log[1][:, :2])
+    np.testing.assert_array_equal(recording.commanded, log[2])
+    assert recording.notes[1] == "joints by name: the messages' J1, J2 -> the plant's J1, J2"
+
+
+def _seven_joint_bag(bag, names, options, load_log):
+    """(t, q, v, u) of a 7-joint bag, read for a plant of seven revolute joints."""
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.tree import RevoluteJoint, SpatialInertia, UnitInertia
+
+    plant = MultibodyPlant(0.0)
+    parent = plant.world_body()
+    for i, name in enumerate(names):
+        body = plant.AddRigidBody(
+            f"link{i}", SpatialInertia(1.0, np.zeros(3), UnitInertia.SolidSphere(0.1))
+        )
+        joint = plant.AddJoint(
+            RevoluteJoint(name, parent.body_frame(), body.body_frame(), [0.0, 0.0, 1.0])
+        )
+        plant.AddJointActuator(f"{name}_actuator", joint)
+        parent = body
+    plant.Finalize()
+    t, x, u, _ = load_log(bag, plant, bag=options)
+    return t, x[:, :7], x[:, 7:], u
+
+
+def test_play_bag_errors_are_one_line(tmp_path, capsys):
+    text_run(tmp_path / "run")
+    (tmp_path / "taken").mkdir()
+    run = str(tmp_path / "run")
+    cases = [
+        (["play", run], "give --lcm-url URL (publish on LCM) or --bag OUT (write a ROS 2 bag)"),
+        (
+            ["play", run, "--lcm-url", "memq://", "--bag", str(tmp_path / "b")],
+            "give --lcm-url URL (publish on LCM) or --bag OUT (write a ROS 2 bag)",
+        ),
+        (
+            ["play", run, "--bag", str(tmp_path / "taken")],
+            f"--bag '{tmp_path}/taken' exists: play writes a new bag",
+        ),
+        (
+            ["play", run, "--bag", str(tmp_path / "b.mcap"), "--storage", "sqlite3"],
+            f"--storage sqlite3: --bag '{tmp_path}/b.mcap' is a single MCAP file",
+        ),
+        (
+            ["play", run, "--bag", str(tmp_path / "b"), "--topic", "/js"],
+            f"--topic is for ROS 2 bags (a rosbag2 folder or a .mcap file); '{run}' is not one",
+        ),
+    ]
+    for argv, message in cases:
+        assert main(argv) == 2
+        assert capsys.readouterr().err == f"drake-fdi: error: {message}\n"
+
+
 def test_monitor_command_line_errors_are_one_line(tmp_path, capsys):
     cases = [
         (

@@ -298,7 +298,7 @@ def test_unknown_or_missing_joint_names_list_both_sides(tmp_path, log, plant):
         f"bag {str(bag)!r}: /joint_states message 0: its joint names do not match the "
         "plant's (not joints of the plant: ['elbow']; the plant's joints not in the message: "
         "['J2']); the message names ['J1', 'elbow'], the plant's 1-dof joints are ['J1', "
-        "'J2']; a joint without an actuator may be taken at rest (at_rest, --at-rest JOINT)"
+        "'J2']; a joint the messages leave out may be held at rest (at_rest, --at-rest JOINT)"
     )
 
 
@@ -547,8 +547,8 @@ def test_the_panda_run_through_a_bag_reads_back_equal(tmp_path, storage):
     np.testing.assert_allclose(ub, uc, rtol=0, atol=1e-12)
     assert info["mapping"][1].endswith(
         "-> the plant's panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, "
-        "panda_joint6, panda_joint7; taken at rest (not in the messages): panda_finger_joint1, "
-        "panda_finger_joint2"
+        "panda_joint6, panda_joint7; held at rest at their default positions, no actuation "
+        "(not in the messages): panda_finger_joint1, panda_finger_joint2"
     )
 
 
@@ -556,3 +556,83 @@ def drake_fdi(*argv):
     return subprocess.run(
         [sys.executable, "-m", "drake_fdi.cli", *map(str, argv)], capture_output=True, text=True
     )
+
+
+def panda_cli_csv(path, recording, *, keep=None):
+    """A text run's recording as the CSV log of the command line's Panda (``--urdf``:
+    nine actuated joints, the fingers at rest with no actuation)."""
+    names = list(recording.joint_names) + list(FINGERS)
+    keep = slice(None) if keep is None else keep
+    t = recording.time[keep]
+    zeros = np.zeros((len(t), 2))
+    q = np.hstack([recording.position[keep], zeros])
+    v = np.hstack([recording.velocity[keep], zeros])
+    u = np.hstack([recording.commanded[keep], zeros])
+    header = ",".join(["time"] + [f"{k}:{n}" for k in "qvu" for n in names])
+    rows = np.column_stack([np.round(t * 1e9) / 1e9, q, v, u])
+    np.savetxt(path, rows, delimiter=",", header=header, comments="", fmt="%.17g")
+    return path
+
+
+@pytest.mark.sim  # the whole pipeline twice on the real run (~20 s)
+def test_the_panda_bag_gives_the_csvs_model_detection_and_isolation(tmp_path, capsys):
+    """Issue 29's target: the shared Panda run as a bag (played into it with --inject),
+    identified on t < 10.5 s and calibrated on 10.5-14 s, detects the 10 % loss of
+    efficiency on joint 4 from 14 s when the CSV path does (within 1 ms) and isolates
+    panda_joint4-f2."""
+    import json
+
+    from drake_fdi.friction import friction_to_dict
+    from drake_fdi.player import parse_injection, read_recording
+
+    plant, *_ = panda()
+    sys.path.insert(0, str(ROOT / "examples"))
+    import panda_real_data
+
+    sys.path.pop(0)
+    friction = panda_real_data.panda_log(DATA)[-1]
+    (tmp_path / "gaz.json").write_text(json.dumps(friction_to_dict(friction)))
+    robot = ["--urdf", panda_real_data.find_panda_urdf(), "--friction", tmp_path / "gaz.json"]
+    rest = ["--at-rest", FINGERS[0], "--at-rest", FINGERS[1]]
+    inject = "efficiency:joint=3:magnitude=0.1:start=14"
+    # the CSV path, written without drake_fdi's bag code
+    recording = read_recording(DATA)
+    t = recording.time
+    csv = {
+        "train": panda_cli_csv(tmp_path / "train.csv", recording, keep=t < 10.5),
+        "calib": panda_cli_csv(tmp_path / "calib.csv", recording, keep=(t >= 10.5) & (t < 14)),
+        "faulty": panda_cli_csv(tmp_path / "faulty.csv", parse_injection(inject).apply(recording)),
+    }
+    # the bag path: play into bags (MCAP and sqlite3), cut with convert
+    for argv in (
+        ["play", DATA, "--bag", tmp_path / "nominal", "--storage", "sqlite3"],
+        ["play", DATA, "--bag", tmp_path / "faulty.mcap", "--inject", inject],
+        ["convert", tmp_path / "nominal", tmp_path / "train", "--end", "10.5", *robot[:2], *rest],
+        ["convert", tmp_path / "nominal", tmp_path / "calib.mcap", "--start", "10.5", "--end",
+         "14", *robot[:2], *rest],
+    ):  # fmt: skip
+        status, _, err = cli(capsys, *argv)
+        assert status == 0, err
+    bag = {"train": tmp_path / "train", "calib": tmp_path / "calib.mcap"}
+    bag["faulty"] = tmp_path / "faulty.mcap"
+    results = {}
+    for name, logs, extra in (("csv", csv, []), ("bag", bag, rest)):
+        model = tmp_path / f"model-{name}"
+        status, _, err = cli(capsys, "identify", logs["train"], *robot, *extra, "--out", model)
+        assert status == 0, err
+        status, stdout, err = cli(
+            capsys, "analyze", logs["faulty"], "--urdf", robot[1], *extra, "--model",
+            model / "model.json", "--calibrate", logs["calib"], "--margin", "1.5", "--out",
+            tmp_path / f"analysis-{name}",
+        )  # fmt: skip
+        assert status == 0, err
+        results[name] = (json.loads((model / "model.json").read_text()), stdout.splitlines())
+    (csv_model, csv_lines), (bag_model, bag_lines) = results["csv"], results["bag"]
+    assert bag_model["bodies"] == csv_model["bodies"]
+    verdict = [line for line in bag_lines if line.startswith("fault detected at ")]
+    assert len(verdict) == 1, bag_lines
+    detected = float(verdict[0].split()[3])
+    csv_verdict = next(line for line in csv_lines if line.startswith("fault detected at "))
+    assert abs(detected - float(csv_verdict.split()[3])) <= 1e-3
+    assert 14.0 < detected < 18.0
+    assert "; isolated: panda_joint4-f2 (panda_joint4: loss of efficiency, K = 0.1" in verdict[0]

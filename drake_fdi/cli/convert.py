@@ -26,9 +26,10 @@ OUT: a folder (a rosbag2: metadata.yaml and its storage, MCAP by default or sqli
 CSV log drake-fdi reads: time, q:<joint>, v:<joint>, u:<joint>). OUT must not exist; it
 appears whole or not at all.
 A bag holds one sensor_msgs/msg/JointState message per sample on --out-topic: every
-1-dof joint of the robot by name, its position and velocity, and as effort the
-actuation u of its actuator (N m; 0 for a joint without one); header stamps and receive
-times are the log's time in ns (a bag read keeps its first stamp).
+1-dof joint of the robot by name (but those LOG leaves out, --at-rest), its position and
+velocity, and as effort the actuation u of its actuator (N m; 0 for a joint without
+one); header stamps and receive times are the log's time in ns (a bag read keeps its
+first stamp).
 --start S --end E: only the samples with S <= t < E (the log's time as read: a bag's
 t = 0 s at its first message).
 """
@@ -139,6 +140,7 @@ def _convert(args, out: Path, *, start, end, csv: bool) -> None:
                 plant,
                 storage=args.storage,
                 topic=args.out_topic,
+                joint_order=[j for j in _plant_joints(plant) if j not in info["at_rest"]],
                 start_ns=info.get("stamp0", 0),
             )
             what = (
@@ -148,7 +150,7 @@ def _convert(args, out: Path, *, start, end, csv: bool) -> None:
             )
     except ValueError as e:
         raise CliError(f"OUT {str(out)!r}: {e}") from None
-    joints = ", ".join(_plant_joints(plant))
+    joints = ", ".join(j for j in _plant_joints(plant) if csv or j not in info["at_rest"])
     print(
         f"wrote {out}: {what}, {len(t)} samples"
         + ("" if csv else f" as {args.out_topic} JointState messages")

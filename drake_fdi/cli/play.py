@@ -1,4 +1,5 @@
-"""``drake-fdi play``: a recorded log published as a robot's LCM status stream."""
+"""``drake-fdi play``: a recorded log published as a robot's LCM status stream, or
+written into a ROS 2 bag."""
 
 from __future__ import annotations
 
@@ -8,13 +9,15 @@ import signal
 from pathlib import Path
 
 from drake_fdi.cli._common import CliError, number
+from drake_fdi.cli._logs import BAG_HELP, add_bag_arguments, bag_options, check_bag_flags
 
 __all__ = ["add_parser", "run"]
 
 NAME = "play"
 
 EPILOG = """\
-LOG: an .npz or CSV log of the robot (--urdf; as drake-fdi analyze reads it), or a folder
+LOG: an .npz or CSV log or a ROS 2 bag of the robot (--urdf; as drake-fdi analyze reads
+it: --topic and the other bag flags below), or a folder
 with time.txt, positions.txt, velocity.txt and torques.txt (7 joints, a run in plain
 text such as the shared Panda run: its torques, the joints' measured torques, go into
 both torque fields of the message).
@@ -25,6 +28,13 @@ command); resistance: tau + K sgn(v). The motion and the measured torque stay as
 utime: --utime-start (us) + the log's time in us.
 URLs: file:///PATH.lcmlog?mode=w (an LCM log: drake-fdi monitor --lcm-url file:///PATH
 reads it), memq:// (one process), udpm://GROUP:PORT?ttl=N (a network).
+--bag OUT instead of --lcm-url: the messages written into a new ROS 2 bag (a folder,
+MCAP or --storage sqlite3, or a .mcap file) as sensor_msgs/msg/JointState on --out-topic
+(default /joint_states): names, positions, velocities and as effort the commanded torque
+(with --inject, the injected one: what drake-fdi analyze reads as u); with
+--out-command-topic T the commanded torque goes there and --out-topic's effort is the
+measured torque (read it back with --command-topic T). Stamps: --utime-start + the log's
+time; written as fast as possible (--rate is for LCM).
 """
 
 
@@ -39,11 +49,26 @@ def add_parser(sub) -> None:
         help="publish a recorded log as a robot's LCM status messages",
         description="Publishes a log as lcmt_panda_status or lcmt_iiwa_status messages at "
         "its own timing (or as fast as possible), optionally with a fault injected.",
-        epilog=EPILOG,
+        epilog=EPILOG + "\n" + BAG_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("log", metavar="LOG", help="the log (.npz, .csv, or a text-run folder)")
-    p.add_argument("--lcm-url", required=True, metavar="URL", help="the LCM to publish on")
+    p.add_argument(
+        "log", metavar="LOG", help="the log (.npz, .csv, a ROS 2 bag, or a text-run folder)"
+    )
+    p.add_argument("--lcm-url", default=None, metavar="URL", help="the LCM to publish on")
+    p.add_argument(
+        "--bag", default=None, metavar="OUT", help="write a ROS 2 bag instead (folder or .mcap)"
+    )
+    p.add_argument("--storage", default="mcap", metavar="mcap|sqlite3", help="--bag's storage")
+    p.add_argument(
+        "--out-topic", default="/joint_states", metavar="NAME", help="--bag's JointState topic"
+    )
+    p.add_argument(
+        "--out-command-topic",
+        default=None,
+        metavar="NAME",
+        help="--bag: the commanded torque on this topic, the measured on --out-topic",
+    )
     p.add_argument("--message", default="panda", metavar="panda|iiwa", help="default panda")
     p.add_argument(
         "--channel", default=None, metavar="NAME", help="default PANDA_STATUS / IIWA_STATUS"
@@ -56,6 +81,7 @@ def add_parser(sub) -> None:
     p.add_argument("--joints", default=None, metavar="J1,J2,...", help="message joint order")
     p.add_argument("--true-state", action="store_true", help="an .npz log's true signals")
     p.add_argument("--at-rest", action="append", default=[], metavar="JOINT")
+    add_bag_arguments(p)
 
 
 def run(args) -> None:
@@ -72,28 +98,59 @@ def run(args) -> None:
         )
     rate = None if args.rate == "max" else number("--rate", args.rate, low=0, high=1e6)
     utime_start = number("--utime-start", args.utime_start, integer=True)
-    if args.lcm_url.startswith("file:") and not (
+    if (args.lcm_url is None) == (args.bag is None):
+        raise CliError("give --lcm-url URL (publish on LCM) or --bag OUT (write a ROS 2 bag)")
+    if args.bag is not None:
+        _check_bag_output(args)
+    elif args.lcm_url.startswith("file:") and not (
         "mode=w" in args.lcm_url or "mode=a" in args.lcm_url
     ):
         raise CliError(
             f"--lcm-url {args.lcm_url!r}: play writes; an LCM log URL needs ?mode=w (or ?mode=a)"
         )
-    try:
-        check_lcm_url(args.lcm_url, flag="--lcm-url")
-    except ValueError as e:
-        raise CliError(str(e)) from None
+    if args.lcm_url is not None:
+        try:
+            check_lcm_url(args.lcm_url, flag="--lcm-url")
+        except ValueError as e:
+            raise CliError(str(e)) from None
     log = Path(args.log)
     if not log.exists():
         raise CliError(f"LOG {args.log!r} does not exist")
+    check_bag_flags(args, [log])
     _play(args, log, rate=rate, utime_start=utime_start)
 
 
+def _check_bag_output(args) -> None:
+    """CliError for a --bag OUT that cannot be written (before anything is read)."""
+    from drake_fdi.logs import STORAGES
+
+    out = Path(args.bag)
+    if args.storage not in STORAGES:
+        raise CliError(f"--storage must be one of {', '.join(STORAGES)}, got {args.storage!r}")
+    if out.exists() or out.is_symlink():
+        raise CliError(f"--bag {args.bag!r} exists: play writes a new bag")
+    if not out.parent.is_dir():
+        raise CliError(f"--bag {args.bag!r}: its folder {str(out.parent)!r} does not exist")
+    if out.suffix.lower() == ".mcap" and args.storage != "mcap":
+        raise CliError(f"--storage {args.storage}: --bag {args.bag!r} is a single MCAP file")
+    for flag, topic in (
+        ("--out-topic", args.out_topic),
+        ("--out-command-topic", args.out_command_topic),
+    ):
+        if topic is not None and not topic.startswith("/"):
+            raise CliError(f"{flag} must be a topic name such as /joint_states, got {topic!r}")
+    if args.out_command_topic == args.out_topic:
+        raise CliError(
+            f"--out-command-topic must be another topic than --out-topic ({args.out_topic})"
+        )
+
+
 def _play(args, log, *, rate, utime_start) -> None:
-    from drake_fdi.lcm_messages import open_lcm
-    from drake_fdi.player import parse_injection, play, read_recording
+    from drake_fdi.logs import is_bag
+    from drake_fdi.player import parse_injection, read_recording
 
     plant = None
-    if not log.is_dir():
+    if not log.is_dir() or is_bag(log):
         from drake_fdi.cli._logs import robot
 
         plant, _ = robot(args)
@@ -106,14 +163,21 @@ def _play(args, log, *, rate, utime_start) -> None:
             joint_map=joints,
             signals="true" if args.true_state else "auto",
             at_rest=tuple(args.at_rest),
+            bag=bag_options(args, log),
         )
     except ValueError as e:
         message = str(e)
-        for name, flag in (("joint_map", "--joints"), ("at_rest", "--at-rest")):
+        for name, flag in (
+            ("joint_map", "--joints"),
+            ("at_rest", "--at-rest"),
+            ("topic", "--topic"),
+        ):
             if message.startswith(name):
                 message = flag + message[len(name) :]
         raise CliError(message) from None
     print(f"read {recording.source}")
+    for line in recording.notes:
+        print(f"  {line}")
     if args.inject is not None:
         fault = parse_injection(args.inject, recording.joint_names)
         if fault.start >= recording.time[-1]:
@@ -123,6 +187,43 @@ def _play(args, log, *, rate, utime_start) -> None:
             )
         recording = fault.apply(recording)
         print(f"injecting {fault.describe(recording.joint_names)}")
+    if args.bag is not None:
+        _write_bag(args, recording, utime_start=utime_start)
+        return
+    _publish(args, recording, rate=rate, utime_start=utime_start)
+
+
+def _write_bag(args, recording, *, utime_start) -> None:
+    from drake_fdi.player import write_recording_bag
+
+    try:
+        result = write_recording_bag(
+            recording,
+            args.bag,
+            storage=args.storage,
+            topic=args.out_topic,
+            command_topic=args.out_command_topic,
+            start_ns=1000 * utime_start,
+        )
+    except ValueError as e:
+        raise CliError(f"--bag {args.bag!r}: {e}") from None
+    if args.out_command_topic:
+        effort = (
+            f"{args.out_topic}'s effort = the measured torque, {args.out_command_topic}'s = "
+            "the commanded torque"
+        )
+    else:
+        effort = "effort = the commanded torque"
+    print(
+        f"wrote {result['messages']} messages ({result['duration']:.4g} s) into {args.bag} as "
+        f"{args.out_topic} JointState (joints {', '.join(recording.joint_names)}; {effort})"
+    )
+
+
+def _publish(args, recording, *, rate, utime_start) -> None:
+    from drake_fdi.lcm_messages import open_lcm
+    from drake_fdi.player import play
+
     stop = []
 
     def on_signal(number_, _frame):
