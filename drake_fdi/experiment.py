@@ -134,6 +134,39 @@ def _check_gains(gains, where: str, tag: str) -> None:
             raise ValueError(f"{label} ({tag}) must be in [0, {bound:g}], got {value:g} ({why})")
 
 
+def check_gain_rates(plant, gains, q, where: str = "gains") -> None:
+    """ValueError naming the first :class:`PidGains` gain that, divided by its joint's
+    inertia at ``q`` (the mass matrix's diagonal), exceeds the plausible rates of
+    :attr:`InverseDynamicsGains.BOUNDS` (kp/M ≤ 1e6 1/s², ki/M ≤ 1e9 1/s³, kd/M ≤ 2e3
+    1/s): a loop that stiff crawls (steps of microseconds) or cannot start. Nothing to
+    check for :class:`InverseDynamicsGains` (already in those units).
+
+    Args:
+        plant: the finalized plant the gains drive.
+        gains: the controller's gains.
+        q: the positions the run starts from (nq,).
+        where: what the errors name (``"controller"`` in a Scenario).
+    """
+    if not isinstance(gains, PidGains):
+        return
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, np.asarray(q, dtype=float))
+    inertia = np.diag(plant.CalcMassMatrix(context))
+    names = position_names(plant)
+    n = plant.num_velocities()
+    units = {"kp": "1/s²", "ki": "1/s³", "kd": "1/s"}
+    for name, bound in InverseDynamicsGains.BOUNDS.items():
+        values = _gains(f"{where}.{name}", getattr(gains, name), n)
+        for i, value in enumerate(values):
+            if inertia[i] > 0 and value / inertia[i] > bound:
+                raise ValueError(
+                    f"{where}.{name} (!PidGains) = {value:g} on joint {names[i]!r} is "
+                    f"{value / inertia[i]:.3g} {units[name]} over its inertia {inertia[i]:.3g} "
+                    f"at the start: above {bound:g} {units[name]}, a plausible bound (the loop "
+                    "would be too stiff to simulate); lower it"
+                )
+
+
 def _gains(name: str, values, n: int) -> np.ndarray:
     """Per-joint gains: one value for every joint, or n values."""
     values = np.asarray(values, dtype=float).ravel() if not np.isscalar(values) else values
@@ -165,6 +198,7 @@ def add_controller(builder, plant, gains, *, trajectory):
     n = plant.num_velocities()
     if isinstance(gains, InverseDynamicsGains | PidGains):
         gains.validate("gains")
+        check_gain_rates(plant, gains, trajectory.value(trajectory.start_time()).ravel())
     if isinstance(gains, InverseDynamicsGains):
         source = builder.AddNamedSystem("reference", TrajectorySource(trajectory, 2))
         controller = builder.AddNamedSystem(

@@ -44,6 +44,7 @@ from drake_fdi.experiment import (
     STEPS_PER_VIBRATION_PERIOD,
     InverseDynamicsGains,
     PidGains,
+    check_gain_rates,
     default_simulator_config,
 )
 from drake_fdi.faults import IncreasedResistance, LockedJoint, LossOfEfficiency, Vibration
@@ -428,6 +429,9 @@ def scenario_diagram(scenario: Scenario, *, check_cost: bool = True):
     trajectory = reference(spec, plant, q0=home_positions(plant, scenario.robot))
     controller = scenario.controller or (
         PidGains() if scenario.robot.is_arm else InverseDynamicsGains()
+    )
+    check_gain_rates(
+        plant, controller, trajectory.value(trajectory.start_time()).ravel(), "controller"
     )
     options = {}
     if scenario.monitored and scenario.model.identified_data:

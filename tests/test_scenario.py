@@ -301,6 +301,23 @@ def test_a_waypoint_jump_faster_than_the_joint_can_move_is_refused_naming_it():
     scenario_diagram(Scenario(duration=2.0, trajectory=slow))  # a plausible motion builds
 
 
+def test_pid_gains_too_stiff_for_the_robots_inertia_are_refused_naming_the_joint():
+    # within the absolute bounds, but 4.4e6 /s over J2's inertia: this crawled at
+    # microsecond steps (22 s of wall time for 0.05 s simulated)
+    stiff = "duration: 0.05\ncontroller: !PidGains {kp: [1e8], ki: [0.0], kd: [1e7]}\n"
+    with pytest.raises(ValueError) as e:
+        scenario_diagram(loads_scenario(stiff))
+    assert str(e.value) == (
+        "controller.kp (!PidGains) = 1e+08 on joint 'J1' is 6.9e+06 1/s² over its inertia "
+        "14.5 at the start: above 1e+06 1/s², a plausible bound (the loop would be too stiff "
+        "to simulate); lower it"
+    )
+    soft = stiff.replace("kp: [1e8]", "kp: [1e4]")
+    with pytest.raises(ValueError, match=r"^controller.kd \(!PidGains\) = 1e\+07 on joint 'J1'"):
+        scenario_diagram(loads_scenario(soft))
+    scenario_diagram(loads_scenario(soft.replace("kd: [1e7]", "kd: [600.0]")))  # the paper's
+
+
 def test_urdf_joints_a_simulation_cannot_hold_are_refused_naming_them(tmp_path):
     inertial = (
         '<inertial><mass value="{m}"/><inertia ixx="0.1" iyy="0.1" izz="0.1" '
@@ -369,7 +386,7 @@ def test_a_robot_tracking_some_of_its_joints_builds_with_their_actuators():
 def test_gains_and_trajectories_of_the_wrong_size_name_the_field():
     ur5 = RobotConfig(model=str(find_robot_file(UR5_URDF)))
     six = Waypoints(times=[0.0, 1.0], positions=[[0.0] * 6, [0.1] * 6])
-    with pytest.raises(ValueError, match=r"gains.kp must have length 6, got length 2"):
+    with pytest.raises(ValueError, match=r"^controller.kp must have length 6, got length 2$"):
         scenario_diagram(Scenario(duration=1.0, robot=ur5, trajectory=six, controller=PidGains()))
     two = Waypoints(times=[0.0, 1.0], positions=[[0.0] * 2, [0.1] * 2])
     with pytest.raises(ValueError, match=r"trajectory.positions rows must have one value per "):
