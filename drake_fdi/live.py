@@ -100,7 +100,7 @@ class StreamConfig:
         check_samples: with ``sample_period`` given, how many first steps check it (held
             back until then): a ``sample_period`` outside (median / :data:`LOST_STEP`,
             :data:`PERIOD_TOLERANCE` × median] of their steps, or a median outside
-            10 µs–1 s (``utime`` not in µs), is a ValueError.
+            1e-5 s to 1 s (``utime`` not in microseconds), is a ValueError.
         gap: a step longer than ``gap`` × h is a drop (messages lost), > 1.
         restart_jump: ``utime`` going back by more than this (s) is a restart of the
             robot (a new run); by less, the message is out of order (discarded).
