@@ -84,7 +84,11 @@ class PidGains:
 
     def validate(self, where: str = "controller") -> None:
         """ValueError naming the first gain that is not a finite number in [0, bound]
-        (:attr:`BOUNDS`)."""
+        (:attr:`BOUNDS`).
+
+        Args:
+            where: what the errors name the gains by (``"controller"`` in a Scenario).
+        """
         _check_gains(self, where, "!PidGains")
 
 
@@ -113,7 +117,11 @@ class InverseDynamicsGains:
 
     def validate(self, where: str = "controller") -> None:
         """ValueError naming the first gain that is not a finite number in [0, bound]
-        (:attr:`BOUNDS`)."""
+        (:attr:`BOUNDS`).
+
+        Args:
+            where: what the errors name the gains by (``"controller"`` in a Scenario).
+        """
         _check_gains(self, where, "!InverseDynamicsGains")
 
 
