@@ -883,8 +883,10 @@ def commissioned():
         plant, t[train], x[train], tau[train], friction=friction, stride=40,
         regularization=tuple(np.logspace(-2, 4, 7)),
     )  # fmt: skip
+    # 3.5 s of held-out data are 3 windows: too little for a false-alarm rate's tail
+    # (2 degrees of freedom, a floor of 2.79 J); the margin rule, as docs/live.md says
     calibration = calibrate_threshold(
-        plant, t[held_out] - t[held_out][0], x[held_out], tau[held_out], model=model
+        plant, t[held_out] - t[held_out][0], x[held_out], tau[held_out], model=model, margin=1.5
     )
     return plant, model, calibration
 
