@@ -42,7 +42,9 @@ corrupt storage.
 single ``.mcap`` file), whole or not at all; ``drake-fdi convert`` is it on the command
 line. Reading and writing need ``rosbags`` (``pip install "drake_fdi[ros]"``); it is
 imported when a bag is read or written. The messages are decoded in batches with numpy
-(the fixed layout of a topic's messages), not one Python object per message.
+(the fixed layout of a topic's messages), not one Python object per message; an MCAP
+bag's chunks are parsed with numpy too (a chunk's messages as the rows of one array),
+other storage goes through rosbags' own iterator.
 """
 
 from __future__ import annotations
@@ -413,22 +415,33 @@ class _Decoder:
         self.maps[names] = found
         return found
 
-    def decode(self, raws: list, receive: list) -> None:
-        """Adds a chunk of raw messages (with their receive times, ns)."""
+    def decode(self, raws: list, receive) -> None:
+        """Adds a batch of raw messages (with their receive times, ns)."""
+        size = len(raws[0])
+        if all(len(r) == size for r in raws):
+            self.decode_rows(
+                np.frombuffer(b"".join(raws), dtype=np.uint8).reshape(-1, size), receive
+            )
+            return
         first = self.count
         self.count += len(raws)
-        for attempt in range(2):
-            if attempt or self.layout is None or len(raws[0]) != self.layout.size:
-                self._new_layout(raws[0], first)
-            size = self.layout.size
-            if not all(len(r) == size for r in raws):
-                break
-            buffer = np.frombuffer(b"".join(raws), dtype=np.uint8).reshape(len(raws), size)
-            if (buffer[:, self.mask] == self.reference).all():
-                self._fast(buffer, receive, first)
-                return
-        for k, raw in enumerate(raws):  # a mixed chunk: one message at a time
+        for k, raw in enumerate(raws):  # messages of several sizes: one at a time
             self._one(raw, receive[k], first + k)
+
+    def decode_rows(self, rows: np.ndarray, receive) -> None:
+        """Adds a batch of raw messages of one size, a row each (uint8, (m, size))."""
+        first = self.count
+        self.count += len(rows)
+        for attempt in range(2):
+            if attempt or self.layout is None or rows.shape[1] != self.layout.size:
+                self._new_layout(rows[0].tobytes(), first)
+            if rows.shape[1] != self.layout.size:
+                break
+            if (rows[:, self.mask] == self.reference).all():
+                self._fast(rows, receive, first)
+                return
+        for k, row in enumerate(rows):  # layouts mixed in the batch: one at a time
+            self._one(row.tobytes(), receive[k], first + k)
 
     def _new_layout(self, raw, message: int) -> None:
         try:
@@ -516,6 +529,110 @@ def _messages(reader, connections, where: str):
                 f"{type(e).__name__}: {' '.join(str(e).split())}"
             ) from None
         yield item
+
+
+def _mcap_storages(reader):
+    """The MCAP files of an open rosbags Reader when every one is chunked, its chunks in
+    time order without overlaps (what ``ros2 bag record`` and :func:`write_bag` write);
+    None otherwise (read through rosbags' own iterator)."""
+    try:
+        from rosbags.rosbag2.storage_mcap import McapReader
+    except ImportError:  # pragma: no cover - another rosbags layout
+        return None
+    storage = reader.storage
+    storages = getattr(storage, "storages", [storage])
+    metadata = getattr(storage, "metadata", None)
+    if getattr(metadata, "compression_mode", None) == "message":
+        return None
+    for one in storages:
+        if not isinstance(one, McapReader) or not one.chunks or one.bio is None:
+            return None
+        chunks = sorted(one.chunks, key=lambda c: c.message_start_time)
+        if any(
+            b.message_start_time < a.message_end_time
+            for a, b in zip(chunks, chunks[1:], strict=False)
+        ):
+            return None
+    return storages
+
+
+def _mcap_blocks(reader, topics: set, where: str):
+    """(topic, receive times, rows of raw messages) of each MCAP chunk, in the order
+    rosbags reads them, or None when the bag is not chunked MCAP (:func:`_mcap_storages`)."""
+    storages = _mcap_storages(reader)
+    if storages is None:
+        return None
+    return _chunk_blocks(storages, topics, where)
+
+
+def _chunk_blocks(storages, topics, where):
+    from rosbags.rosbag2.storage_mcap import decompress
+
+    for storage in storages:
+        channels = {c.id: c.topic for c in storage.connections if c.topic in topics}
+        for chunk in sorted(storage.chunks, key=lambda c: c.message_start_time):
+            if not any(chunk.channel_count.get(c, 0) for c in channels):
+                continue
+            try:  # the chunk record: 9 bytes of op and length, then its fields
+                bio = storage.bio
+                bio.seek(chunk.chunk_start_offset + 9 + 24)
+                crc = int.from_bytes(bio.read(4), "little")
+                bio.seek(chunk.chunk_start_offset + 9 + 40 + len(chunk.compression))
+                data = bio.read(chunk.compressed_size)
+                if len(data) != chunk.compressed_size:
+                    raise EOFError(f"a chunk at byte {chunk.chunk_start_offset} is cut off")
+                raw = decompress(data, chunk.compression, chunk.uncompressed_size, crc)
+            except Exception as e:
+                raise ValueError(
+                    f"{where} cannot be read to its end (truncated or corrupt?): "
+                    f"{type(e).__name__}: {' '.join(str(e).split())}"
+                ) from None
+            yield from _chunk_messages(raw, channels, where)
+
+
+def _chunk_messages(raw: bytes, channels: dict, where: str):
+    """(topic, receive times, rows) of a decompressed chunk's message records (op 0x05:
+    channel u16, sequence u32, log time u64, publish time u64, data), by log time."""
+    buffer = np.frombuffer(raw, dtype=np.uint8)
+    size = len(raw)
+    stride = 9 + int.from_bytes(raw[1:9], "little") if size >= 9 else 0
+    if raw[:1] == b"\x05" and stride > 31 and size % stride == 0:
+        records = buffer.reshape(-1, stride)
+        if (records[:, 0] == 5).all() and (records[:, 1:9] == records[0, 1:9]).all():
+            channel = records[:, 9:11].copy().view("<u2").ravel()
+            log_time = records[:, 15:23].copy().view("<u8").ravel().astype(np.int64)
+            for cid, topic in channels.items():
+                mine = channel == cid
+                if not mine.any():
+                    continue
+                times, rows = log_time[mine], records[mine, 31:]
+                if np.any(np.diff(times) < 0):
+                    order = np.argsort(times, kind="stable")
+                    times, rows = times[order], rows[order]
+                yield topic, times, rows
+            return
+    found: dict = {}  # records of several sizes or kinds: walk them
+    at = 0
+    while at + 9 <= size:
+        op, length = raw[at], int.from_bytes(raw[at + 1 : at + 9], "little")
+        if at + 9 + length > size:
+            raise ValueError(f"{where}: a record of an MCAP chunk runs past its end (corrupt?)")
+        if op == 0x05 and length >= 22:
+            cid = int.from_bytes(raw[at + 9 : at + 11], "little")
+            if cid in channels:
+                stamp = int.from_bytes(raw[at + 15 : at + 23], "little")
+                found.setdefault(cid, []).append((stamp, raw[at + 31 : at + 9 + length]))
+        at += 9 + length
+    for cid, messages in found.items():
+        messages.sort(key=lambda m: m[0])
+        times = np.array([m[0] for m in messages], dtype=np.int64)
+        sizes = {len(m[1]) for m in messages}
+        if len(sizes) == 1:
+            rows = np.frombuffer(b"".join(m[1] for m in messages), dtype=np.uint8)
+            yield channels[cid], times, rows.reshape(len(messages), -1)
+        else:
+            for stamp, data in messages:
+                yield channels[cid], np.array([stamp]), np.frombuffer(data, np.uint8)[None, :]
 
 
 def _open(path: Path, where: str, stack: contextlib.ExitStack):
@@ -615,8 +732,13 @@ def read_bag(path, plant, *, options: BagOptions | None = None, at_rest=()):
                 sum(c.msgcount for c in command),
                 ignored=[j for j in joints if j not in actuated or j in at_rest],
             )
+        blocks = _mcap_blocks(reader, set(decoders), where)
+        if blocks is not None:  # MCAP chunks, parsed with numpy
+            for topic, receive, rows in blocks:
+                decoders[topic].decode_rows(rows, receive)
         pending = {topic: ([], []) for topic in decoders}
-        for connection, receive, raw in _messages(reader, state + (command or []), where):
+        generic = [] if blocks is not None else _messages(reader, state + (command or []), where)
+        for connection, receive, raw in generic:
             raws, times = pending[connection.topic]
             raws.append(raw)
             times.append(receive)

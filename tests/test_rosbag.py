@@ -157,6 +157,31 @@ def test_the_joint_order_may_change_between_messages(tmp_path, log, plant):
     assert info["mapping"][1].endswith("; the joints' order changes between messages")
 
 
+def test_mcap_chunks_parsed_with_numpy_equal_rosbags_own_reading(tmp_path, log, plant, monkeypatch):
+    """The MCAP fast path (chunks as numpy rows) and rosbags' iterator read the same; so
+    do chunks whose messages differ in size (frame ids of two lengths: walked record by
+    record)."""
+    import drake_fdi._rosbag as rosbag
+
+    t, x, u = log
+    uniform = write_bag(tmp_path / "uniform", t, x, u, plant, start_ns=EPOCH)
+    messages = arm_messages(log)
+    for k in range(0, len(messages), 2):
+        messages[k][2].header.frame_id = "world_frame"
+    mixed = raw_bag(tmp_path / "mixed", messages)
+    used = []
+    blocks = rosbag._mcap_blocks
+    monkeypatch.setattr(rosbag, "_mcap_blocks", lambda *a: used.append(1) or blocks(*a))
+    fast = [load_log(bag, plant)[:3] for bag in (uniform, mixed)]
+    assert len(used) == 2
+    monkeypatch.setattr(rosbag, "_mcap_storages", lambda reader: None)
+    slow = [load_log(bag, plant)[:3] for bag in (uniform, mixed)]
+    for a, b in zip(fast, slow, strict=True):
+        for got, expected, exact in zip(a, b, log, strict=True):
+            np.testing.assert_array_equal(got, expected)
+            np.testing.assert_allclose(got, exact - (exact[0] if got.ndim == 1 else 0), atol=1e-12)
+
+
 # --- what the user says: effort, stamps, velocity, command topic ------------------------
 
 
