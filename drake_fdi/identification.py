@@ -52,13 +52,14 @@ held-out figures.)
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from drake_fdi._plant import check_plant_nq_equals_nv, one_dof_joint_mask
 from drake_fdi._signals import windowed_difference
-from drake_fdi._validation import as_log, check_finite_positive, check_range
+from drake_fdi._validation import as_log, check_finite, check_finite_positive, check_range
 from drake_fdi.friction import (
     DEFAULT_VELOCITY_TOLERANCE,
     CorrectedFriction,
@@ -167,6 +168,119 @@ def energy_window_matrix(
     return a, ends, delta[:, y.shape[1] + n_friction :]
 
 
+#: The complex step of the regressor's derivatives (as :mod:`drake_fdi._lagrangian`).
+_COMPLEX_STEP = 1e-30
+#: The momentum balance's plant terms are integrated on a grid of at most this spacing
+#: (s): ∂L/∂q is a smooth function of the state; Bu − τ_F is integrated at every sample.
+MOMENTUM_GRID = 1.0 / 256.0
+#: Grid points whose complex-step rows are evaluated at once (bounded memory).
+_MOMENTUM_CHUNK = 256
+
+
+def _momentum_rows(regressor: EnergyRegressor, x, columns) -> tuple[np.ndarray, np.ndarray]:
+    """(∂Y/∂q̇, ∂(K − P)/∂q) rows of states x (n, nq + nv): (n, nv, p) and (n, nq, p), the
+    regressor's ``columns``, by complex steps (exact: Y is analytic in x). K = Y(q, q̇) −
+    Y(q, 0) and P = Y(q, 0), so p = M(q)q̇ = ∂Y/∂q̇·π and ∂L/∂q = (∂Y/∂q − 2∂P/∂q)·π."""
+    n, nq = len(x), regressor.nq
+    nx = x.shape[1]
+    eye = _COMPLEX_STEP * np.eye(nx)
+    rest = x.copy()
+    rest[:, nq:] = 0.0
+    moved = (x[None, :, :] + 1j * eye[:, None, :]).reshape(-1, nx)
+    moved_rest = (rest[None, :, :] + 1j * eye[:nq, None, :]).reshape(-1, nx)
+    rows = regressor.rows(np.concatenate([moved, moved_rest]))[:, columns].imag / _COMPLEX_STEP
+    grad = rows[: nx * n].reshape(nx, n, -1)  # ∂Y/∂x_k, k over [q; v]
+    grad_p = rows[nx * n :].reshape(nq, n, -1)  # ∂P/∂q_k
+    momentum = np.swapaxes(grad[nq:], 0, 1)  # (n, nv, p)
+    lagrangian_q = np.swapaxes(grad[:nq] - 2.0 * grad_p, 0, 1)  # (n, nq, p)
+    return momentum, lagrangian_q
+
+
+def momentum_window_matrix(
+    regressor: EnergyRegressor,
+    t,
+    x,
+    *,
+    window: float,
+    joints,
+    velocity_tolerance: float,
+    columns,
+    ends,
+    supplied_torque,
+):
+    r"""A and b of the windowed momentum balance on a log: one equation per window and
+    generalized velocity j,
+
+        Δp_j − Δ∫ ∂L/∂q_j = Δ∫ (Bu − τ_F⁰ − Dq̇)_j,   p = ∂L/∂q̇ = M(q)q̇,
+
+    (the Euler–Lagrange equations integrated over the window: no accelerations), linear
+    in the same π as the energy balance, and in the same friction corrections: joint f's
+    (δF_C, δF_V) add Δ∫ sgn_ε(q̇_f) and Δ∫ q̇_f to its own equation. p is evaluated at
+    the window ends, ∂L/∂q on a grid of :data:`MOMENTUM_GRID` (trapezoid), the supplied
+    torque at every sample.
+
+    Args:
+        regressor: the plant's :class:`~drake_fdi.regressor.EnergyRegressor`.
+        t: sample times (N,), increasing.
+        x: states (N, nq + nv).
+        window: T (s).
+        joints: the velocity indices whose friction is corrected.
+        velocity_tolerance: ε of the smoothed sign.
+        columns: the regressor's columns to keep.
+        ends: the sample indices where the windows end (each at least T after t[0]).
+        supplied_torque: Bu − τ_F⁰ − Dq̇ of the prior at every sample (N, nv).
+
+    Returns:
+        (A (windows, nv, p), b (windows, nv)), p = len(columns) + 2·len(joints) in the
+        energy design's column order.
+    """
+    t, x = np.asarray(t, dtype=float), np.asarray(x, dtype=float)
+    nq, nv = regressor.nq, x.shape[1] - regressor.nq
+    columns = np.asarray(columns, dtype=int)
+    step = max(1, int(round(MOMENTUM_GRID / max(float(np.median(np.diff(t))), 1e-12))))
+    grid = np.unique(np.concatenate([np.arange(0, len(t), step), [len(t) - 1]]))
+    lq = np.empty((len(grid), nq, len(columns)))
+    p_grid = np.empty((len(grid), nv, len(columns)))
+    for k in range(0, len(grid), _MOMENTUM_CHUNK):
+        part = grid[k : k + _MOMENTUM_CHUNK]
+        p_grid[k : k + len(part)], lq[k : k + len(part)] = _momentum_rows(
+            regressor, x[part], columns
+        )
+    tg = t[grid]
+    steps = 0.5 * (lq[1:] + lq[:-1]) * np.diff(tg)[:, None, None]
+    lq_integral = np.concatenate([np.zeros((1,) + lq.shape[1:]), np.cumsum(steps, axis=0)])
+    t_end = t[ends]
+    t_start = t_end - window
+    flat = lq_integral.reshape(len(tg), -1)
+
+    def at(times, values):
+        return np.stack([np.interp(times, tg, values[:, i]) for i in range(values.shape[1])], 1)
+
+    lq_window = (at(t_end, flat) - at(t_start, flat)).reshape(len(ends), nq, len(columns))
+    momentum_end = np.concatenate(
+        [
+            _momentum_rows(regressor, x[ends[k : k + _MOMENTUM_CHUNK]], columns)[0]
+            for k in range(0, len(ends), _MOMENTUM_CHUNK)
+        ]
+    )
+    # p at the window starts: on the grid, interpolated (p is smooth)
+    momentum_start = at(t_start, p_grid.reshape(len(tg), -1)).reshape(momentum_end.shape)
+    inertial = momentum_end - momentum_start - lq_window  # (W, nv, p_inertial)
+    v = x[:, nq:]
+    joints = np.asarray(joints, dtype=int)
+    fine = _cumulative(
+        t,
+        np.hstack([smooth_sign(v[:, joints], velocity_tolerance), v[:, joints], supplied_torque]),
+    )
+    delta = windowed_difference(t, fine, window)[ends]
+    nj = len(joints)
+    friction = np.zeros((len(ends), nv, 2 * nj))
+    for f, j in enumerate(joints):
+        friction[:, j, f] = delta[:, f]
+        friction[:, j, nj + f] = delta[:, nj + f]
+    return np.concatenate([inertial, friction], axis=2), delta[:, 2 * nj :]
+
+
 class _Windows:
     """Step 1: A(t) and b(t) of every window (see the module docstring), in SI units.
 
@@ -180,7 +294,7 @@ class _Windows:
         excited: per column of A, whether any window excites it.
     """
 
-    def __init__(self, plant, t, x, u, *, prior: EnergyModel, window, stride):
+    def __init__(self, plant, t, x, u, *, prior: EnergyModel, window, stride, momentum=False):
         from drake_fdi.energy import EnergyBalance
 
         self.regressor = regressor = EnergyRegressor(plant)
@@ -221,12 +335,32 @@ class _Windows:
             extra=power,
         )
         self.b = supplied[:, 0]
+        # The momentum balance (one equation per window and joint), when asked for; the
+        # weights of the two balances are set by identify_energy_model (1 and 0: energy).
+        self.am = self.bm = None
+        self.energy_weight, self.momentum_weights = 1.0, np.zeros(0)
+        if momentum:
+            self.am, self.bm = momentum_window_matrix(
+                regressor,
+                t,
+                x,
+                window=window,
+                joints=self.friction_joints,
+                velocity_tolerance=eps,
+                columns=self.columns,
+                ends=self.ends,
+                supplied_torque=EnergyBalance(plant, prior).supplied_torque(x, u),
+            )
+            self.momentum_weights = np.zeros(self.am.shape[1])
         self.t_end = t[self.ends]
         self.t_start = self.t_end - window
         self.theta0 = np.concatenate(
             [self.prior_parameters[self.columns], np.zeros(2 * len(self.friction_joints))]
         )
-        scale = np.sqrt(np.mean(self.a**2, axis=0))
+        design = (
+            self.a if self.am is None else np.vstack([self.a, self.am.reshape(-1, self.a.shape[1])])
+        )
+        scale = np.sqrt(np.mean(design**2, axis=0))
         self.excited = scale > 1e-9 * scale.max() if scale.max() > 0 else scale > 0
         if not self.excited.any():
             raise ValueError(
@@ -250,20 +384,89 @@ class _Windows:
         return pi
 
     def residual(self, theta, rows=slice(None)):
+        """The energy balance's residual (J) of θ on the windows ``rows``."""
         return self.a[rows] @ theta - self.b[rows]
+
+    def momentum_residual(self, theta, rows=slice(None)):
+        """The momentum balance's residual (N m s) of θ, (windows, nv)."""
+        return np.einsum("wjp,p->wj", self.am[rows], theta) - self.bm[rows]
+
+    def stacked(self, rows=slice(None)):
+        """(A, b) of the fitted equations on the windows ``rows``: the energy balance ×
+        ``energy_weight`` and, with the momentum balance, each joint's equation × its
+        weight (so that each is in units of the energy balance's noise)."""
+        a, b = self.energy_weight * self.a[rows], self.energy_weight * self.b[rows]
+        if self.am is None or not self.momentum_weights.any():
+            return a, b
+        w = self.momentum_weights
+        am = (self.am[rows] * w[None, :, None]).reshape(-1, a.shape[1])
+        return np.vstack([a, am]), np.concatenate([b, (self.bm[rows] * w).ravel()])
 
     def fit(self, rows, lambdas):
         """θ(λ) for every λ: ridge toward θ₀ in SI units, from one eigendecomposition."""
-        a = self.a[rows]
-        r0 = self.b[rows] - a @ self.theta0
+        a, b = self.stacked(rows)
+        r0 = b - a @ self.theta0
         eigenvalues, vectors = np.linalg.eigh(a.T @ a)
         projected = vectors.T @ (a.T @ r0)
         return [self.theta0 + vectors @ (projected / (eigenvalues + lam)) for lam in lambdas]
 
+    def fitted_residual(self, theta, rows=slice(None)):
+        """The residual of the fitted (weighted) equations."""
+        a, b = self.stacked(rows)
+        return a @ theta - b
+
     def cost(self, theta, rows, lam) -> float:
-        r = self.residual(theta, rows)
+        r = self.fitted_residual(theta, rows)
         d = theta - self.theta0
         return float(r @ r + lam * d @ d)
+
+
+def _balance_noise(data: _Windows, splits, lambdas) -> dict:
+    """Each balance's noise, σ_E (J) and σ_M,j (N m s): the held-out residual std of
+    each fitted alone (at its own cross-validated λ); sets the momentum weights
+    σ_E/σ_M,j on ``data`` (the energy's weight stays 1)."""
+
+    def heldout(energy_weight, momentum_weights):
+        data.energy_weight, data.momentum_weights = energy_weight, momentum_weights
+        lam, _ = _cross_validate(data, splits, lambdas)
+        thetas = [data.fit(train, [lam])[0] for train, _ in splits]
+        return thetas, lam
+
+    nv = data.am.shape[1]
+    thetas, _ = heldout(1.0, np.zeros(nv))
+    sigma_e = float(
+        np.std(
+            np.concatenate(
+                [data.residual(th, te) for th, (_, te) in zip(thetas, splits, strict=True)]
+            )
+        )
+    )
+    thetas, _ = heldout(0.0, np.ones(nv))
+    m = np.concatenate(
+        [data.momentum_residual(th, te) for th, (_, te) in zip(thetas, splits, strict=True)]
+    )
+    sigma_m = np.std(m, axis=0)
+    floor = 1e-9 * max(float(sigma_m.max()), 1e-300)
+    data.energy_weight = 1.0
+    data.momentum_weights = np.where(sigma_m > floor, sigma_e / np.maximum(sigma_m, floor), 0.0)
+    return {"energy_std": sigma_e, "momentum_std_by_joint": sigma_m.tolist()}
+
+
+def _momentum_report(data: _Windows, splits, fold_fits, noise) -> dict:
+    """The momentum balance's held-out residual per joint (N m s) of the fold fits and
+    of the prior, and the weights each joint's equations had."""
+    held = np.concatenate(
+        [data.momentum_residual(f.theta, te) for f, (_, te) in zip(fold_fits, splits, strict=True)]
+    )
+    prior = np.concatenate([data.momentum_residual(data.theta0, te) for _, te in splits])
+    return {
+        "heldout_std_by_joint": np.std(held, axis=0).tolist(),
+        "heldout_max_by_joint": np.abs(held).max(axis=0).tolist(),
+        "prior_heldout_std_by_joint": np.std(prior, axis=0).tolist(),
+        "weights": data.momentum_weights.tolist(),
+        "noise": noise,
+        "equations": int(data.am.shape[0] * data.am.shape[1]),
+    }
 
 
 def _stats(r) -> dict:
@@ -296,7 +499,7 @@ def _cross_validate(data: _Windows, splits, lambdas):
     heldout = np.zeros((len(splits), len(lambdas)))
     for f, (train, test) in enumerate(splits):
         for k, theta in enumerate(data.fit(train, lambdas)):
-            heldout[f, k] = np.sqrt(np.mean(data.residual(theta, test) ** 2))
+            heldout[f, k] = np.sqrt(np.mean(data.fitted_residual(theta, test) ** 2))
     rms = heldout.mean(axis=0)
     return float(lambdas[int(np.argmin(rms))]), rms
 
@@ -348,7 +551,7 @@ def _excitation(data: _Windows, lam: float) -> dict:
     sorted into ``identified`` (w ≥ 0.99), ``combinations`` (known only together with
     others: base parameters) and ``prior`` (w ≤ 0.01).
     """
-    a = data.a
+    a, _ = data.stacked()
     scale = np.sqrt(np.mean(a**2, axis=0))
     excited = data.excited
     singular = np.linalg.svd(a[:, excited] / scale[excited], compute_uv=False) / np.sqrt(len(a))
@@ -519,6 +722,7 @@ def identify_energy_model(
     block: float = 2.0,
     stride: int | None = None,
     regularization=DEFAULT_REGULARIZATION,
+    balances: Sequence[str] = ("energy",),
 ) -> EnergyModel:
     """Identifies the energy model of ``plant`` from a nominal (fault-free) log.
 
@@ -540,6 +744,14 @@ def identify_energy_model(
         stride: use every ``stride``-th window end (default: the smallest stride that
             keeps at most 4000 windows).
         regularization: the grid of ridge weights λ (J² per SI unit²) to choose from.
+        balances: which balances to fit: ``("energy",)`` (one scalar equation per
+            window) or ``("energy", "momentum")``: also the momentum balance of every
+            joint (:func:`momentum_window_matrix`, n equations per window, the same
+            parameters), which pins the parameters joint by joint — what the momentum
+            observer's M, C and g need. Each balance is weighted by its noise: the
+            held-out residual std each leaves when fitted alone (σ_E, σ_M,j), the
+            momentum equations × σ_E/σ_M,j. The report's ``"momentum"`` entry gives
+            the momentum balance's held-out residual per joint, before and after.
 
     Returns:
         An :class:`~drake_fdi.model.EnergyModel` with the identified, physically
@@ -575,7 +787,18 @@ def identify_energy_model(
     nx = plant.num_positions() + plant.num_velocities()
     t, x, u = as_log(t, x, u, nx=nx, nu=plant.num_actuators())
     window = check_finite_positive("window", window)
-    block = check_range("block", block, window, 1e9, low_open=False)
+    block = (
+        check_range(
+            "block",
+            block,
+            window,
+            1e9,
+            low_open=False,
+            why="",
+        )
+        if check_finite("block", block) >= window
+        else _block_too_short(block, window)
+    )
     if stride is None:
         stride = max(1, int(np.ceil(len(t) / DEFAULT_MAX_WINDOWS)))
     if isinstance(stride, bool) or not isinstance(stride, int | np.integer) or stride < 1:
@@ -590,8 +813,17 @@ def identify_energy_model(
     if problems:
         raise ValueError(f"prior: the prior inertias are not physically consistent: {problems}")
 
-    data = _Windows(plant, t, x, u, prior=prior_model, window=window, stride=int(stride))
+    balances = tuple(balances) if not isinstance(balances, str) else (balances,)
+    if balances not in (("energy",), ("energy", "momentum")):
+        raise ValueError(
+            f"balances must be ('energy',) or ('energy', 'momentum'), got {balances!r}"
+        )
+    momentum = "momentum" in balances
+    data = _Windows(
+        plant, t, x, u, prior=prior_model, window=window, stride=int(stride), momentum=momentum
+    )
     splits = _folds(data, t[0], block=block, window=window)
+    noise = _balance_noise(data, splits, lambdas) if momentum else None
     lam, heldout_rms = _cross_validate(data, splits, lambdas)
     fold_fits = [_consistent_fit(data, train, lam) for train, _ in splits]
     fit = _consistent_fit(data, np.arange(len(data.b)), lam)
@@ -607,8 +839,15 @@ def identify_energy_model(
         lam=lam,
         lambdas=lambdas,
         heldout_rms=heldout_rms,
-        options={"stride": int(stride), "window": window, "block": block},
+        options={
+            "stride": int(stride),
+            "window": window,
+            "block": block,
+            "balances": list(balances),
+        },
     )
+    if momentum:
+        model.report["momentum"] = _momentum_report(data, splits, fold_fits, noise)
     model.uncertainty = _uncertainty(data, prior_model, x, model.report)
     # The cross-validation's models: folds[f] was fitted on the blocks of parity f and
     # evaluated on the others (to look at held-out residuals; not saved with the model).
@@ -619,6 +858,13 @@ def identify_energy_model(
         for k, f in enumerate(fold_fits)
     ]
     return model
+
+
+def _block_too_short(block, window):
+    raise ValueError(
+        f"block must be at least the window (a cross-validation block holds whole windows): "
+        f"window = {window:g} s, got block = {block!r}"
+    )
 
 
 def _uncertainty(data: _Windows, prior: EnergyModel, x, report: dict):
@@ -653,7 +899,7 @@ def _uncertainty(data: _Windows, prior: EnergyModel, x, report: dict):
     )
     spacing = float(np.median(np.diff(data.t_end))) if len(data.t_end) > 1 else report["window"]
     return ModelUncertainty.of_fit(
-        data.a,
+        data.stacked()[0],  # with the momentum balance: its rows in the energy's noise
         prior_deviation=sigma0,
         noise=float(report["heldout"]["std"]),
         spacing=spacing,
@@ -702,7 +948,7 @@ def _barrier_fit(data: _Windows, rows, lam, ridge, *, gap=1e-9, max_newton: int 
     # The objective is quadratic: f(θ) = f(θ_r) + (θ − θ_r)ᵀ H (θ − θ_r) about the ridge
     # solution θ_r, H = AᵀA + λ1 — no cancellation when the fit is nearly exact, and no
     # QR of the tall A (LAPACK threads: 0.18 s each on a loaded 2-core machine).
-    a = data.a[rows]
+    a, _ = data.stacked(rows)
     hessian_f = a.T @ a + lam * np.eye(len(theta0))
     f_ridge = data.cost(ridge, rows, lam)
 

@@ -180,7 +180,11 @@ def test_identification_rejects_bad_arguments(arm_plant):
     x, u = np.zeros((101, 4)), np.zeros((101, 2))
     with pytest.raises(ValueError, match=r"the log must span well over one window"):
         identify_energy_model(arm_plant, t, x, u, friction=PAPER_FRICTION)
-    with pytest.raises(ValueError, match=r"block must be in \[1, 1e\+09\]"):
+    with pytest.raises(
+        ValueError,
+        match=r"^block must be at least the window \(a cross-validation block holds whole "
+        r"windows\): window = 1 s, got block = 0.5$",
+    ):
         identify_energy_model(arm_plant, t, x, u, friction=PAPER_FRICTION, block=0.5)
     with pytest.raises(ValueError, match="stride must be an integer >= 1"):
         identify_energy_model(arm_plant, t, x, u, friction=PAPER_FRICTION, stride=0)
@@ -277,3 +281,85 @@ def test_real_panda_run_identification():
         assert fold["heldout_std"] < 0.2 * fold["prior_heldout_std"]
     assert report["heldout"]["std"] < 0.25 and report["fit"]["std"] < 0.06
     assert report["excitation"]["rank"] == 57
+
+
+@pytest.mark.sim
+def test_the_momentum_balance_closes_on_the_true_model(arm_plant):
+    """Δp − Δ∫∂L/∂q = Δ∫(Bu − τ_F) per joint and window, with the exact inertias and
+    friction: to the quadrature's error (5e-4 N m s against up to 73 measured)."""
+    from drake_fdi.identification import momentum_window_matrix
+
+    t, x, u = log_of(drake_fdi.simulate_arm(monitor=False, duration=6.0))
+    regressor = EnergyRegressor(arm_plant)
+    truth = EnergyModel.of_plant(arm_plant, PAPER_FRICTION)
+    pi = regressor.parameters(truth.plant_context)
+    ends = np.flatnonzero(t - t[0] >= 1.0)[::5]
+    a, b = momentum_window_matrix(
+        regressor,
+        t,
+        x,
+        window=1.0,
+        joints=[0, 1],
+        velocity_tolerance=PAPER_FRICTION.velocity_tolerance,
+        columns=np.arange(len(pi)),
+        ends=ends,
+        supplied_torque=EnergyBalance(arm_plant, truth).supplied_torque(x, u),
+    )
+    assert a.shape == (len(ends), 2, 24) and b.shape == (len(ends), 2)
+    residual = np.einsum("wjp,p->wj", a, np.concatenate([pi, np.zeros(4)])) - b
+    assert np.all(np.abs(residual).max(axis=0) < 2e-3)  # measured 5.4e-4, 3.6e-4
+    assert np.abs(b).max() > 10.0
+    # a friction correction of joint 0 shows in joint 0's equation alone
+    np.testing.assert_allclose(a[:, 1, 20], 0.0)
+    np.testing.assert_allclose(a[:, 1, 22], 0.0)
+    assert np.abs(a[:, 0, 20]).max() > 0.5
+
+
+@pytest.mark.sim
+def test_energy_and_momentum_identification_pins_the_model_joint_by_joint(
+    arm_identification, arm_plant
+):
+    """The arm identified from both balances: the momentum equations' held-out residual
+    falls 1e4-fold below the prior's, the mass matrix is the true one, and the design is
+    better conditioned than the energy balance's alone."""
+    from drake_fdi._lagrangian import Lagrangian
+
+    nominal, prior, energy_only = arm_identification
+    both = identify_energy_model(
+        arm_plant, *log_of(nominal), prior=prior, balances=("energy", "momentum")
+    )
+    report = both.report
+    assert report["balances"] == ["energy", "momentum"]
+    assert energy_only.report["balances"] == ["energy"] and "momentum" not in energy_only.report
+    momentum = report["momentum"]
+    assert np.all(
+        np.array(momentum["heldout_std_by_joint"])
+        < 1e-3 * np.array(momentum["prior_heldout_std_by_joint"])
+    )  # measured 1.7e-4 and 7.3e-5 N m s against 2.4 and 0.89
+    assert momentum["equations"] == 2 * report["windows"] and all(momentum["weights"])
+    cond = report["excitation"]["condition_number"]
+    assert cond < 0.6 * energy_only.report["excitation"]["condition_number"]  # 15 vs 35
+    q = log_of(nominal)[1][::20, :2]
+    truth = Lagrangian(arm_plant, arm_plant.CreateDefaultContext()).mass_matrix(q)
+    mass = Lagrangian(arm_plant, both.plant_context).mass_matrix(q)
+    error = np.linalg.norm(mass - truth, axis=(1, 2)) / np.linalg.norm(truth, axis=(1, 2))
+    assert error.max() < 1e-4  # measured 6.4e-6
+    assert report["heldout"]["std"] < 2 * energy_only.report["heldout"]["std"]
+    with pytest.raises(ValueError, match=r"^balances must be \('energy',\) or \('energy', "):
+        identify_energy_model(arm_plant, *log_of(nominal), prior=prior, balances=("momentum",))
+
+
+@pytest.mark.sim
+def test_a_model_identified_from_both_balances_saves_and_loads(
+    arm_identification, arm_plant, tmp_path
+):
+    nominal, prior, _ = arm_identification
+    both = identify_energy_model(
+        arm_plant, *log_of(nominal), prior=prior, balances=("energy", "momentum")
+    )
+    both.save(tmp_path / "model.json")
+    back = EnergyModel.load(tmp_path / "model.json", arm_plant)
+    assert back.report["momentum"]["weights"] == pytest.approx(both.report["momentum"]["weights"])
+    np.testing.assert_allclose(
+        back.uncertainty.covariance, both.uncertainty.covariance, rtol=1e-6, atol=1e-15
+    )
