@@ -787,18 +787,12 @@ def identify_energy_model(
     nx = plant.num_positions() + plant.num_velocities()
     t, x, u = as_log(t, x, u, nx=nx, nu=plant.num_actuators())
     window = check_finite_positive("window", window)
-    block = (
-        check_range(
-            "block",
-            block,
-            window,
-            1e9,
-            low_open=False,
-            why="",
+    if check_finite("block", block) < window:
+        raise ValueError(
+            "block must be at least the window (a cross-validation block holds whole "
+            f"windows): window = {window:g} s, got block = {block!r}"
         )
-        if check_finite("block", block) >= window
-        else _block_too_short(block, window)
-    )
+    block = check_range("block", block, window, 1e9, low_open=False)
     if stride is None:
         stride = max(1, int(np.ceil(len(t) / DEFAULT_MAX_WINDOWS)))
     if isinstance(stride, bool) or not isinstance(stride, int | np.integer) or stride < 1:
@@ -858,13 +852,6 @@ def identify_energy_model(
         for k, f in enumerate(fold_fits)
     ]
     return model
-
-
-def _block_too_short(block, window):
-    raise ValueError(
-        f"block must be at least the window (a cross-validation block holds whole windows): "
-        f"window = {window:g} s, got block = {block!r}"
-    )
 
 
 def _uncertainty(data: _Windows, prior: EnergyModel, x, report: dict):
