@@ -25,6 +25,7 @@ DATA = Path(
 TYPES = get_typestore(Stores.ROS2_HUMBLE)
 JOINT_STATE = "sensor_msgs/msg/JointState"
 EPOCH = 1_750_000_000_000_000_000  # ns: stamps as a robot's clock gives them
+URDF = "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf"
 
 
 @pytest.fixture(scope="module")
@@ -83,6 +84,13 @@ def arm_messages(log, *, names=("J1", "J2"), stamps=None, velocity=True):
         )
         out.append(("/joint_states", JOINT_STATE, message, received))
     return out
+
+
+def refusal(path, plant, **options) -> str:
+    """The one-line ValueError of ``load_log(path, plant, **options)``."""
+    with pytest.raises(ValueError) as error:
+        load_log(path, plant, **options)
+    return str(error.value)
 
 
 def cli(capsys, *argv):
@@ -220,9 +228,7 @@ def test_motor_currents_are_scaled_by_the_torque_constants(tmp_path, log, plant)
 )
 def test_bad_options_are_refused_by_name(tmp_path, log, plant, options, message):
     bag = write_bag(tmp_path / "bag", *log, plant)
-    with pytest.raises(ValueError) as error:
-        load_log(bag, plant, bag=BagOptions(**options))
-    assert str(error.value).startswith(message)
+    assert refusal(bag, plant, bag=BagOptions(**options)).startswith(message)
 
 
 def test_receive_times_instead_of_header_stamps(tmp_path, log, plant):
@@ -264,9 +270,7 @@ def test_the_command_topic_gives_the_actuation(tmp_path, log, plant):
 def test_messages_without_velocity_are_refused_or_differenced(tmp_path, log, plant):
     t, x, u = log
     bag = write_bag(tmp_path / "bag", t, x, u, plant, velocity=False)
-    with pytest.raises(ValueError) as error:
-        load_log(bag, plant)
-    assert str(error.value) == (
+    assert refusal(bag, plant) == (
         f"bag {str(bag)!r}: /joint_states message 0 has no velocity; to difference the "
         "positions instead, give velocity='difference' (--velocity-from-positions)"
     )
@@ -289,9 +293,7 @@ def test_a_missing_topic_lists_the_bags_joint_state_topics(tmp_path, log, plant)
     bag = write_joint_states(
         tmp_path / "bag", t, ["J1", "J2"], x[:, :2], x[:, 2:], u, topic="/franka/joint_states"
     )
-    with pytest.raises(ValueError) as error:
-        load_log(bag, plant)
-    assert str(error.value) == (
+    assert refusal(bag, plant) == (
         f"bag {str(bag)!r} has no topic '/joint_states' (topic, --topic); its "
         "sensor_msgs/msg/JointState topics: ['/franka/joint_states'] (all its topics: "
         "['/franka/joint_states'])"
@@ -306,9 +308,7 @@ def test_another_message_type_on_the_topic_is_refused(tmp_path, plant):
     message = array(layout=layout(dim=[], data_offset=0), data=np.ones(4))
     messages = [("/joint_states", "std_msgs/msg/Float64MultiArray", message, k) for k in range(3)]
     bag = raw_bag(tmp_path / "bag", messages)
-    with pytest.raises(ValueError) as error:
-        load_log(bag, plant)
-    assert str(error.value) == (
+    assert refusal(bag, plant) == (
         f"bag {str(bag)!r}: topic '/joint_states' holds std_msgs/msg/Float64MultiArray "
         "messages, not sensor_msgs/msg/JointState; its sensor_msgs/msg/JointState topics: none"
     )
@@ -317,9 +317,7 @@ def test_another_message_type_on_the_topic_is_refused(tmp_path, plant):
 def test_unknown_or_missing_joint_names_list_both_sides(tmp_path, log, plant):
     t, x, u = log
     bag = write_joint_states(tmp_path / "bag", t, ["J1", "elbow"], x[:, :2], x[:, 2:], u)
-    with pytest.raises(ValueError) as error:
-        load_log(bag, plant)
-    assert str(error.value) == (
+    assert refusal(bag, plant) == (
         f"bag {str(bag)!r}: /joint_states message 0: its joint names do not match the "
         "plant's (not joints of the plant: ['elbow']; the plant's joints not in the message: "
         "['J2']); the message names ['J1', 'elbow'], the plant's 1-dof joints are ['J1', "
@@ -340,9 +338,7 @@ def test_duplicated_stamps_are_dropped_when_equal_refused_when_not(tmp_path, log
     changed = joint_state(ns, ("J1", "J2"), x[299, :2] + 0.1, x[299, 2:], u[299])
     other = ("/joint_states", JOINT_STATE, changed, ns)
     bag = raw_bag(tmp_path / "other", messages[:300] + [other] + messages[300:])
-    with pytest.raises(ValueError) as error:
-        load_log(bag, plant)
-    assert str(error.value) == (
+    assert refusal(bag, plant) == (
         f"bag {str(bag)!r}: /joint_states messages 299 and 300 have the same stamp "
         f"({ns // 10**9}.{ns % 10**9:09d} s) and different values: which did the robot measure?"
     )
@@ -353,9 +349,7 @@ def test_stamps_that_go_back_are_refused_naming_the_message(tmp_path, log, plant
     stamps = EPOCH + np.round(t * 1e9).astype(np.int64)
     stamps[600] = stamps[598]  # a clock step back
     bag = raw_bag(tmp_path / "bag", arm_messages(log, stamps=stamps))
-    with pytest.raises(ValueError) as error:
-        load_log(bag, plant)
-    assert str(error.value) == (
+    assert refusal(bag, plant) == (
         f"bag {str(bag)!r}: time must increase; message 600 (t = 0.598) is not after "
         "message 599 (t = 0.599)"
     )
@@ -366,13 +360,12 @@ def test_a_truncated_bag_is_refused_in_one_line(tmp_path, log, plant, storage):
     bag = write_bag(tmp_path / "bag", *log, plant, storage=storage)
     (data,) = [f for f in bag.iterdir() if f.suffix in (".mcap", ".db3")]
     os.truncate(data, data.stat().st_size // 2)
-    with pytest.raises(ValueError) as error:
-        load_log(bag, plant)
+    message = refusal(bag, plant)
     expected = {
         "mcap": "ReaderError: File end magic is invalid.",
         "sqlite3": f"ReaderError: Cannot open database {data}: database disk image is malformed",
     }[storage]
-    assert str(error.value) == (
+    assert message == (
         f"bag {str(bag)!r} cannot be opened as a rosbag2 (truncated or corrupt?): {expected}"
     )
 
@@ -383,21 +376,17 @@ def test_a_bag_with_fewer_messages_than_its_index_says_is_truncated(tmp_path, lo
     bag = write_bag(tmp_path / "bag", *log, plant, storage="sqlite3")
     with sqlite3.connect(bag / "bag.db3") as db:
         db.execute("DELETE FROM messages WHERE id > 600")
-    with pytest.raises(ValueError) as error:
-        load_log(bag, plant)
-    assert str(error.value) == (
+    assert refusal(bag, plant) == (
         f"bag {str(bag)!r} is truncated: its index says 1000 messages on /joint_states, its "
         "storage holds 600"
     )
 
 
 def test_a_folder_without_metadata_and_bag_options_for_a_csv(tmp_path, csv_log, plant):
-    with pytest.raises(ValueError) as error:
-        load_log(tmp_path, plant)
-    assert str(error.value) == f"log {str(tmp_path)!r} is not a file"
-    with pytest.raises(ValueError) as error:
-        load_log(csv_log, plant, bag=BagOptions())
-    assert str(error.value).startswith(f"bag: log {str(csv_log)!r} is not a ROS 2 bag")
+    assert refusal(tmp_path, plant) == f"log {str(tmp_path)!r} is not a file"
+    assert refusal(csv_log, plant, bag=BagOptions()).startswith(
+        f"bag: log {str(csv_log)!r} is not a ROS 2 bag"
+    )
 
 
 def test_without_rosbags_one_line_says_what_to_install(tmp_path, log, plant, monkeypatch):
@@ -405,9 +394,7 @@ def test_without_rosbags_one_line_says_what_to_install(tmp_path, log, plant, mon
     for name in [m for m in sys.modules if m == "rosbags" or m.startswith("rosbags.")]:
         monkeypatch.delitem(sys.modules, name)
     monkeypatch.setitem(sys.modules, "rosbags", None)  # import rosbags -> ImportError
-    with pytest.raises(ValueError) as error:
-        load_log(bag, plant)
-    assert str(error.value) == (
+    assert refusal(bag, plant) == (
         'reading and writing ROS 2 bags needs rosbags: pip install "drake_fdi[ros]"'
     )
 
@@ -521,17 +508,14 @@ def test_identify_and_analyze_read_a_bag_folder_and_print_the_mapping(tmp_path, 
 
 def panda():
     """(plant, t, x, u) of the shared Panda run, its fingers at rest, stamps in whole ns."""
-    sys.path.insert(0, str(ROOT / "examples"))
-    try:
-        import panda_real_data
-
-        panda_real_data.find_panda_urdf()
-    except FileNotFoundError:
-        pytest.skip("needs example-robot-data's panda.urdf")
-    finally:
-        sys.path.pop(0)
     if not (DATA / "time.txt").is_file():
         pytest.skip(f"no Panda data at {DATA} (the shared data folder beside the checkout)")
+    sys.path.insert(0, str(ROOT / "examples"))
+    import panda_real_data
+
+    sys.path.pop(0)
+    if not any((Path(entry) / URDF).is_file() for entry in sys.path):
+        pytest.skip("needs example-robot-data's panda.urdf")
     plant, t, x, tau, _ = panda_real_data.panda_log(DATA)
     return plant, np.round(t * 1e9) / 1e9, x, tau
 
