@@ -143,6 +143,26 @@ def test_drake_fdis_serializer_matches_rosbags(tmp_path, log, plant):
     np.testing.assert_array_equal(ub, u)
 
 
+def test_a_failed_write_leaves_no_bag(tmp_path, log, plant, monkeypatch):
+    import drake_fdi._rosbag as rosbag
+
+    written = rosbag._write_messages
+
+    def fail_halfway(writer, connection, names, stamps, fields):
+        half = [None if f is None else f[:300] for f in fields]
+        written(writer, connection, names, stamps[:300], half)
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(rosbag, "_write_messages", fail_halfway)
+    for name in ("bag", "one.mcap"):
+        with pytest.raises(ValueError) as error:
+            write_bag(tmp_path / name, *log, plant)
+        assert str(error.value) == (
+            f"cannot write the bag {str(tmp_path / name)!r}: No space left on device"
+        )
+    assert sorted(tmp_path.iterdir()) == []  # nor its temporary folder
+
+
 def test_joints_in_another_order_are_mapped_by_name(tmp_path, log, plant):
     t, x, u = log
     bag = write_bag(tmp_path / "bag", t, x, u, plant, joint_order=["J2", "J1"])
