@@ -114,6 +114,8 @@ def test_a_csv_log_through_a_bag_reads_back_equal(tmp_path, csv_log, plant, name
     np.testing.assert_allclose(xb, x, rtol=0, atol=1e-12)
     np.testing.assert_allclose(ub, u, rtol=0, atol=1e-12)
     assert info["samples"] == 1000 and info["signals"] == "recorded"
+    if storage == "sqlite3":  # its storage file alone reads the same
+        np.testing.assert_array_equal(load_log(bag / "bag.db3", plant)[1], xb)
     assert info["arrays"] == [
         "/joint_states.position",
         "/joint_states.velocity",
