@@ -545,7 +545,9 @@ def _mcap_storages(reader):
     if getattr(metadata, "compression_mode", None) == "message":
         return None
     for one in storages:
-        if not isinstance(one, McapReader) or not one.chunks or one.bio is None:
+        if not isinstance(one, McapReader) or not getattr(one, "chunks", None):
+            return None  # another storage, or rosbags' reader laid out otherwise
+        if getattr(one, "bio", None) is None or not hasattr(one, "connections"):
             return None
         chunks = sorted(one.chunks, key=lambda c: c.message_start_time)
         if any(
