@@ -40,6 +40,7 @@ __all__ = [
     "calibrate_isolator_noise",
     "calibrate_observer_bands",
     "calibrate_observer_thresholds",
+    "calibrate_observer_thresholds_on_runs",
     "calibrate_threshold",
     "calibrate_threshold_on_runs",
     "require_motion",
@@ -489,36 +490,113 @@ def calibrate_observer_thresholds(
     gain: float | None = None,
     sample_period: float | None = None,
     quantile: float = 1.0,
-    margin: float = 1.5,
+    margin: float | None = None,
+    false_alarm_rate: float | None = None,
 ) -> list[float]:
-    """Per-joint thresholds th_i of the momentum observer from nominal data: ``margin`` ×
-    the ``quantile`` of |r_i| of the offline observer (:meth:`~drake_fdi.momentum.
-    MomentumBalance.observer_residual`) on the log resampled at the observer's
-    ``sample_period``, for :class:`~drake_fdi.observer.ObserverConfig`'s
-    ``joint_thresholds``. As for :func:`calibrate_threshold`, calibrate on data the model
-    was not fitted to.
+    """Per-joint thresholds th_i of the momentum observer from one nominal log:
+    :func:`calibrate_observer_thresholds_on_runs` of the single run.
 
     Args:
         plant, t, x, u: the nominal log (as for :func:`~drake_fdi.offline.analyze_log`).
+        model: the monitor's model (an EnergyModel or a friction model).
+        gain: the observer's K_O (1/s); default :class:`~drake_fdi.observer.
+            ObserverConfig`'s.
+        sample_period: the observer's period (s); default ObserverConfig's.
+        quantile: in (0, 1], of |r_i| over the log (the margin rule only).
+        margin: ≥ 1, the factor on it; None: the false-alarm rate rule.
+        false_alarm_rate: in (0, 0.5], that any joint alarms on a nominal run of the
+            log's length; None: 1 % unless ``margin`` is given.
+    """
+    return calibrate_observer_thresholds_on_runs(
+        plant,
+        [(t, x, u)],
+        model=model,
+        gain=gain,
+        sample_period=sample_period,
+        quantile=quantile,
+        margin=margin,
+        false_alarm_rate=false_alarm_rate,
+    )
+
+
+#: The block (s) of the observer residual's maxima (it has no window of its own).
+OBSERVER_BLOCK = 1.0
+
+
+def calibrate_observer_thresholds_on_runs(
+    plant,
+    runs,
+    *,
+    model,
+    gain: float | None = None,
+    sample_period: float | None = None,
+    quantile: float = 1.0,
+    margin: float | None = None,
+    false_alarm_rate: float | None = None,
+) -> list[float]:
+    """Per-joint thresholds th_i of the momentum observer from nominal runs, for
+    :class:`~drake_fdi.observer.ObserverConfig`'s ``joint_thresholds``: the offline
+    observer (:meth:`~drake_fdi.momentum.MomentumBalance.observer_residual`) on each run
+    resampled at the observer's ``sample_period``.
+
+    By default the thresholds are set for a false-alarm rate of 1 % per nominal run for
+    the observer as a whole: each joint gets the rate divided by the number of joints
+    (a union bound), from the tail of its |r_i| maxima over blocks of
+    :data:`OBSERVER_BLOCK` s (:mod:`drake_fdi._extremes`, as :func:`calibrate_threshold_on_runs`),
+    and never below its largest calibration value. ``margin`` instead gives ``margin`` ×
+    the ``quantile`` of |r_i| (the largest over the runs). As for
+    :func:`calibrate_threshold`, calibrate on data the model was not fitted to.
+
+    Args:
+        plant: the robot's finalized MultibodyPlant.
+        runs: a sequence of nominal logs (t, x, u), repeats of one motion or one log.
         model: the monitor's model: an :class:`~drake_fdi.model.EnergyModel` (inertias
             and friction, e.g. identified) or a friction model (eq. 2; the plant's own
             inertias).
         gain: the observer's K_O (1/s); default :class:`~drake_fdi.observer.
             ObserverConfig`'s.
         sample_period: the observer's period (s); default ObserverConfig's.
-        quantile: in (0, 1], of |r_i| over the log.
-        margin: ≥ 1, the factor on it.
+        quantile: in (0, 1], of |r_i| over each run (the margin rule only).
+        margin: ≥ 1, the factor on it; None: the false-alarm rate rule.
+        false_alarm_rate: in (0, 0.5], that any joint alarms on a nominal run; None: 1 %
+            unless ``margin`` is given.
 
     Raises:
         ValueError: a bad log, a log in which the robot does not move (RMS joint speed
-            below :data:`MIN_RMS_SPEED`), or a residual that is 0 on the whole log.
+            below :data:`MIN_RMS_SPEED`), a residual that is 0 on the whole log, or runs
+            too short for the tail (under two blocks).
     """
+    from drake_fdi._extremes import fit_block_maxima
+
     quantile = check_range("quantile", quantile, 0.0, 1.0)
-    margin = check_range("margin", margin, 1.0, 1e3, low_open=False)
-    _, _, _, r = _observer_log(
-        plant, t, x, u, model, gain, sample_period, who="calibrate_observer_thresholds"
-    )
-    thresholds = [float(margin * np.quantile(r[:, i], quantile)) for i in range(r.shape[1])]
+    if margin is not None and false_alarm_rate is not None:
+        raise ValueError("margin and false_alarm_rate: give one of them (margin overrides)")
+    if margin is not None:
+        margin = check_range("margin", margin, 1.0, 1e3, low_open=False)
+    else:
+        rate = DEFAULT_FALSE_ALARM_RATE if false_alarm_rate is None else false_alarm_rate
+        false_alarm_rate = check_range("false_alarm_rate", rate, 0.0, 0.5)
+    traces = [
+        _observer_log(
+            plant, t, x, u, model, gain, sample_period, who="calibrate_observer_thresholds"
+        )
+        for t, x, u in runs
+    ]
+    if not traces:
+        raise ValueError("runs must hold at least one nominal log (t, x, u)")
+    nv = traces[0][3].shape[1]
+    if margin is not None:
+        return [
+            float(margin * max(np.quantile(r[:, i], quantile) for _, _, _, r in traces))
+            for i in range(nv)
+        ]
+    thresholds = []
+    for i in range(nv):
+        try:
+            tail = fit_block_maxima([(ts, r[:, i]) for ts, _, _, r in traces], block=OBSERVER_BLOCK)
+        except ValueError as e:
+            raise ValueError(f"calibrate_observer_thresholds: false_alarm_rate: {e}") from None
+        thresholds.append(float(max(tail.threshold(false_alarm_rate / nv), tail.largest)))
     return thresholds
 
 

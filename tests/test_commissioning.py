@@ -11,6 +11,7 @@ import pytest
 from campaign_fakes import SHORT, inline
 
 import drake_fdi.campaign.commission as commission_module
+from drake_fdi.calibration import calibrate_threshold_on_runs
 from drake_fdi.campaign import RunRecord, load_campaign, loads_campaign, run_campaign
 from drake_fdi.campaign.commission import nominal_scenario
 from drake_fdi.campaign.config import campaign_identity
@@ -76,10 +77,10 @@ def test_commissioning_identifies_calibrates_and_the_runs_use_it(tmp_path, monke
     # windows ~25x better than the prior it started from (masses 5 %, friction 20 % off)
     assert identification["signals"] == record["calibration"]["signals"] == "measured"
     assert identification["heldout"]["std"] < 0.1 * identification["prior"]["std"]
-    # the floor is 1.5 x the largest |r_E| under that model of the three calibration
-    # runs (seeds 300, 301, 302): recomputed
+    # the floor is set for 1 % false alarms per run from the tail of the three
+    # calibration runs' window maxima (seeds 300, 301, 302) under that model: recomputed
     assert record["calibration"]["seeds"] == [300, 301, 302]
-    largest = []
+    largest, logs = [], []
     for seed in (300, 301, 302):
         run = dataclasses.replace(config.commissioning.calibration, seed=seed)
         calibration = nominal_scenario(config, run)
@@ -88,12 +89,20 @@ def test_commissioning_identifies_calibrates_and_the_runs_use_it(tmp_path, monke
         plant = scenario_diagram(calibration).plant
         model = EnergyModel.load(where / "model.json", plant)
         t, x, u = simulate_scenario(calibration).monitor_log()
+        logs.append((t, x, u))
         largest.append(np.abs(EnergyBalance(plant, model).residual(t, x, u, window=1.0)).max())
     assert record["calibration"]["max_residual_by_run"] == pytest.approx(largest, rel=1e-9)
-    assert record["floor"] == pytest.approx(1.5 * max(largest), rel=1e-9)
+    tail = calibrate_threshold_on_runs(plant, logs, model=model, false_alarm_rate=0.01)
+    assert record["floor"] == pytest.approx(tail.floor, rel=1e-9) and tail.runs == 3
+    assert record["floor"] >= max(largest)
+    assert record["false_alarm_rate"] == 0.01 and record["margin"] is None
+    assert 0 < record["predicted_rate"] <= 0.01 + 1e-12
+    assert record["degrees_of_freedom"] == 16  # 8 windows a run x (3 - 1)
+    low, high = record["predicted_rate_interval"]
+    assert low < record["predicted_rate"] < high
     # one run's largest residual is one draw of it: the runs differ
     assert max(largest) > 1.05 * min(largest)
-    assert 0.01 < record["floor"] < 0.5  # J: ~0.14 measured; the exact model's noise floor
+    assert 0.01 < record["floor"] < 0.5  # J: 0.131 measured; the exact model's noise floor
     assert len(record["observer_thresholds"]) == 2
     assert 0.0 < record["isolator_noise_floor"] < 1e-2  # J² per 1/128 s increment
     # every run's monitor is the commissioned one: its scenario carries model and bands
@@ -153,8 +162,16 @@ def test_commissioning_fields_are_checked():
     )
     assert refused(base.replace("prior_friction_error: 0.2", "prior_friction: 0.2")) == (
         "campaign: commissioning: unknown field(s) ['prior_friction']; expected some of "
-        "['bands', 'calibration', 'calibration_runs', 'identification', 'identify', 'margin', "
-        "'prior_friction_error', 'prior_mass_error']"
+        "['balances', 'bands', 'calibration', 'calibration_runs', 'false_alarm_rate', "
+        "'identification', 'identify', 'margin', 'prior_friction_error', 'prior_mass_error']"
+    )
+    assert refused(
+        base.replace("prior_mass_error:", "false_alarm_rate: 0.9\n  prior_mass_error:")
+    ) == ("campaign: commissioning.false_alarm_rate must be in (0, 0.5], got 0.9")
+    assert refused(
+        base.replace("prior_mass_error:", "balances: [momentum]\n  prior_mass_error:")
+    ) == (
+        "campaign: commissioning.balances must be [energy] or [energy, momentum], got ['momentum']"
     )
 
 

@@ -259,7 +259,15 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
             friction_error=spec.prior_friction_error,
         )
         try:
-            model = identify_energy_model(plant, t, x, u, prior=prior, window=monitor.window)
+            model = identify_energy_model(
+                plant,
+                t,
+                x,
+                u,
+                prior=prior,
+                window=monitor.window,
+                balances=tuple(spec.balances),
+            )
         except ValueError as e:
             raise ValueError(f"commissioning.identification: {e}") from None
         model.save(where / "model.json")
@@ -313,6 +321,8 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
     )
     noise_floor = max(noise_floors)
     observer = np.max(observers, axis=0) if monitor.observe else np.zeros((3, 0))
+    if spec.margin is None:  # the stated rate, from all the runs together
+        calibration, observer = _calibrate_for_rate(plant, logs, model, spec, monitor, observer)
     thresholds = observer[0].tolist()
     speed_gains, torque_gains = (observer[1].tolist(), observer[2].tolist()) if motion else ([], [])
     calibration.save(where / "calibration.json")
@@ -329,7 +339,12 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
         block=float(scenario.duration),
         path=where / "calibration.png",
         band=band,
-        title=f"Calibration runs: floor {calibration.floor:.3g} J = {spec.margin:g} x max |r_E|"
+        title=f"Calibration runs: floor {calibration.floor:.3g} J = "
+        + (
+            f"{spec.margin:g} x max |r_E|"
+            if spec.margin is not None
+            else f"{100 * spec.false_alarm_rate:g} % false alarms per run"
+        )
         + (" + speed gains" if any(calibration.speed_gain) else ""),
     )
     record.update(
@@ -349,6 +364,10 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
         isolator_noise_floor=noise_floor,
         model_error_covered=max(covered),
         margin=spec.margin,
+        false_alarm_rate=calibration.false_alarm_rate,
+        predicted_rate=calibration.predicted_rate,
+        predicted_rate_interval=list(calibration.predicted_rate_interval),
+        degrees_of_freedom=calibration.degrees_of_freedom,
         wall_time=time.perf_counter() - start,
     )
     joints = ", ".join(f"{th:.3g}" for th in thresholds)
@@ -364,8 +383,45 @@ def _commission(config: CampaignConfig, where, *, say) -> tuple[dict, str]:
         + f" ({record['wall_time']:.1f} s; saved in "
         f"{where})"
     )
+    if calibration.false_alarm_rate:
+        say(f"campaign: commissioning: energy {calibration.describe_rate()}")
     write_atomically(where / RECORD, json.dumps(record, indent=1, default=float) + "\n")
     return record, model_text
+
+
+def _calibrate_for_rate(plant, logs, model, spec, monitor, observer):
+    """The energy calibration and the observer's rows for ``spec.false_alarm_rate`` from
+    every calibration run together (the tail of their maxima); the observer's motion
+    bands keep the per-run envelope (margin 1.5)."""
+    import numpy as np
+
+    from drake_fdi.calibration import (
+        calibrate_observer_thresholds_on_runs,
+        calibrate_threshold_on_runs,
+    )
+
+    try:
+        calibration = calibrate_threshold_on_runs(
+            plant,
+            logs,
+            model=model,
+            window=monitor.window,
+            grow_with_speed=spec.bands == "motion",
+            false_alarm_rate=spec.false_alarm_rate,
+        )
+        if monitor.observe and spec.bands != "motion":
+            thresholds = calibrate_observer_thresholds_on_runs(
+                plant,
+                logs,
+                model=model,
+                gain=monitor.observer.gain,
+                sample_period=monitor.observer.sample_period,
+                false_alarm_rate=spec.false_alarm_rate,
+            )
+            observer = np.array([thresholds, np.zeros(len(thresholds)), np.zeros(len(thresholds))])
+    except ValueError as e:
+        raise ValueError(f"commissioning.calibration: {e}") from None
+    return calibration, observer
 
 
 def _calibrate(plant, t, x, u, model, spec, monitor):
@@ -385,7 +441,7 @@ def _calibrate(plant, t, x, u, model, spec, monitor):
         "model": model,
         "gain": monitor.observer.gain,
         "sample_period": monitor.observer.sample_period,
-        "margin": spec.margin,
+        "margin": spec.margin or 1.5,  # per run: the margin rule, or motion bands
     }
     try:
         calibration = calibrate_threshold(
@@ -395,7 +451,7 @@ def _calibrate(plant, t, x, u, model, spec, monitor):
             u,
             model=model,
             window=monitor.window,
-            margin=spec.margin,
+            margin=spec.margin or 1.5,
             grow_with_speed=motion,
         )
         noise_floor = calibrate_isolator_noise(

@@ -90,13 +90,15 @@ class CommissioningConfig:
        ``identification`` run, starting from a prior: the plant's inertias × (1 +
        ``prior_mass_error``), its true friction × (1 + ``prior_friction_error``).
        Without, the monitor keeps the base's model (exact, or ``base.model.identified``).
-    2. The energy floor is ``margin`` × the largest fault-free |r_E| of the
-       ``calibration`` runs (:func:`~drake_fdi.calibration.calibrate_threshold`; the
-       largest over ``calibration_runs`` runs, seeds ``calibration.seed`` + 0, 1, …), and with
-       ``base.monitor.observe`` the observer's per-joint thresholds likewise
-       (:func:`~drake_fdi.calibration.calibrate_observer_thresholds`); the energy
-       isolator's noise floor is the largest mean square increment of the fault energy
-       over a horizon of that run (:func:`~drake_fdi.calibration.
+    2. The energy floor is set for ``false_alarm_rate`` per nominal run of the base's
+       duration from the ``calibration_runs`` runs (seeds ``calibration.seed`` + 0, 1, …)
+       together (:func:`~drake_fdi.calibration.calibrate_threshold_on_runs`: the tail of
+       their window maxima), and with ``base.monitor.observe`` the observer's per-joint
+       thresholds likewise, the rate shared by the joints
+       (:func:`~drake_fdi.calibration.calibrate_observer_thresholds_on_runs`); with
+       ``margin``, ``margin`` × the largest fault-free |r_E| of the runs instead. The
+       energy isolator's noise floor is the largest mean square increment of the fault
+       energy over a horizon of a run (:func:`~drake_fdi.calibration.
        calibrate_isolator_noise`).
 
     What it computes is saved in ``DIR/commissioning/`` (``model.json``,
@@ -113,7 +115,16 @@ class CommissioningConfig:
             every band is the largest of the runs' (floor, gains, thresholds). One run's
             largest residual is one draw of it: on the UR5 of ``examples/your_robot`` a
             floor from one run let 47 % of the nominal runs alarm.
-        margin: the factor (≥ 1) on the largest fault-free residual.
+        false_alarm_rate: the probability in (0, 0.5] that one nominal run alarms
+            (0.01 by default), per monitor; the commissioning prints and saves the rate it
+            predicts, with its interval, and says when the runs are too few for it.
+        margin: None (default), or the factor (≥ 1) on the largest fault-free residual
+            instead of a rate (the rule before drake_fdi 0.4: three runs' largest
+            residual × 1.5 let 4 of 40 nominal UR5 runs alarm on a motion of its own).
+        balances: the balances the model is identified from (``["energy"]`` or
+            ``["energy", "momentum"]``, :func:`~drake_fdi.identification.
+            identify_energy_model`): the momentum balance pins the model joint by joint,
+            which the observer needs.
         bands: ``"constant"`` (a floor and constant per-joint thresholds) or
             ``"motion"``: bands that follow the motion, fitted on the calibration run —
             the energy floor plus Σ k_i ∫|q̇_i| over the window
@@ -128,8 +139,10 @@ class CommissioningConfig:
     prior_friction_error: float = 0.0
     calibration: NominalRun = field(default_factory=lambda: NominalRun(seed=300))
     calibration_runs: int = 3
-    margin: float = 1.5
+    false_alarm_rate: float = 0.01
+    margin: float | None = None
     bands: str = "constant"
+    balances: list[str] = field(default_factory=lambda: ["energy"])
 
     def validate(self) -> None:
         check_choice("commissioning.bands", self.bands, BANDS)
@@ -151,7 +164,19 @@ class CommissioningConfig:
             if not -1.0 < value < 1.0:
                 raise ValueError(f"commissioning.{name} must be in (-1, 1), got {value!r}")
             setattr(self, name, value)
-        self.margin = check_range("commissioning.margin", self.margin, 1.0, 1e3, low_open=False)
+        if self.margin is not None:
+            self.margin = check_range("commissioning.margin", self.margin, 1.0, 1e3, low_open=False)
+        self.false_alarm_rate = check_range(
+            "commissioning.false_alarm_rate", self.false_alarm_rate, 0.0, 0.5
+        )
+        if not isinstance(self.balances, list | tuple) or tuple(self.balances) not in (
+            ("energy",),
+            ("energy", "momentum"),
+        ):
+            raise ValueError(
+                "commissioning.balances must be [energy] or [energy, momentum], got "
+                f"{self.balances!r}"
+            )
 
 
 @dataclass

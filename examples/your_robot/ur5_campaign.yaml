@@ -12,7 +12,7 @@ commissioning:
   prior_friction_error: 0.2        # the friction 20 % off: what identification corrects
   identification:                  # a nominal run of the robot's own motion (the base's)
     seed: 101
-  calibration: {seed: 300}         # 3 more (seeds 300-302) set the thresholds (margin 1.5)
+  calibration: {seed: 300}         # 3 more (seeds 300-302) set the thresholds (1 % false alarms)
 base:
   duration: 10.0
   robot:

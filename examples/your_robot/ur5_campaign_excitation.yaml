@@ -14,7 +14,7 @@ commissioning:
     seed: 101
     duration: 30.0
     trajectory: !ExcitationConfig {duration: 30.0}
-  calibration: {seed: 300}         # 3 more (seeds 300-302) set the thresholds (margin 1.5)
+  calibration: {seed: 300}         # 3 more (seeds 300-302) set the thresholds (1 % false alarms)
 base:
   duration: 10.0
   robot:
