@@ -102,6 +102,7 @@ _EXPORTS = {
     "ThresholdCalibration": "calibration",
     "calibrate_threshold": "calibration",
     "calibrate_threshold_on_runs": "calibration",
+    "calibrate_observer_thresholds_on_runs": "calibration",
     "calibrate_observer_thresholds": "calibration",
     "MomentumBalance": "momentum",
     "MomentumObserver": "observer",
@@ -169,6 +170,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are laz
     from drake_fdi.calibration import (
         ThresholdCalibration,
         calibrate_observer_thresholds,
+        calibrate_observer_thresholds_on_runs,
         calibrate_threshold,
         calibrate_threshold_on_runs,
     )

@@ -363,3 +363,27 @@ def test_a_model_identified_from_both_balances_saves_and_loads(
     np.testing.assert_allclose(
         back.uncertainty.covariance, both.uncertainty.covariance, rtol=1e-6, atol=1e-15
     )
+
+
+def test_identify_fits_the_momentum_balance_on_the_command_line(tmp_path, capsys):
+    import json
+
+    from synthetic_logs import arm_log, write_npz
+
+    from drake_fdi.cli import main
+
+    log = write_npz(tmp_path / "log.npz", *arm_log(duration=12.0))
+    out = tmp_path / "model"
+    argv = ["identify", str(log), "--prior-mass-error", "0.05", "--out", str(out)]
+    assert main([*argv, "--balances", "energy,momentum"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    report = json.loads((out / "identification.json").read_text())
+    assert report["balances"] == ["energy", "momentum"]
+    held = report["momentum"]["heldout_std_by_joint"]
+    prior = report["momentum"]["prior_heldout_std_by_joint"]
+    assert all(h < 0.05 * p for h, p in zip(held, prior, strict=True))
+    assert any(
+        line.startswith("momentum balance: held-out residual std per joint [") for line in lines
+    )
+    assert main([*argv, "--balances", "momentum", "--out", str(tmp_path / "m2")]) == 2
+    assert "--balances: invalid choice: 'momentum'" in capsys.readouterr().err

@@ -66,6 +66,15 @@ def add_parser(sub) -> None:
         metavar="E",
         help="the prior friction is PRIOR x (1 + E), -1 < E < 1",
     )
+    ident.add_argument(
+        "--balances",
+        default="energy",
+        choices=("energy", "energy,momentum"),
+        help="the balances fitted: energy (default), or energy,momentum: the momentum "
+        "balance of every joint too, which pins the model joint by joint (what the "
+        "momentum observer needs; on the shared Panda run it also halved the energy "
+        "residual's largest value on later data)",
+    )
 
 
 def run(args) -> None:
@@ -113,7 +122,16 @@ def _identify(args, folder, *, window, block, mass_error, friction_error) -> Non
         t, x, u = as_log(t, x, u, nx=x.shape[1], nu=u.shape[1])
         # identify_energy_model itself fails obscurely on a log at rest: check it here
         require_motion(t, x, plant.num_positions(), who=f"LOG {args.log!r}", what="the log")
-        model = identify_energy_model(plant, t, x, u, prior=prior, window=window, block=block)
+        model = identify_energy_model(
+            plant,
+            t,
+            x,
+            u,
+            prior=prior,
+            window=window,
+            block=block,
+            balances=tuple(args.balances.split(",")),
+        )
     except ValueError as e:
         raise log_error("LOG", args.log, e) from None
     model.save(folder.file("model.json"))
@@ -142,6 +160,15 @@ def _summary(report) -> list[str]:
     how many parameter directions the log excited."""
     fit, prior, heldout = report["fit"], report["prior"], report["heldout"]
     excitation = report["excitation"]
+    momentum = report.get("momentum")
+    lines = []
+    if momentum:
+        held = ", ".join(f"{v:.3g}" for v in momentum["heldout_std_by_joint"])
+        prior_m = ", ".join(f"{v:.3g}" for v in momentum["prior_heldout_std_by_joint"])
+        lines.append(
+            f"momentum balance: held-out residual std per joint [{held}] N m s (prior "
+            f"model: [{prior_m}])"
+        )
     return [
         f"fit: residual std {fit['std']:.3g} J, max {fit['max']:.3g} J over "
         f"{fit['windows']} windows (prior model: std {prior['std']:.3g} J, max "
@@ -151,4 +178,5 @@ def _summary(report) -> list[str]:
         "expect on new data of this motion)",
         f"excitation: rank {excitation['rank']} of {excitation['parameters']} parameters "
         f"(condition number {excitation['condition_number']:.3g})",
+        *lines,
     ]
