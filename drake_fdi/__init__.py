@@ -129,6 +129,7 @@ _EXPORTS = {
     "RobotConfig": "robot",
     "PaperTrajectory": "trajectories",
     "Waypoints": "trajectories",
+    "RandomWaypoints": "trajectories",
     "ExperimentDiagram": "experiment",
     "InverseDynamicsGains": "experiment",
     "PidGains": "experiment",
@@ -240,4 +241,4 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are laz
     )
     from drake_fdi.sensing import SensingConfig
     from drake_fdi.threshold import EnergyThreshold, relative_uncertainty_bounds
-    from drake_fdi.trajectories import PaperTrajectory, Waypoints
+    from drake_fdi.trajectories import PaperTrajectory, RandomWaypoints, Waypoints

@@ -52,7 +52,7 @@ from drake_fdi.friction import CoulombViscousFriction
 from drake_fdi.monitor import MonitorConfig
 from drake_fdi.robot import RobotConfig
 from drake_fdi.sensing import SensingConfig
-from drake_fdi.trajectories import PaperTrajectory, Waypoints
+from drake_fdi.trajectories import PaperTrajectory, RandomWaypoints, Waypoints
 
 __all__ = [
     "FrictionConfig",
@@ -204,7 +204,7 @@ class Scenario:
 
     duration: float = PAPER_DURATION
     robot: RobotConfig = field(default_factory=RobotConfig)
-    trajectory: PaperTrajectory | Waypoints | ExcitationConfig | None = None
+    trajectory: PaperTrajectory | Waypoints | RandomWaypoints | ExcitationConfig | None = None
     controller: PidGains | InverseDynamicsGains | None = None
     faults: list[IncreasedResistance | LossOfEfficiency | LockedJoint | Vibration] = field(
         default_factory=list

@@ -3,6 +3,8 @@
 - :class:`PaperTrajectory` — the paper's 20 s profile of the 2-link arm (Fig. 1);
 - :class:`Waypoints` — a smooth path through positions at given times (a C² cubic
   spline at rest at both ends), for any robot;
+- :class:`RandomWaypoints` — waypoints drawn from a seed inside the joint limits: a motion
+  nobody tuned for, to judge a decision rule on;
 - :class:`~drake_fdi.excitation.ExcitationConfig` — a Fourier excitation designed for
   identification (:mod:`drake_fdi.excitation`), around the robot's ``q0``.
 
@@ -17,7 +19,7 @@ import numpy as np
 
 from drake_fdi._validation import as_finite_vector
 
-__all__ = ["PaperTrajectory", "Waypoints", "reference"]
+__all__ = ["PaperTrajectory", "RandomWaypoints", "Waypoints", "reference"]
 
 
 @dataclass
@@ -70,15 +72,84 @@ class Waypoints:
             as_finite_vector(f"trajectory.positions[{i}]", row)
 
 
+@dataclass
+class RandomWaypoints:
+    """``count`` waypoints drawn from ``seed``, evenly spaced over ``duration``, from the
+    robot's ``q0`` and back to it: a smooth motion nobody tuned for (a cubic spline with
+    continuous acceleration through them, as :class:`Waypoints`).
+
+    Each joint's waypoints are drawn independently (so no two joints move in proportion,
+    which would make their patterns the same signal: Remark 2), uniformly in q0 ±
+    ``amplitude`` × half the joint's range, and clipped to its limits less ``margin`` ×
+    its range on each side. A joint without finite limits counts a range of 2π rad (2 m
+    for a prismatic joint). The path's speeds must stay within the joint's velocity
+    limits (as for :class:`Waypoints`): a draw that does not is refused naming it.
+
+    Args:
+        seed: the draw, an integer in [0, 2³²).
+        count: waypoints between the start and the end, 1–100.
+        duration: s, > 0 (up to 1e5).
+        amplitude: the share of each joint's half range the waypoints span, in (0, 1].
+        margin: the share of each joint's range kept from either limit, in [0, 0.5).
+    """
+
+    seed: int = 0
+    count: int = 5
+    duration: float = 10.0
+    amplitude: float = 0.3
+    margin: float = 0.1
+
+    def validate(self) -> None:
+        from drake_fdi._validation import check_range
+
+        for name, value, high in (("seed", self.seed, 2**32 - 1), ("count", self.count, 100)):
+            low = 0 if name == "seed" else 1
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                raise ValueError(
+                    f"trajectory.{name} must be an integer in [{low}, {high}], got {value!r}"
+                )
+        self.duration = check_range("trajectory.duration", self.duration, 0.0, 1e5)
+        self.amplitude = check_range("trajectory.amplitude", self.amplitude, 0.0, 1.0)
+        self.margin = check_range("trajectory.margin", self.margin, 0.0, 0.5, low_open=False)
+        if self.margin == 0.5:
+            raise ValueError("trajectory.margin must be below 0.5 (it leaves no range), got 0.5")
+
+    def waypoints(self, plant, q0) -> Waypoints:
+        """The :class:`Waypoints` of this draw.
+
+        Args:
+            plant: the finalized MultibodyPlant whose joint limits bound the draw.
+            q0: the start and end pose (nq,).
+        """
+        self.validate()
+        q0 = np.asarray(q0, dtype=float)
+        lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+        finite = np.isfinite(lower) & np.isfinite(upper)
+        span = np.full(len(q0), 2.0 * np.pi)
+        for index in plant.GetJointIndices():
+            joint = plant.get_joint(index)
+            if joint.num_positions() == 1 and joint.type_name() == "prismatic":
+                span[joint.position_start()] = 2.0
+        span = np.where(finite, upper - lower, span)
+        low = np.where(finite, lower + self.margin * span, -np.inf)
+        high = np.where(finite, upper - self.margin * span, np.inf)
+        rng = np.random.default_rng(self.seed)
+        draws = rng.uniform(-1.0, 1.0, size=(self.count, len(q0)))
+        inner = np.clip(q0 + self.amplitude * 0.5 * span * draws, low, high)
+        times = np.linspace(0.0, self.duration, self.count + 2)
+        positions = np.vstack([q0, inner, q0])
+        return Waypoints(times=times.tolist(), positions=positions.tolist())
+
+
 def reference(spec, plant, q0=None):
     """q(t) (a PiecewisePolynomial of the plant's positions) of a trajectory spec.
 
     Args:
-        spec: a :class:`PaperTrajectory`, :class:`Waypoints` or
-            :class:`~drake_fdi.excitation.ExcitationConfig`.
+        spec: a :class:`PaperTrajectory`, :class:`Waypoints`, :class:`RandomWaypoints`
+            or :class:`~drake_fdi.excitation.ExcitationConfig`.
         plant: the finalized MultibodyPlant whose positions the reference gives.
-        q0: the home pose an excitation moves around (nq,); default 0 (the other specs
-            do not use it).
+        q0: the home pose an excitation moves around and random waypoints start from
+            (nq,); default 0 (the other specs do not use it).
 
     Raises:
         ValueError: a spec of another type, or one that does not fit the plant (sizes,
@@ -97,12 +168,27 @@ def reference(spec, plant, q0=None):
                 "joints (give waypoints or an excitation)"
             )
         return paper_trajectory(ARM_INITIAL_POSITION + np.asarray(spec.q0_offset, dtype=float))
+    if isinstance(spec, RandomWaypoints):
+        q0 = np.zeros(n) if q0 is None else q0
+        try:
+            return reference(spec.waypoints(plant, q0), plant)
+        except ValueError as e:
+            if str(e).startswith("trajectory: waypoint"):  # the draw, not a typed waypoint
+                raise ValueError(
+                    f"trajectory: !RandomWaypoints seed {spec.seed}: {e}: fewer waypoints "
+                    "(count), a smaller amplitude or a longer duration"
+                ) from None
+            raise
     if isinstance(spec, Waypoints):
         spec.validate()
         q = np.asarray(spec.positions, dtype=float)
         if q.shape[1] != n:
+            names = plant.GetPositionNames(add_model_instance_prefix=False, always_add_suffix=False)
             raise ValueError(
-                f"trajectory.positions rows must have one value per joint ({n}), got {q.shape[1]}"
+                f"trajectory.positions rows must have one value per joint ({n}: "
+                f"{', '.join(names)}), got {q.shape[1]}; robot.joints selects the joints a "
+                "run tracks and actuates (the others are welded at q0, e.g. a gripper's "
+                "fingers)"
             )
         _check_limits(plant, q, "trajectory.positions")
         path = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
@@ -115,7 +201,8 @@ def reference(spec, plant, q0=None):
     if isinstance(spec, ExcitationConfig):
         return _excitation(plant, spec, q0)
     raise ValueError(
-        f"trajectory must be a PaperTrajectory, Waypoints or an excitation, got "
+        f"trajectory must be a PaperTrajectory, Waypoints, RandomWaypoints or an "
+        f"excitation, got "
         f"{type(spec).__name__}"
     )
 

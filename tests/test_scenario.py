@@ -423,3 +423,56 @@ def test_the_arm_with_a_designed_excitation_and_the_default_controllers():
     assert np.abs(q[result.time >= 5.0] - [-1.5708, 0.0]).max() < 1e-9  # at rest at q0
     assert isinstance(Scenario().controller or PidGains(), PidGains)
     assert InverseDynamicsGains().kp == [400.0]
+
+
+def test_random_waypoints_are_a_seeded_smooth_motion_inside_the_limits():
+    from pydrake.systems.framework import DiagramBuilder
+
+    from drake_fdi.trajectories import RandomWaypoints, reference
+    from robots import add_ur5
+
+    plant = add_ur5(DiagramBuilder())
+    q0 = np.array([0.0, -1.2, 1.4, -1.6, -1.5, 0.0])
+    spec = RandomWaypoints(seed=3, count=5, duration=10.0)
+    a, b = spec.waypoints(plant, q0), RandomWaypoints(seed=3).waypoints(plant, q0)
+    assert a == b and a != RandomWaypoints(seed=4).waypoints(plant, q0)
+    q = np.array(a.positions)
+    assert a.times == pytest.approx(np.linspace(0.0, 10.0, 7).tolist())
+    np.testing.assert_array_equal(q[0], q0)
+    np.testing.assert_array_equal(q[-1], q0)
+    lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    span = upper - lower  # the UR5's joints: +-2 pi
+    assert np.all(q >= lower + 0.1 * span) and np.all(q <= upper - 0.1 * span)
+    assert np.all(np.abs(q - q0) <= 0.3 * 0.5 * span + 1e-12)
+    moves = q[1:-1] - q0
+    # every joint moves, and no two in proportion (Remark 2): correlations below 1
+    assert np.all(np.abs(moves).max(axis=0) > 0.1)
+    assert np.abs(np.corrcoef(moves.T)[np.triu_indices(6, 1)]).max() < 0.99
+    path = reference(spec, plant, q0=q0)
+    assert path.end_time() == 10.0
+    np.testing.assert_allclose(path.value(0.0).ravel(), q0)
+    with pytest.raises(ValueError, match=r"^trajectory.count must be an integer in \[1, 100\]"):
+        RandomWaypoints(count=0).validate()
+    with pytest.raises(ValueError, match=r"^trajectory.amplitude must be in \(0, 1\], got 2"):
+        RandomWaypoints(amplitude=2).validate()
+    with pytest.raises(ValueError, match=r"^trajectory: !RandomWaypoints seed 3: trajectory: "):
+        reference(RandomWaypoints(seed=3, count=50, duration=0.05, amplitude=1.0), plant, q0)
+
+
+def test_random_waypoints_load_from_yaml():
+    scenario = loads_scenario(
+        "duration: 10.0\ntrajectory: !RandomWaypoints {seed: 7, count: 4, duration: 10.0}\n"
+    )
+    assert scenario.trajectory == drake_fdi.RandomWaypoints(seed=7, count=4, duration=10.0)
+
+
+def test_waypoints_of_the_wrong_width_list_the_joints_and_name_robot_joints(arm_plant):
+    from drake_fdi.trajectories import reference
+
+    with pytest.raises(ValueError) as e:
+        reference(Waypoints(times=[0.0, 1.0], positions=[[0.0], [0.1]]), arm_plant)
+    assert str(e.value) == (
+        "trajectory.positions rows must have one value per joint (2: J1, J2), got 1; "
+        "robot.joints selects the joints a run tracks and actuates (the others are welded "
+        "at q0, e.g. a gripper's fingers)"
+    )

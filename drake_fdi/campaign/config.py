@@ -24,7 +24,7 @@ from drake_fdi.campaign.cost import RunCost
 from drake_fdi.excitation import ExcitationConfig
 from drake_fdi.faults import SIZE_FIELDS, make_fault
 from drake_fdi.scenario import Scenario, check_scenario_tree, resolve_paths
-from drake_fdi.trajectories import PaperTrajectory, Waypoints
+from drake_fdi.trajectories import PaperTrajectory, RandomWaypoints, Waypoints
 
 __all__ = [
     "EXAMPLE_CONFIG",
@@ -57,7 +57,7 @@ class NominalRun:
 
     seed: int = 0
     duration: float = 0.0
-    trajectory: PaperTrajectory | Waypoints | ExcitationConfig | None = None
+    trajectory: PaperTrajectory | Waypoints | RandomWaypoints | ExcitationConfig | None = None
 
     def validate(self, name: str) -> None:
         """ValueError naming the first bad field.
