@@ -239,7 +239,8 @@ def test_a_live_scheduler_without_workers_is_said_and_bounded(tmp_path, monkeypa
 
 def test_the_local_cluster_serves_no_dashboard_unless_asked(tmp_path, monkeypatch):
     """Dask's dashboard takes port 8787 ("Port 8787 is already in use" when another job
-    holds it): a campaign's local cluster has none unless --dashboard asks for it."""
+    holds it): a campaign's local cluster asks for none (a free port, ":0") unless
+    --dashboard asks for one."""
     import dask.distributed
 
     from drake_fdi.campaign.executors import open_executor
@@ -257,7 +258,9 @@ def test_the_local_cluster_serves_no_dashboard_unless_asked(tmp_path, monkeypatc
         open_executor(
             workers=1, scheduler=None, connect_timeout=1.0, notify=print, dashboard=dashboard
         )
-    assert [m["dashboard_address"] for m in made] == [None, ":8787"]
+    # None would be distributed's own default, 8787 (measured: "Port 8787 is already in
+    # use" whenever another job holds it); ":0" is a free port of the cluster's own
+    assert [m["dashboard_address"] for m in made] == [":0", ":8787"]
     # a worker's heartbeat meeting the closing scheduler logs an ERROR traceback at the
     # end of every campaign: the workers' logs say only what is critical
     assert {m["silence_logs"] for m in made} == {logging.CRITICAL}

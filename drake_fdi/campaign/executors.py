@@ -337,7 +337,9 @@ def open_executor(
                 n_workers=workers,
                 threads_per_worker=1,
                 processes=True,
-                dashboard_address=dashboard,
+                # None is distributed's default port (8787, "already in use" when another
+                # job holds it); ":0" a free port of its own: no dashboard asked, no warning
+                dashboard_address=dashboard or ":0",
                 # CRITICAL: a worker's heartbeat that meets the closing scheduler at the
                 # end logs an ERROR traceback; a run's own failure comes back in its record
                 silence_logs=logging.CRITICAL,
