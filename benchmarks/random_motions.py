@@ -194,7 +194,7 @@ def main():
         "pooled": pooled,
         "worst_motion_by_combined_isolation": worst["seed"],
         "wall_time": time.perf_counter() - start,
-        "environment": environment(),
+        **environment(),
     }
     path = args.results or Path(__file__).parent / "results" / f"random_motions_{args.robot}.json"
     path.write_text(json.dumps(out, indent=1) + "\n")
