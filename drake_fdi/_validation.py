@@ -23,6 +23,7 @@ __all__ = [
     "check_finite_positive",
     "check_open_fraction",
     "check_range",
+    "check_seconds",
     "check_window",
     "configured",
     "from_plain",
@@ -146,6 +147,21 @@ def check_window(name: str, window, sample_period) -> int:
     return int(k)
 
 
+def check_seconds(t, where: str) -> None:
+    """ValueError when time stamps ``t`` (finite, increasing, ≥ 2) are whole numbers a
+    step of 1 apart (0, 1, 2, …): sample indices (or milliseconds), not seconds. The one
+    check of log files (:mod:`drake_fdi.logs`) and of the Python API's logs alike."""
+    t = np.asarray(t, dtype=float)
+    period = float(np.median(np.diff(t)))
+    whole = np.abs(t - np.round(t)) <= 1e-9 * np.maximum(1.0, np.abs(t))
+    if np.all(whole) and abs(period - 1.0) <= 1e-9:
+        raise ValueError(
+            f"{where} holds whole numbers a step of 1 apart ({t[0]:.0f}, {t[1]:.0f}, ..., "
+            f"{t[-1]:.0f}): they look like sample indices (or milliseconds), not seconds; "
+            "give the time stamps in seconds"
+        )
+
+
 def as_log(t, x, u, *, nx: int, nu: int, allow_invalid: bool = False):
     """(t, x, u) of a log as float arrays (N,), (N, nx), (N, nu); ValueError otherwise,
     naming the array and its first bad sample. ``allow_invalid``: x and u may hold NaN
@@ -166,6 +182,7 @@ def as_log(t, x, u, *, nx: int, nu: int, allow_invalid: bool = False):
             f"t must be increasing; sample {k} (t = {float(t[k])!r}) is not after "
             f"sample {k - 1} (t = {float(t[k - 1])!r})"
         )
+    check_seconds(t, "t")
     for name, a, k in (("x", x, nx), ("u", u, nu)):
         if a.shape != (len(t), k):
             raise ValueError(f"{name} must have shape ({len(t)}, {k}), got {a.shape}")

@@ -60,7 +60,7 @@ from drake_fdi._rosbag import (
     write_bag,
     write_joint_states,
 )
-from drake_fdi._validation import check_choice
+from drake_fdi._validation import check_choice, check_seconds
 
 __all__ = [
     "EFFORTS",
@@ -237,13 +237,7 @@ def _check_time(where: str, t: np.ndarray, lines, *, unit: str = "line") -> floa
             f"{at(k - 1)} (t = {t[k - 1]:.9g})"
         )
     period = float(np.median(step))
-    whole = np.abs(t - np.round(t)) <= 1e-9 * np.maximum(1.0, np.abs(t))
-    if np.all(whole) and abs(period - 1.0) <= 1e-9:
-        raise ValueError(
-            f"{where}: time holds whole numbers a step of 1 apart ({t[0]:.0f}, "
-            f"{t[1]:.0f}, ..., {t[-1]:.0f}): they look like sample indices (or "
-            "milliseconds), not seconds; give the time stamps in seconds"
-        )
+    check_seconds(t, f"{where}: time")
     if not MIN_SAMPLE_PERIOD <= period <= MAX_SAMPLE_PERIOD:
         raise ValueError(
             f"{where}: time must be in seconds, sampled every {MIN_SAMPLE_PERIOD:g} s to "

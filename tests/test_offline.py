@@ -393,3 +393,26 @@ def test_a_log_with_lost_samples_is_named_by_identify(tmp_path, capsys, syntheti
         f"LOG {str(log)!r}: x must be finite (and not absurd); sample 7 (t = 0.007) is ["
     )
     assert err.endswith(" nan]")
+
+
+def test_the_python_api_refuses_sample_indices_as_time_stamps(arm_plant):
+    """What the command line refuses, the functions refuse too: identify returned a model,
+    calibrate a floor of 104 J and analyze "detected at 18.57 s" on a 6 s log whose time
+    was its sample numbers."""
+    from synthetic_logs import arm_log
+
+    from drake_fdi.calibration import calibrate_threshold
+
+    _, x, u = arm_log(arm_plant, duration=6.0)
+    indices = np.arange(len(x), dtype=float)
+    message = (
+        r"^t holds whole numbers a step of 1 apart \(0, 1, \.\.\., 5999\): they look like "
+        r"sample indices \(or milliseconds\), not seconds; give the time stamps in seconds$"
+    )
+    for call in (
+        lambda: analyze_log(arm_plant, indices, x, u, model=PAPER_FRICTION),
+        lambda: calibrate_threshold(arm_plant, indices, x, u, model=PAPER_FRICTION),
+        lambda: drake_fdi.identify_energy_model(arm_plant, indices, x, u, friction=PAPER_FRICTION),
+    ):
+        with pytest.raises(ValueError, match=message):
+            call()
