@@ -555,6 +555,30 @@ def check_lcm_url(url: str, *, flag: str = "lcm_url") -> str:
 LCM_LOG_SYNC = b"\xed\xa1\xda\x01"
 
 
+def count_lcm_log_events(path) -> int:
+    """The whole events of an LCM log file: each is the sync word, an event number and a
+    time (8 bytes each), the channel's and the data's lengths (4 each), the channel and the
+    data; a torn last event (a full disk) is not counted."""
+    count = 0
+    with open(path, "rb") as f:
+        data = f.read()
+    at, end = 0, len(data)
+    while at + 28 <= end and data[at : at + 4] == LCM_LOG_SYNC:
+        channel = int.from_bytes(data[at + 20 : at + 24], "big")
+        size = int.from_bytes(data[at + 24 : at + 28], "big")
+        at += 28 + channel + size
+        if at > end:
+            break
+        count += 1
+    return count
+
+
+def lcm_log_path(url: str) -> str | None:
+    """The file a ``file://`` LCM URL names, None for other providers."""
+    parts = urlsplit(url)
+    return parts.path if parts.scheme == "file" else None
+
+
 def _check_lcm_log(path: str, where: str) -> None:
     """ValueError unless ``path`` starts as an LCM log does: with an event's sync word
     (LCM itself only prints "Failed to read first event from log" and then delivers

@@ -385,3 +385,71 @@ def test_a_stopped_monitor_leaves_a_log_of_whole_lines(plant, arm_lcm_log, tmp_p
     assert saved["stream"]["samples"] == len(tr) and saved["summary"] == "no fault detected"
     events = (out / "verdicts.jsonl").read_text().splitlines()
     assert json.loads(events[-1])["event"] == "stop"
+
+
+def test_play_never_overwrites_its_input_and_bounds_its_rate_and_utime(
+    plant, log, tmp_path, capsys
+):
+    npz = write_npz(tmp_path / "log.npz", *log)
+    for url in (f"file://{npz}?mode=w", f"file://{tmp_path}/./log.npz?mode=w"):
+        assert main(["play", str(npz), "--lcm-url", url]) == 2
+        assert capsys.readouterr().err == (
+            f"drake-fdi: error: --lcm-url {url!r} would overwrite LOG's {str(npz)!r}: play "
+            "never overwrites its input\n"
+        )
+    assert np.load(npz)["time"].shape == log[0].shape  # still the log
+    text_run(tmp_path / "run")
+    inside = tmp_path / "run" / "time.txt"
+    assert main(["play", str(tmp_path / "run"), "--lcm-url", f"file://{inside}?mode=w"]) == 2
+    assert "would overwrite LOG's" in capsys.readouterr().err
+    for flag, value, message in (
+        ("--rate", "1e-9", "--rate must be in [0.01, 1e+06), got '1e-9'"),
+        (
+            "--utime-start",
+            "9223372036854775807",
+            "--utime-start must be in [0, 4.61169e+18), got '9223372036854775807'",
+        ),
+        ("--utime-start", "-5", "--utime-start must be in [0, 4.61169e+18), got '-5'"),
+    ):
+        assert main(["play", str(npz), "--lcm-url", "memq://", flag, value]) == 2
+        assert capsys.readouterr().err == f"drake-fdi: error: {message}\n"
+
+
+def test_an_lcm_log_counts_only_its_whole_events(arm_lcm_log, tmp_path):
+    from drake_fdi.lcm_messages import count_lcm_log_events
+
+    lcmlog, (t, _, _) = arm_lcm_log
+    assert count_lcm_log_events(lcmlog) == len(t)
+    torn = tmp_path / "torn.lcmlog"
+    data = lcmlog.read_bytes()
+    torn.write_bytes(data[: len(data) // 2 + 3])  # a full disk cuts an event in two
+    assert 0 < count_lcm_log_events(torn) < len(t) // 2 + 1
+
+
+@pytest.mark.sim
+def test_play_onto_a_full_disk_says_so_and_leaves_no_partial_log(plant, log, tmp_path):
+    """LCM drops what it cannot write without a word ('published 20481 messages', exit
+    0, 5091 events in the log): a file size limit stands in for the full disk."""
+    csv = write_csv(tmp_path / "arm.csv", *log)
+    out = tmp_path / "out.lcmlog"
+    script = (
+        "import resource, signal, sys\n"
+        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))\n"
+        "from drake_fdi.cli import main\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
+    played = subprocess.run(
+        [sys.executable, "-c", script, "play", str(csv), "--lcm-url", f"file://{out}?mode=w"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert played.returncode == 2, played.stdout
+    last = played.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"drake-fdi: error: --lcm-url 'file://{out}?mode=w': the LCM log holds ")
+    assert last.endswith(
+        f" of the {len(log[0])} messages published (is the disk full?); removed it (outputs "
+        "are whole or absent)"
+    )
+    assert not out.exists()

@@ -96,8 +96,16 @@ def run(args) -> None:
         raise CliError(
             f"--message must be one of {', '.join(STATUS_FORMATS)}, got {args.message!r}"
         )
-    rate = None if args.rate == "max" else number("--rate", args.rate, low=0, high=1e6)
-    utime_start = number("--utime-start", args.utime_start, integer=True)
+    # a bound on every wait: at 0.01x a log plays 100 times its length
+    rate = (
+        None
+        if args.rate == "max"
+        else number("--rate", args.rate, low=0.01, high=1e6, low_open=False)
+    )
+    # utime is int64 microseconds: 2^62 leaves room for any log's length after it
+    utime_start = number(
+        "--utime-start", args.utime_start, integer=True, low=0, high=2**62, low_open=False
+    )
     if (args.lcm_url is None) == (args.bag is None):
         raise CliError("give --lcm-url URL (publish on LCM) or --bag OUT (write a ROS 2 bag)")
     if args.bag is not None:
@@ -116,8 +124,28 @@ def run(args) -> None:
     log = Path(args.log)
     if not log.exists():
         raise CliError(f"LOG {args.log!r} does not exist")
+    _check_not_input(args, log)
     check_bag_flags(args, [log])
     _play(args, log, rate=rate, utime_start=utime_start)
+
+
+def _check_not_input(args, log: Path) -> None:
+    """CliError when the output (an LCM log file, or the bag) is the input or one of its
+    files: a command never overwrites its input."""
+    from drake_fdi.lcm_messages import lcm_log_path
+
+    out = lcm_log_path(args.lcm_url) if args.lcm_url is not None else args.bag
+    if not out:
+        return
+    inputs = [log, *(p for p in log.rglob("*") if p.is_file())] if log.is_dir() else [log]
+    target = Path(out).resolve()
+    for path in inputs:
+        if path.resolve() == target or target in path.resolve().parents:
+            flag = "--lcm-url" if args.lcm_url is not None else "--bag"
+            raise CliError(
+                f"{flag} {args.lcm_url or args.bag!r} would overwrite LOG's "
+                f"{str(path)!r}: play never overwrites its input"
+            )
 
 
 def _check_bag_output(args) -> None:
@@ -253,9 +281,32 @@ def _publish(args, recording, *, rate, utime_start) -> None:
             signal.signal(s, handler)
         del lcm  # closes an LCM log file
         gc.collect()
+    _check_written(args.lcm_url, result["messages"])
     stopped = f" (stopped by {stop[0]})" if stop else ""
     late = "" if rate is None else f"; at most {1e3 * result['max_late']:.3g} ms behind its timing"
     print(
         f"published {result['messages']} messages ({result['duration']:.4g} s of the log) in "
         f"{result['wall']:.3g} s{late}{stopped}"
     )
+
+
+def _check_written(url: str, published: int) -> None:
+    """CliError (and the partial file removed) when an LCM log holds fewer events than
+    were published: LCM drops what it cannot write (a full disk) without a word."""
+    from drake_fdi.lcm_messages import count_lcm_log_events, lcm_log_path
+
+    path = lcm_log_path(url)
+    if path is None or "mode=w" not in url:
+        return
+    try:
+        written = count_lcm_log_events(path)
+    except OSError as e:
+        written, reason = 0, f" ({e.strerror or e})"
+    else:
+        reason = " (is the disk full?)"
+    if written < published:
+        Path(path).unlink(missing_ok=True)
+        raise CliError(
+            f"--lcm-url {url!r}: the LCM log holds {written} of the {published} messages "
+            f"published{reason}; removed it (outputs are whole or absent)"
+        )
