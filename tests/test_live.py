@@ -812,6 +812,18 @@ def test_an_empty_record_folder_is_refused_as_every_command_refuses_it(
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_threshold_that_would_mask_any_fault_is_refused(tmp_path, capsys):
+    from drake_fdi.cli import main
+
+    for command in ("monitor", "analyze"):
+        extra = ["--lcm-url", "memq://"] if command == "monitor" else [str(tmp_path / "x.csv")]
+        argv = [command, *extra, "--threshold", "1e300", "--out", str(tmp_path / "o")]
+        assert main(argv) == 2
+        assert capsys.readouterr().err == (
+            "drake-fdi: error: --threshold must be in (0, 1e+06], got '1e300'\n"
+        )
+
+
 # -- across processes, through an LCM log ---------------------------------------------
 def drake_fdi(*args, timeout=120):
     return subprocess.run(

@@ -171,7 +171,8 @@ def _threshold(text):
             return ThresholdCalibration.load(text)
         except ValueError as e:
             raise CliError(f"--threshold: {e}") from None
-    return number("--threshold", text, low=0)
+    # a floor of 1e300 J masks every fault: the plausible range of a calibration file's
+    return number("--threshold", text, low=0, high=1e6, high_open=False)
 
 
 def _monitor(
