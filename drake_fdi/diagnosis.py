@@ -211,6 +211,34 @@ class Diagnosis:
             )
         return text
 
+    def with_health(self, health: dict) -> Diagnosis:
+        """This verdict with a monitor's record of its data: ``interruptions``,
+        ``invalid_time`` and ``resumed`` from ``health`` (keys ``interruptions``,
+        ``invalid_time``, ``live``, ``restarted``), and ``extrapolation`` (and
+        ``extrapolation_at_detection``) when it has them. The one place the sampled
+        kernel and the continuous monitor attach them.
+
+        Args:
+            health: a monitor's health record (e.g. :meth:`~drake_fdi.kernel.
+                MonitorKernel.health`).
+        """
+        diagnosis = self
+        if "extrapolation" in health:
+            diagnosis = replace(
+                diagnosis,
+                extrapolation=health["extrapolation"],
+                extrapolation_at_detection=health.get("extrapolation_at_detection"),
+            )
+        if not health["interruptions"] and not health["invalid_time"]:
+            return diagnosis
+        resumed = health["restarted"] if health["live"] and health["interruptions"] else None
+        return replace(
+            diagnosis,
+            interruptions=max(health["interruptions"], 1),
+            invalid_time=health["invalid_time"],
+            resumed=resumed,
+        )
+
     def to_dict(self) -> dict:
         """Plain data (JSON-ready; status as its label)."""
         out = asdict(self)

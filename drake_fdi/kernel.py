@@ -41,7 +41,6 @@ into batches (to round-off).
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -1345,11 +1344,11 @@ class MonitorKernel:
         t_f = float(s.detector[1])
         health = self.health(state)
         if not self.m:
-            return _with_health(Diagnosis(detection_time=t_f if t_f == t_f else None), health)
+            return Diagnosis(detection_time=t_f if t_f == t_f else None).with_health(health)
         m = self.m
         common = dict(horizon=self._horizon, labels=self.labels, bounds=self._bounds)
         if t_f != t_f:
-            return _with_health(Diagnosis(status=Status.NO_FAULT, **common), health)
+            return Diagnosis(status=Status.NO_FAULT, **common).with_health(health)
         done = s.iso_phase[0] > 0.5
         if done:
             o = s.iso_out
@@ -1376,7 +1375,7 @@ class MonitorKernel:
             fit_quality=float(quality),
             **common,
         )
-        return _with_health(diagnosis, health)
+        return diagnosis.with_health(health)
 
     def observer_diagnosis(self, state) -> Diagnosis | None:
         """The momentum observer's verdict in ``state`` (None without the observer).
@@ -1422,7 +1421,7 @@ class MonitorKernel:
             "invalid_time": float(s.residual[7]),
             "restarted": float(o[4]),
         }
-        return _with_health(d, health)
+        return d.with_health(health)
 
     def output_sizes(self) -> dict:
         """The size of each signal of :meth:`outputs`, in order."""
@@ -1629,21 +1628,3 @@ def _delayed(history, times, threshold):
     kappa = np.interp(times, ht, history[:, 2]) if threshold.kinetic else 0.0
     b = np.interp(times, ht, history[:, 3]) if threshold.integral else 0.0
     return w, kappa, b
-
-
-def _with_health(diagnosis: Diagnosis, health: dict) -> Diagnosis:
-    if "extrapolation" in health:
-        diagnosis = replace(
-            diagnosis,
-            extrapolation=health["extrapolation"],
-            extrapolation_at_detection=health.get("extrapolation_at_detection"),
-        )
-    if not health["interruptions"] and not health["invalid_time"]:
-        return diagnosis
-    resumed = health["restarted"] if health["live"] and health["interruptions"] else None
-    return replace(
-        diagnosis,
-        interruptions=max(health["interruptions"], 1),
-        invalid_time=health["invalid_time"],
-        resumed=resumed,
-    )

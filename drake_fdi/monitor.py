@@ -2,7 +2,7 @@
 isolator (one sampled block by default, or the continuous chain), wired into a user's
 DiagramBuilder by :func:`add_energy_monitor`."""
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -137,8 +137,8 @@ class EnergyMonitor:
             return sampled.diagnose_observer(root_context)
         if self.observer is None:
             return None
-        return _with_health(
-            self.observer_diagnoser.diagnose(root_context), self.observer.health(root_context)
+        return self.observer_diagnoser.diagnose(root_context).with_health(
+            self.observer.health(root_context)
         )
 
     def diagnose(self, root_context) -> Diagnosis:
@@ -161,19 +161,7 @@ class EnergyMonitor:
             context = self.detector.GetMyContextFromRoot(root_context)
             t_f = float(self.detector.GetOutputPort("detection_time").Eval(context)[0])
             diagnosis = Diagnosis(detection_time=t_f if t_f == t_f else None)
-        return _with_health(diagnosis, self.residual.health(root_context))
-
-
-def _with_health(diagnosis: Diagnosis, health: dict) -> Diagnosis:
-    if not health["interruptions"] and not health["invalid_time"]:
-        return diagnosis
-    resumed = health["restarted"] if health["live"] and health["interruptions"] else None
-    return replace(
-        diagnosis,
-        interruptions=max(health["interruptions"], 1),
-        invalid_time=health["invalid_time"],
-        resumed=resumed,
-    )
+        return diagnosis.with_health(self.residual.health(root_context))
 
 
 @deprecated_keyword("friction", "model")

@@ -148,3 +148,15 @@ def test_an_isolated_loss_at_k_one_is_a_complete_power_loss():
     # Without bounds (a record of an earlier release) nothing is said of them.
     older = Diagnosis.from_dict({k: v for k, v in d.to_dict().items() if k != "bounds"})
     assert older.bounds == () and "complete" not in older.summary()
+
+
+def test_a_monitors_health_record_is_attached_in_one_place():
+    d = Diagnosis(detection_time=3.0, status=Status.UNKNOWN, horizon=2.0, labels=LABELS)
+    clean = {"interruptions": 0, "invalid_time": 0.0, "live": True, "restarted": 0.0}
+    assert d.with_health(clean) is d
+    paused = {"interruptions": 2, "invalid_time": 0.05, "live": True, "restarted": 7.5}
+    got = d.with_health({**paused, "extrapolation": 1.4, "extrapolation_at_detection": 0.9})
+    assert (got.interruptions, got.invalid_time, got.resumed) == (2, 0.05, 7.5)
+    assert got.extrapolating and not got.detected_extrapolating
+    stopped = d.with_health({**paused, "live": False})
+    assert stopped.resumed is None and "monitoring not resumed" in stopped.summary()
