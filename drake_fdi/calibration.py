@@ -280,6 +280,17 @@ class ThresholdCalibration:
         return self.floor + windowed_difference(t, integral, self.window)
 
 
+def _rule(margin, false_alarm_rate):
+    """(margin, None) for the margin rule, (None, rate) for a stated false-alarm rate (1 %
+    when neither is given), each range-checked; ValueError when both are given."""
+    if margin is not None and false_alarm_rate is not None:
+        raise ValueError("margin and false_alarm_rate: give one of them (margin overrides)")
+    if margin is not None:
+        return check_range("margin", margin, 1.0, 1e3, low_open=False), None
+    rate = DEFAULT_FALSE_ALARM_RATE if false_alarm_rate is None else false_alarm_rate
+    return None, check_range("false_alarm_rate", rate, 0.0, 0.5)
+
+
 def calibrate_threshold(
     plant,
     t,
@@ -386,18 +397,12 @@ def calibrate_threshold_on_runs(
     from drake_fdi.energy import EnergyBalance
 
     quantile = check_range("quantile", quantile, 0.0, 1.0)
-    if margin is not None and false_alarm_rate is not None:
-        raise ValueError("margin and false_alarm_rate: give one of them (margin overrides)")
-    if margin is not None:
-        margin = check_range("margin", margin, 1.0, 1e3, low_open=False)
-    else:
-        rate = DEFAULT_FALSE_ALARM_RATE if false_alarm_rate is None else false_alarm_rate
-        false_alarm_rate = check_range("false_alarm_rate", rate, 0.0, 0.5)
-        if quantile != 1.0:
-            raise ValueError(
-                f"quantile must be 1 with a false-alarm rate (the tail of the maxima sets "
-                f"the floor), got {quantile!r}; quantile applies to the margin rule"
-            )
+    margin, false_alarm_rate = _rule(margin, false_alarm_rate)
+    if margin is None and quantile != 1.0:
+        raise ValueError(
+            f"quantile must be 1 with a false-alarm rate (the tail of the maxima sets "
+            f"the floor), got {quantile!r}; quantile applies to the margin rule"
+        )
     if rate_duration is not None:
         rate_duration = check_range("rate_duration", rate_duration, 0.0, 1e7)
     runs = list(runs)
@@ -569,13 +574,7 @@ def calibrate_observer_thresholds_on_runs(
     from drake_fdi._extremes import fit_block_maxima
 
     quantile = check_range("quantile", quantile, 0.0, 1.0)
-    if margin is not None and false_alarm_rate is not None:
-        raise ValueError("margin and false_alarm_rate: give one of them (margin overrides)")
-    if margin is not None:
-        margin = check_range("margin", margin, 1.0, 1e3, low_open=False)
-    else:
-        rate = DEFAULT_FALSE_ALARM_RATE if false_alarm_rate is None else false_alarm_rate
-        false_alarm_rate = check_range("false_alarm_rate", rate, 0.0, 0.5)
+    margin, false_alarm_rate = _rule(margin, false_alarm_rate)
     traces = [
         _observer_log(
             plant, t, x, u, model, gain, sample_period, who="calibrate_observer_thresholds"
