@@ -121,10 +121,11 @@ class CommissioningConfig:
         margin: None (default), or the factor (≥ 1) on the largest fault-free residual
             instead of a rate (the rule before drake_fdi 0.4: three runs' largest
             residual × 1.5 let 4 of 40 nominal UR5 runs alarm on a motion of its own).
-        balances: the balances the model is identified from (``["energy"]`` or
-            ``["energy", "momentum"]``, :func:`~drake_fdi.identification.
+        balances: the balances the model is identified from (``["energy", "momentum"]``,
+            the default, or ``["energy"]``, :func:`~drake_fdi.identification.
             identify_energy_model`): the momentum balance pins the model joint by joint,
-            which the observer needs.
+            which the observer needs (on the UR5 of ``examples/your_robot``, its
+            verdicts went from naming three to six faults for one to isolating them).
         bands: ``"constant"`` (a floor and constant per-joint thresholds) or
             ``"motion"``: bands that follow the motion, fitted on the calibration run —
             the energy floor plus Σ k_i ∫|q̇_i| over the window
@@ -142,7 +143,7 @@ class CommissioningConfig:
     false_alarm_rate: float = 0.01
     margin: float | None = None
     bands: str = "constant"
-    balances: list[str] = field(default_factory=lambda: ["energy"])
+    balances: list[str] = field(default_factory=lambda: ["energy", "momentum"])
 
     def validate(self) -> None:
         check_choice("commissioning.bands", self.bands, BANDS)
