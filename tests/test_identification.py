@@ -387,3 +387,16 @@ def test_identify_fits_the_momentum_balance_on_the_command_line(tmp_path, capsys
     )
     assert main([*argv, "--balances", "momentum", "--out", str(tmp_path / "m2")]) == 2
     assert "--balances: invalid choice: 'momentum'" in capsys.readouterr().err
+
+
+def test_identify_names_both_flags_when_the_block_is_shorter_than_the_window(tmp_path, capsys):
+    from synthetic_logs import arm_log, write_npz
+
+    from drake_fdi.cli import main
+
+    log = write_npz(tmp_path / "log.npz", *arm_log(duration=3.0))
+    assert main(["identify", str(log), "--window", "100", "--out", str(tmp_path / "m")]) == 2
+    assert capsys.readouterr().err == (
+        "drake-fdi: error: --block 2 must be at least --window 100 (a cross-validation block "
+        "holds whole windows)\n"
+    )

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from drake_fdi.cli._common import command_line, number, output_folder, use_file_backend
+from drake_fdi.cli._common import CliError, command_line, number, output_folder, use_file_backend
 from drake_fdi.cli._logs import (
     LOG_HELP,
     add_log_arguments,
@@ -85,6 +85,11 @@ def run(args) -> None:
     """
     window = number("--window", args.window, low=0)
     block = number("--block", args.block, low=0)
+    if block < window:
+        raise CliError(
+            f"--block {args.block} must be at least --window {args.window} (a "
+            "cross-validation block holds whole windows)"
+        )
     mass_error = number("--prior-mass-error", args.prior_mass_error, low=-1, high=1)
     friction_error = number("--prior-friction-error", args.prior_friction_error, low=-1, high=1)
     check_log_path("LOG", args.log)  # a file, or a ROS 2 bag's folder
