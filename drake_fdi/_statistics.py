@@ -124,10 +124,12 @@ NOISE_SIGNIFICANCE = 9.0
 
 def _forward_selection(gram, s_re, s_rr, noise, upper):
     """Stepwise fit within 0 ≤ K ≤ ``upper``: add the pattern that lowers the sum of
-    squares most, while it lowers it by ≥ NOISE_SIGNIFICANCE × noise. Returns (K, SSR)."""
+    squares most, while it lowers it by ≥ NOISE_SIGNIFICANCE × noise. Returns the path,
+    [(K, SSR)] after each pattern entered (the empty fit first)."""
     m = len(s_re)
     chosen: list[int] = []
     k, ssr = np.zeros(m), s_rr
+    path = [(k, ssr)]
     while len(chosen) < m:
         best = None
         for j in set(range(m)) - set(chosen):
@@ -140,7 +142,8 @@ def _forward_selection(gram, s_re, s_rr, noise, upper):
         chosen, ssr = best[0], best[2]
         k = np.zeros(m)
         k[chosen] = best[1]
-    return k, ssr
+        path.append((k, ssr))
+    return path
 
 
 def isolate_from_sums(
@@ -158,6 +161,7 @@ def isolate_from_sums(
     noise: float = 0.0,
     single: str = "ratio",
     upper=None,
+    parsimony: float = 0.0,
 ) -> Decision:
     """The isolation decision from streaming sums (see :mod:`drake_fdi.isolation`).
 
@@ -187,6 +191,12 @@ def isolate_from_sums(
     (a loss of efficiency of 530 %) is fitted at the bound, explains less of the
     residual and ends *unknown* below ``fit_threshold`` — never an impossible
     magnitude. While isolating, the live magnitudes are clipped into the set.
+
+    ``parsimony`` ≥ 0 (with a noise estimate): one fault is named for one. Of the
+    stepwise fit's nested sets, the smallest whose R² reaches ``fit_threshold`` and comes
+    within ``parsimony`` of the whole fit's is the verdict: a further pattern must explain
+    that much more of the residual to be named (0: every pattern the stepwise test
+    admits, the rule before drake_fdi 0.4).
     """
     m = len(s_e)
     upper = np.full(m, np.inf) if upper is None else np.asarray(upper, dtype=float)
@@ -201,10 +211,17 @@ def isolate_from_sums(
         return Decision(sigma, isolated, magnitude, Status.ISOLATING, np.zeros(m), 0.0)
     noise = max(float(noise), 0.0)
     if noise > 0.0:
-        best_fit, ssr = _forward_selection(gram, s_re, s_rr, noise, upper)
+        path = _forward_selection(gram, s_re, s_rr, noise, upper)
+        best_fit, ssr = path[-1]
         nu = min(noise, ssr / n)
         above = s_rr - n * nu
         r2 = 1.0 - (ssr - n * nu) / above if above > 0 else 0.0
+        if parsimony > 0 and above > 0:
+            for k_fit, ssr_k in path[1:]:
+                r2_k = 1.0 - (ssr_k - n * nu) / above
+                if r2_k >= fit_threshold and r2_k >= r2 - parsimony:
+                    best_fit, r2 = k_fit, r2_k
+                    break
     else:
         best_fit, r2 = nonnegative_fit_from_sums(gram, s_re, s_rr, upper)
         above = s_rr

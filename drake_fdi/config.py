@@ -148,6 +148,9 @@ class IsolatorConfig:
             and the running estimate before the detection — which underestimates the
             noise when the fault starts in a phase of the motion noisier than the 2 s
             before it. 0: the estimate alone.
+        parsimony: ≥ 0, < 1: the R² a further pattern must add to the final fit to be
+            named beside the first (see :func:`~drake_fdi._statistics.isolate_from_sums`):
+            one fault named for one. 0: every pattern the stepwise test admits.
     """
 
     horizon: float = 2.0
@@ -158,12 +161,14 @@ class IsolatorConfig:
     comparison: str = "increments"
     noise_window: float = 2.0
     noise_floor: float = 0.0
+    parsimony: float = 0.0
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
         self.horizon = check_finite_positive("horizon", self.horizon)
         self.noise_floor = check_finite_nonnegative("noise_floor", self.noise_floor)
         self.noise_window = check_range("noise_window", self.noise_window, 0.0, 1e6, low_open=False)
+        self.parsimony = check_range("parsimony", self.parsimony, 0.0, 0.99, low_open=False)
         for name in ("correlation_threshold", "significance", "fit_threshold"):
             setattr(self, name, check_open_fraction(name, getattr(self, name)))
         self.sample_period = check_finite_positive("sample_period", self.sample_period)
@@ -175,6 +180,7 @@ class IsolatorConfig:
             correlation_threshold=self.correlation_threshold,
             significance=self.significance,
             fit_threshold=self.fit_threshold,
+            parsimony=self.parsimony,
         )
 
 

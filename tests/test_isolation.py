@@ -313,3 +313,26 @@ def test_bounded_least_squares_matches_scipy_on_the_samples():
     k_nn, r2 = nonnegative_fit_from_sums(gram, s_re, s_rr, upper)
     np.testing.assert_allclose(k_nn, expected, atol=1e-7)
     assert r2 == pytest.approx(1 - np.sum((r - e @ expected) ** 2) / (r @ r), abs=1e-9)
+
+
+def test_parsimony_names_one_fault_for_one_and_keeps_two_for_two():
+    """What the observer did on the UR5: a 10 % loss and, beside it, a 0.4 % loss on
+    another joint (the residual's structure, not a fault). With parsimony 0.02 a further
+    pattern must add 2 % of R² to be named; two faults of like size still are both."""
+    rng = np.random.default_rng(5)
+    e = _increments(rng, n=400)
+    noise = 1e-4
+    r = 0.1 * e[:, 1] + 0.012 * e[:, 3] + noise * rng.normal(size=len(e))
+    sums = sums_of(r, e)
+    options = dict(RULE, final=True, noise=noise**2, upper=np.array([np.inf, 1, np.inf, 1]))
+    loose = isolate_from_sums(*sums, **options)
+    assert loose.isolated.tolist() == [False, True, False, True]  # the spurious one too
+    tight = isolate_from_sums(*sums, parsimony=0.02, **options)
+    assert tight.isolated.tolist() == [False, True, False, False]
+    assert tight.magnitude[1] == pytest.approx(0.1, rel=0.05) and tight.fit_quality >= 0.9
+    two = 0.1 * e[:, 1] + 0.08 * e[:, 3] + noise * rng.normal(size=len(e))
+    both = isolate_from_sums(*sums_of(two, e), parsimony=0.02, **options)
+    assert both.isolated.tolist() == [False, True, False, True]
+    np.testing.assert_allclose(both.magnitude[[1, 3]], [0.1, 0.08], rtol=0.05)
+    with pytest.raises(ValueError, match=r"^parsimony must be in \[0, 0.99\], got 1.5"):
+        IsolatorConfig(parsimony=1.5).validate()
