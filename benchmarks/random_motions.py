@@ -71,7 +71,7 @@ base:
     controller_cutoff: 100.0
     monitor_cutoff: 10.0
   monitor:
-    isolator: {{horizon: 2.0}}
+    isolator: {{horizon: 2.0, parsimony: {parsimony}}}
     observe: true
 """
 
@@ -136,6 +136,9 @@ def main():
     parser.add_argument("--runs", type=int, default=40)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--balances", default="energy,momentum")
+    parser.add_argument(
+        "--parsimony", type=float, default=0.0, help="IsolatorConfig.parsimony of the runs"
+    )
     parser.add_argument("--out", type=Path, default=Path("/tmp/random_motions"))
     parser.add_argument("--results", type=Path, default=None)
     args = parser.parse_args()
@@ -148,7 +151,13 @@ def main():
         folder = args.out / f"{args.robot}-{seed}"
         folder.mkdir(parents=True, exist_ok=True)
         shutil.copy(robot_file(spec["urdf"]), folder)
-        text = TEMPLATE.format(runs=args.runs, seed=seed, robot=spec["robot"], balances=balances)
+        text = TEMPLATE.format(
+            runs=args.runs,
+            seed=seed,
+            robot=spec["robot"],
+            balances=balances,
+            parsimony=args.parsimony,
+        )
         (folder / "campaign.yaml").write_text(text)
         config = loads_campaign(text, base_directory=str(folder))
         began = time.perf_counter()
@@ -190,6 +199,7 @@ def main():
         "robot": args.robot,
         "runs_per_motion": args.runs,
         "balances": args.balances.split(","),
+        "parsimony": args.parsimony,
         "motions": motions,
         "pooled": pooled,
         "worst_motion_by_combined_isolation": worst["seed"],
