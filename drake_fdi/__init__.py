@@ -57,8 +57,9 @@ needed.
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from drake_fdi._lazy import lazy_exports
 
 __version__ = "0.3.0"
 
@@ -152,18 +153,7 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    try:
-        module = _EXPORTS[name]
-    except KeyError:
-        raise AttributeError(f"module 'drake_fdi' has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(f"drake_fdi.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports("drake_fdi", _EXPORTS, globals())
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are lazy

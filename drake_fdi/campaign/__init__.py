@@ -44,6 +44,8 @@ limits), :mod:`~drake_fdi.campaign.report` (the metrics files) and
 
 from typing import TYPE_CHECKING
 
+from drake_fdi._lazy import lazy_exports
+
 #: Public name -> the module of this package that defines it (imported when first used,
 #: so that ``drake_fdi.campaign.executors`` and ``--print-config`` stay light).
 _EXPORTS = {
@@ -65,20 +67,7 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    try:
-        module = _EXPORTS[name]
-    except KeyError:
-        raise AttributeError(f"module 'drake_fdi.campaign' has no attribute {name!r}") from None
-    from importlib import import_module
-
-    value = getattr(import_module(f"drake_fdi.campaign.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports("drake_fdi.campaign", _EXPORTS, globals())
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time the imports are lazy
