@@ -402,12 +402,26 @@ class _Windows:
         am = (self.am[rows] * w[None, :, None]).reshape(-1, a.shape[1])
         return np.vstack([a, am]), np.concatenate([b, (self.bm[rows] * w).ravel()])
 
+    def normal(self, rows=slice(None)):
+        """(AᵀA, Aᵀb) of :meth:`stacked` on ``rows``, kept for the weights and rows they
+        were formed with (the cross-validation, the consistent fits and the barrier use
+        the same few sets of windows)."""
+        key = (
+            "all" if isinstance(rows, slice) else np.asarray(rows).tobytes(),
+            self.energy_weight,
+            self.momentum_weights.tobytes(),
+        )
+        cache = self.__dict__.setdefault("_normal", {})
+        if key not in cache:
+            a, b = self.stacked(rows)
+            cache[key] = (a.T @ a, a.T @ b)
+        return cache[key]
+
     def fit(self, rows, lambdas):
         """θ(λ) for every λ: ridge toward θ₀ in SI units, from one eigendecomposition."""
-        a, b = self.stacked(rows)
-        r0 = b - a @ self.theta0
-        eigenvalues, vectors = np.linalg.eigh(a.T @ a)
-        projected = vectors.T @ (a.T @ r0)
+        gram, moment = self.normal(rows)
+        eigenvalues, vectors = np.linalg.eigh(gram)
+        projected = vectors.T @ (moment - gram @ self.theta0)
         return [self.theta0 + vectors @ (projected / (eigenvalues + lam)) for lam in lambdas]
 
     def fitted_residual(self, theta, rows=slice(None)):
@@ -498,8 +512,9 @@ def _cross_validate(data: _Windows, splits, lambdas):
     """Step 2: (λ with the smallest mean held-out RMS, that RMS per λ)."""
     heldout = np.zeros((len(splits), len(lambdas)))
     for f, (train, test) in enumerate(splits):
-        for k, theta in enumerate(data.fit(train, lambdas)):
-            heldout[f, k] = np.sqrt(np.mean(data.fitted_residual(theta, test) ** 2))
+        a, b = data.stacked(test)  # once per fold: with the momentum balance, n rows a window
+        thetas = np.array(data.fit(train, lambdas))
+        heldout[f] = np.sqrt(np.mean((thetas @ a.T - b) ** 2, axis=1))
     rms = heldout.mean(axis=0)
     return float(lambdas[int(np.argmin(rms))]), rms
 
@@ -935,8 +950,7 @@ def _barrier_fit(data: _Windows, rows, lam, ridge, *, gap=1e-9, max_newton: int 
     # The objective is quadratic: f(θ) = f(θ_r) + (θ − θ_r)ᵀ H (θ − θ_r) about the ridge
     # solution θ_r, H = AᵀA + λ1 — no cancellation when the fit is nearly exact, and no
     # QR of the tall A (LAPACK threads: 0.18 s each on a loaded 2-core machine).
-    a, _ = data.stacked(rows)
-    hessian_f = a.T @ a + lam * np.eye(len(theta0))
+    hessian_f = data.normal(rows)[0] + lam * np.eye(len(theta0))
     f_ridge = data.cost(ridge, rows, lam)
 
     def f(th):
