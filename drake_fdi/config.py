@@ -174,13 +174,18 @@ class IsolatorConfig:
         self.sample_period = check_finite_positive("sample_period", self.sample_period)
         check_choice("comparison", self.comparison, _COMPARISONS)
 
-    def rule(self) -> dict:
-        """The decision rule's keyword arguments for ``isolate_from_sums``."""
+    def rule(self, parsimony: float | None = None) -> dict:
+        """The decision rule's keyword arguments for ``isolate_from_sums``.
+
+        Args:
+            parsimony: the observer's (:attr:`ObserverConfig.parsimony`) in place of
+                this config's; None: this config's.
+        """
         return dict(
             correlation_threshold=self.correlation_threshold,
             significance=self.significance,
             fit_threshold=self.fit_threshold,
-            parsimony=self.parsimony,
+            parsimony=self.parsimony if parsimony is None else parsimony,
         )
 
 
@@ -216,11 +221,17 @@ class ObserverConfig:
             the model's errors and the noise grow with speed and torque
             (:func:`~drake_fdi.calibration.calibrate_observer_bands` fits them); the
             sampled monitor only.
+        parsimony: the observer's :attr:`IsolatorConfig.parsimony` (0.02 by default,
+            where the energy isolator's is 0): the R² a further pattern must add to be
+            named. The observer's residual is joint-wise, and a model's joint-wise error
+            fits a tiny second pattern beside the true one (on the UR5, a 0.4 % loss on
+            another joint in 26 of 90 detections); on two UR5 motions it was not chosen
+            on, 0.02 named the one right pattern in 23 of 23 detections.
 
     The isolation after a detection follows the monitor's one rule,
     :class:`IsolatorConfig` (horizon, correlation threshold, significance, fit threshold,
     noise window), applied to r against the filtered patterns (the noise: the running
-    mean of (r_i/th_i)² before the detection).
+    mean of (r_i/th_i)² before the detection), with the observer's ``parsimony``.
     """
 
     gain: float = 50.0
@@ -229,10 +240,12 @@ class ObserverConfig:
     joint_thresholds: list[float] = field(default_factory=list)
     speed_gains: list[float] = field(default_factory=list)
     torque_gains: list[float] = field(default_factory=list)
+    parsimony: float = 0.02
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
         self.gain = check_range("gain", self.gain, 0.0, MAX_GAIN)
+        self.parsimony = check_range("parsimony", self.parsimony, 0.0, 0.99, low_open=False)
         self.sample_period = check_range("sample_period", self.sample_period, 0.0, 1.0)
         if self.sample_period < MIN_SAMPLE_PERIOD:
             raise ValueError(

@@ -1047,10 +1047,14 @@ class MonitorKernel:
         # the band th_i + a_i |q̇_i| + b_i |(Bu)_i| of the detection (the isolation keeps
         # the constant th_i as its weights), None when it is constant
         self._obs_gains = obs.gains(nv) if obs.follows_motion else None
-        # the one isolation rule (the energy isolator's), with least squares for one
-        # pattern: the observer's residual and patterns change sign
+        # the one isolation rule (the energy isolator's, with the observer's parsimony),
+        # least squares for one pattern: the observer's residual and patterns change sign
         iso = self.config.isolator
-        self._obs_rule = dict(iso.rule(), single="least_squares", upper=self.patterns.upper_bounds)
+        self._obs_rule = dict(
+            iso.rule(parsimony=obs.parsimony),
+            single="least_squares",
+            upper=self.patterns.upper_bounds,
+        )
         self._obs_horizon = iso.horizon
         self._obs_decay = (
             math.exp(-obs.sample_period / iso.noise_window) if iso.noise_window > 0 else None

@@ -336,7 +336,11 @@ class ObserverDiagnoser(LeafSystem):
         self._inverse_threshold = 1.0 / config.thresholds(nv)
         self._columns = observer.patterns.actuation_columns * self._inverse_threshold[:, None]
         self.rule = rule
-        self._rule = dict(rule.rule(), single="least_squares", upper=observer.patterns.upper_bounds)
+        self._rule = dict(
+            rule.rule(parsimony=config.parsimony),
+            single="least_squares",
+            upper=observer.patterns.upper_bounds,
+        )
         self._input = self.DeclareVectorInputPort("sample", 2 + nv + m)
         self._alpha = float(filter_coefficients(observer.sample_period, observer.gain)[0])
         # [t, margin] of the last three valid samples; [t_F, done, t_last, decay];

@@ -375,3 +375,18 @@ def test_observer_thresholds_from_nominal_data(arm):
     assert 4.0 < d.detection_time < 5.0
     with pytest.raises(ValueError, match=r"gain must be in \(0, 10000\], got 1000000.0"):
         drake_fdi.calibrate_observer_thresholds(arm, *log, model=model, gain=1e6)
+
+
+def test_the_observer_names_one_fault_for_one_by_default():
+    """Its parsimony (0.02) is its own; the energy isolator keeps every pattern its
+    stepwise test admits (the paper's pair J1-f1 + J2-f2: the 5 % loss adds less)."""
+    from drake_fdi.config import IsolatorConfig, ObserverConfig
+    from drake_fdi.kernel import MonitorKernel
+
+    assert ObserverConfig().parsimony == 0.02 and IsolatorConfig().parsimony == 0.0
+    assert IsolatorConfig().rule(parsimony=0.02)["parsimony"] == 0.02
+    with pytest.raises(ValueError, match=r"^parsimony must be in \[0, 0.99\], got -1"):
+        ObserverConfig(parsimony=-1).validate()
+    arm = drake_fdi.build_arm_diagram(monitor=False).plant
+    kernel = MonitorKernel(arm, PAPER_FRICTION, config=drake_fdi.MonitorConfig(observe=True))
+    assert kernel._obs_rule["parsimony"] == 0.02 and kernel._rule["parsimony"] == 0.0
