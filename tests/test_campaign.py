@@ -199,3 +199,22 @@ def test_the_cli_exit_status_says_runs_failed(tmp_path):
         "stopped at t = "
     ), result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_failed_runs_do_not_make_the_typical_run_zero_seconds():
+    """Three failed runs (records with no wall time) made the median 0 and the slow-run
+    watch divided by it: a ZeroDivisionError ended the campaign."""
+    from drake_fdi.campaign.records import RunRecord
+    from drake_fdi.campaign.run import _Watch
+
+    said = []
+    watch = _Watch(expected=0.0, notify=said.append)
+    for index in range(3):
+        watch.completed(RunRecord(index=index, status="failed", campaign="c", error="boom"))
+    assert watch.walls == []
+    watch.check({7: -1e6})  # in flight since long ago, typical 0 s: said, not divided
+    assert len(said) == 1 and said[0].startswith("campaign: run 7 has been running for ")
+    assert said[0].endswith(
+        " s, against the estimate of 0 s: its worker may be stuck or overloaded (the "
+        "campaign keeps waiting for it)"
+    )

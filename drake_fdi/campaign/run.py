@@ -389,15 +389,24 @@ class _Watch:
             return statistics.median(self.walls), "the median run so far"
         return self.expected, "the estimate"
 
+    @staticmethod
+    def _times(seconds: float, typical: float, what: str) -> str:
+        """ "12x the median run so far (3.1 s)", or "(the estimate: 0 s)" when there is
+        no positive typical time to divide by."""
+        if typical > 0:
+            return f"{seconds / typical:.0f}x {what} ({typical:.3g} s)"
+        return f"against {what} of {typical:.3g} s"
+
     def completed(self, record: RunRecord) -> None:
         if len(self.walls) >= 3 and record.index not in self.reported:
             typical, what = self.typical()
             if record.wall_time > max(SLOW_FACTOR * typical, SLOW_MINIMUM):
                 self.notify(
                     f"campaign: run {record.index} took {record.wall_time:.0f} s, "
-                    f"{record.wall_time / typical:.0f}x {what} ({typical:.3g} s)"
+                    + self._times(record.wall_time, typical, what)
                 )
-        self.walls.append(record.wall_time)
+        if record.ok:  # a failed run's record has no wall time (0): not a typical run
+            self.walls.append(record.wall_time)
 
     def check(self, in_flight: dict) -> None:
         typical, what = self.typical()
@@ -408,6 +417,7 @@ class _Watch:
                 self.reported.add(index)
                 self.notify(
                     f"campaign: run {index} has been running for {now - since:.0f} s, "
-                    f"{(now - since) / typical:.0f}x {what} ({typical:.3g} s): its worker may "
-                    "be stuck or overloaded (the campaign keeps waiting for it)"
+                    + self._times(now - since, typical, what)
+                    + ": its worker may be stuck or overloaded (the campaign keeps waiting "
+                    "for it)"
                 )
