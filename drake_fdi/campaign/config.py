@@ -620,8 +620,10 @@ commissioning:            # once, before the runs, saved in DIR/commissioning/
   prior_mass_error: 0.05        # the identification starts from inertias 5 % off
   prior_friction_error: 0.2     # and friction 20 % off
   calibration: {seed: 300}      # 3 more nominal runs (seeds 300-302) set the
-  calibration_runs: 3           # thresholds to 1.5 x their largest fault-free
-  margin: 1.5                   # residual
+  calibration_runs: 3           # thresholds for
+  false_alarm_rate: 0.01        # 1 % false alarms per nominal run (or margin: 1.5,
+                                # 1.5 x their largest fault-free residual)
+  balances: [energy, momentum]  # the model from both balances (or [energy])
   bands: constant               # or motion: bands that follow the motion
 base:                     # the Scenario every run starts from
   duration: 20.0          # robot: the paper's arm (or robot: {model: my.urdf, ...})
