@@ -81,7 +81,7 @@ CALIBRATION_RANGES = {
     "floor": (0.0, 1e6, True),
     "window": (0.0, 3600.0, False),
     "quantile": (0.0, 1.0, False),
-    "margin": (1.0, 1e3, True),
+    "margin": (1.0, 1e6, True),  # the rate rule writes the factor it gave: may exceed 1e3
     "covered": (0.0, 1e6, True),
     "model_error_covered": (0.0, 1e6, True),
     "false_alarm_rate": (0.0, 0.5, True),

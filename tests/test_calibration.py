@@ -267,7 +267,7 @@ def test_calibrate_threshold_states_its_rate_by_default(plant, friction):
 @pytest.mark.parametrize(
     "field, value, message",
     [
-        ("margin", 0, r"margin must be in \[1, 1000\], got 0"),
+        ("margin", 0, r"margin must be in \[1, 1e\+06\], got 0"),
         ("quantile", 2, r"quantile must be in \(0, 1\], got 2"),
         ("floor", 1e300, r"floor must be in \[0, 1e\+06\], got 1e\+300"),
         ("floor", "0.1", r"floor must be a finite number, got '0.1'"),
@@ -292,3 +292,13 @@ def test_a_calibration_file_out_of_range_is_refused_naming_file_and_field(
     good = ThresholdCalibration(floor=0.1, false_alarm_rate=0.01, predicted_rate_interval=(0, 1))
     good.save(tmp_path / "ok.json")
     assert ThresholdCalibration.load(tmp_path / "ok.json") == good
+
+
+def test_a_rate_calibration_with_a_large_factor_loads_back(tmp_path):
+    """The rate rule writes the factor it gave as margin (floor / largest maximum): a
+    tail fitted on few windows can ask for more than the 1000 a margin argument may be."""
+    from drake_fdi.calibration import ThresholdCalibration
+
+    big = ThresholdCalibration(floor=2.0, margin=2000.0, covered=0.001, false_alarm_rate=0.01)
+    big.save(tmp_path / "c.json")
+    assert ThresholdCalibration.load(tmp_path / "c.json") == big
