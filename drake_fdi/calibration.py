@@ -280,6 +280,22 @@ class ThresholdCalibration:
         return self.floor + windowed_difference(t, integral, self.window)
 
 
+def _runs(runs) -> list:
+    """``runs`` as a list of (t, x, u); ValueError naming what is not one."""
+    if isinstance(runs, str | bytes) or not hasattr(runs, "__iter__"):
+        raise ValueError(f"runs must be a sequence of nominal logs (t, x, u), got {runs!r:.60}")
+    runs = list(runs)
+    if not runs:
+        raise ValueError("runs must hold at least one nominal log (t, x, u)")
+    for i, run in enumerate(runs):
+        if not isinstance(run, list | tuple) or len(run) != 3:
+            raise ValueError(
+                f"runs[{i}] must be a nominal log (t, x, u), got {type(run).__name__}"
+                + (f" of {len(run)}" if isinstance(run, list | tuple) else "")
+            )
+    return runs
+
+
 def _rule(margin, false_alarm_rate):
     """(margin, None) for the margin rule, (None, rate) for a stated false-alarm rate (1 %
     when neither is given), each range-checked; ValueError when both are given."""
@@ -405,9 +421,7 @@ def calibrate_threshold_on_runs(
         )
     if rate_duration is not None:
         rate_duration = check_range("rate_duration", rate_duration, 0.0, 1e7)
-    runs = list(runs)
-    if not runs:
-        raise ValueError("runs must hold at least one nominal log (t, x, u)")
+    runs = _runs(runs)
     balance = EnergyBalance(plant, model)
     nq, nv = plant.num_positions(), plant.num_velocities()
     logs, residuals, motions = [], [], []
@@ -579,10 +593,8 @@ def calibrate_observer_thresholds_on_runs(
         _observer_log(
             plant, t, x, u, model, gain, sample_period, who="calibrate_observer_thresholds"
         )
-        for t, x, u in runs
+        for t, x, u in _runs(runs)
     ]
-    if not traces:
-        raise ValueError("runs must hold at least one nominal log (t, x, u)")
     nv = traces[0][3].shape[1]
     if margin is not None:
         return [

@@ -302,3 +302,20 @@ def test_a_rate_calibration_with_a_large_factor_loads_back(tmp_path):
     big = ThresholdCalibration(floor=2.0, margin=2000.0, covered=0.001, false_alarm_rate=0.01)
     big.save(tmp_path / "c.json")
     assert ThresholdCalibration.load(tmp_path / "c.json") == big
+
+
+def test_runs_that_are_not_logs_are_named(plant, friction, moving):
+    from drake_fdi.calibration import (
+        calibrate_observer_thresholds_on_runs,
+        calibrate_threshold_on_runs,
+    )
+
+    for call in (calibrate_threshold_on_runs, calibrate_observer_thresholds_on_runs):
+        with pytest.raises(ValueError, match=r"^runs must hold at least one nominal log"):
+            call(plant, [], model=friction)
+        with pytest.raises(
+            ValueError, match=r"^runs\[1\] must be a nominal log \(t, x, u\), got tuple of 2$"
+        ):
+            call(plant, [moving, moving[:2]], model=friction)
+        with pytest.raises(ValueError, match=r"^runs must be a sequence of nominal logs"):
+            call(plant, 3, model=friction)
